@@ -1,0 +1,5 @@
+"""``python -m pipeline``: route authoring, collection, training, evaluation, studies."""
+
+from pipeline.cli import main
+
+raise SystemExit(main())

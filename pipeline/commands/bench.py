@@ -1,0 +1,43 @@
+"""``python -m pipeline bench WHAT``: the project's speed measurements.
+
+Each benchmark is a function ``run(args) -> None`` in its owning package, printing its
+own figures; this module only dispatches."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+BENCHMARKS = {
+    "sim": ("sumo_bridge.bench", "simulation steps/s through the bridge vs bare libsumo"),
+    "sensors": ("sensors.bench", "ms per camera frame and LiDAR sweep + histogram"),
+    "collect": ("pipeline.bench_collect", "recorded samples/s and real-time factor"),
+    "evaluate": ("pipeline.bench_evaluate", "real-time factor of expert evaluation"),
+    "train": ("model.bench", "training samples/s and inference ms per preset"),
+    "scale": ("pipeline.bench_scale", "throughput with 1 and 2 workers per backend"),
+}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("bench", help="measure speed", description=__doc__)
+    parser.add_argument("what", choices=sorted(BENCHMARKS), help=", ".join(
+        f"{k}: {v[1]}" for k, v in BENCHMARKS.items()))
+    parser.add_argument("--town", default="Town05", help="town to measure in (default Town05)")
+    parser.add_argument("--seconds", type=float, default=30.0,
+                        help="simulated seconds per measurement (default 30)")
+    parser.add_argument("--vehicles", type=int, default=120,
+                        help="background vehicles (default 120, the Leaderboard's Town05)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    module_name, _ = BENCHMARKS[args.what]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != module_name:
+            raise
+        raise SystemExit(f"error: benchmark '{args.what}' is not built yet") from None
+    module.run(args)
+    return 0

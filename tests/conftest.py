@@ -1,0 +1,23 @@
+"""Shared test fixtures."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+CARLA_MAPS = SHARED / "carla" / "maps"
+CARLA_ROUTES = SHARED / "carla" / "routes"
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _isolated_user_dirs(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """User towns go to a per-session temporary home; built towns keep a shared cache."""
+    os.environ["SUMODRIVE_HOME"] = str(tmp_path_factory.mktemp("sumodrive_home"))
+    os.environ.setdefault("SUMODRIVE_CACHE", str(REPO / ".cache"))
+
+
+needs_shared = pytest.mark.skipif(not CARLA_MAPS.is_dir(), reason="../shared/carla is absent")
