@@ -1,0 +1,266 @@
+"""Data collection: the expert drives routes through traffic; a recorder keeps 2 Hz frames.
+
+One route is one shard, written atomically; the manifest is rewritten after every
+finished shard, so a killed run resumes (``resume=True``) with the routes not finished
+and loses or duplicates no frames. Every route's simulation seed is derived from the
+collection seed and the route's index, so the dataset is the same whatever ``workers``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import multiprocessing
+import platform
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from networks.geometry import MapGeometry
+from pipeline import dataset
+from pipeline.errors import DatasetError, PipelineError
+from pipeline.plan import DenseRoute, RouteSpec
+from pipeline.rollout import RolloutConfig, run_route
+from sumo_bridge.frames import world_to_ego
+from sumo_bridge.snapshot import Control, Snapshot
+
+log = logging.getLogger(__name__)
+
+RECORD_EVERY_TICKS = 10  # 20 Hz simulation recorded at 2 Hz (paper Sec. 4.1)
+FUTURE_WAYPOINTS = 4  # labels: the next 4 recorded ego positions, 0.5 s apart
+
+
+@dataclass(frozen=True, slots=True)
+class CollectConfig:
+    """What to collect. Without ``routes_file``, ``count`` routes of each kind are generated
+    per town. ``target_frames`` stops once the dataset holds at least that many frames."""
+
+    towns: tuple[str, ...]
+    kinds: tuple[str, ...] = ("short",)
+    count: int = 4
+    routes_file: str | None = None
+    seed: int = 0
+    workers: int = 1
+    target_frames: int | None = None
+    image_px: int = 256
+    bev_px: int = 256
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+
+    def __post_init__(self) -> None:
+        if not self.towns and not self.routes_file:
+            raise ValueError("name at least one town or a routes file")
+        if self.count < 1 or self.workers < 1:
+            raise ValueError("count and workers must be >= 1")
+        if self.target_frames is not None and self.target_frames < 1:
+            raise ValueError("target_frames must be >= 1")
+
+
+@dataclass(frozen=True, slots=True)
+class Job:
+    index: int
+    spec: RouteSpec
+    seed: int
+
+    @property
+    def shard_name(self) -> str:
+        return f"{self.index:05d}_{self.spec.town}_{self.spec.route_id}.npz"
+
+
+def route_seed(collection_seed: int, index: int) -> int:
+    """The simulation seed of route ``index``: independent of worker count and order."""
+    return int(np.random.SeedSequence([collection_seed, index]).generate_state(1)[0] >> 1)
+
+
+class Recorder:
+    """Tick observer that keeps every 10th tick: camera, LiDAR BEV counts, measurements."""
+
+    def __init__(self, expert: Any, rig: Any, rng: np.random.Generator) -> None:
+        self.expert, self.rig, self.rng = expert, rig, rng
+        self.frames: dict[str, list[Any]] = {k: [] for k in dataset.SHARD_KEYS if k != "waypoints"}
+        self._geometry: MapGeometry | None = None
+        self._previous: Snapshot | None = None
+
+    def on_start(self, route: DenseRoute, geometry: MapGeometry, first: Snapshot) -> None:
+        self._geometry, self._previous = geometry, first
+
+    def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
+        previous, self._previous = self._previous, snapshot
+        if snapshot.tick % RECORD_EVERY_TICKS or snapshot.ego is None or previous is None:
+            return None
+        assert self._geometry is not None
+        ego = snapshot.ego
+        f = self.frames
+        f["camera"].append(self.rig.camera(snapshot, self._geometry))
+        f["lidar_bev"].append(self.rig.lidar_counts(previous, snapshot, self._geometry, self.rng))
+        target = world_to_ego(np.asarray(self.expert.target_point_world)[None], ego.position,
+                              ego.yaw_rad)[0]
+        f["target_point"].append(target.astype(np.float32))
+        f["command"].append(np.int8(int(self.expert.command)))
+        f["speed"].append(np.float32(ego.speed_mps))
+        f["steer"].append(np.float32(control.steer))
+        f["throttle"].append(np.float32(control.throttle))
+        f["brake"].append(np.float32(control.brake))
+        f["position"].append(np.asarray(ego.position, dtype=np.float64))
+        f["yaw"].append(np.float64(ego.yaw_rad))
+        return None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """All recorded frames that have 4 future frames, with their waypoint labels."""
+        n = len(self.frames["position"]) - FUTURE_WAYPOINTS
+        if n <= 0:
+            return {}
+        positions = np.stack(self.frames["position"])
+        yaws = np.asarray(self.frames["yaw"])
+        out = {k: np.stack(v[:n]) for k, v in self.frames.items()}
+        out["waypoints"] = future_waypoints(positions, yaws)[:n]
+        return out
+
+
+def future_waypoints(positions: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+    """(T, 4, 2) float32: for each frame, the next 4 positions in that frame's ego frame
+    (rows without 4 successors are filled with the last position)."""
+    t = len(positions)
+    idx = np.minimum(np.arange(t)[:, None] + np.arange(1, FUTURE_WAYPOINTS + 1)[None], t - 1)
+    out = np.empty((t, FUTURE_WAYPOINTS, 2), dtype=np.float32)
+    for i in range(t):
+        out[i] = world_to_ego(positions[idx[i]], positions[i], float(yaws[i]))
+    return out
+
+
+def make_jobs(config: CollectConfig, out: Path) -> list[Job]:
+    """The collection's routes in a fixed order, written to (or, on resume, read from)
+    ``out/routes.xml`` so a resumed run drives exactly the same routes."""
+    from pipeline.route_gen import generate_routes
+    from pipeline.route_xml import load_routes, write_routes
+
+    routes_path = out / "routes.xml"
+    if routes_path.is_file():
+        specs = load_routes(routes_path)
+    elif config.routes_file:
+        specs = load_routes(Path(config.routes_file))
+        write_routes(routes_path, specs)
+    else:
+        specs = []
+        for t, town in enumerate(config.towns):
+            for k, kind in enumerate(config.kinds):
+                specs += generate_routes(town, kind, config.count, config.seed + 7919 * t + 104729 * k)
+        if not specs:
+            raise PipelineError(f"no {'/'.join(config.kinds)} routes found in {', '.join(config.towns)}")
+        write_routes(routes_path, specs)
+    return [Job(i, spec, route_seed(config.seed, i)) for i, spec in enumerate(specs)]
+
+
+def collect(
+    config: CollectConfig, out: Path, *, resume: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Collect a dataset into ``out``; returns the manifest."""
+    if (out / "manifest.json").exists() and not resume:
+        raise DatasetError(f"{out} already holds a dataset; pass --resume or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = make_jobs(config, out)
+    done: dict[int, dataset.ShardInfo] = {}
+    if resume and (out / "manifest.json").exists():
+        for entry in dataset.read_manifest(out)["shards"]:
+            if entry["frames"] == 0 or (out / "shards" / entry["file"]).is_file():
+                done[int(entry["file"].split("_", 1)[0])] = dataset.ShardInfo(**entry)
+    todo = [job for job in jobs if job.index not in done]
+    if progress:
+        progress(len(done), len(jobs))
+    for job, info in _run_jobs(todo, config, out):
+        done[job.index] = info
+        if _reached_target(done, config.target_frames, jobs):
+            break
+        _write_manifest(out, config, done, jobs)
+        if progress:
+            progress(len(done), len(jobs))
+    return _write_manifest(out, config, done, jobs)
+
+
+def _reached_target(done: dict[int, dataset.ShardInfo], target: int | None, jobs: Sequence[Job]) -> bool:
+    """True once the finished prefix of routes (in index order) holds ``target`` frames."""
+    if target is None:
+        return False
+    total = 0
+    for job in jobs:
+        if job.index not in done:
+            return False
+        total += done[job.index].frames
+        if total >= target:
+            return True
+    return False
+
+
+def _kept(done: dict[int, dataset.ShardInfo], target: int | None) -> list[dataset.ShardInfo]:
+    """The shards the dataset keeps: all, or the shortest index prefix reaching the target."""
+    kept, total = [], 0
+    for index in sorted(done):
+        if target is not None and total >= target:
+            break
+        kept.append(done[index])
+        total += done[index].frames
+    return kept
+
+
+def _write_manifest(out: Path, config: CollectConfig, done: dict[int, dataset.ShardInfo],
+                    jobs: Sequence[Job]) -> dict[str, Any]:
+    import torch
+
+    manifest = {
+        "format": dataset.FORMAT,
+        "config": {**asdict(config), "rollout": asdict(config.rollout)},
+        "seed": config.seed,
+        "routes_total": len(jobs),
+        "versions": {"python": platform.python_version(), "numpy": np.__version__,
+                     "torch": torch.__version__, "sumo": _sumo_version()},
+        "shards": [s.to_json() for s in _kept(done, config.target_frames)],
+    }
+    dataset.atomic_write_json(out / "manifest.json", manifest)
+    return manifest
+
+
+def _sumo_version() -> str:
+    from importlib.metadata import version
+
+    return version("eclipse-sumo")
+
+
+def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
+    """Yield (job, shard info) in index order, running up to ``workers`` routes at once."""
+    if config.workers == 1:
+        for job in todo:
+            yield job, collect_route(job, config, out)
+        return
+    context = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(config.workers, mp_context=context) as pool:
+        futures = [pool.submit(collect_route, job, config, out) for job in todo]
+        try:
+            for job, future in zip(todo, futures, strict=True):
+                yield job, future.result()
+        finally:
+            for future in futures:
+                future.cancel()
+
+
+def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardInfo:
+    """Plan, drive and record one route; write its shard. Runs in a worker process."""
+    from pipeline.criteria import RouteMonitor
+    from pipeline.expert import ExpertAgent
+    from pipeline.planner import plan_route
+    from sensors.rig import SensorRig
+
+    route = plan_route(job.spec)
+    expert = ExpertAgent()
+    rig = SensorRig(image_px=config.image_px, bev_px=config.bev_px)
+    recorder = Recorder(expert, rig, np.random.default_rng([job.seed, 2]))
+    result = run_route(route, expert, job.seed, config.rollout, [RouteMonitor(), recorder])
+    arrays = recorder.arrays()
+    frames = len(arrays.get("position", ()))
+    if frames:
+        dataset.write_shard(out / "shards" / job.shard_name, arrays)
+    log.info("route %s: %d frames, %s", job.spec.route_id, frames, result.end_reason)
+    commands = dataset.command_counts(arrays["command"]) if frames else {}
+    return dataset.ShardInfo(job.spec.route_id, job.spec.town, job.shard_name, frames, commands)

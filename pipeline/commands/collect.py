@@ -1,0 +1,63 @@
+"""``python -m pipeline collect``: the expert drives routes and 2 Hz frames are recorded."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from tqdm import tqdm
+
+from pipeline.rollout import RolloutConfig
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "collect", help="collect an expert dataset",
+        description="Drive the privileged expert along routes through background traffic and "
+        "scenario actors, recording camera, LiDAR BEV, measurements and waypoint labels at 2 Hz. "
+        "Without --routes a small route set is generated per town. One route = one shard.",
+    )
+    p.add_argument("--town", nargs="+", default=["Town05"], metavar="TOWN",
+                   help="town(s) to generate routes in (default Town05)")
+    p.add_argument("--routes", help="CARLA-format route XML to drive instead of generated routes")
+    p.add_argument("--kind", nargs="+", default=["short"], choices=["tiny", "short", "long"],
+                   help="route kinds to generate (default short)")
+    p.add_argument("--count", type=int, default=4, help="routes per town and kind (default 4)")
+    p.add_argument("--frames", type=int, default=None,
+                   help="stop once the dataset holds this many frames")
+    p.add_argument("--out", type=Path, default=Path("runs/collect"), help="dataset directory")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="parallel simulations (processes)")
+    p.add_argument("--vehicles", type=int, default=None,
+                   help="background vehicles (default: the town's Leaderboard density)")
+    p.add_argument("--pedestrians", type=int, default=40)
+    p.add_argument("--scenario-rate", type=float, default=1.0,
+                   help="scenario actors per km of route (default 1)")
+    p.add_argument("--image-px", type=int, default=256, help="camera crop size (model preset)")
+    p.add_argument("--bev-px", type=int, default=256, help="LiDAR BEV size (model preset)")
+    p.add_argument("--resume", action="store_true", help="continue a killed collection in --out")
+    p.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pipeline.collect import CollectConfig, collect
+    from pipeline.dataset import dataset_stats
+
+    config = CollectConfig(
+        towns=tuple(args.town), kinds=tuple(args.kind), count=args.count,
+        routes_file=args.routes, seed=args.seed, workers=args.workers,
+        target_frames=args.frames, image_px=args.image_px, bev_px=args.bev_px,
+        rollout=RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
+                              scenario_rate_per_km=args.scenario_rate),
+    )
+    with tqdm(desc="collect", unit="route") as bar:
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+        collect(config, args.out, resume=args.resume, progress=progress)
+    stats = dataset_stats(args.out)
+    shares = ", ".join(f"{k.lower()} {v:.1f}%" for k, v in stats["shares_pct"].items())
+    print(f"{args.out}: {stats['images']} images from {stats['routes']} routes ({shares})")
+    return 0

@@ -1,0 +1,84 @@
+"""``python -m pipeline dataset stats|show``: inspect a collected dataset."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import DatasetError
+
+BEV_AHEAD_M, BEV_SIDE_M = 32.0, 16.0  # sensors' BEV covers 32 m ahead, 16 m to each side
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("dataset", help="inspect a dataset", description=__doc__)
+    dsub = p.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
+    stats = dsub.add_parser("stats", help="#images, #routes, maneuver shares (paper Tab. 1)")
+    stats.add_argument("dirs", nargs="+", type=Path, metavar="DIR")
+    stats.set_defaults(handler=_stats)
+    show = dsub.add_parser("show", help="a strip of frames of one route with waypoints drawn")
+    show.add_argument("dir", type=Path, metavar="DIR")
+    show.add_argument("--route", required=True, help="route id (see dataset stats / manifest)")
+    show.add_argument("--frames", type=int, default=6, help="frames in the strip (default 6)")
+    show.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
+    show.set_defaults(handler=_show)
+
+
+def _stats(args: argparse.Namespace) -> int:
+    from pipeline.dataset import dataset_stats
+
+    print(f"{'dataset':<32} {'#images':>8} {'#routes':>8} {'follow':>7} {'straight':>8} "
+          f"{'left':>6} {'right':>6}  towns")
+    for root in args.dirs:
+        s = dataset_stats(root)
+        sh = s["shares_pct"]
+        print(f"{str(root):<32} {s['images']:>8} {s['routes']:>8} {sh['LANEFOLLOW']:>6.1f}% "
+              f"{sh['STRAIGHT']:>7.1f}% {sh['LEFT']:>5.1f}% {sh['RIGHT']:>5.1f}%  "
+              f"{','.join(s['towns'])}")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pipeline.dataset import load_shard, read_manifest
+
+    manifest = read_manifest(args.dir)
+    entry = next((s for s in manifest["shards"] if s["route_id"] == args.route), None)
+    if entry is None:
+        known = ", ".join(s["route_id"] for s in manifest["shards"][:10])
+        raise DatasetError(f"no route {args.route!r} in {args.dir} (routes: {known})")
+    shard = load_shard(args.dir, entry["file"])
+    n = len(shard["camera"])
+    picks = np.linspace(0, n - 1, min(args.frames, n)).round().astype(int)
+    fig, axes = plt.subplots(2, len(picks), figsize=(2.6 * len(picks), 5.6), squeeze=False)
+    for col, i in enumerate(picks):
+        axes[0, col].imshow(shard["camera"][i])
+        axes[0, col].set_title(f"frame {i}  {shard['speed'][i]:.1f} m/s", fontsize=8)
+        bev = shard["lidar_bev"][i].astype(np.float32) / 5.0
+        h, w = bev.shape[1:]
+        rgb = np.stack([bev[1], bev[0], np.zeros_like(bev[0])], axis=-1)
+        axes[1, col].imshow(np.clip(rgb * 1.5, 0, 1))
+        wp = shard["waypoints"][i]
+        rows = (BEV_AHEAD_M - wp[:, 0]) * h / BEV_AHEAD_M
+        cols = (BEV_SIDE_M - wp[:, 1]) * w / (2 * BEV_SIDE_M)
+        axes[1, col].plot(cols, rows, "o-", color="cyan", ms=3)
+        tp = shard["target_point"][i]
+        axes[1, col].plot((BEV_SIDE_M - tp[1]) * w / (2 * BEV_SIDE_M),
+                          (BEV_AHEAD_M - tp[0]) * h / BEV_AHEAD_M, "x", color="magenta")
+        for ax in axes[:, col]:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.suptitle(f"{args.dir} route {args.route} ({entry['town']}): camera, LiDAR BEV "
+                 "(green low, red high) with waypoints (cyan) and target point (magenta)",
+                 fontsize=9)
+    fig.tight_layout()
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.output, dpi=100)
+    print(f"wrote {args.output}")
+    return 0

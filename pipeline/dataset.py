@@ -1,0 +1,119 @@
+"""The on-disk dataset: one shard (.npz) per driven route plus a manifest.
+
+Layout (``sumodrive-dataset/1``)::
+
+    DIR/manifest.json       config, seed, versions, one entry per shard
+    DIR/routes.xml          the routes the dataset was driven on
+    DIR/shards/<name>.npz   uncompressed arrays, T recorded frames at 2 Hz:
+        camera (T, H, W, 3) uint8 RGB         lidar_bev (T, 2, H, W) uint8 counts 0..5
+        waypoints (T, 4, 2) float32 ego frame target_point (T, 2) float32 ego frame
+        command (T,) int8 RoadOption          speed, steer, throttle, brake (T,) float32
+        position (T, 2) float64 world         yaw (T,) float64 [rad]
+
+Shards and the manifest are written atomically (temporary file + ``os.replace``), so a
+killed run leaves only whole shards behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import DatasetError
+from pipeline.plan import RoadOption
+
+FORMAT = "sumodrive-dataset/1"
+SHARD_KEYS = (
+    "camera", "lidar_bev", "waypoints", "target_point", "command", "speed", "steer",
+    "throttle", "brake", "position", "yaw",
+)
+MANEUVERS = (RoadOption.LANEFOLLOW, RoadOption.STRAIGHT, RoadOption.LEFT, RoadOption.RIGHT)
+
+
+def atomic_write_bytes(path: Path, write: Any) -> None:
+    """Call ``write(file)`` on a temporary file beside ``path``, then rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_json(path: Path, data: Mapping[str, Any]) -> None:
+    atomic_write_bytes(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
+
+
+def write_shard(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    missing = set(SHARD_KEYS) - set(arrays)
+    if missing:
+        raise ValueError(f"shard is missing {sorted(missing)}")
+    atomic_write_bytes(path, lambda f: np.savez(f, **{k: arrays[k] for k in SHARD_KEYS}))
+
+
+@dataclass(frozen=True, slots=True)
+class ShardInfo:
+    route_id: str
+    town: str
+    file: str
+    frames: int
+    commands: dict[str, int]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"route_id": self.route_id, "town": self.town, "file": self.file,
+                "frames": self.frames, "commands": self.commands}
+
+
+def command_counts(commands: np.ndarray) -> dict[str, int]:
+    counts = Counter(int(c) for c in commands)
+    return {RoadOption(k).name: v for k, v in sorted(counts.items())}
+
+
+def read_manifest(root: Path) -> dict[str, Any]:
+    path = root / "manifest.json"
+    if not path.is_file():
+        raise DatasetError(f"{root} is not a dataset: no manifest.json")
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{path} is corrupt: {exc}") from None
+    if manifest.get("format") != FORMAT:
+        raise DatasetError(f"{path}: format {manifest.get('format')!r}, expected {FORMAT!r}")
+    return manifest
+
+
+def load_shard(root: Path, file: str) -> dict[str, np.ndarray]:
+    path = root / "shards" / file
+    try:
+        with np.load(path) as data:
+            return {k: data[k] for k in SHARD_KEYS}
+    except (OSError, ValueError, KeyError) as exc:
+        raise DatasetError(f"shard {path} is unreadable: {exc}") from None
+
+
+def dataset_stats(root: Path) -> dict[str, Any]:
+    """#images, #routes and maneuver shares (%) like the paper's Tab. 1."""
+    manifest = read_manifest(root)
+    shards = manifest["shards"]
+    totals: Counter[str] = Counter()
+    for shard in shards:
+        totals.update(shard["commands"])
+    frames = sum(s["frames"] for s in shards)
+    denominator = frames or 1
+    return {
+        "images": frames,
+        "routes": len(shards),
+        "towns": sorted({s["town"] for s in shards}),
+        "shares_pct": {m.name: 100.0 * totals[m.name] / denominator for m in MANEUVERS},
+    }
