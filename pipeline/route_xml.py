@@ -23,7 +23,7 @@ import os
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +41,7 @@ NET_OFFSET_HEAD_BYTES = 1 << 16  # <location> sits at the top of a SUMO net file
 NetOffsetFn = Callable[[str], tuple[float, float]]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class RouteRecord:
     """One ``<route>`` as the file states it, in CARLA coordinates.
 
@@ -54,7 +54,7 @@ class RouteRecord:
     town: str
     waypoints: FloatArray
     weather: Mapping[str, str] | None = None
-    line: int = field(default=0, compare=False)
+    line: int = 0
 
 
 def read_route_xml(path: str | os.PathLike[str]) -> list[RouteRecord]:
