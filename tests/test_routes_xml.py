@@ -105,8 +105,12 @@ def test_bad_route_names_its_line(tmp_path: Path) -> None:
 
 
 def test_unknown_town_in_explicit_map(tmp_path: Path) -> None:
+    net = tmp_path / "a.net.xml"
+    net.write_text('<net><location netOffset="0.06,328.61"/></net>')
     with pytest.raises(RouteError, match="unknown town 'Town02'"):
-        load_routes(_write(tmp_path, SAMPLE), {"Town01": tmp_path / "x"})
+        load_routes(_write(tmp_path, SAMPLE), {"Town01": net})
+    with pytest.raises(RouteError, match="cannot read net file"):
+        load_routes(_write(tmp_path, SAMPLE), {"Town01": tmp_path / "missing", "Town02": net})
 
 
 def test_spec_without_file_writes(tmp_path: Path) -> None:
