@@ -1,0 +1,81 @@
+"""Dataset format and the collector's pure parts: labels, seeds, manifest bookkeeping."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pipeline import dataset
+from pipeline.collect import future_waypoints, route_seed
+from pipeline.errors import DatasetError
+from pipeline.plan import RoadOption
+
+
+def test_future_waypoints_straight_east_at_2mps() -> None:
+    # Driving east at 2 m/s recorded at 2 Hz: each frame is 1 m further.
+    positions = np.array([[float(i), 5.0] for i in range(8)])
+    wp = future_waypoints(positions, np.zeros(8))
+    np.testing.assert_allclose(wp[0], [[1, 0], [2, 0], [3, 0], [4, 0]], atol=1e-6)
+
+
+def test_future_waypoints_are_in_the_current_ego_frame() -> None:
+    # Heading north (yaw pi/2), moving north: the future lies straight ahead (+x).
+    positions = np.array([[0.0, float(i)] for i in range(6)])
+    wp = future_waypoints(positions, np.full(6, math.pi / 2))
+    np.testing.assert_allclose(wp[1], [[1, 0], [2, 0], [3, 0], [4, 0]], atol=1e-6)
+    # A point to the east of a north-facing car is on its right (negative y).
+    wp2 = future_waypoints(np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([math.pi / 2, 0.0]))
+    np.testing.assert_allclose(wp2[0, 0], [0.0, -1.0], atol=1e-6)
+
+
+def test_route_seeds_depend_on_seed_and_index_only() -> None:
+    assert route_seed(0, 3) == route_seed(0, 3)
+    assert len({route_seed(0, i) for i in range(100)}) == 100
+    assert route_seed(0, 1) != route_seed(1, 1)
+    assert all(0 <= route_seed(s, i) < 2**31 for s in range(3) for i in range(10))
+
+
+def _fake_shard(t: int) -> dict[str, np.ndarray]:
+    return {
+        "camera": np.zeros((t, 8, 8, 3), np.uint8), "lidar_bev": np.zeros((t, 2, 8, 8), np.uint8),
+        "waypoints": np.zeros((t, 4, 2), np.float32), "target_point": np.zeros((t, 2), np.float32),
+        "command": np.array([RoadOption.LANEFOLLOW] * (t - 1) + [RoadOption.LEFT], np.int8),
+        "speed": np.zeros(t, np.float32), "steer": np.zeros(t, np.float32),
+        "throttle": np.zeros(t, np.float32), "brake": np.zeros(t, np.float32),
+        "position": np.zeros((t, 2)), "yaw": np.zeros(t),
+    }
+
+
+def test_shard_round_trip_and_stats(tmp_path) -> None:
+    arrays = _fake_shard(4)
+    dataset.write_shard(tmp_path / "shards" / "00000_T_r.npz", arrays)
+    info = dataset.ShardInfo("r", "T", "00000_T_r.npz", 4, dataset.command_counts(arrays["command"]))
+    dataset.atomic_write_json(tmp_path / "manifest.json",
+                              {"format": dataset.FORMAT, "shards": [info.to_json()]})
+    loaded = dataset.load_shard(tmp_path, "00000_T_r.npz")
+    np.testing.assert_array_equal(loaded["command"], arrays["command"])
+    stats = dataset.dataset_stats(tmp_path)
+    assert stats["images"] == 4 and stats["routes"] == 1
+    assert stats["shares_pct"]["LANEFOLLOW"] == pytest.approx(75.0)
+    assert stats["shares_pct"]["LEFT"] == pytest.approx(25.0)
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_missing_or_corrupt_manifest_is_a_dataset_error(tmp_path) -> None:
+    with pytest.raises(DatasetError, match="no manifest"):
+        dataset.read_manifest(tmp_path)
+    (tmp_path / "manifest.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="corrupt"):
+        dataset.read_manifest(tmp_path)
+
+
+def test_dataset_stats_cli_on_a_non_dataset_is_one_line(tmp_path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "pipeline", "dataset", "stats", str(tmp_path)],
+                          capture_output=True, text=True)
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "no manifest" in proc.stderr
