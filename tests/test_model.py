@@ -1,0 +1,91 @@
+"""TransFuser presets: shape, finiteness, backward pass, config validation, normalisation."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from model.config import ModelConfig, SensorResolution, load_preset, preset_names
+from model.inputs import bev_counts_to_input, camera_to_input
+from model.resnet import resnet18, resnet34
+from model.transfuser import build_model, count_parameters
+
+
+@pytest.mark.parametrize("name", preset_names())
+def test_preset_forward_backward(name: str) -> None:
+    cfg = load_preset(name)
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    batch = 1 if name == "paper" else 3
+    cam, bev = cfg.sensors.camera_px, cfg.sensors.bev_px
+    image = torch.randn(batch, 3, cam, cam)
+    lidar = torch.rand(batch, cfg.lidar_channels, bev, bev)
+    out = model(image, lidar, torch.tensor([[12.0, -3.0]] * batch), torch.full((batch,), 4.0))
+    assert out.shape == (batch, 4, 2)
+    assert torch.isfinite(out).all()
+    out.abs().mean().backward()
+    grads = [p.grad for p in model.parameters() if p.requires_grad]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    # the first image conv and the GRU both receive gradient: the whole graph is connected
+    assert model.encoder.image_encoder.conv1.weight.grad.abs().sum() > 0
+    assert model.encoder.lidar_encoder.conv1.weight.grad.abs().sum() > 0
+
+
+def test_presets_shipped() -> None:
+    assert {"paper", "small"} <= set(preset_names())
+    paper = load_preset("paper")
+    assert paper.sensors == SensorResolution(256, 256)
+    assert paper.stage_channels == (64, 128, 256, 512)
+    assert (paper.anchors, paper.n_layer, paper.n_head) == (8, 8, 4)
+    assert load_preset("small").sensors.camera_px < 256
+
+
+def test_paper_sizes() -> None:
+    """ResNet-34/18 bodies have 21.28M / 11.17M parameters without the classifier (the
+    torchvision models have 21.80M / 11.69M including the 513K-parameter fc layer); a
+    2-channel stem has 3136 fewer weights than an RGB one."""
+    assert count_parameters(resnet34()) == 21_797_672 - 513_000
+    assert count_parameters(resnet18(in_chans=2)) == 11_689_512 - 513_000 - 3136
+    # each fusion block: 12 C^2 + 13 C weights, 8 blocks per stage, plus embeddings
+    model = build_model(load_preset("paper"))
+    gpt = sum(count_parameters(f) for f in model.encoder.fusions)
+    expected = sum(8 * (12 * c * c + 13 * c) + 128 * c + 2 * c + 2 * c for c in (64, 128, 256, 512))
+    assert gpt == expected
+
+
+def test_stage_shapes_at_256() -> None:
+    net = resnet34()
+    x = net.stem(torch.zeros(1, 3, 256, 256))
+    sizes = []
+    for stage in net.stages():
+        x = stage(x)
+        sizes.append(tuple(x.shape[1:]))
+    assert sizes == [(64, 64, 64), (128, 32, 32), (256, 16, 16), (512, 8, 8)]
+
+
+def test_config_validation() -> None:
+    small = load_preset("small")
+    with pytest.raises(ValueError, match="anchors"):
+        dataclasses.replace(small, anchors=8)  # last stage is 4 x 4 at 128 px
+    with pytest.raises(ValueError, match="depth"):
+        dataclasses.replace(small, image_depth=50)
+    with pytest.raises(ValueError, match="heads"):
+        dataclasses.replace(small, n_head=3)
+    with pytest.raises(ValueError, match="unknown model preset"):
+        load_preset("huge")
+    assert ModelConfig.from_dict(small.to_dict()) == small
+
+
+def test_imagenet_normalisation_on_unit_range() -> None:
+    """A pixel equal to the ImageNet mean (0.485, 0.456, 0.406) * 255 becomes ~0; white
+    becomes (1 - mean) / std = 2.249, 2.429, 2.640."""
+    mean_px = np.array([[[124, 116, 104]]], np.uint8)  # round(mean * 255)
+    assert np.allclose(camera_to_input(mean_px)[:, 0, 0], 0.0, atol=0.01)
+    white = camera_to_input(np.full((2, 2, 3), 255, np.uint8))
+    assert white.shape == (3, 2, 2)
+    assert np.allclose(white[:, 0, 0], [2.2489, 2.4286, 2.6400], atol=1e-3)
+    counts = np.array([0, 1, 5, 9], np.uint8)
+    assert np.allclose(bev_counts_to_input(counts), [0.0, 0.2, 1.0, 1.0])
