@@ -15,3 +15,7 @@ class SpecError(NetworkError):
 
 class NetFileError(NetworkError):
     """A net, OpenDRIVE or OSM file that is missing, corrupt or rejected by netconvert."""
+
+
+class TownNameError(NetworkError):
+    """A user town name that is malformed or taken by a built-in town."""

@@ -1,0 +1,78 @@
+"""Thin wrappers around SUMO's netconvert and polyconvert executables."""
+
+from __future__ import annotations
+
+import functools
+import shutil
+import subprocess
+from pathlib import Path
+
+from networks.errors import NetFileError
+
+# Pedestrian infrastructure options shared by every conversion that wants walkers.
+PEDESTRIAN_OPTIONS = ("--crossings.guess", "true", "--walkingareas", "true")
+# Keep SUMO's geometry deterministic and comparable to CARLA's: no turnarounds except at
+# dead ends (the CARLA nets in ../shared were converted with the same option).
+COMMON_OPTIONS = ("--no-turnarounds.except-deadend", "true", "--no-warnings", "true")
+
+
+def _tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        raise NetFileError(f"{name} not found on PATH (install eclipse-sumo)")
+    return path
+
+
+@functools.cache
+def version() -> str:
+    """First line of ``netconvert --version`` (part of every built-in town's cache key)."""
+    out = subprocess.run([_tool("netconvert"), "--version"], capture_output=True, text=True)
+    return out.stdout.splitlines()[0].strip() if out.stdout else "unknown"
+
+
+def _last_error(stderr: str) -> str:
+    lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if ln.startswith("Error")]
+    return (errors or lines or ["no output"])[0]
+
+
+def run(tool: str, args: list[str], what: str) -> None:
+    """Run netconvert/polyconvert; a failure becomes one-line :class:`NetFileError`."""
+    proc = subprocess.run([_tool(tool), *args], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise NetFileError(f"{tool} rejected {what}: {_last_error(proc.stderr)}")
+
+
+def _typemap(name: str) -> Path | None:
+    try:
+        import sumo  # the eclipse-sumo wheel
+    except ImportError:
+        return None
+    path = Path(sumo.SUMO_HOME) / "data" / "typemap" / name
+    return path if path.is_file() else None
+
+
+def convert_source(
+    source: str, src: Path, net: Path, poly: Path, *, guess_sidewalks: bool
+) -> None:
+    """Turn a user's map (``opendrive``, ``sumo-net`` or ``osm``) into ``net`` (+ ``poly``)."""
+    ped = ["--sidewalks.guess", "true", *PEDESTRIAN_OPTIONS] if guess_sidewalks else []
+    if source == "sumo-net" and not guess_sidewalks:
+        from networks.geometry_build import read_net
+
+        read_net(src)
+        shutil.copyfile(src, net)
+        return
+    flag = {"opendrive": "--opendrive-files", "sumo-net": "--sumo-net-file",
+            "osm": "--osm-files"}[source]
+    extra: list[str] = []
+    if source == "osm":
+        extra = ["--geometry.remove", "true", "--ramps.guess", "true", "--junctions.join", "true",
+                 "--tls.guess-signals", "true", "--tls.join", "true"]
+    run("netconvert", [flag, str(src), *COMMON_OPTIONS, *extra, *ped, "-o", str(net)],
+        f"{source} file {src}")
+    if source == "osm":
+        typemap = _typemap("osmPolyconvert.typ.xml")
+        args = ["--osm-files", str(src), "--net-file", str(net), "-o", str(poly)]
+        run("polyconvert", args + (["--type-file", str(typemap)] if typemap else []),
+            f"osm file {src}")
