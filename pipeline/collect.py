@@ -146,9 +146,11 @@ def make_jobs(config: CollectConfig, out: Path) -> list[Job]:
         specs = []
         for t, town in enumerate(config.towns):
             for k, kind in enumerate(config.kinds):
-                specs += generate_routes(town, kind, config.count, config.seed + 7919 * t + 104729 * k)
+                seed = config.seed + 7919 * t + 104729 * k
+                specs += generate_routes(town, kind, config.count, seed)
         if not specs:
-            raise PipelineError(f"no {'/'.join(config.kinds)} routes found in {', '.join(config.towns)}")
+            kinds, towns = "/".join(config.kinds), ", ".join(config.towns)
+            raise PipelineError(f"no {kinds} routes found in {towns}")
         write_routes(routes_path, specs)
     return [Job(i, spec, route_seed(config.seed, i)) for i, spec in enumerate(specs)]
 
@@ -180,7 +182,9 @@ def collect(
     return _write_manifest(out, config, done, jobs)
 
 
-def _reached_target(done: dict[int, dataset.ShardInfo], target: int | None, jobs: Sequence[Job]) -> bool:
+def _reached_target(
+    done: dict[int, dataset.ShardInfo], target: int | None, jobs: Sequence[Job]
+) -> bool:
     """True once the finished prefix of routes (in index order) holds ``target`` frames."""
     if target is None:
         return False
@@ -247,10 +251,11 @@ def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
 
 def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardInfo:
     """Plan, drive and record one route; write its shard. Runs in a worker process."""
+    from sensors.rig import SensorRig
+
     from pipeline.criteria import RouteMonitor
     from pipeline.expert import ExpertAgent
     from pipeline.planner import plan_route
-    from sensors.rig import SensorRig
 
     route = plan_route(job.spec)
     expert = ExpertAgent()

@@ -53,7 +53,8 @@ def _fake_shard(t: int) -> dict[str, np.ndarray]:
 def test_shard_round_trip_and_stats(tmp_path) -> None:
     arrays = _fake_shard(4)
     dataset.write_shard(tmp_path / "shards" / "00000_T_r.npz", arrays)
-    info = dataset.ShardInfo("r", "T", "00000_T_r.npz", 4, dataset.command_counts(arrays["command"]))
+    counts = dataset.command_counts(arrays["command"])
+    info = dataset.ShardInfo("r", "T", "00000_T_r.npz", 4, counts)
     dataset.atomic_write_json(tmp_path / "manifest.json",
                               {"format": dataset.FORMAT, "shards": [info.to_json()]})
     loaded = dataset.load_shard(tmp_path, "00000_T_r.npz")

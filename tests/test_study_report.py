@@ -1,0 +1,79 @@
+"""The study report from constructed result tables: selection logic and completeness."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import study_report as sr
+
+SETS = ["160T", "22S1 (R1)", "12L"]
+RUNS = ["D100K-s0", "D160K-s0", "D160K-s1"]
+
+
+def _tables() -> sr.StudyTables:
+    rng = np.random.default_rng(0)
+    evals, routes, losses = [], [], []
+    for r, run in enumerate(RUNS):
+        for epoch in (5, 10, 15):
+            losses.append({"run": run, "epoch": epoch, "val_loss": 1.0 / epoch + 0.01 * r})
+            for name in [*SETS, sr.TEST]:
+                for sim_seed in (0, 1, 2) if name == sr.TEST else (0,):
+                    # Test and 22S1 peak at epoch 10; 160T at 15; 12L flat-ish.
+                    base = {5: 20.0, 10: 40.0, 15: 30.0}[epoch]
+                    if name == "160T":
+                        base = epoch * 4.0
+                    ds = base + r + sim_seed
+                    evals.append({"run": run, "train_set": run[:5], "train_seed": r, "epoch": epoch,
+                                  "eval_set": name, "sim_seed": sim_seed, "driving_score": ds,
+                                  "route_completion": 90.0, "infraction_score": ds / 0.9,
+                                  "per_km.collisions_vehicle": 1.0})
+                    for k in range(4):
+                        routes.append({"run": run, "epoch": epoch, "eval_set": name,
+                                       "sim_seed": sim_seed, "route_id": str(k),
+                                       "driving_score": ds + rng.normal()})
+    for sim_seed in (0, 1, 2):
+        evals.append({"run": "expert", "train_set": "expert", "train_seed": 0, "epoch": -1,
+                      "eval_set": sr.TEST, "sim_seed": sim_seed, "driving_score": 70.0 + sim_seed,
+                      "route_completion": 95.0, "infraction_score": 75.0,
+                      "per_km.collisions_vehicle": 0.5})
+        for k in range(4):
+            routes.append({"run": "expert", "epoch": -1, "eval_set": sr.TEST, "sim_seed": sim_seed,
+                           "route_id": str(k), "driving_score": 70.0 + sim_seed})
+    props = pd.DataFrame({"images": [10, 20]}, index=["D100K", "D160K"])
+    return sr.StudyTables(pd.DataFrame(evals), pd.DataFrame(routes), pd.DataFrame(losses),
+                          pd.DataFrame({"eval_set": SETS, "cpu_minutes": [3.0, 2.0, 4.0]}),
+                          props, pd.DataFrame({"routes": [160, 22, 12]}, index=SETS))
+
+
+def test_selection_picks_the_best_validation_epoch_and_the_lowest_loss() -> None:
+    t = _tables()
+    assert sr.selected_epoch(t.evals, t.losses, "D100K-s0", "22S1 (R1)") == 10
+    assert sr.selected_epoch(t.evals, t.losses, "D100K-s0", "160T") == 15
+    assert sr.selected_epoch(t.evals, t.losses, "D100K-s0", "last") == 15
+    assert sr.selected_epoch(t.evals, t.losses, "D100K-s0", "loss") == 15
+    # Test DS at epoch 10, run 0: mean over sim seeds 0..2 of 40 + seed.
+    assert sr.test_ds(t.evals, "D100K-s0", 10) == pytest.approx(41.0)
+
+
+def test_correlation_matrix_has_pearson_above_and_spearman_below() -> None:
+    t = _tables()
+    m = sr.correlation_matrix(t.evals, t.losses, "D100K-s0", SETS)
+    assert m.loc["22S1 (R1)", sr.TEST] == pytest.approx(1.0)  # same curve shape
+    assert m.loc[sr.TEST, "22S1 (R1)"] == pytest.approx(1.0)
+    assert m.loc["160T", "Loss"] == pytest.approx(-0.9608, abs=1e-3)  # 4*epoch vs 1/epoch, by hand
+
+
+def test_report_is_complete(tmp_path) -> None:
+    path = sr.write_report(_tables(), tmp_path, RUNS, ["D160K-s0", "D160K-s1"], SETS, 0, "Smoke")
+    text = path.read_text()
+    for heading in ("Tab. 1", "Tab. 2", "Fig. 4", "Fig. 5", "Tab. 3", "Tab. 4", "Tab. 5",
+                    "Beyond the paper", "Variance of test DS"):
+        assert heading in text
+    for name in ("fig4_ds_per_epoch.png", "fig5_correlations.png", "tab3.csv", "tab4.csv",
+                 "tab5.csv", "evals.csv"):
+        assert (tmp_path / name).stat().st_size > 0
+    tab4 = pd.read_csv(tmp_path / "tab4.csv", index_col=0)
+    assert tab4.loc["expert", "D100K-s0"] == pytest.approx(71.0)
+    assert tab4.loc["22S1 (R1)", "D100K-s0"] == pytest.approx(41.0)
