@@ -143,16 +143,26 @@ def make_jobs(config: CollectConfig, out: Path) -> list[Job]:
         specs = load_routes(Path(config.routes_file))
         write_routes(routes_path, specs)
     else:
-        specs = []
-        for t, town in enumerate(config.towns):
-            for k, kind in enumerate(config.kinds):
-                seed = config.seed + 7919 * t + 104729 * k
-                specs += generate_routes(town, kind, config.count, seed)
+        groups = [
+            generate_routes(town, kind, config.count, config.seed + 7919 * t + 104729 * k)
+            for t, town in enumerate(config.towns)
+            for k, kind in enumerate(config.kinds)
+        ]
+        specs = interleave(groups)
         if not specs:
             kinds, towns = "/".join(config.kinds), ", ".join(config.towns)
             raise PipelineError(f"no {kinds} routes found in {towns}")
         write_routes(routes_path, specs)
     return [Job(i, spec, route_seed(config.seed, i)) for i, spec in enumerate(specs)]
+
+
+def interleave(groups: Sequence[Sequence[RouteSpec]]) -> list[RouteSpec]:
+    """Round-robin over (town, kind) groups, so every prefix of the route list (a dataset
+    cut at a target size) has about the same mix of towns and maneuvers."""
+    out: list[RouteSpec] = []
+    for i in range(max((len(g) for g in groups), default=0)):
+        out += [g[i] for g in groups if i < len(g)]
+    return out
 
 
 def collect(

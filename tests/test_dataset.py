@@ -80,3 +80,10 @@ def test_dataset_stats_cli_on_a_non_dataset_is_one_line(tmp_path) -> None:
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "no manifest" in proc.stderr
+
+
+def test_interleave_keeps_every_prefix_mixed() -> None:
+    from pipeline.collect import interleave
+
+    assert interleave([["a1", "a2", "a3"], ["b1"], ["c1", "c2"]]) == [
+        "a1", "b1", "c1", "a2", "c2", "a3"]
