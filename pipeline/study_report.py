@@ -36,9 +36,10 @@ class StudyTables:
     eval_sets: pd.DataFrame  # Tab. 2: name, routes, kind, shares
 
 
-def curve(evals: pd.DataFrame, run: str, eval_set: str, sim_seed: int = 0) -> pd.Series:
-    """DS per epoch of one run on one set (one simulation seed)."""
-    rows = evals[(evals.run == run) & (evals.eval_set == eval_set) & (evals.sim_seed == sim_seed)]
+def curve(evals: pd.DataFrame, run: str, eval_set: str) -> pd.Series:
+    """DS per epoch of one run on one set, the mean over its simulation seeds (the test
+    set's several runs; a validation set re-run under another seed is a set of its own)."""
+    rows = evals[(evals.run == run) & (evals.eval_set == eval_set)]
     return rows.groupby("epoch").driving_score.mean().sort_index()
 
 
