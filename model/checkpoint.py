@@ -1,0 +1,97 @@
+"""Checkpoints: plain dicts of tensors, strings and numbers, written atomically and loadable
+with ``torch.load(path, weights_only=True)`` (no pickled classes).
+
+Layout (``sumodrive-checkpoint/1``): format, model_config (ModelConfig.to_dict()), model
+(state dict), epoch (1-based), metrics (list of per-epoch dicts); the resumable ``last.pt``
+also holds optimizer (state dict) and train_config (plain dict).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from model.config import ModelConfig
+from model.transfuser import TransFuser, build_model
+from pipeline.errors import CheckpointError
+
+FORMAT = "sumodrive-checkpoint/1"
+REQUIRED_KEYS = ("format", "model_config", "model", "epoch")
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """``torch.save`` to a temporary file beside ``path``, then ``os.replace`` it in place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save({"format": FORMAT, **payload}, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: Path | str) -> dict[str, Any]:
+    """The checkpoint dict; CheckpointError (one line) when missing, corrupt or foreign."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} not found")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {reason}") \
+            from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {path} is not a {FORMAT} checkpoint")
+    missing = [k for k in REQUIRED_KEYS if k not in data]
+    if missing:
+        raise CheckpointError(f"checkpoint {path} lacks {missing}")
+    return data
+
+
+def model_from_checkpoint(data: dict[str, Any], path: Path | str) -> TransFuser:
+    """Build the network the checkpoint describes and load its weights."""
+    try:
+        cfg = ModelConfig.from_dict(data["model_config"])
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint {path}: bad model config: {exc}") from None
+    model = build_model(cfg)
+    load_weights(model, data["model"], path)
+    return model
+
+
+def load_weights(model: torch.nn.Module, state: Any, path: Path | str) -> None:
+    """Load a state dict, turning key or shape mismatches into one CheckpointError line."""
+    if not isinstance(state, dict):
+        raise CheckpointError(f"checkpoint {path}: 'model' is not a state dict")
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise CheckpointError(
+            f"checkpoint {path} does not match the model: {len(missing)} missing "
+            f"(e.g. {missing[:1]}), {len(unexpected)} unexpected (e.g. {unexpected[:1]}) tensors"
+        )
+    for key, tensor in expected.items():
+        if tuple(state[key].shape) != tuple(tensor.shape):
+            raise CheckpointError(
+                f"checkpoint {path} does not match the model: {key} is "
+                f"{tuple(state[key].shape)}, the model has {tuple(tensor.shape)}"
+            )
+    model.load_state_dict(state)
+
+
+def load_model(path: Path | str) -> tuple[TransFuser, dict[str, Any]]:
+    """(network in eval mode, checkpoint dict) from a checkpoint file."""
+    data = load_checkpoint(path)
+    model = model_from_checkpoint(data, path)
+    model.eval()
+    return model, data

@@ -1,0 +1,73 @@
+"""Files of a training run that people read: metrics.csv and loss.png."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+COLUMNS = ("epoch", "train_loss", "val_loss", "val_ds", "val_rc", "val_is", "seconds")
+
+
+def write_metrics_csv(path: Path, history: Sequence[dict[str, Any]]) -> None:
+    """One row per epoch; empty cells where a value was not measured (atomic write)."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    for row in history:
+        writer.writerow({k: _cell(row.get(k)) for k in COLUMNS})
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(buffer.getvalue())
+    os.replace(tmp, path)
+
+
+def read_metrics_csv(path: Path) -> list[dict[str, float]]:
+    """Rows of metrics.csv as floats (NaN for empty cells)."""
+    with open(path, newline="") as handle:
+        return [{k: float(v) if v not in ("", None) else math.nan for k, v in row.items()}
+                for row in csv.DictReader(handle)]
+
+
+def _cell(value: Any) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def write_loss_plot(path: Path, history: Sequence[dict[str, Any]]) -> None:
+    """Train and validation L1 loss per epoch; closed-loop DS on a second axis if any."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    epochs = [r["epoch"] for r in history]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
+    ax.plot(epochs, [r["train_loss"] for r in history], "o-", label="train L1")
+    val = [r.get("val_loss", math.nan) for r in history]
+    if any(not math.isnan(v) for v in val):
+        ax.plot(epochs, val, "s-", label="val L1")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("L1 waypoint loss [m]")
+    ax.grid(alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    ds = [(r["epoch"], r["val_ds"]) for r in history if not math.isnan(r.get("val_ds", math.nan))]
+    if ds:
+        ax2 = ax.twinx()
+        ax2.plot(*zip(*ds, strict=True), "d--", color="tab:green", label="val DS")
+        ax2.set_ylabel("closed-loop driving score")
+        more = ax2.get_legend_handles_labels()
+        handles, labels = handles + more[0], labels + more[1]
+    ax.legend(handles, labels, loc="upper right")
+    ax.set_title("TransFuser training")
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)

@@ -1,0 +1,238 @@
+"""Training TransFuser by imitation: L1 on the 4 x 2 waypoints, AdamW (lr 1e-4, weight
+decay 0.01, the paper), one checkpoint per epoch, offline validation loss per epoch and
+optional closed-loop validation every N epochs through ``pipeline.evaluate``.
+
+Reproducible on CPU: the initial weights come from ``seed``; each epoch's shuffling and
+dropout come from generators seeded by (seed, epoch), so ``resume`` after epoch k replays
+epochs k+1.. exactly as an uninterrupted run does.
+
+RUN layout: config.yaml (resolved settings), metrics.csv, loss.png, last.pt (resumable:
+model + optimizer + history), checkpoints/epoch_NNN.pt (model + metrics, for the agent).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from model.checkpoint import load_checkpoint, load_weights, save_checkpoint
+from model.config import ModelConfig, load_preset
+from model.dataset import DrivingDataset
+from model.run_files import write_loss_plot, write_metrics_csv
+from model.transfuser import TransFuser, build_model
+from pipeline.errors import CheckpointError, PipelineError
+
+log = logging.getLogger(__name__)
+
+LEARNING_RATE = 1e-4  # TransFuser paper
+WEIGHT_DECAY = 0.01  # TransFuser paper
+LAST_NAME = "last.pt"
+CHECKPOINT_DIR = "checkpoints"
+# settings that must agree between a run and its --resume
+RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay")
+
+
+@dataclass(frozen=True, slots=True)
+class TrainConfig:
+    """What to train. ``preset``: preset name or YAML path; ``validate_every``: epochs
+    between closed-loop validations on ``val_routes`` (0 = never)."""
+
+    data: str
+    out: str
+    preset: str = "small"
+    val_data: str | None = None
+    epochs: int = 50
+    batch_size: int = 16
+    seed: int = 0
+    workers: int = 0
+    lr: float = LEARNING_RATE
+    weight_decay: float = WEIGHT_DECAY
+    resume: bool = False
+    validate_every: int = 0
+    val_routes: str | None = None
+    val_seeds: tuple[int, ...] = (0,)
+    val_workers: int = 1
+    val_town: str | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.workers < 0:
+            raise ValueError("epochs and batch size must be >= 1, workers >= 0")
+        if self.lr <= 0 or self.weight_decay < 0:
+            raise ValueError("lr must be > 0 and weight decay >= 0")
+        if self.validate_every < 0:
+            raise ValueError("validate-every must be >= 0")
+        if self.validate_every and not self.val_routes:
+            raise ValueError("--validate-every needs --val-routes F.xml")
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["val_seeds"] = list(self.val_seeds)
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Trainer:
+    """What one training run holds: the settings, network, optimizer and data."""
+
+    cfg: TrainConfig
+    model_cfg: ModelConfig
+    model: TransFuser
+    optimizer: torch.optim.Optimizer
+    train_set: DrivingDataset
+    val_set: DrivingDataset | None
+
+
+def epoch_seed(seed: int, epoch: int) -> int:
+    """Seed of epoch ``epoch``'s shuffling and dropout, independent of where a run resumed."""
+    return int(np.random.SeedSequence([seed, epoch]).generate_state(1)[0])
+
+
+def l1_waypoint_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean absolute error over (B, 4, 2) waypoints [m]."""
+    return (pred - target).abs().mean()
+
+
+def make_trainer(cfg: TrainConfig) -> Trainer:
+    model_cfg = load_preset(cfg.preset)
+    train_set = DrivingDataset(cfg.data, model_cfg.sensors)
+    val_set = DrivingDataset(cfg.val_data, model_cfg.sensors) if cfg.val_data else None
+    torch.manual_seed(cfg.seed)
+    model = build_model(model_cfg)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    return Trainer(cfg, model_cfg, model, optimizer, train_set, val_set)
+
+
+def train(cfg: TrainConfig) -> list[dict[str, Any]]:
+    """Run training; returns the per-epoch metrics (also in RUN/metrics.csv)."""
+    torch.use_deterministic_algorithms(True)
+    evaluate = _closed_loop_evaluator(cfg) if cfg.validate_every else None
+    trainer = make_trainer(cfg)
+    run = Path(cfg.out)
+    history = _resume(trainer, run) if cfg.resume else []
+    if not cfg.resume and (run / LAST_NAME).exists():
+        raise PipelineError(f"{run} already holds a run; pass --resume or choose another --out")
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(
+        {**cfg.to_dict(), "model": trainer.model_cfg.to_dict()}, sort_keys=False))
+    for epoch in range(len(history) + 1, cfg.epochs + 1):
+        started = time.perf_counter()
+        row: dict[str, Any] = {"epoch": epoch, "train_loss": train_epoch(trainer, epoch)}
+        row["val_loss"] = validation_loss(trainer) if trainer.val_set else math.nan
+        row["seconds"] = round(time.perf_counter() - started, 3)
+        checkpoint = run / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt"
+        save_checkpoint(checkpoint, _model_payload(trainer, epoch, [*history, row]))
+        if evaluate is not None and (epoch % cfg.validate_every == 0 or epoch == cfg.epochs):
+            row.update(evaluate(checkpoint, run / "closed_loop" / f"epoch_{epoch:03d}"))
+        history.append(row)
+        save_checkpoint(run / LAST_NAME, {
+            **_model_payload(trainer, epoch, history),
+            "optimizer": trainer.optimizer.state_dict(), "train_config": cfg.to_dict()})
+        write_metrics_csv(run / "metrics.csv", history)
+        write_loss_plot(run / "loss.png", history)
+        log.info("epoch %d: %s", epoch, row)
+    return history
+
+
+def train_epoch(trainer: Trainer, epoch: int) -> float:
+    """One pass over the training set; returns the sample-weighted mean L1 loss [m]."""
+    cfg, model = trainer.cfg, trainer.model
+    seed = epoch_seed(cfg.seed, epoch)
+    torch.manual_seed(seed)  # dropout
+    loader = DataLoader(
+        trainer.train_set, batch_size=cfg.batch_size, shuffle=True, num_workers=cfg.workers,
+        generator=torch.Generator().manual_seed(seed), drop_last=False,
+    )
+    model.train()
+    total, count = 0.0, 0
+    bar = tqdm(loader, desc=f"epoch {epoch}/{cfg.epochs}", disable=not cfg.progress, leave=False)
+    for batch in bar:
+        loss = l1_waypoint_loss(_forward(model, batch), batch["waypoints"])
+        trainer.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        trainer.optimizer.step()
+        size = len(batch["waypoints"])
+        total, count = total + loss.item() * size, count + size
+        bar.set_postfix(loss=f"{total / count:.3f}")
+    return total / max(count, 1)
+
+
+@torch.no_grad()
+def validation_loss(trainer: Trainer) -> float:
+    """Mean L1 waypoint loss [m] on the offline validation set, in eval mode."""
+    assert trainer.val_set is not None
+    loader = DataLoader(trainer.val_set, batch_size=trainer.cfg.batch_size,
+                        num_workers=trainer.cfg.workers)
+    trainer.model.eval()
+    total, count = 0.0, 0
+    for batch in loader:
+        loss = l1_waypoint_loss(_forward(trainer.model, batch), batch["waypoints"])
+        size = len(batch["waypoints"])
+        total, count = total + loss.item() * size, count + size
+    return total / max(count, 1)
+
+
+def _forward(model: TransFuser, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    return model(batch["image"], batch["lidar"], batch["target_point"], batch["speed"])
+
+
+def _model_payload(trainer: Trainer, epoch: int, history: Sequence[dict]) -> dict[str, Any]:
+    return {"model_config": trainer.model_cfg.to_dict(), "model": trainer.model.state_dict(),
+            "epoch": epoch, "metrics": [dict(r) for r in history]}
+
+
+def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:
+    """Restore model, optimizer and history from RUN/last.pt; checks settings agree."""
+    data = load_checkpoint(run / LAST_NAME)
+    stored = data.get("train_config", {})
+    for key in RESUME_KEYS:
+        before, now = stored.get(key), getattr(trainer.cfg, key)
+        if key == "data":
+            before, now = str(Path(str(before)).resolve()), str(Path(now).resolve())
+        if before != now:
+            raise CheckpointError(f"cannot resume {run}: {key} was {before!r}, now {now!r}")
+    if data["model_config"] != trainer.model_cfg.to_dict():
+        raise CheckpointError(f"cannot resume {run}: its model config differs from the preset")
+    load_weights(trainer.model, data["model"], run / LAST_NAME)
+    try:
+        trainer.optimizer.load_state_dict(data["optimizer"])
+    except (KeyError, ValueError) as exc:
+        raise CheckpointError(f"cannot resume {run}: bad optimizer state: {exc}") from None
+    history = [dict(r) for r in data.get("metrics", [])]
+    if len(history) != data["epoch"]:
+        raise CheckpointError(f"cannot resume {run}: history does not match epoch {data['epoch']}")
+    return history
+
+
+def _closed_loop_evaluator(cfg: TrainConfig) -> Callable[[Path, Path], dict[str, float]]:
+    """evaluate(checkpoint, out) -> {val_ds, val_rc, val_is}; imported lazily, fails early."""
+    try:
+        from pipeline.evaluate import evaluate_routes
+    except ImportError as exc:
+        raise PipelineError(
+            f"closed-loop validation needs pipeline.evaluate.evaluate_routes, unavailable: {exc}"
+        ) from None
+    routes = Path(str(cfg.val_routes))
+    if not routes.is_file():
+        raise FileNotFoundError(f"validation routes {routes} not found")
+
+    def evaluate(checkpoint: Path, out: Path) -> dict[str, float]:
+        summary = evaluate_routes(str(checkpoint), routes, out=out, seeds=cfg.val_seeds,
+                                  workers=cfg.val_workers, town=cfg.val_town)
+        return {"val_ds": float(summary["driving_score"]),
+                "val_rc": float(summary.get("route_completion", math.nan)),
+                "val_is": float(summary.get("infraction_score", math.nan))}
+
+    return evaluate

@@ -1,0 +1,58 @@
+"""``python -m pipeline train``: train TransFuser on a collected dataset."""
+
+from __future__ import annotations
+
+import argparse
+
+from model.train import LEARNING_RATE, WEIGHT_DECAY, TrainConfig, train
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "train", help="train TransFuser by imitation",
+        description="Train TransFuser on a dataset written by `pipeline collect` (L1 waypoint "
+        "loss, AdamW). Writes RUN/checkpoints/epoch_NNN.pt every epoch, RUN/last.pt for "
+        "--resume, RUN/metrics.csv, RUN/loss.png and RUN/config.yaml. With --validate-every N "
+        "the checkpoints of every N-th epoch drive --val-routes closed-loop and their driving "
+        "score is recorded beside the loss.",
+    )
+    parser.add_argument("--data", required=True, help="training dataset directory")
+    parser.add_argument("--val-data", help="offline validation dataset (loss per epoch)")
+    parser.add_argument("--config", default="small",
+                        help="model preset name (small, paper) or YAML path (default small)")
+    parser.add_argument("--epochs", type=int, default=50, help="total epochs (default 50)")
+    parser.add_argument("--out", required=True, help="run directory RUN")
+    parser.add_argument("--batch-size", type=int, default=16, help="default 16")
+    parser.add_argument("--lr", type=float, default=LEARNING_RATE, help="default 1e-4 (paper)")
+    parser.add_argument("--weight-decay", type=float, default=WEIGHT_DECAY,
+                        help="AdamW weight decay (default 0.01, paper)")
+    parser.add_argument("--seed", type=int, default=0, help="weights, shuffling and dropout")
+    parser.add_argument("--workers", type=int, default=0, help="data loader processes")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue RUN from RUN/last.pt up to --epochs")
+    parser.add_argument("--validate-every", type=int, default=0, metavar="N",
+                        help="closed-loop validation every N epochs (0 = off)")
+    parser.add_argument("--val-routes", help="route XML for closed-loop validation")
+    parser.add_argument("--val-seeds", type=int, nargs="+", default=[0],
+                        help="simulation seeds of closed-loop validation (default 0)")
+    parser.add_argument("--val-workers", type=int, default=1,
+                        help="evaluation processes for closed-loop validation")
+    parser.add_argument("--val-town", help="override the town of the validation routes")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    cfg = TrainConfig(
+        data=args.data, out=args.out, preset=args.config, val_data=args.val_data,
+        epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, workers=args.workers,
+        lr=args.lr, weight_decay=args.weight_decay, resume=args.resume,
+        validate_every=args.validate_every, val_routes=args.val_routes,
+        val_seeds=tuple(args.val_seeds), val_workers=args.val_workers, val_town=args.val_town,
+        progress=not args.no_progress,
+    )
+    history = train(cfg)
+    last = history[-1]
+    print(f"trained {last['epoch']} epochs: train L1 {last['train_loss']:.4f} m, "
+          f"val L1 {last['val_loss']:.4f} m -> {args.out}")
+    return 0
