@@ -1,0 +1,31 @@
+"""``python -m pipeline study``: the paper's experiment grid and its report."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "study", help="run the paper's studies and write a report",
+        description="Collect three training sets (Tab. 1 proportions), train each (the middle "
+        "one under two seeds), validate and test every few epochs on the paper's validation "
+        "sets (Tab. 2) and a Town05 test set, and write DIR/report.md with Fig. 4/5, Tab. 1-5, "
+        "bootstrap intervals, significance tests and the seed-variance split. Resumable: "
+        "rerun the same command to continue.",
+    )
+    p.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "paper"],
+                   help="smoke: minutes (CI); cpu: ~2 h on 2 cores; paper: the paper's sizes")
+    p.add_argument("--config", type=Path, help="YAML overriding fields of the scale preset")
+    p.add_argument("--out", type=Path, default=Path("runs/study"), help="output directory")
+    p.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pipeline.study import load_study_config, run_study
+
+    config = load_study_config(args.scale, args.config)
+    report = run_study(config, args.out, progress=lambda msg: print(f"[study] {msg}", flush=True))
+    print(f"wrote {report}")
+    return 0

@@ -1,0 +1,380 @@
+"""``python -m pipeline study``: the paper's experiments end to end at a chosen scale.
+
+Stages, each resumable (finished outputs are kept and skipped):
+1. routes: training routes in the training towns, the validation sets (Tab. 2) in the
+   validation towns, the long test set in Town05;
+2. data: one expert collection over interleaved training routes, cut into the three
+   training sets in Tab. 1's proportions (nested prefixes, so the maneuver mix is equal);
+3. training: each set, and the middle set under a second training seed;
+4. validation and testing of every ``validate_every``-th checkpoint on every set
+   (the test set under ``test.runs`` simulation seeds), and the expert on the test set;
+5. the report (see :mod:`pipeline.study_report`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import yaml
+
+from pipeline.errors import PipelineError
+
+log = logging.getLogger(__name__)
+PRESETS = Path(__file__).with_name("study_presets")
+KINDS = ("tiny", "short", "long")
+
+
+@dataclass(frozen=True, slots=True)
+class EvalSetSpec:
+    name: str
+    count: int
+    kind: str = "short"
+    subset_of: str | None = None
+    sim_seeds: tuple[int, ...] = (0,)
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"validation set {self.name}: unknown kind {self.kind!r}")
+        if self.count < 1:
+            raise ValueError(f"validation set {self.name}: count must be >= 1")
+
+
+@dataclass(frozen=True, slots=True)
+class StudyConfig:
+    name: str
+    train_towns: tuple[str, ...]
+    val_towns: tuple[str, ...]
+    test_town: str
+    model: str
+    epochs: int
+    validate_every: int
+    batch_size: int
+    train_sets: Mapping[str, int]
+    route_kinds: tuple[str, ...]
+    routes_per_town: int
+    middle: str
+    middle_seeds: tuple[int, ...]
+    val_sets: tuple[EvalSetSpec, ...]
+    test: EvalSetSpec
+    test_runs: int = 3
+    vehicles: int | None = None
+    pedestrians: int = 40
+    workers: int = 2
+    seed: int = 0
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.middle not in self.train_sets:
+            raise ValueError(f"middle set {self.middle!r} is not one of {list(self.train_sets)}")
+        if self.epochs < 1 or not 1 <= self.validate_every <= self.epochs:
+            raise ValueError("need epochs >= 1 and 1 <= validate_every <= epochs")
+        names = {s.name for s in self.val_sets}
+        for s in self.val_sets:
+            if s.subset_of is not None and s.subset_of not in names:
+                raise ValueError(f"validation set {s.name}: subset_of {s.subset_of!r} unknown")
+
+    @property
+    def runs(self) -> list[tuple[str, str, int]]:
+        """(run name, training set, training seed) for every training run."""
+        out = []
+        for name in self.train_sets:
+            for seed in self.middle_seeds if name == self.middle else self.middle_seeds[:1]:
+                out.append((f"{name}-s{seed}", name, seed))
+        return out
+
+    @property
+    def validated_epochs(self) -> list[int]:
+        return list(range(self.validate_every, self.epochs + 1, self.validate_every))
+
+
+def load_study_config(scale: str, override: Path | None = None) -> StudyConfig:
+    """A scale preset (smoke|cpu|paper), optionally merged with a user YAML."""
+    path = PRESETS / f"{scale}.yaml"
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in PRESETS.glob("*.yaml")))
+        raise PipelineError(f"unknown study scale {scale!r} (known: {known})")
+    raw = yaml.safe_load(path.read_text())
+    if override is not None:
+        try:
+            raw.update(yaml.safe_load(Path(override).read_text()) or {})
+        except (OSError, yaml.YAMLError) as exc:
+            raise PipelineError(f"cannot read study config {override}: {exc}") from None
+    return _from_raw(raw)
+
+
+def _from_raw(raw: dict[str, Any]) -> StudyConfig:
+    try:
+        val = tuple(
+            EvalSetSpec(name=name, count=int(v["count"]), kind=v.get("kind", "short"),
+                        subset_of=v.get("subset_of"),
+                        sim_seeds=tuple(v.get("sim_seeds", (0,))))
+            for name, v in raw["val_sets"].items()
+        )
+        test = raw["test"]
+        return StudyConfig(
+            name=raw["name"], train_towns=tuple(raw["train_towns"]),
+            val_towns=tuple(raw["val_towns"]), test_town=raw["test_town"], model=raw["model"],
+            epochs=int(raw["epochs"]), validate_every=int(raw["validate_every"]),
+            batch_size=int(raw["batch_size"]),
+            train_sets={k: int(v) for k, v in raw["train_sets"].items()},
+            route_kinds=tuple(raw["route_kinds"]), routes_per_town=int(raw["routes_per_town"]),
+            middle=raw["middle"], middle_seeds=tuple(raw["middle_seeds"]), val_sets=val,
+            test=EvalSetSpec("Test", int(test["count"]), test.get("kind", "long")),
+            test_runs=int(test.get("runs", 3)), vehicles=raw.get("vehicles"),
+            pedestrians=int(raw.get("pedestrians", 40)), workers=int(raw.get("workers", 2)),
+            seed=int(raw.get("seed", 0)),
+        )
+    except (KeyError, TypeError) as exc:
+        raise PipelineError(f"study config is missing or mistypes {exc}") from None
+
+
+def eval_set_names(config: StudyConfig) -> list[str]:
+    """Report names: a set under several simulation seeds appears once per seed (R1, R2)."""
+    names = []
+    for s in config.val_sets:
+        if len(s.sim_seeds) > 1:
+            names += [f"{s.name} (R{i + 1})" for i in range(len(s.sim_seeds))]
+        else:
+            names.append(s.name)
+    return names
+
+
+Progress = Callable[[str], None]
+
+
+def make_route_sets(config: StudyConfig, out: Path) -> dict[str, Path]:
+    """Validation sets and the test set as route files under ``out/routes``."""
+    from pipeline.collect import interleave
+    from pipeline.route_gen import generate_routes
+    from pipeline.route_xml import load_routes, write_routes
+
+    root = out / "routes"
+    root.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    specs_by_name: dict[str, list[Any]] = {}
+    ordered = sorted(config.val_sets, key=lambda s: s.subset_of is not None)
+    for draw, s in enumerate([*ordered, config.test]):
+        path = root / f"{s.name}.xml"
+        if path.is_file():
+            specs = load_routes(path)
+        elif s.subset_of is not None:
+            specs = specs_by_name[s.subset_of][: s.count]
+        else:
+            towns = (config.test_town,) if s is config.test else config.val_towns
+            per_town = -(-s.count // len(towns))
+            seed = config.seed + 1000 + 97 * draw
+            specs = interleave([generate_routes(t, s.kind, per_town, seed + i)
+                                for i, t in enumerate(towns)])[: s.count]
+            if not specs:
+                raise PipelineError(f"no {s.kind} routes could be generated for set {s.name}")
+        if not path.is_file():
+            write_routes(path, specs)
+        specs_by_name[s.name], paths[s.name] = specs, path
+    return paths
+
+
+def make_datasets(config: StudyConfig, out: Path, progress: Progress) -> dict[str, Path]:
+    """One interleaved expert collection, cut into the training sets by frame count, plus
+    an offline-validation dataset driven on the first validation set's short routes."""
+    from pipeline.collect import CollectConfig, collect
+    from pipeline.rollout import RolloutConfig
+
+    rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians)
+    pool = out / "data" / "pool"
+    progress(f"collecting training data in {', '.join(config.train_towns)}")
+    collect(CollectConfig(
+        towns=config.train_towns, kinds=config.route_kinds, count=config.routes_per_town,
+        seed=config.seed, workers=config.workers, image_px=_preset_px(config)[0],
+        bev_px=_preset_px(config)[1], target_frames=max(config.train_sets.values()),
+        rollout=rollout), pool, resume=True)
+    sets = {name: cut_dataset(pool, out / "data" / name, frames)
+            for name, frames in config.train_sets.items()}
+    short = next((s for s in config.val_sets if s.kind == "short" and s.subset_of is None),
+                 config.val_sets[0])
+    progress("collecting the offline validation data")
+    collect(CollectConfig(
+        towns=config.val_towns, routes_file=str(out / "routes" / f"{short.name}.xml"),
+        seed=config.seed + 1, workers=config.workers, image_px=_preset_px(config)[0],
+        bev_px=_preset_px(config)[1], rollout=rollout), out / "data" / "val", resume=True)
+    sets["val"] = out / "data" / "val"
+    return sets
+
+
+def _preset_px(config: StudyConfig) -> tuple[int, int]:
+    from model.config import load_preset
+
+    preset = load_preset(config.model)
+    return preset.sensors.camera_px, preset.sensors.bev_px
+
+
+def cut_dataset(pool: Path, dest: Path, frames: int) -> Path:
+    """A dataset of the pool's shortest shard prefix holding >= ``frames`` frames; shards
+    are hard links (no copies), the manifest is the pool's, cut."""
+    from pipeline import dataset
+
+    manifest = dataset.read_manifest(pool)
+    kept, total = [], 0
+    for shard in manifest["shards"]:
+        if total >= frames:
+            break
+        kept.append(shard)
+        total += shard["frames"]
+    (dest / "shards").mkdir(parents=True, exist_ok=True)
+    for shard in kept:
+        link = dest / "shards" / shard["file"]
+        if not link.exists():
+            os.link(pool / "shards" / shard["file"], link)
+    dataset.atomic_write_json(dest / "manifest.json", {**manifest, "shards": kept,
+                                                       "cut_from": str(pool)})
+    return dest
+
+
+def train_runs(config: StudyConfig, data: Mapping[str, Path], out: Path,
+               progress: Progress) -> dict[str, Path]:
+    """Train every run through the ``train`` command (resuming a partial run)."""
+    from pipeline.cli import main as pipeline_main
+
+    runs = {}
+    for run, train_set, seed in config.runs:
+        run_dir = out / "runs" / run
+        progress(f"training {run} on {train_set}")
+        argv = ["train", "--data", str(data[train_set]), "--val-data", str(data["val"]),
+                "--config", config.model, "--epochs", str(config.epochs),
+                "--batch-size", str(config.batch_size), "--seed", str(seed),
+                "--out", str(run_dir)]
+        if (run_dir / "metrics.csv").is_file():
+            argv.append("--resume")
+        if pipeline_main(argv) != 0:
+            raise PipelineError(f"training {run} failed (see above)")
+        runs[run] = run_dir
+    return runs
+
+
+def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[str, Path],
+                 out: Path, progress: Progress) -> tuple[list[dict], list[dict], dict[str, float]]:
+    """Every validated checkpoint of every run on every set, and the expert on the test
+    set; returns (eval rows, per-route rows, CPU-minutes per checkpoint per set)."""
+    from model.select import CHECKPOINT_DIR
+
+    evals: list[dict] = []
+    per_route: list[dict] = []
+    cost: dict[str, list[float]] = {}
+    jobs: list[tuple[str, str, int, str, Path]] = []
+    for run, train_set, seed in config.runs:
+        for epoch in config.validated_epochs:
+            ckpt = str(runs[run] / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt")
+            jobs += [(run, train_set, seed, ckpt, Path(str(epoch)))]
+    sets = [(s, name) for s in config.val_sets
+            for name in _seeded_names(s)] + [(config.test, "Test")]
+    for run, train_set, seed, agent, epoch_dir in [*jobs, ("expert", "expert", 0, "expert",
+                                                          Path("-1"))]:
+        epoch = int(str(epoch_dir))
+        for spec, name in sets:
+            if run == "expert" and spec is not config.test:
+                continue
+            sim_seeds = _sim_seeds(config, spec, name)
+            where = out / "evals" / run / f"epoch{epoch:03d}" / name.replace(" ", "_")
+            progress(f"evaluating {run} epoch {epoch} on {name}")
+            started = time.process_time()
+            wall = time.perf_counter()
+            summary = _evaluate(agent, routes[spec.name], where, sim_seeds, config)
+            if run != "expert" and spec is not config.test:
+                spent = max(time.perf_counter() - wall, time.process_time() - started)
+                cost.setdefault(name, []).append(spent * config.workers / 60.0)
+            for sim_seed in sim_seeds:
+                rows = [r for r in summary["routes"] if r["seed"] == sim_seed]
+                evals.append({"run": run, "train_set": train_set, "train_seed": seed,
+                              "epoch": epoch, "eval_set": name, "sim_seed": sim_seed,
+                              **_scores(rows)})
+                per_route += [{"run": run, "epoch": epoch, "eval_set": name,
+                               "sim_seed": sim_seed, "route_id": r["route_id"],
+                               "driving_score": r["driving_score"]} for r in rows]
+    return evals, per_route, {k: sum(v) / len(v) for k, v in cost.items()}
+
+
+def _seeded_names(spec: EvalSetSpec) -> list[str]:
+    if len(spec.sim_seeds) > 1:
+        return [f"{spec.name} (R{i + 1})" for i in range(len(spec.sim_seeds))]
+    return [spec.name]
+
+
+def _sim_seeds(config: StudyConfig, spec: EvalSetSpec, name: str) -> tuple[int, ...]:
+    if spec is config.test:
+        return tuple(range(config.test_runs))
+    if len(spec.sim_seeds) > 1:
+        return (spec.sim_seeds[_seeded_names(spec).index(name)],)
+    return spec.sim_seeds
+
+
+def run_study(config: StudyConfig, out: Path, progress: Progress = log.info) -> Path:
+    """Run (or resume) the whole study into ``out``; returns the report's path."""
+    from pipeline.study_report import StudyTables, write_report
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "study.yaml").write_text(yaml.safe_dump(_to_raw(config), sort_keys=False))
+    routes = make_route_sets(config, out)
+    data = make_datasets(config, out, progress)
+    runs = train_runs(config, data, out, progress)
+    evals, per_route, cost = evaluate_all(config, routes, runs, out, progress)
+    losses = pd.concat([_losses(run, path) for run, path in runs.items()], ignore_index=True)
+    tables = StudyTables(
+        evals=pd.DataFrame(evals), routes=pd.DataFrame(per_route), losses=losses,
+        cost=pd.DataFrame({"eval_set": list(cost), "cpu_minutes": list(cost.values())}),
+        train_sets=_train_set_table(data, config), eval_sets=_eval_set_table(routes, config),
+    )
+    runs_in_order = [run for run, _, _ in config.runs]
+    middle = [run for run, name, _ in config.runs if name == config.middle]
+    return write_report(tables, out, runs_in_order, middle, eval_set_names(config),
+                        config.seed, f"sumodrive study, scale '{config.name}'")
+
+
+def _to_raw(config: StudyConfig) -> dict[str, Any]:
+    return json.loads(json.dumps({
+        "name": config.name, "train_towns": config.train_towns, "val_towns": config.val_towns,
+        "test_town": config.test_town, "model": config.model, "epochs": config.epochs,
+        "validate_every": config.validate_every, "batch_size": config.batch_size,
+        "train_sets": dict(config.train_sets), "route_kinds": config.route_kinds,
+        "routes_per_town": config.routes_per_town, "middle": config.middle,
+        "middle_seeds": config.middle_seeds,
+        "val_sets": {s.name: {"kind": s.kind, "count": s.count, "subset_of": s.subset_of,
+                              "sim_seeds": s.sim_seeds} for s in config.val_sets},
+        "test": {"kind": config.test.kind, "count": config.test.count, "runs": config.test_runs},
+        "vehicles": config.vehicles, "pedestrians": config.pedestrians,
+        "workers": config.workers, "seed": config.seed,
+    }))
+
+
+def _losses(run: str, run_dir: Path) -> pd.DataFrame:
+    metrics = pd.read_csv(run_dir / "metrics.csv")
+    return pd.DataFrame({"run": run, "epoch": metrics.epoch, "val_loss": metrics.val_loss})
+
+
+def _train_set_table(data: Mapping[str, Path], config: StudyConfig) -> pd.DataFrame:
+    from pipeline.dataset import dataset_stats
+
+    rows = {}
+    for name in config.train_sets:
+        s = dataset_stats(data[name])
+        rows[name] = {"# images": s["images"], "# routes": s["routes"],
+                      **{k.lower(): round(v, 1) for k, v in s["shares_pct"].items()}}
+    return pd.DataFrame(rows).T
+
+
+def _eval_set_table(routes: Mapping[str, Path], config: StudyConfig) -> pd.DataFrame:
+    from pipeline.route_stats import route_set_stats
+
+    rows = {}
+    for s in [*config.val_sets, config.test]:
+        stats = route_set_stats(routes[s.name])
+        rows[s.name] = {"# routes": stats["count"], "type": s.kind,
+                        "mean length [m]": round(stats["mean_length_m"], 1),
+                        **{k.lower(): round(v, 1) for k, v in stats["shares_pct"].items()}}
+    return pd.DataFrame(rows).T
