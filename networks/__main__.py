@@ -1,0 +1,118 @@
+"""``python -m networks``: list, build, show and import towns.
+
+Errors a user can cause (unknown town, missing or corrupt file, bad spec) print one line
+on stderr and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from networks.errors import NetworkError
+from networks.geometry import JunctionKind
+
+_KIND_ABBREV = {JunctionKind.TRAFFIC_LIGHT: "tls", JunctionKind.ALLWAY_STOP: "allstop",
+                JunctionKind.PRIORITY_STOP: "stop", JunctionKind.PRIORITY: "prio",
+                JunctionKind.DEAD_END: "dead"}
+
+
+def _list(args: argparse.Namespace) -> int:
+    from networks.registry import list_towns
+    from networks.stats import town_stats
+
+    head = ["town", "km", "lanes", *_KIND_ABBREV.values(), "crossings", "buildings", "props",
+            "source"]
+    rows = []
+    for name in tqdm(list_towns(), desc="towns", leave=False, disable=None):
+        s = town_stats(name)
+        rows.append([s.name, f"{s.road_km:.1f}", str(s.lanes),
+                     *(str(s.junctions[k]) for k in _KIND_ABBREV), str(s.crossings),
+                     str(s.buildings), str(s.props), s.source])
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    for row in [head, *rows]:
+        print("  ".join(c.ljust(w) if i in (0, len(head) - 1) else c.rjust(w)
+                        for i, (c, w) in enumerate(zip(row, widths, strict=True))).rstrip())
+    return 0
+
+
+def _build(args: argparse.Namespace) -> int:
+    from networks.registry import builtin_towns, load_geometry, town_files
+
+    if not args.all and not args.name:
+        raise ValueError("give a town NAME or --all")
+    names = builtin_towns() if args.all else [args.name]
+    for name in tqdm(names, desc="building", disable=None):
+        files = town_files(name)
+        load_geometry(name)
+        print(f"{name}: {files.net_path}")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from networks.registry import load_geometry
+    from networks.render import render_map
+
+    out = render_map(load_geometry(args.name), Path(args.output))
+    print(out)
+    return 0
+
+
+def _import(args: argparse.Namespace) -> int:
+    from networks.registry import import_town, load_geometry
+
+    files = import_town(args.name, opendrive=args.opendrive, sumo_net=args.sumo_net,
+                        osm=args.osm, guess_sidewalks=args.guess_sidewalks)
+    g = load_geometry(args.name)
+    print(f"imported {files.name} ({files.source}): {len(g.lanes)} lanes, "
+          f"{len(g.junctions)} junctions, {len(g.sidewalks)} sidewalk areas -> {files.net_path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m networks",
+        description="Built-in SUMO towns (built from YAML specs) and user-imported maps.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    p = sub.add_parser("list", help="table of every town: km of road, lanes, junctions by "
+                       "type (tls, all-way stop, priority stop, priority, dead end), crossings, "
+                       "buildings, props, source")
+    p.set_defaults(handler=_list)
+    p = sub.add_parser("build", help="build (or verify the cache of) built-in towns")
+    p.add_argument("name", nargs="?", help="town to build")
+    p.add_argument("--all", action="store_true", help="build every built-in town")
+    p.set_defaults(handler=_build)
+    p = sub.add_parser("show", help="draw a town's map to a PNG")
+    p.add_argument("name", help="town name (see `list`)")
+    p.add_argument("-o", "--output", default="map.png", help="PNG path (default map.png)")
+    p.set_defaults(handler=_show)
+    p = sub.add_parser("import", help="register a user town from OpenDRIVE, a SUMO net or OSM")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--opendrive", metavar="F.xodr", help="OpenDRIVE map")
+    src.add_argument("--sumo-net", metavar="F.net.xml", help="SUMO network")
+    src.add_argument("--osm", metavar="F.osm", help="OpenStreetMap extract")
+    p.add_argument("--name", required=True, help="name to register the town under")
+    p.add_argument("--guess-sidewalks", action="store_true",
+                   help="let netconvert add sidewalks, crossings and walking areas")
+    p.set_defaults(handler=_import)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except (NetworkError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
