@@ -1,0 +1,286 @@
+"""One headless SUMO simulation of a town, with a co-simulated ego, handing out snapshots.
+
+The ego is a SUMO vehicle of type ``sumodrive_ego`` whose motion the kinematic bicycle
+model (sumo_bridge/dynamics.py) computes; each tick its new front-bumper position is
+pushed into SUMO with ``moveToXY`` before SUMO steps, so background traffic follows,
+stops behind and yields to it by SUMO's own rules. libsumo allows one simulation per
+process: open one :class:`Session` at a time (closing and reopening works).
+
+    with Session(SessionConfig(town="Town05", seed=1)) as sim:
+        snap = sim.add_ego(lane_id, 5.0, route_edges)
+        while ...:
+            snap = sim.step(Control(throttle=0.5))
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+import libsumo
+import numpy as np
+
+from networks.geometry import MapGeometry
+from sumo_bridge.dynamics import VehicleParams, VehicleState, step
+from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
+from sumo_bridge.extract import ActorReader, SignalReader
+from sumo_bridge.frames import yaw_to_sumo_angle
+from sumo_bridge.snapshot import SIM_STEP_S, Control, EgoState, Snapshot
+from sumo_bridge.traffic import VEHICLE_TYPES, ActorType, Traffic, define_type
+
+# Background vehicles per town, CARLA Leaderboard 1.0 (REFERENCE.md).
+LEADERBOARD_VEHICLES = {"Town01": 120, "Town02": 100, "Town03": 120, "Town04": 200,
+                        "Town05": 120, "Town06": 150, "Town07": 110, "Town10": 120}
+DEFAULT_VEHICLES = 120  # other and imported towns, before the tiny-net cap
+WALKERS_PER_VEHICLE = 0.5  # default pedestrians = half the vehicle count
+EGO_ID = "ego"
+EGO_TYPE = "sumodrive_ego"
+_KEEP_ROUTE = 1  # moveToXY: map onto the ego's own route edges (SUMO bitset)
+_FREE_PLACEMENT = 2  # fallback when the ego has left its route
+_OPEN: list[Session] = []
+NO_CONTROL = Control()  # coast: no steer, throttle or brake
+
+
+@dataclass(frozen=True, slots=True)
+class SessionConfig:
+    """town: registry name (or a label when net_path is given); seed for SUMO and our rng;
+    vehicles / pedestrians: background counts (None = the town's Leaderboard density, and
+    half as many walkers); step_s [s]; net_path: explicit SUMO net instead of the registry;
+    ego: the ego's limits; error_log: file for SUMO's warnings and errors."""
+
+    town: str
+    seed: int = 0
+    vehicles: int | None = None
+    pedestrians: int | None = None
+    step_s: float = SIM_STEP_S
+    net_path: str | None = None
+    ego: VehicleParams = VehicleParams()
+    error_log: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.step_s <= 0.0:
+            raise ValueError(f"step_s must be positive, got {self.step_s}")
+        for name in ("vehicles", "pedestrians"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+
+    @property
+    def vehicle_count(self) -> int:
+        if self.vehicles is not None:
+            return self.vehicles
+        return LEADERBOARD_VEHICLES.get(self.town, DEFAULT_VEHICLES)
+
+    @property
+    def walker_count(self) -> int:
+        if self.pedestrians is not None:
+            return self.pedestrians
+        return round(WALKERS_PER_VEHICLE * self.vehicle_count)
+
+
+def resolve_net(config: SessionConfig) -> Path:
+    """The SUMO net of the config: the explicit path, else the registry's town net."""
+    if config.net_path is not None:
+        path = Path(config.net_path)
+        if not path.is_file():
+            raise FileNotFoundError(f"net file not found: {path}")
+        return path
+    from networks import registry  # lazy: builds a built-in town on first use
+
+    return registry.town_files(config.town).net_path
+
+
+def sumo_args(net: Path, config: SessionConfig) -> list[str]:
+    """Command line of the headless simulation (teleports and SUMO's collision handling off)."""
+    args = ["sumo", "-n", str(net), "--step-length", str(config.step_s),
+            "--seed", str(config.seed), "--time-to-teleport", "-1",
+            "--collision.action", "none", "--no-step-log", "true",
+            "--duration-log.disable", "true", "--pedestrian.model", "striping"]
+    if config.error_log:
+        args += ["--error-log", config.error_log]
+    return args
+
+
+class Session:
+    """A running simulation. Use as a context manager; one per process at a time."""
+
+    def __init__(self, config: SessionConfig) -> None:
+        if _OPEN:
+            raise SessionOpenError("a Session is already open in this process; close it first")
+        self.config = config
+        self._net = resolve_net(config)
+        try:
+            libsumo.start(sumo_args(self._net, config))
+        except libsumo.TraCIException as exc:
+            raise SimulationError(f"SUMO could not start on {self._net}: {exc}") from None
+        _OPEN.append(self)
+        self.rng = np.random.default_rng(config.seed)
+        self._geometry: MapGeometry | None = None
+        self._reader = ActorReader(EGO_ID)
+        p = config.ego
+        define_type(ActorType(EGO_TYPE, p.length_m, p.width_m, p.height_m, "passenger", 1.0))
+        self.traffic = Traffic(self.rng, config.vehicle_count, config.walker_count)
+        self._reader.sizes = self.traffic.sizes
+        keys = None
+        if config.net_path is None:
+            keys = tuple((s.tls_id, s.link_index) for s in self.geometry.signal_links)
+        self._signals = SignalReader(keys)
+        self._ego: VehicleState | None = None
+        self._ego_route: tuple[str, ...] = ()
+        self._control = Control()
+        self._tick = 0
+        self._snapshot: Snapshot | None = None
+        self.scenarios: object | None = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the simulation; a new Session may be opened afterwards. Idempotent."""
+        if self in _OPEN:
+            _OPEN.remove(self)
+            libsumo.close()
+
+    # -- map -------------------------------------------------------------------------------
+    @property
+    def geometry(self) -> MapGeometry:
+        """The town's static :class:`MapGeometry` (loaded on first use)."""
+        if self._geometry is None:
+            if self.config.net_path is not None:
+                from networks.geometry_build import build_geometry
+
+                self._geometry = build_geometry(self.config.town, self._net, None)
+            else:
+                from networks import registry
+
+                self._geometry = registry.load_geometry(self.config.town)
+        return self._geometry
+
+    @property
+    def signal_keys(self) -> tuple[tuple[str, int], ...]:
+        """(tls_id, link_index) of each entry of ``Snapshot.signal_state``."""
+        return self._signals.keys
+
+    @property
+    def teleports(self) -> int:
+        """Vehicles SUMO teleported so far (should stay 0: teleporting is off)."""
+        return self._reader.teleports
+
+    # -- ego -------------------------------------------------------------------------------
+    def add_ego(self, lane_id: str, s_m: float, route_edges: tuple[str, ...],
+                speed_mps: float = 0.0) -> Snapshot:
+        """Place the ego's centre ``s_m`` [m] along ``lane_id`` (normal or internal), heading
+        along the lane, driving SUMO route ``route_edges``. Returns the current snapshot."""
+        if self._ego is not None:
+            raise EgoPlacementError("the ego is already in the simulation")
+        position, yaw = lane_pose(lane_id, s_m)
+        try:
+            libsumo.route.add("ego.route", list(route_edges))
+            libsumo.vehicle.add(EGO_ID, "ego.route", typeID=EGO_TYPE, depart="now",
+                                departSpeed="0")
+            libsumo.vehicle.setSpeedMode(EGO_ID, 0)
+        except libsumo.TraCIException as exc:
+            raise EgoPlacementError(f"SUMO rejects the ego route {route_edges}: {exc}") from None
+        self._ego = VehicleState(position=position, yaw_rad=yaw, speed_mps=float(speed_mps))
+        self._ego_route = tuple(route_edges)
+        self._push_ego()
+        self._snapshot = None
+        return self.snapshot()
+
+    def _push_ego(self) -> None:
+        """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
+        assert self._ego is not None
+        half = 0.5 * self.config.ego.length_m
+        x = float(self._ego.position[0]) + half * math.cos(self._ego.yaw_rad)
+        y = float(self._ego.position[1]) + half * math.sin(self._ego.yaw_rad)
+        angle = yaw_to_sumo_angle(self._ego.yaw_rad)
+        try:
+            libsumo.vehicle.moveToXY(EGO_ID, "", -1, x, y, angle, keepRoute=_KEEP_ROUTE)
+        except libsumo.TraCIException:
+            libsumo.vehicle.moveToXY(EGO_ID, "", -1, x, y, angle, keepRoute=_FREE_PLACEMENT)
+
+    def spawn_vehicle(self, actor_id: str, route_edges: tuple[str, ...], lane_index: int,
+                      pos_m: float, speed_mps: float = 0.0,
+                      actor_type: ActorType = VEHICLE_TYPES[1]) -> None:
+        """Insert a SUMO-driven vehicle ``pos_m`` [m] along lane ``lane_index`` of the first
+        route edge at the next step (e.g. a test's follower, a scenario actor)."""
+        try:
+            libsumo.route.add(f"{actor_id}.route", list(route_edges))
+            libsumo.vehicle.add(actor_id, f"{actor_id}.route", typeID=actor_type.type_id,
+                                depart="now", departLane=str(lane_index),
+                                departPos=str(pos_m), departSpeed=str(speed_mps))
+        except libsumo.TraCIException as exc:
+            raise EgoPlacementError(f"SUMO rejects vehicle {actor_id!r}: {exc}") from None
+        self._reader.sizes[actor_id] = (actor_type.length_m, actor_type.width_m,
+                                        actor_type.height_m)
+
+    # -- stepping --------------------------------------------------------------------------
+    def step(self, control: Control = NO_CONTROL) -> Snapshot:
+        """Advance one tick: ego dynamics, then SUMO, then replace arrived actors."""
+        if self._ego is not None:
+            self._ego = step(self._ego, control, self.config.ego, self.config.step_s)
+            self._control = control
+            self._push_ego()
+        if self.scenarios is not None:
+            self.scenarios.update(self)  # type: ignore[attr-defined]
+        try:
+            libsumo.simulationStep()
+        except libsumo.TraCIException as exc:
+            raise SimulationError(f"SUMO failed at tick {self._tick}: {exc}") from None
+        self._tick += 1
+        self._reader.after_step()
+        self.traffic.replace_arrived(self._reader.arrived_vehicles,
+                                     self._reader.arrived_persons)
+        if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:
+            self._readd_ego()
+        self._snapshot = None
+        return self.snapshot()
+
+    def _readd_ego(self) -> None:
+        """SUMO lets the ego arrive at its route's end; keep it in the network."""
+        libsumo.vehicle.add(EGO_ID, "ego.route", typeID=EGO_TYPE, depart="now")
+        libsumo.vehicle.setSpeedMode(EGO_ID, 0)
+        self._push_ego()
+
+    def snapshot(self) -> Snapshot:
+        """The frozen world now (built once per tick)."""
+        if self._snapshot is None:
+            actors, ego_lane = self._reader.read()
+            self._snapshot = Snapshot(
+                tick=self._tick, time_s=self._tick * self.config.step_s,
+                ego=self._ego_snapshot(ego_lane), actors=actors,
+                signal_state=self._signals.state())
+        return self._snapshot
+
+    def _ego_snapshot(self, lane_id: str) -> EgoState | None:
+        if self._ego is None:
+            return None
+        p = self.config.ego
+        return EgoState(position=self._ego.position.copy(), yaw_rad=self._ego.yaw_rad,
+                        speed_mps=self._ego.speed_mps, accel_mps2=self._ego.accel_mps2,
+                        steer_angle_rad=self._ego.steer_angle_rad, length_m=p.length_m,
+                        width_m=p.width_m, height_m=p.height_m,
+                        lane_id=lane_id, control=self._control)
+
+
+def lane_pose(lane_id: str, s_m: float) -> tuple[np.ndarray, float]:
+    """Point (2,) [m] and heading [rad] ``s_m`` along a lane's centreline in SUMO."""
+    try:
+        shape = np.asarray(libsumo.lane.getShape(lane_id), dtype=np.float64)
+    except libsumo.TraCIException:
+        raise EgoPlacementError(f"unknown lane {lane_id!r}") from None
+    seg = np.diff(shape, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    if not 0.0 <= s_m <= cum[-1]:
+        raise EgoPlacementError(f"s = {s_m} m outside lane {lane_id!r} (0..{cum[-1]:.1f} m)")
+    i = int(min(np.searchsorted(cum, s_m, side="right") - 1, len(seg) - 1))
+    frac = (s_m - cum[i]) / seg_len[i] if seg_len[i] > 0 else 0.0
+    return shape[i] + frac * seg[i], math.atan2(seg[i, 1], seg[i, 0])

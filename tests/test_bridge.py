@@ -1,0 +1,163 @@
+"""The libsumo bridge on real nets: traffic, the co-simulated ego, determinism."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from networks import registry
+from networks.errors import UnknownTownError
+from sumo_bridge.errors import SessionOpenError
+from sumo_bridge.session import NO_CONTROL, Session, SessionConfig
+from sumo_bridge.snapshot import ActorKind, Control, Snapshot
+from tests.conftest import CARLA_MAPS, needs_shared
+
+pytestmark = pytest.mark.sumo
+
+EGO_HALF_M = 4.9 / 2  # VehicleParams default length / 2
+CAR_HALF_M = 4.8 / 2  # sumodrive_car length / 2
+# netgenerate grid, 1 lane + sidewalk per direction: lane A0A1_1 runs north along x = 1.6
+# from y = 5.2 to y = 142.8 (137.6 m), sidewalk A0A1_0 to its right.
+LANE, LANE_X, LANE_Y0 = "A0A1_1", 1.6, 5.2
+
+
+@pytest.fixture(scope="module")
+def grid_net(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("grid") / "grid.net.xml"
+    subprocess.run(
+        ["netgenerate", "--grid", "--grid.number", "4", "--grid.length", "150", "-L", "1",
+         "--tls.guess", "--sidewalks.guess", "--crossings.guess", "--seed", "1", "-o",
+         str(out)], check=True, capture_output=True)
+    return out
+
+
+def grid(net: Path, **kw: object) -> SessionConfig:
+    return SessionConfig(town="grid", net_path=str(net), **kw)  # type: ignore[arg-type]
+
+
+def run_ticks(sim: Session, ticks: int, control: Control = NO_CONTROL) -> list[Snapshot]:
+    return [sim.step(control) for _ in range(ticks)]
+
+
+def test_constant_throttle_moves_the_ego_as_the_model_predicts(grid_net: Path) -> None:
+    # throttle 0.5 from rest: A = 1.75 - 0.12, c = 2.6e-4; after 4 s
+    # d = ln(cosh(sqrt(A c) 4)) / c = 13.025 m (drag-free it would be A t^2 / 2 = 13.04 m).
+    with Session(grid(grid_net, vehicles=0, pedestrians=0)) as sim:
+        start = sim.add_ego(LANE, 20.0, ("A0A1", "A1A2"))
+        assert start.ego is not None
+        np.testing.assert_allclose(start.ego.position, [LANE_X, LANE_Y0 + 20.0], atol=1e-9)
+        assert start.ego.yaw_rad == pytest.approx(math.pi / 2)
+        end = run_ticks(sim, 80, Control(throttle=0.5))[-1]
+    assert end.ego is not None
+    k = math.sqrt(1.63 * 2.6e-4)
+    expected = math.log(math.cosh(k * 4.0)) / 2.6e-4
+    assert expected == pytest.approx(13.025, abs=1e-3)
+    np.testing.assert_allclose(end.ego.position, [LANE_X, LANE_Y0 + 20.0 + expected], atol=1e-6)
+    assert end.ego.lane_id == LANE
+    assert end.time_s == pytest.approx(4.0)
+
+
+def test_full_brake_stops_within_the_expected_distance(grid_net: Path) -> None:
+    with Session(grid(grid_net, vehicles=0, pedestrians=0)) as sim:
+        sim.add_ego(LANE, 10.0, ("A0A1", "A1A2"), speed_mps=12.0)
+        snaps = run_ticks(sim, 60, Control(brake=1.0))
+    ego = snaps[-1].ego
+    assert ego is not None and ego.speed_mps == 0.0
+    travelled = ego.position[1] - (LANE_Y0 + 10.0)
+    assert 0.9 * 12.0**2 / 16.0 < travelled <= 12.0**2 / 16.0 + 12.0 * 0.05
+
+
+def test_vehicle_behind_a_stopped_ego_stops_behind_it(grid_net: Path) -> None:
+    with Session(grid(grid_net, vehicles=0, pedestrians=0)) as sim:
+        sim.add_ego(LANE, 100.0, ("A0A1", "A1A2"))
+        sim.spawn_vehicle("follower", ("A0A1", "A1A2"), 1, 20.0, speed_mps=10.0)
+        snaps = run_ticks(sim, 400, Control(brake=1.0))
+    gaps = []
+    for snap in snaps[1:]:
+        i = snap.actors.ids.index("follower")
+        assert snap.actors.position[i, 0] == pytest.approx(LANE_X, abs=0.1)
+        gaps.append((LANE_Y0 + 100.0 - EGO_HALF_M) - (snap.actors.position[i, 1] + CAR_HALF_M))
+    last = snaps[-1]
+    i = last.actors.ids.index("follower")
+    assert last.actors.speed_mps[i] < 0.01  # SUMO creeps up at ~1e-5 m/s
+    assert min(gaps) > 0.0  # never overlaps the ego
+    assert gaps[-1] < 5.0  # and it is held up by the ego, not elsewhere
+
+
+def snapshots(net: Path, seed: int, ticks: int = 300) -> list[Snapshot]:
+    with Session(grid(net, seed=seed, vehicles=40, pedestrians=20)) as sim:
+        sim.add_ego(LANE, 30.0, ("A0A1", "A1A2"))
+        return run_ticks(sim, ticks, Control(throttle=0.3))
+
+
+def same(a: Snapshot, b: Snapshot) -> bool:
+    return (a.actors.ids == b.actors.ids and a.actors.lane_ids == b.actors.lane_ids
+            and np.array_equal(a.actors.position, b.actors.position)
+            and np.array_equal(a.actors.speed_mps, b.actors.speed_mps)
+            and np.array_equal(a.signal_state, b.signal_state)
+            and a.ego is not None and b.ego is not None
+            and np.array_equal(a.ego.position, b.ego.position))
+
+
+def test_same_seed_same_snapshots_other_seed_differs(grid_net: Path) -> None:
+    first, again, other = (snapshots(grid_net, s) for s in (7, 7, 8))
+    assert all(same(a, b) for a, b in zip(first, again, strict=True))
+    assert not same(first[-1], other[-1])
+
+
+def test_only_one_session_at_a_time_and_reopen_works(grid_net: Path) -> None:
+    config = grid(grid_net, vehicles=5, pedestrians=0)
+    with Session(config) as sim:
+        with pytest.raises(SessionOpenError):
+            Session(config)
+        sim.step()
+    with Session(config) as sim:
+        assert sim.step().tick == 1
+
+
+def test_unknown_town_raises() -> None:
+    with pytest.raises(UnknownTownError):
+        Session(SessionConfig(town="NoSuchTown"))
+
+
+def simulate_120_s(config: SessionConfig, log: Path) -> None:
+    """120 s of traffic and walkers: no SUMO errors or teleports, counts kept, walkers cross."""
+    with Session(config) as sim:
+        target_vehicles, target_walkers = sim.traffic.n_vehicles, sim.traffic.n_walkers
+        assert target_vehicles > 0 and target_walkers > 0
+        crossed = False
+        for tick in range(2400):
+            snap = sim.step()
+            crossed = crossed or any("_c" in lane for lane in snap.actors.lane_ids
+                                     if lane.startswith(":"))
+            if tick % 600 == 599:
+                kinds = snap.actors.kind
+                assert (kinds == ActorKind.VEHICLE).sum() >= 0.9 * target_vehicles
+                assert (kinds == ActorKind.PEDESTRIAN).sum() >= 0.9 * target_walkers
+        assert sim.teleports == 0
+    text = log.read_text() if log.exists() else ""
+    assert "Error" not in text and "teleport" not in text.lower(), text[:500]
+    assert crossed, "no pedestrian used a crossing in 120 s"
+
+
+def test_grid_simulates_120_s_cleanly(grid_net: Path, tmp_path: Path) -> None:
+    log = tmp_path / "sumo.log"
+    simulate_120_s(grid(grid_net, seed=3, error_log=str(log)), log)
+
+
+@pytest.mark.parametrize("town", registry.builtin_towns())
+def test_builtin_town_simulates_120_s_cleanly(town: str, tmp_path: Path) -> None:
+    log = tmp_path / "sumo.log"
+    simulate_120_s(SessionConfig(town=town, seed=1, error_log=str(log)), log)
+
+
+@needs_shared
+def test_imported_carla_town01_simulates_120_s_cleanly(tmp_path: Path) -> None:
+    registry.import_town("CarlaTown01", sumo_net=CARLA_MAPS / "Town01.net.xml",
+                         guess_sidewalks=True)
+    log = tmp_path / "sumo.log"
+    simulate_120_s(SessionConfig(town="CarlaTown01", seed=1, error_log=str(log)), log)
