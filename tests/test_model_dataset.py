@@ -1,0 +1,81 @@
+"""The training dataset over the collector's on-disk format: exact values, and one clear
+DatasetError for a missing manifest, a corrupt shard or a resolution mismatch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from model.config import SensorResolution
+from model.dataset import DrivingDataset, map_npz
+from model.synthetic import write_synthetic_dataset
+from pipeline.dataset import load_shard
+from pipeline.errors import DatasetError
+
+RES = SensorResolution(camera_px=64, bev_px=48)
+
+
+@pytest.fixture()
+def root(tmp_path: Path) -> Path:
+    return write_synthetic_dataset(tmp_path / "data", shards=2, frames=5, camera_px=64,
+                                   bev_px=48, seed=3)
+
+
+def test_items_match_the_files(root: Path) -> None:
+    ds = DrivingDataset(root, RES)
+    assert len(ds) == 10
+    assert ds.locate(7) == (1, 2)
+    raw = load_shard(root, "00001_Synthetic_1.npz")
+    item = ds[7]
+    assert item["image"].shape == (3, 64, 64) and item["lidar"].shape == (2, 48, 48)
+    # pixel (0, 0) red channel: (v / 255 - 0.485) / 0.229
+    v = raw["camera"][2, 0, 0, 0]
+    assert float(item["image"][0, 0, 0]) == pytest.approx((v / 255 - 0.485) / 0.229, abs=1e-5)
+    assert np.allclose(item["lidar"].numpy(), raw["lidar_bev"][2] / 5.0, atol=1e-7)
+    assert np.array_equal(item["waypoints"].numpy(), raw["waypoints"][2])
+    assert np.array_equal(item["target_point"].numpy(), raw["target_point"][2])
+    assert float(item["speed"]) == pytest.approx(float(raw["speed"][2]))
+    assert int(item["command"]) == int(raw["command"][2])
+
+
+def test_shards_are_memory_mapped(root: Path) -> None:
+    arrays = map_npz(root / "shards" / "00000_Synthetic_0.npz")
+    assert isinstance(arrays["camera"], np.memmap)
+    raw = load_shard(root, "00000_Synthetic_0.npz")
+    assert all(np.array_equal(arrays[k], raw[k]) for k in arrays)
+
+
+def test_missing_manifest(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match="no manifest.json"):
+        DrivingDataset(tmp_path, RES)
+
+
+def test_corrupt_shard(root: Path) -> None:
+    shard = root / "shards" / "00001_Synthetic_1.npz"
+    shard.write_bytes(shard.read_bytes()[:5000])  # truncated, as by a full disk
+    with pytest.raises(DatasetError, match="00001_Synthetic_1.npz is corrupt"):
+        DrivingDataset(root, RES)
+
+
+def test_missing_shard(root: Path) -> None:
+    (root / "shards" / "00000_Synthetic_0.npz").unlink()
+    with pytest.raises(DatasetError, match="missing"):
+        DrivingDataset(root, RES)
+
+
+def test_resolution_mismatch(root: Path) -> None:
+    with pytest.raises(DatasetError, match="camera is 64x64 px, the model preset expects 128x128"):
+        DrivingDataset(root, SensorResolution(camera_px=128, bev_px=48))
+    with pytest.raises(DatasetError, match="lidar_bev"):
+        DrivingDataset(root, SensorResolution(camera_px=64, bev_px=64))
+
+
+def test_frame_count_mismatch(root: Path) -> None:
+    manifest = json.loads((root / "manifest.json").read_text())
+    manifest["shards"][0]["frames"] = 6
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match="has 5 frames, the manifest says 6"):
+        DrivingDataset(root, RES)

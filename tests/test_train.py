@@ -1,0 +1,160 @@
+"""Training: the loss falls, checkpoints round-trip with weights_only, --resume equals an
+uninterrupted run, selection, and one-line CLI errors for bad checkpoints."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from model.checkpoint import load_model
+from model.config import load_preset
+from model.run_files import read_metrics_csv
+from model.select import select_checkpoint
+from model.synthetic import write_synthetic_dataset
+from model.train import TrainConfig, train
+from pipeline.dataset import load_shard
+from pipeline.errors import CheckpointError, PipelineError
+
+REPO = Path(__file__).resolve().parents[1]
+TINY_PRESET = """\
+sensors: {camera_px: 64, bev_px: 64}
+image_stage_layers: [1, 1, 1, 1]
+lidar_stage_layers: [1, 1, 1, 1]
+width: 0.125
+anchors: 2
+n_layer: 1
+head_dims: [32, 32]
+"""
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("train")
+    (root / "tiny.yaml").write_text(TINY_PRESET)
+    return {
+        "preset": root / "tiny.yaml",
+        "train": write_synthetic_dataset(root / "train", shards=3, frames=32, camera_px=64,
+                                         bev_px=64, seed=0),
+        "val": write_synthetic_dataset(root / "val", shards=1, frames=48, camera_px=64,
+                                       bev_px=64, seed=1),
+        "root": root,
+    }
+
+
+def _config(data: dict[str, Path], out: Path, epochs: int, **kw: object) -> TrainConfig:
+    return TrainConfig(data=str(data["train"]), val_data=str(data["val"]), out=str(out),
+                       preset=str(data["preset"]), epochs=epochs, batch_size=16, lr=2e-3,
+                       progress=False, **kw)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def run(data: dict[str, Path]) -> tuple[Path, list[dict]]:
+    out = data["root"] / "run"
+    return out, train(_config(data, out, epochs=6))
+
+
+def test_loss_decreases_below_constant_predictor(data: dict[str, Path], run) -> None:
+    """The best epoch beats the best input-blind predictor (the per-coordinate median
+    label) on held-out data by a wide margin, so the net uses its inputs."""
+    _, history = run
+    assert history[-1]["train_loss"] < 0.5 * history[0]["train_loss"]
+    labels = load_shard(data["val"], "00000_Synthetic_0.npz")["waypoints"]
+    median = np.median(labels, axis=0)
+    constant_l1 = float(np.abs(labels - median).mean())
+    assert min(r["val_loss"] for r in history) < 0.6 * constant_l1
+
+
+def test_run_files(run) -> None:
+    out, history = run
+    rows = read_metrics_csv(out / "metrics.csv")
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4, 5, 6]
+    assert rows[-1]["train_loss"] == pytest.approx(history[-1]["train_loss"], rel=1e-5)
+    assert math.isnan(rows[-1]["val_ds"])
+    assert (out / "loss.png").stat().st_size > 5000
+    assert "preset:" in (out / "config.yaml").read_text()
+
+
+def test_checkpoint_round_trip_weights_only(data: dict[str, Path], run) -> None:
+    out, history = run
+    path = out / "checkpoints" / "epoch_006.pt"
+    raw = torch.load(path, map_location="cpu", weights_only=True)
+    assert raw["epoch"] == 6 and raw["model_config"]["anchors"] == 2
+    model, _ = load_model(path)
+    assert set(model.state_dict()) == set(raw["model"])
+    # the restored net reproduces the recorded validation loss
+    from model.dataset import DrivingDataset
+
+    batch = next(iter(torch.utils.data.DataLoader(
+        DrivingDataset(data["val"], load_preset(data["preset"]).sensors), batch_size=48)))
+    with torch.no_grad():
+        pred = model(batch["image"], batch["lidar"], batch["target_point"], batch["speed"])
+    val = float((pred - batch["waypoints"]).abs().mean())
+    assert val == pytest.approx(history[-1]["val_loss"], rel=1e-5)
+
+
+def test_resume_equals_uninterrupted(data: dict[str, Path], tmp_path: Path) -> None:
+    full = train(_config(data, tmp_path / "full", epochs=3))
+    train(_config(data, tmp_path / "split", epochs=2))
+    resumed = train(_config(data, tmp_path / "split", epochs=3, resume=True))
+    assert [r["train_loss"] for r in resumed] == [r["train_loss"] for r in full]
+    a = torch.load(tmp_path / "full" / "last.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "split" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_resume_refuses_other_settings(data: dict[str, Path], run) -> None:
+    out, _ = run
+    with pytest.raises(CheckpointError, match="seed"):
+        train(_config(data, out, epochs=7, resume=True, seed=5))
+    with pytest.raises(PipelineError, match="already holds a run"):
+        train(_config(data, out, epochs=7))
+
+
+def test_select(run) -> None:
+    out, history = run
+    best = min(range(len(history)), key=lambda i: (history[i]["val_loss"], i)) + 1
+    assert select_checkpoint(out, "val-loss").name == f"epoch_{best:03d}.pt"
+    assert select_checkpoint(out, "last").name == "epoch_006.pt"
+    with pytest.raises(PipelineError, match="val_ds"):
+        select_checkpoint(out, "val-ds")
+
+
+def test_select_by_driving_score(tmp_path: Path) -> None:
+    (tmp_path / "checkpoints").mkdir()
+    for epoch in (1, 2, 3):
+        (tmp_path / "checkpoints" / f"epoch_{epoch:03d}.pt").write_bytes(b"x")
+    (tmp_path / "metrics.csv").write_text(
+        "epoch,train_loss,val_loss,val_ds,val_rc,val_is,seconds\n"
+        "1,1.0,0.9,,,,1\n2,0.8,0.7,42.5,60,70,1\n3,0.7,0.6,30.0,50,60,1\n")
+    assert select_checkpoint(tmp_path, "val-ds").name == "epoch_002.pt"
+    assert select_checkpoint(tmp_path, "val-loss").name == "epoch_003.pt"
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_corrupt_checkpoint_cli_one_line(data: dict[str, Path], tmp_path: Path) -> None:
+    run_dir = tmp_path / "broken"
+    run_dir.mkdir()
+    (run_dir / "last.pt").write_bytes(b"not a checkpoint at all")
+    result = _cli("train", "--data", str(data["train"]), "--config", str(data["preset"]),
+                  "--out", str(run_dir), "--epochs", "2", "--resume", "--no-progress")
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "corrupt" in lines[0] and "last.pt" in lines[0]
+
+
+def test_dataset_resolution_mismatch_cli_one_line(data: dict[str, Path], tmp_path: Path) -> None:
+    result = _cli("train", "--data", str(data["train"]), "--config", "small",
+                  "--out", str(tmp_path / "r"), "--epochs", "1", "--no-progress")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.count("\n") == 1 and "expects 128x128" in result.stderr
