@@ -1,0 +1,100 @@
+"""The learned agent: network every 2nd tick, PID every tick, loads from a checkpoint,
+refuses wrong sensor sizes; the constant-throttle baseline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from model.agent import TransFuserAgent, load_agent
+from model.baselines import ConstantThrottleAgent, make_baseline
+from model.checkpoint import save_checkpoint
+from model.config import ModelConfig
+from model.controller import WaypointController
+from model.transfuser import build_model
+from pipeline.agents import AgentInput, SensorFrame
+from pipeline.errors import CheckpointError
+from pipeline.plan import RoadOption
+
+TINY = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
+        "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
+        "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+
+
+def _frame(rng: np.random.Generator, speed: float, px: int = 64) -> AgentInput:
+    frame = SensorFrame(
+        camera=rng.integers(0, 255, (px, px, 3), dtype=np.uint8),
+        lidar_bev=rng.random((2, 64, 64), dtype=np.float32),
+        speed_mps=speed, compass_rad=0.0, target_point=np.array([20.0, 3.0]),
+        command=RoadOption.LANEFOLLOW,
+    )
+    return AgentInput(tick=0, time_s=0.0, sensors=frame, snapshot=None, geometry=None, route=None)
+
+
+@pytest.fixture(scope="module")
+def model() -> torch.nn.Module:
+    torch.manual_seed(0)
+    return build_model(ModelConfig.from_dict(TINY))
+
+
+def test_network_every_second_tick_pid_every_tick(model: torch.nn.Module) -> None:
+    agent = TransFuserAgent(model)
+    calls: list[int] = []
+    handle = model.register_forward_hook(lambda *_: calls.append(1))
+    rng = np.random.default_rng(0)
+    reference = WaypointController()
+    try:
+        agent.reset(route=None, rng=rng)  # type: ignore[arg-type]
+        for tick in range(5):
+            control = agent.act(_frame(rng, speed=1.0 + tick))
+            assert len(calls) == tick // 2 + 1  # ticks 0, 2, 4 run the network
+            expected = reference.from_waypoints(agent.waypoints, 1.0 + tick)
+            assert control == expected  # the PID ran this tick on the latest waypoints
+    finally:
+        handle.remove()
+    assert agent.privileged is False and agent.needs_sensors is True
+
+
+def test_load_agent_from_checkpoint(model: torch.nn.Module, tmp_path: Path) -> None:
+    path = tmp_path / "ckpt.pt"
+    save_checkpoint(path, {"model_config": model.config.to_dict(),
+                           "model": model.state_dict(), "epoch": 1})
+    agent = load_agent(path, threads=None)
+    assert agent.sensor_resolution.camera_px == 64
+    frame = _frame(np.random.default_rng(1), 2.0).sensors
+    a = agent.predict(frame.camera, frame.lidar_bev, frame.target_point, 2.0)
+    b = TransFuserAgent(model).predict(frame.camera, frame.lidar_bev, frame.target_point, 2.0)
+    assert a.shape == (4, 2) and np.array_equal(a, b)
+
+
+def test_bad_checkpoints(model: torch.nn.Module, tmp_path: Path) -> None:
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"\x00" * 100)
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_agent(corrupt, threads=None)
+    wider = build_model(ModelConfig.from_dict({**TINY, "width": 0.25}))
+    mismatched = tmp_path / "mismatch.pt"
+    save_checkpoint(mismatched, {"model_config": model.config.to_dict(),
+                                 "model": wider.state_dict(), "epoch": 1})
+    with pytest.raises(CheckpointError, match="does not match the model"):
+        load_agent(mismatched, threads=None)
+    with pytest.raises(CheckpointError, match="not found"):
+        load_agent(tmp_path / "none.pt", threads=None)
+
+
+def test_wrong_sensor_size_is_refused(model: torch.nn.Module) -> None:
+    agent = TransFuserAgent(model)
+    with pytest.raises(ValueError, match="camera is"):
+        agent.act(_frame(np.random.default_rng(0), 1.0, px=128))
+
+
+def test_constant_throttle_baseline() -> None:
+    agent = make_baseline("constant-throttle")
+    assert isinstance(agent, ConstantThrottleAgent) and not agent.needs_sensors
+    control = agent.act(AgentInput(0, 0.0, None, None, None, None))
+    assert (control.steer, control.throttle, control.brake) == (0.0, 0.3, 0.0)
+    with pytest.raises(ValueError):
+        make_baseline("random")
