@@ -81,6 +81,15 @@ class RoadGraph:
         self._seg_len = np.linalg.norm(d, axis=1)
         self._seg_yaw = np.arctan2(d[:, 1], d[:, 0])
 
+    @property
+    def segment_starts(self) -> FloatArray:
+        """(M, 2) [m] start of every drivable lane segment (for drawing)."""
+        return self._seg_a
+
+    @property
+    def segment_ends(self) -> FloatArray:
+        return self._seg_b
+
     @staticmethod
     def _neighbour_nodes(node: sumolib.net.node.Node) -> set[str]:
         out = {e.getToNode().getID() for e in node.getOutgoing() if e.getFunction() != "internal"}
@@ -116,6 +125,14 @@ class RoadGraph:
         s = float(np.clip(s, 0.0, polyline_length(shape)))
         return LanePosition(lane.getID(), lane.getEdge().getID(), lane.getIndex(), s, dist,
                             sample_polyline(shape, np.array([s]))[0])
+
+    def heading_at(self, lane_id: str, s_m: float) -> float:
+        """Lane direction [rad] at arc length s_m."""
+        shape = np.asarray(self.net.getLane(lane_id).getShape(), dtype=np.float64)[:, :2]
+        a, b = sample_polyline(shape, np.array([s_m - 0.5, s_m + 0.5]))
+        if np.allclose(a, b):
+            a, b = shape[0], shape[-1]
+        return float(np.arctan2(b[1] - a[1], b[0] - a[0]))
 
     def position_on(self, lane_id: str, s_m: float) -> LanePosition:
         return self._position(self.net.getLane(lane_id), s_m, 0.0)

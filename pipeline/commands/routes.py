@@ -1,0 +1,123 @@
+"""``python -m pipeline routes``: generate, inspect, validate and draw route files.
+
+Route files are CARLA Leaderboard XML in CARLA coordinates. ``--town`` takes a town
+name (built-in or imported, see ``python -m pipeline towns``) or a path to a SUMO
+``.net.xml`` file, whose town name is the file name without ``.net.xml``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from pipeline.errors import RouteError
+from pipeline.road_graph import CARLA_SNAP_M, OFFROAD_M
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("routes", help="generate, inspect, validate and draw route files",
+                            description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    rsub = parser.add_subparsers(dest="routes_command", metavar="ACTION", required=True)
+
+    gen = rsub.add_parser("generate", help="author routes around traffic-light junctions "
+                          "(paper Sec. 4.2)")
+    gen.add_argument("--town", nargs="+", required=True, metavar="TOWN",
+                     help="one or more towns (names or .net.xml paths); one file for all")
+    gen.add_argument("--kind", choices=("tiny", "short", "long"), required=True,
+                     help="tiny: one junction, < 100 m; short: >= 2 junctions, 300-500 m; "
+                     "long: > 1000 m")
+    gen.add_argument("--count", type=int, default=20, help="routes per town (default 20)")
+    gen.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    gen.add_argument("-o", "--output", type=Path, required=True, help="route file to write")
+    gen.set_defaults(handler=_generate)
+
+    for name, helptext, fn in (
+        ("stats", "count, length and manoeuvre shares (paper Tab. 1/2)", _stats),
+        ("validate", "plan every route; name each bad one and why; exit 1 if any", _validate),
+        ("show", "draw the routes on their town map", _show),
+    ):
+        p = rsub.add_parser(name, help=helptext, description=helptext)
+        p.add_argument("files", nargs="+" if name != "show" else 1, type=Path, metavar="FILE")
+        p.add_argument("--town", nargs="+", default=[], metavar="TOWN",
+                       help="net files (or names) for the towns the files name")
+        p.add_argument("--carla-snap", action="store_true",
+                       help="snap keypoints to the nearest lane at any distance, like CARLA's "
+                       f"get_waypoint (default: off the road beyond {OFFROAD_M:g} m)")
+        if name == "show":
+            p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
+        p.set_defaults(handler=fn)
+
+
+def _nets(towns: list[str]) -> dict[str, str]:
+    """{town name: net path} for the --town values that are net files."""
+    out = {}
+    for value in towns:
+        path = Path(value)
+        if value.endswith(".net.xml") or path.suffix == ".xml":
+            if not path.is_file():
+                raise RouteError(f"net file not found: {path}")
+            out[path.name.removesuffix(".xml").removesuffix(".net")] = str(path)
+    return out
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from pipeline.route_gen import generate_routes
+    from pipeline.route_xml import write_routes
+
+    nets = _nets(args.town)
+    names = [Path(t).name.removesuffix(".xml").removesuffix(".net") if t.endswith(".xml") else t
+             for t in args.town]
+    specs = []
+    for i, town in enumerate(tqdm(names, desc="towns", unit="town", disable=len(names) < 2)):
+        found = generate_routes(town, args.kind, args.count, args.seed + 7919 * i, nets.get(town))
+        if len(found) < args.count:
+            print(f"{town}: found {len(found)} of {args.count} {args.kind} routes",
+                  file=sys.stderr)
+        specs.extend(found)
+    if not specs:
+        raise RouteError(f"no {args.kind} routes found in {', '.join(names)}")
+    write_routes(args.output, specs, {n: nets[n] for n in nets} if nets else None)
+    print(f"wrote {len(specs)} {args.kind} routes to {args.output}")
+    return 0
+
+
+def _plan_files(args: argparse.Namespace):  # noqa: ANN202
+    from pipeline.route_report import plan_file
+
+    nets = _nets(args.town) or None
+    snap = CARLA_SNAP_M if args.carla_snap else OFFROAD_M
+    for path in tqdm(args.files, desc="files", unit="file", disable=len(args.files) < 2):
+        planned, problems = plan_file(path, nets, snap)
+        yield path, planned, problems, nets
+
+
+def _stats(args: argparse.Namespace) -> int:
+    from pipeline.route_report import format_stats, route_stats
+
+    for path, planned, problems, _ in _plan_files(args):
+        print(format_stats(str(path), route_stats(planned), len(problems)))
+    return 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    bad = 0
+    for path, planned, problems, _ in _plan_files(args):
+        for p in problems:
+            print(f"{path}:{p.line}: route {p.route_id!r} ({p.town}): {p.reason}")
+        print(f"{path}: {len(planned)} ok, {len(problems)} bad")
+        bad += len(problems)
+    return 1 if bad else 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from pipeline.route_report import draw_routes
+
+    for path, planned, problems, nets in _plan_files(args):
+        draw_routes(planned, nets, args.output, title=f"({path.name})")
+        skipped = f", {len(problems)} failed to plan" if problems else ""
+        print(f"drew {len(planned)} routes to {args.output}{skipped}")
+    return 0
