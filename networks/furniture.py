@@ -25,7 +25,6 @@ from sumo_bridge.frames import yaw_to_sumo_angle
 RASTER_M = 0.5  # occupancy raster resolution
 RASTER_MARGIN_M = 80.0  # room around the net's bounds for roadside buildings
 BUILDING_CLEARANCE_M = 1.0  # buildings keep this far from any road, walk or other building
-BUILDING_GAP_M = (2.0, 8.0)  # gap between neighbouring buildings along a street
 POLE_OFFSET_M = 0.5  # street lights just behind the sidewalk
 TREE_OFFSET_M = 1.6
 PARKED_CAR_OFFSET_M = 2.8  # centre of a car parked in the verge behind the sidewalk
@@ -123,7 +122,7 @@ def _buildings(walks: list[_RawLane], raster: _Raster, style: Furniture,
     out = []
     for walk in walks:
         edge = offset_polyline(walk.shape, -0.5 * walk.width_m)
-        s, total = float(rng.uniform(*BUILDING_GAP_M)), _length(edge)
+        s, total = float(rng.uniform(*style.building_gap_m)), _length(edge)
         while s < total:
             frontage, depth = rng.uniform(*style.frontage_m), rng.uniform(*style.building_depth_m)
             height = float(rng.uniform(*style.building_height_m))
@@ -135,7 +134,7 @@ def _buildings(walks: list[_RawLane], raster: _Raster, style: Furniture,
                 clear.fill(_rectangle(p + right * (style.setback_m + 0.5 * depth), d,
                                       frontage + 2 * BUILDING_CLEARANCE_M,
                                       depth + 2 * BUILDING_CLEARANCE_M))
-            s += frontage + rng.uniform(*BUILDING_GAP_M)
+            s += frontage + rng.uniform(*style.building_gap_m)
     return out
 
 

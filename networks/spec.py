@@ -6,14 +6,16 @@ A spec has these top-level keys (all but ``name`` optional)::
     seed: 5                      # furniture (buildings, props) randomness
     defaults: {lanes: 2, speed_kmh: 40, sidewalk_m: 2.5, lane_width_m: 3.3}
     nodes: {a: [x, y], b: [x, y, traffic_light]}       # id: [x, y, type?]
-    grids: [{prefix: g, xs: [..], ys: [..], type: traffic_light, <road options>}]
+    grids: [{prefix: g, xs: [..], ys: [..], type: traffic_light, omit: [[i, j]],
+             skip: [[i, j, i2, j2]], <road options>}]
     rings: [{prefix: r, centre: [x, y], radii: [rx, ry], points: 12,
              squareness: 4, oneway: ccw|cw|no, <road options>}]
     roundabouts: [{id: rb, centre: [x, y], radius: 22, arms: [node, ..], <road options>}]
     roads: [{path: [a, b, c], oneway: false, curve_m: 0, <road options>}]
     junctions: {traffic_light: [ids], allway_stop: [..], priority_stop: [..], priority: [..]}
     furniture: {building_height_m: [8, 30], building_depth_m: [10, 18], frontage_m: [12, 28],
-                setback_m: 5, parked_cars_per_km: 20, trees_per_km: 30, pole_spacing_m: 35}
+                setback_m: 5, building_gap_m: [2, 8],
+                parked_cars_per_km: 20, trees_per_km: 30, pole_spacing_m: 35}
 
 Road options: ``lanes`` (per direction), ``speed_kmh``, ``sidewalk_m`` (0: none, and no
 pedestrians), ``lane_width_m``. Two-way unless ``oneway``. Node ids use letters, digits
@@ -94,6 +96,7 @@ class Furniture:
     building_depth_m: tuple[float, float] = (10.0, 18.0)
     frontage_m: tuple[float, float] = (12.0, 28.0)
     setback_m: float = 5.0
+    building_gap_m: tuple[float, float] = (2.0, 8.0)
     parked_cars_per_km: float = 15.0
     trees_per_km: float = 25.0
     pole_spacing_m: float = 35.0
@@ -170,19 +173,25 @@ def _expand_nodes(b: _Builder, raw: dict[str, Any]) -> None:
 
 
 def _expand_grid(b: _Builder, raw: dict[str, Any]) -> None:
+    """Nodes at every (x, y) except ``omit`` [[i, j]]; roads between grid neighbours except
+    the ``skip`` pairs [[i, j, i2, j2]]."""
     prefix, xs, ys = raw.get("prefix", "g"), raw.get("xs"), raw.get("ys")
     if not (isinstance(xs, list) and isinstance(ys, list) and len(xs) >= 2 and len(ys) >= 2):
         raise SpecError(f"grid {prefix!r}: xs and ys need at least two values each")
     style = _style(b.defaults, raw, f"grid {prefix}")
+    omit = {tuple(ij) for ij in raw.get("omit", [])}
+    skip = {frozenset([(q[0], q[1]), (q[2], q[3])]) for q in raw.get("skip", [])}
     for i, x in enumerate(xs):
         for j, y in enumerate(ys):
-            b.node(f"{prefix}{i}_{j}", float(x), float(y), raw.get("type"))
+            if (i, j) not in omit:
+                b.node(f"{prefix}{i}_{j}", float(x), float(y), raw.get("type"))
     for i in range(len(xs)):
         for j in range(len(ys)):
-            if i + 1 < len(xs):
-                b.road(f"{prefix}{i}_{j}", f"{prefix}{i + 1}_{j}", style, [], False)
-            if j + 1 < len(ys):
-                b.road(f"{prefix}{i}_{j}", f"{prefix}{i}_{j + 1}", style, [], False)
+            for i2, j2 in ((i + 1, j), (i, j + 1)):
+                if (i2 >= len(xs) or j2 >= len(ys) or {(i, j), (i2, j2)} & omit
+                        or frozenset([(i, j), (i2, j2)]) in skip):
+                    continue
+                b.road(f"{prefix}{i}_{j}", f"{prefix}{i2}_{j2}", style, [], False)
 
 
 def _superellipse(cx: float, cy: float, rx: float, ry: float, p: float, theta: float
