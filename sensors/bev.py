@@ -1,0 +1,48 @@
+"""LiDAR bird's-eye-view histogram, TransFuser's model input for the LiDAR branch.
+
+Cell convention (see :class:`sensors.config.BevConfig`): for an ego-frame point (x, y),
+row = floor((origin_x + ahead - x) * rows_per_m), column = floor((side - y) * cols_per_m);
+row 0 is the far edge, column 0 the left edge; points outside are dropped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from sensors.config import BevConfig
+
+
+def lidar_bev_counts(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.uint8]:
+    """Per-cell point counts (2, H, W) uint8 clipped at ``clip_count`` (what datasets store).
+
+    points (N, >= 3) in the ego frame [m], z above the ground under the ego. Channel 0:
+    z <= height_threshold_m; channel 1: above."""
+    p = np.asarray(points, dtype=np.float64)
+    n = config.pixels
+    row = np.floor((config.origin_x_m + config.ahead_m - p[:, 0]) * config.rows_per_m)
+    col = np.floor((config.side_m - p[:, 1]) * config.cols_per_m)
+    inside = (row >= 0) & (row < n) & (col >= 0) & (col < n)
+    above = (p[:, 2] > config.height_threshold_m).astype(np.int64)
+    flat = (above * n + row.astype(np.int64)) * n + col.astype(np.int64)
+    counts = np.bincount(flat[inside], minlength=2 * n * n)
+    return np.minimum(counts, config.clip_count).astype(np.uint8).reshape(2, n, n)
+
+
+def lidar_bev(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.float32]:
+    """The model input (2, H, W) float32 in [0, 1]: clipped counts / clip_count."""
+    return bev_from_counts(lidar_bev_counts(points, config), config)
+
+
+def bev_from_counts(counts: npt.NDArray[np.uint8], config: BevConfig) -> npt.NDArray[np.float32]:
+    """Stored uint8 counts (2, H, W) back to the model input (2, H, W) float32."""
+    return counts.astype(np.float32) / np.float32(config.clip_count)
+
+
+def bev_to_rgb(bev: npt.NDArray) -> npt.NDArray[np.uint8]:
+    """A picture (H, W, 3) uint8 of a BEV (2, H, W) in [0, 1]: ground points blue,
+    points above the threshold yellow-white, empty black."""
+    b = np.clip(np.asarray(bev, dtype=np.float32), 0.0, 1.0)
+    ground, high = b[0], b[1]
+    rgb = np.stack([high, high * 0.9 + ground * 0.2, ground * 0.9 + high * 0.3], axis=-1)
+    return (np.clip(rgb, 0.0, 1.0) * 255.0).astype(np.uint8)

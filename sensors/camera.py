@@ -1,0 +1,259 @@
+"""Synthetic front RGB camera: a pinhole rendering of a snapshot, TransFuser's centre crop.
+
+How it draws (all in numpy + cv2, no GPU):
+
+1. Sky above the horizon; the flat ground below it is one ``cv2.warpPerspective`` of the
+   town's pre-rasterised ground texture (a plane maps to the image by a homography), the
+   far band from a half-resolution copy to reduce aliasing.
+2. Solid things are quads: box faces (vehicles, pedestrians, props, signal heads) and
+   building wall pieces. Back faces and faces beyond the draw distance are culled,
+   faces crossing the near plane are clipped, the rest projected at once.
+3. Painter's algorithm: objects (a box group, a wall piece) are drawn far to near with
+   ``cv2.fillConvexPoly``; inside a box group faces do not overlap (convex, back-culled).
+
+Camera frame: x right, y down, z forward; the camera sits ``mount_x_m`` ahead of the ego
+centre at ``mount_z_m`` height, level with the ground, looking along the ego's yaw.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry
+from sensors.config import CameraConfig
+from sensors.errors import NoEgoError
+from sensors.raster import GROUND_RGB, GroundClass, GroundRaster
+from sensors.scene import (
+    HEAD_SIZE_M,
+    Boxes,
+    StaticScene,
+    Walls,
+    actor_boxes,
+    box_corners,
+    head_boxes,
+    head_states,
+    static_scene,
+)
+from sumo_bridge.snapshot import LightState, Snapshot
+
+FloatArray = npt.NDArray[np.float64]
+UInt8Array = npt.NDArray[np.uint8]
+
+SUN = np.array([0.35, 0.55, 0.76]) / np.linalg.norm([0.35, 0.55, 0.76])  # light direction
+AMBIENT, DIFFUSE = 0.55, 0.45
+SKY_TOP, SKY_HORIZON = np.array([70, 120, 190.0]), np.array([175, 200, 225.0])
+FAR_BAND_M = 20.0  # ground beyond this distance comes from the half-resolution texture
+SHIFT = 4
+SUB = float(1 << SHIFT)
+LAMP_SIDE_M = 0.24
+LAMP_OFFSETS_M = {LightState.RED: 0.32, LightState.YELLOW: 0.0, LightState.GREEN: -0.32}
+LAMP_LIT = {LightState.RED: (255, 40, 30), LightState.YELLOW: (255, 200, 20),
+            LightState.GREEN: (40, 255, 90)}
+LAMP_DARK = (55, 50, 45)
+# Box faces as corner indices of :func:`sensors.scene.box_corners`.
+BOX_FACES = np.array([[1, 2, 6, 5], [0, 3, 7, 4], [2, 3, 7, 6], [0, 1, 5, 4],
+                      [4, 5, 6, 7], [0, 1, 2, 3]])
+
+
+def camera_pose(snapshot: Snapshot, config: CameraConfig) -> tuple[FloatArray, float]:
+    """Camera position (3,) [m] in the world and its yaw [rad]."""
+    ego = snapshot.ego
+    if ego is None:
+        raise NoEgoError("the snapshot has no ego vehicle to mount the camera on")
+    c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+    x = float(ego.position[0]) + config.mount_x_m * c
+    y = float(ego.position[1]) + config.mount_x_m * s
+    return np.array([x, y, config.mount_z_m]), float(ego.yaw_rad)
+
+
+def world_to_camera_matrix(yaw: float) -> FloatArray:
+    """Rotation (3, 3) whose rows are the camera's right, down and forward axes in the world."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[s, -c, 0.0], [0.0, 0.0, -1.0], [c, s, 0.0]])
+
+
+def intrinsics(config: CameraConfig) -> FloatArray:
+    """Pinhole matrix K (3, 3) of the output image."""
+    f = config.focal_px
+    cu, cv = config.principal_px
+    return np.array([[f, 0.0, cu], [0.0, f, cv], [0.0, 0.0, 1.0]])
+
+
+@functools.lru_cache(maxsize=8)
+def _sky(config: CameraConfig) -> UInt8Array:
+    n = config.output_px
+    horizon = config.principal_px[1]
+    t = np.clip(np.arange(n) / max(horizon, 1.0), 0.0, 1.0)[:, None]
+    rows = SKY_TOP * (1.0 - t) + SKY_HORIZON * t
+    return np.ascontiguousarray(np.broadcast_to(rows[:, None, :], (n, n, 3))).astype(np.uint8)
+
+
+def _warp_band(dst: UInt8Array, src: UInt8Array, ppm: float, ground: GroundRaster,
+               proj: FloatArray, rows: tuple[int, int]) -> None:
+    """Warp a ground texture at ``ppm`` into dst rows [r0, r1) given world->image ``proj``."""
+    r0, r1 = rows
+    if r1 <= r0:
+        return
+    s = 1.0 / ppm
+    a = np.array([[s, 0.0, ground.origin[0] + 0.5 * s],
+                  [0.0, -s, ground.origin[1] - 0.5 * s], [0.0, 0.0, 1.0]])
+    shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])
+    h = shift @ proj @ a
+    border = tuple(int(v) for v in GROUND_RGB[GroundClass.TERRAIN])
+    cv2.warpPerspective(src, h, (dst.shape[1], r1 - r0), dst=dst[r0:r1],
+                        flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=border)
+
+
+def _ground(img: UInt8Array, ground: GroundRaster, cam: FloatArray, yaw: float,
+            config: CameraConfig) -> None:
+    rot = world_to_camera_matrix(yaw)
+    proj = intrinsics(config) @ np.column_stack([rot[:, 0], rot[:, 1], -rot @ cam])
+    n = config.output_px
+    horizon = config.principal_px[1]
+    first = min(n, max(0, math.floor(horizon) + 1))
+    split = min(n, max(first, math.ceil(horizon + config.focal_px * cam[2] / FAR_BAND_M)))
+    _warp_band(img, ground.rgb_half, ground.pixels_per_m / 2.0, ground, proj, (first, split))
+    _warp_band(img, ground.rgb, ground.pixels_per_m, ground, proj, (split, n))
+
+
+def _shade(rgb: FloatArray, normal: FloatArray) -> FloatArray:
+    """Lambert shading of colours (..., 3) by unit normals (..., 3)."""
+    lum = AMBIENT + DIFFUSE * np.clip(normal @ SUN, 0.0, 1.0)
+    return rgb * lum[..., None]
+
+
+def _box_faces(boxes: Boxes, cam: FloatArray, draw_m: float):
+    """Visible faces of boxes: quads (F, 4, 3), rgb (F, 3), key (F,) painter's depth."""
+    near = np.hypot(*(boxes.centre - cam[:2]).T) < draw_m
+    if not np.any(near):
+        return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
+    b = Boxes(*(getattr(boxes, f)[near] for f in Boxes.__slots__))
+    corners = box_corners(b)
+    c, s = np.cos(b.yaw), np.sin(b.yaw)
+    z, o = np.zeros_like(c), np.ones_like(c)
+    normals = np.stack([np.stack([c, s, z], 1), np.stack([-c, -s, z], 1),
+                        np.stack([-s, c, z], 1), np.stack([s, -c, z], 1),
+                        np.stack([z, z, o], 1), np.stack([z, z, -o], 1)], axis=1)  # (N, 6, 3)
+    quads = corners[:, BOX_FACES]  # (N, 6, 4, 3)
+    centres = quads.mean(axis=2)
+    visible = np.einsum("nfk,nfk->nf", normals, cam - centres) > 1e-9
+    rgb = _shade(np.repeat(b.rgb[:, None, :], 6, axis=1), normals)
+    dist = np.hypot(*(b.centre - cam[:2]).T)
+    group_dist = np.full(int(b.group.max()) + 1, np.inf)
+    np.minimum.at(group_dist, b.group, dist)  # one depth per object: its parts stay together
+    key = np.repeat((group_dist[b.group] - 1e-3 * b.order)[:, None], 6, axis=1)
+    return quads[visible], rgb[visible], key[visible]
+
+
+def _wall_faces(walls: Walls, cam: FloatArray, draw_m: float):
+    """Visible wall pieces: quads (F, 4, 3), rgb (F, 3), key (F,)."""
+    mid = (walls.p0 + walls.p1) / 2.0
+    d = walls.p1 - walls.p0
+    normal = np.stack([d[:, 1], -d[:, 0]], 1) / np.maximum(
+        np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    dist = np.hypot(*(mid - cam[:2]).T)
+    keep = (dist < draw_m) & (np.einsum("nk,nk->n", normal, cam[:2] - mid) > 1e-9)
+    p0, p1, h = walls.p0[keep], walls.p1[keep], walls.height[keep]
+    zero = np.zeros_like(h)
+    quads = np.stack([np.column_stack([p0, zero]), np.column_stack([p1, zero]),
+                      np.column_stack([p1, h]), np.column_stack([p0, h])], axis=1)
+    n3 = np.column_stack([normal[keep], zero])
+    return quads, _shade(walls.rgb[keep], n3), dist[keep]
+
+
+def _lamp_faces(scene: StaticScene, snapshot: Snapshot, cam: FloatArray, draw_m: float):
+    """Lamp squares on the front faces of signal heads that face the camera."""
+    heads = scene.heads
+    if len(heads.yaw) == 0:
+        return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
+    facing = np.stack([np.cos(heads.yaw), np.sin(heads.yaw)], 1)
+    to_cam = cam[:2] - heads.position[:, :2]
+    dist = np.linalg.norm(to_cam, axis=1)
+    keep = (dist < draw_m) & (np.einsum("nk,nk->n", facing, to_cam) > 0.0)
+    if not np.any(keep):
+        return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
+    states = head_states(heads, snapshot.signal_state)[keep]
+    pos, fwd, dist = heads.position[keep], facing[keep], dist[keep]
+    side = np.stack([-fwd[:, 1], fwd[:, 0]], 1) * (LAMP_SIDE_M / 2.0)
+    front = pos[:, :2] + fwd * (HEAD_SIZE_M[0] / 2.0 + 0.01)
+    quads, rgb, key = [], [], []
+    for lamp, dz in LAMP_OFFSETS_M.items():
+        z = pos[:, 2] + dz
+        lo, hi = z - LAMP_SIDE_M / 2.0, z + LAMP_SIDE_M / 2.0
+        quads.append(np.stack([np.column_stack([front - side, lo]),
+                               np.column_stack([front + side, lo]),
+                               np.column_stack([front + side, hi]),
+                               np.column_stack([front - side, hi])], axis=1))
+        lit = np.where((states == lamp)[:, None], np.array(LAMP_LIT[lamp], float),
+                       np.array(LAMP_DARK, float))
+        rgb.append(lit)
+        key.append(dist - 0.5)  # after the head box (its key is the centre distance)
+    return np.concatenate(quads), np.concatenate(rgb), np.concatenate(key)
+
+
+def _clip_near(poly: FloatArray, near: float) -> FloatArray:
+    """Sutherland-Hodgman clip of a camera-frame polygon (K, 3) to z >= near."""
+    out = []
+    for i in range(len(poly)):
+        a, b = poly[i], poly[(i + 1) % len(poly)]
+        if a[2] >= near:
+            out.append(a)
+        if (a[2] >= near) != (b[2] >= near):
+            t = (near - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out).reshape(-1, 3)
+
+
+def _project(quads: FloatArray, cam: FloatArray, yaw: float, config: CameraConfig):
+    """Quads (F, 4, 3) world -> list of int32 fixed-point pixel polygons and kept indices."""
+    pc = (quads - cam) @ world_to_camera_matrix(yaw).T
+    f = config.focal_px
+    cu, cv = config.principal_px
+    near = config.near_m
+    front = np.all(pc[..., 2] >= near, axis=1)
+    partly = ~front & np.any(pc[..., 2] >= near, axis=1)
+    z = np.where(front[:, None], pc[..., 2], 1.0)
+    uv = np.stack([cu + f * pc[..., 0] / z, cv + f * pc[..., 1] / z], axis=-1)
+    n = config.output_px
+    lo, hi = uv.min(axis=1), uv.max(axis=1)
+    inside = front & np.all(hi >= -1.0, axis=1) & np.all(lo <= n, axis=1)
+    polys = {int(i): np.rint(uv[i] * SUB).astype(np.int32) for i in np.flatnonzero(inside)}
+    for i in np.flatnonzero(partly):
+        clipped = _clip_near(pc[i], near)
+        if len(clipped) >= 3:
+            p = np.stack([cu + f * clipped[:, 0] / clipped[:, 2],
+                          cv + f * clipped[:, 1] / clipped[:, 2]], axis=1)
+            polys[int(i)] = np.rint(np.clip(p, -4 * n, 5 * n) * SUB).astype(np.int32)
+    return polys
+
+
+def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfig) -> UInt8Array:
+    """The front camera's centre crop: (output_px, output_px, 3) uint8 RGB.
+
+    Raises :class:`sensors.errors.NoEgoError` when the snapshot has no ego."""
+    cam, yaw = camera_pose(snapshot, config)
+    scene = static_scene(geometry)
+    img = _sky(config).copy()
+    _ground(img, scene.ground, cam, yaw, config)
+    boxes = Boxes.concat([actor_boxes(snapshot.actors, True, cam[:2], config.draw_distance_m),
+                          scene.props,
+                          head_boxes(scene.heads)])
+    parts = [_box_faces(boxes, cam, config.draw_distance_m),
+             _wall_faces(scene.walls, cam, config.draw_distance_m),
+             _lamp_faces(scene, snapshot, cam, config.draw_distance_m)]
+    quads = np.concatenate([p[0] for p in parts])
+    rgb = np.concatenate([p[1] for p in parts])
+    key = np.concatenate([p[2] for p in parts])
+    polys = _project(quads, cam, yaw, config)
+    colours = np.clip(np.rint(rgb), 0, 255).astype(np.int64).tolist()
+    for i in np.argsort(-key, kind="stable"):
+        poly = polys.get(int(i))
+        if poly is not None:
+            cv2.fillConvexPoly(img, poly, colours[i], cv2.LINE_8, SHIFT)
+    return img

@@ -1,0 +1,295 @@
+"""Synthetic rotating LiDAR: nearest hits of a 64-beam ray fan on the snapshot's world.
+
+Ray casting works in a range image (columns = azimuth steps of this tick's part of the
+revolution, rows = channels). Everything solid is a vertical prism, so each object
+touches only a band of columns (its azimuth extent) and a band of channels (its
+elevation extent); only those (ray, object) entries are tested and the nearest hit per
+ray wins (``np.minimum.at``):
+
+* ground: a plane at z = 0, raised sidewalks and kerbs at KERB_HEIGHT_M (class raster);
+* building walls: the horizontal distance along the ray's azimuth fixes the hit; the
+  channel band is exactly the channels whose height at that distance lies on the wall;
+* boxes (vehicles, pedestrians, props, signal heads): a 3D slab test per entry, which
+  also finds roofs.
+
+Point frame: the ego frame (x forward, y left from the ego centre), z above the ground
+under the ego; the fourth column is CARLA's intensity exp(-attenuation * range).
+Azimuth of column k is 2 pi k / columns_per_revolution, counter-clockwise from forward;
+tick phase p covers columns [p, p + 1) * columns / ticks_per_revolution.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry
+from sensors.config import LidarConfig
+from sensors.errors import NoEgoError
+from sensors.raster import GroundClass
+from sensors.scene import KERB_HEIGHT_M, Boxes, actor_boxes, head_boxes, static_scene
+from sumo_bridge.snapshot import Snapshot
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+EPS = 1e-9
+_RAISED_LUT = np.zeros(256, dtype=bool)
+_RAISED_LUT[[GroundClass.SIDEWALK, GroundClass.KERB]] = True  # raised by KERB_HEIGHT_M
+
+
+@dataclass(frozen=True, slots=True)
+class LidarSweep:
+    """One tick's part of a revolution: points (N, 4) float32 in the ego frame at capture
+    (x, y, z [m], intensity); the ego pose then: ego_xy (2,) [m], ego_yaw_rad; tick."""
+
+    points: npt.NDArray[np.float32]
+    ego_xy: FloatArray
+    ego_yaw_rad: float
+    tick: int
+
+
+def _expand(counts: IntArray) -> tuple[IntArray, IntArray]:
+    """Ragged expansion: owner index and offset within the owner for sum(counts) entries."""
+    counts = np.maximum(counts, 0)
+    owner = np.repeat(np.arange(len(counts)), counts)
+    offset = np.arange(len(owner)) - np.repeat(np.cumsum(counts) - counts, counts)
+    return owner, offset
+
+
+@dataclass(frozen=True, slots=True)
+class _Rays:
+    """The ray fan of one tick: sensor origin (3,) world; column azimuths (C,) in the ego
+    frame and world; elevations (E,); the column range [k0, k1) of the revolution."""
+
+    origin: FloatArray
+    yaw: float
+    az_world: FloatArray
+    elev: FloatArray
+    k0: int
+    k1: int
+    cols: int
+    config: LidarConfig
+
+    def column_span(self, a_lo: FloatArray, a_hi: FloatArray) -> tuple[IntArray, IntArray]:
+        """Columns of this tick inside world-azimuth arcs [a_lo, a_hi] (shorter than pi):
+        returns (arc index, local column) pairs."""
+        step = 2.0 * math.pi / self.cols
+        lo = np.ceil((a_lo - self.yaw) / step).astype(np.int64)
+        hi = np.floor((a_hi - self.yaw) / step).astype(np.int64)
+        owner, off = _expand(hi - lo + 1)
+        k = (lo[owner] + off) % self.cols
+        mine = (k >= self.k0) & (k < self.k1)
+        return owner[mine], k[mine] - self.k0
+
+    def channel_band(self, e_lo: FloatArray, e_hi: FloatArray) -> tuple[IntArray, IntArray]:
+        """Channels with elevation in [e_lo, e_hi] per entry: (entry index, channel) pairs."""
+        cfg = self.config
+        n = len(self.elev)
+        delta = math.radians(cfg.upper_fov_deg - cfg.lower_fov_deg) / max(n - 1, 1)
+        top = math.radians(cfg.upper_fov_deg)
+        c_lo = np.clip(np.ceil((top - e_hi) / delta - 1e-9), 0, n).astype(np.int64)
+        c_hi = np.clip(np.floor((top - e_lo) / delta + 1e-9), -1, n - 1).astype(np.int64)
+        owner, off = _expand(c_hi - c_lo + 1)
+        return owner, c_lo[owner] + off
+
+
+def _rays(snapshot: Snapshot, config: LidarConfig, phase: int) -> _Rays:
+    ego = snapshot.ego
+    if ego is None:
+        raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
+    c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+    mx, my, mz = config.mount_m
+    origin = np.array([ego.position[0] + mx * c - my * s, ego.position[1] + mx * s + my * c, mz])
+    cols, ticks = config.columns_per_revolution, config.ticks_per_revolution
+    p = phase % ticks
+    k0, k1 = p * cols // ticks, (p + 1) * cols // ticks
+    az = 2.0 * math.pi * np.arange(k0, k1) / cols
+    elev = np.radians(np.linspace(config.upper_fov_deg, config.lower_fov_deg, config.channels))
+    return _Rays(origin, float(ego.yaw_rad), az + ego.yaw_rad, elev, k0, k1, cols, config)
+
+
+def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
+    """Range image (C, E) [m] of ground hits (inf for rays at or above the horizon)."""
+    ground = static_scene(geometry).ground
+    tan_down = -np.tan(rays.elev)
+    down = tan_down > EPS
+    image = np.full((len(rays.az_world), len(rays.elev)), np.inf)
+    r = rays.origin[2] / tan_down[down]  # horizontal distance to z = 0
+    ppm = ground.pixels_per_m
+    # Raster cell of each ground hit: round(world_to_pixel) = floor(offset + 0.5 - 0.5).
+    u0 = (rays.origin[0] - ground.origin[0]) * ppm
+    v0 = (ground.origin[1] - rays.origin[1]) * ppm
+    u = (u0 + np.cos(rays.az_world)[:, None] * (r * ppm)[None, :]).astype(np.intp)
+    v = (v0 - np.sin(rays.az_world)[:, None] * (r * ppm)[None, :]).astype(np.intp)
+    h, w = ground.classes.shape
+    np.clip(u, 0, w - 1, out=u)  # the raster's margin is terrain, so clipping is exact
+    np.clip(v, 0, h - 1, out=v)
+    raised = _RAISED_LUT[ground.classes[v, u]]
+    r_raised = (rays.origin[2] - KERB_HEIGHT_M) / tan_down[down]
+    horiz = np.where(raised, r_raised[None, :], r[None, :])
+    image[:, down] = horiz / np.cos(rays.elev[down])[None, :]
+    return image
+
+
+def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> None:
+    """Min building-wall hits into the range image (C, E) in place."""
+    walls = static_scene(geometry).walls
+    o = rays.origin[:2]
+    mid = (walls.p0 + walls.p1) / 2.0
+    e = walls.p1 - walls.p0
+    normal = np.stack([e[:, 1], -e[:, 0]], 1)
+    keep = (np.hypot(*(mid - o).T) < rays.config.range_m + 10.0) & \
+        (np.einsum("nk,nk->n", normal, o - mid) > EPS)
+    p0, e, height = walls.p0[keep], e[keep], walls.height[keep]
+    a0 = np.arctan2(p0[:, 1] - o[1], p0[:, 0] - o[0])
+    p1 = p0 + e
+    span = (np.arctan2(p1[:, 1] - o[1], p1[:, 0] - o[0]) - a0 + np.pi) % (2 * np.pi) - np.pi
+    wall, col = rays.column_span(a0 + np.minimum(span, 0.0), a0 + np.maximum(span, 0.0))
+    d = np.stack([np.cos(rays.az_world[col]), np.sin(rays.az_world[col])], 1)
+    w0, we = p0[wall] - o, e[wall]
+    denom = d[:, 0] * we[:, 1] - d[:, 1] * we[:, 0]
+    safe = np.where(np.abs(denom) > EPS, denom, EPS)
+    r = (w0[:, 0] * we[:, 1] - w0[:, 1] * we[:, 0]) / safe
+    u = (w0[:, 0] * d[:, 1] - w0[:, 1] * d[:, 0]) / safe
+    ok = (np.abs(denom) > EPS) & (r > 0.05) & (u >= -1e-6) & (u <= 1.0 + 1e-6)
+    wall, col, r = wall[ok], col[ok], r[ok]
+    z = rays.origin[2]
+    entry, ch = rays.channel_band(np.arctan2(-z, r), np.arctan2(height[wall] - z, r))
+    t = r[entry] / np.cos(rays.elev[ch])
+    np.minimum.at(image.reshape(-1), col[entry] * image.shape[1] + ch, t)
+
+
+def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray) -> None:
+    """Min box hits (3D slab test) into the range image (C, E) in place."""
+    o = rays.origin
+    rel = boxes.centre - o[:2]
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    radius = np.hypot(boxes.size[:, 0], boxes.size[:, 1]) / 2.0
+    keep = (dist - radius < rays.config.range_m) & (dist > radius)  # sensor outside the box
+    b = Boxes(*(getattr(boxes, f)[keep] for f in Boxes.__slots__))
+    rel, dist, radius = rel[keep], dist[keep], radius[keep]
+    centre_az = np.arctan2(rel[:, 1], rel[:, 0])
+    half = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
+    box, col = rays.column_span(centre_az - half, centre_az + half)
+    near, far = (dist - radius)[box], (dist + radius)[box]
+    z0, z1 = b.z0[box] - o[2], (b.z0 + b.size[:, 2])[box] - o[2]
+    e_hi = np.arctan2(z1, np.where(z1 >= 0.0, near, far))
+    e_lo = np.arctan2(z0, np.where(z0 >= 0.0, far, near))
+    entry, ch = rays.channel_band(e_lo, e_hi)
+    box, col = box[entry], col[entry]
+    t = _slab(o, rays.az_world[col], rays.elev[ch], b, box)
+    hit = np.isfinite(t)
+    np.minimum.at(image.reshape(-1), col[hit] * image.shape[1] + ch[hit], t[hit])
+
+
+def _slab(o: FloatArray, az: FloatArray, elev: FloatArray, b: Boxes, box: IntArray) -> FloatArray:
+    """Entry distance (M,) [m] of rays from o along (az, elev) into boxes b[box]; inf on miss."""
+    ce = np.cos(elev)
+    yaw = b.yaw[box]
+    c, s = np.cos(yaw), np.sin(yaw)
+    dx, dy, dz = ce * np.cos(az), ce * np.sin(az), np.sin(elev)
+    px, py = o[0] - b.centre[box, 0], o[1] - b.centre[box, 1]
+    lo_ = np.stack([c * px + s * py, -s * px + c * py, o[2] - b.z0[box]])  # origin, box frame
+    ld = np.stack([c * dx + s * dy, -s * dx + c * dy, dz])
+    half = np.stack([b.size[box, 0] / 2.0, b.size[box, 1] / 2.0])
+    bmin = np.concatenate([-half, np.zeros((1, len(box)))])
+    bmax = np.concatenate([half, b.size[box, 2][None, :]])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / np.where(np.abs(ld) > EPS, ld, EPS)
+        t1, t2 = (bmin - lo_) * inv, (bmax - lo_) * inv
+    t_in = np.max(np.minimum(t1, t2), axis=0)
+    t_out = np.min(np.maximum(t1, t2), axis=0)
+    return np.where((t_out >= t_in) & (t_in > 0.0), t_in, np.inf)
+
+
+def range_image(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
+                phase: int) -> FloatArray:
+    """Nearest-hit range (C, E) [m] of this tick's rays (inf: no hit within the world)."""
+    rays = _rays(snapshot, config, phase)
+    image = _ground(rays, geometry)
+    _walls(rays, geometry, image)
+    scene = static_scene(geometry)
+    boxes = Boxes.concat([actor_boxes(snapshot.actors, False, rays.origin[:2],
+                                      config.range_m + 10.0), scene.props,
+                          head_boxes(scene.heads)])
+    _boxes(rays, boxes, image)
+    return image
+
+
+def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
+                rng: np.random.Generator, *, phase: int) -> npt.NDArray[np.float32]:
+    """Points (N, 4) float32 (x, y, z [m] ego frame, z above ground; intensity) of the part
+    ``phase`` (0 .. ticks_per_revolution - 1) of a revolution, with CARLA's dropout and
+    optional Gaussian range noise drawn from ``rng``."""
+    rays = _rays(snapshot, config, phase)
+    image = range_image(snapshot, geometry, config, phase)
+    kept = rng.random(image.shape) >= config.dropoff_general
+    col, ch = np.nonzero(kept & (image <= config.range_m))
+    t = image[col, ch]
+    intensity = np.exp(-config.atmosphere_attenuation * t)
+    limit = config.dropoff_intensity_limit
+    p_drop = np.where(intensity < limit,
+                      config.dropoff_zero_intensity * (1.0 - intensity / limit), 0.0)
+    stay = rng.random(len(t)) >= p_drop
+    col, ch, t, intensity = col[stay], ch[stay], t[stay], intensity[stay]
+    if config.noise_std_m > 0.0:
+        t = t + rng.normal(0.0, config.noise_std_m, len(t))
+    az = rays.az_world[col] - rays.yaw
+    ce = np.cos(rays.elev[ch])
+    mx, my, mz = config.mount_m
+    pts = np.stack([mx + t * ce * np.cos(az), my + t * ce * np.sin(az),
+                    mz + t * np.sin(rays.elev[ch]), intensity], axis=1)
+    return pts.astype(np.float32)
+
+
+def combine_sweeps(sweeps: list[LidarSweep]) -> npt.NDArray[np.float32]:
+    """Points (N, 4) of several sweeps in the ego frame of the last one.
+
+    The original concatenates the two halves without motion compensation; here earlier
+    halves are moved into the latest ego frame (a 2D rigid transform), so a static wall
+    stays in one place at speed."""
+    if not sweeps:
+        return np.zeros((0, 4), np.float32)
+    last = sweeps[-1]
+    out = []
+    for sw in sweeps:
+        dyaw = sw.ego_yaw_rad - last.ego_yaw_rad
+        cl, sl = math.cos(last.ego_yaw_rad), math.sin(last.ego_yaw_rad)
+        dx, dy = sw.ego_xy[0] - last.ego_xy[0], sw.ego_xy[1] - last.ego_xy[1]
+        off = np.array([dx * cl + dy * sl, -dx * sl + dy * cl])
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        p = sw.points.astype(np.float64)
+        xy = np.stack([p[:, 0] * c - p[:, 1] * s + off[0], p[:, 0] * s + p[:, 1] * c + off[1]], 1)
+        out.append(np.column_stack([xy, p[:, 2:]]))
+    return np.concatenate(out).astype(np.float32)
+
+
+class Lidar:
+    """Stateful helper for a rollout: one :func:`lidar_sweep` per tick (phase = tick mod
+    ticks_per_revolution) and :meth:`points` = the last full revolution, combined."""
+
+    def __init__(self, config: LidarConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        self._rng = rng
+        self._sweeps: collections.deque[LidarSweep] = collections.deque(
+            maxlen=config.ticks_per_revolution)
+
+    def step(self, snapshot: Snapshot, geometry: MapGeometry) -> LidarSweep:
+        ego = snapshot.ego
+        if ego is None:
+            raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
+        phase = snapshot.tick % self.config.ticks_per_revolution
+        pts = lidar_sweep(snapshot, geometry, self.config, self._rng, phase=phase)
+        sweep = LidarSweep(pts, np.asarray(ego.position, float).copy(), float(ego.yaw_rad),
+                           snapshot.tick)
+        self._sweeps.append(sweep)
+        return sweep
+
+    def points(self) -> npt.NDArray[np.float32]:
+        """The last ticks_per_revolution sweeps in the latest ego frame (N, 4)."""
+        return combine_sweeps(list(self._sweeps))

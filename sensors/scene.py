@@ -1,0 +1,294 @@
+"""What the sensors see, as arrays: static parts per town (cached) and boxes per snapshot.
+
+Everything solid is a vertical prism: buildings are extruded footprints (kept as wall
+segments), everything else is an oriented box (vehicles, pedestrians, props, signal
+heads). Camera and LiDAR both read these, so they agree on what exists.
+"""
+
+from __future__ import annotations
+
+import functools
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry, PropKind
+from sensors.raster import GroundRaster, build_ground_raster
+from sumo_bridge.snapshot import ActorKind, Actors, LightState
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+WALL_PIECE_M = 6.0  # walls split so that depth sorting of pieces stays right
+HEAD_SIZE_M = (0.35, 0.35, 1.0)  # signal head box: depth, width, height
+KERB_HEIGHT_M = 0.15  # sidewalks are raised by this much (LiDAR)
+PEDESTRIAN_SIZE_M = (0.45, 0.5, 1.8)  # fallback when a snapshot has zero sizes
+VEHICLE_PALETTE = np.array([
+    (200, 40, 40), (40, 80, 190), (230, 230, 230), (30, 30, 32), (150, 150, 155),
+    (220, 180, 40), (40, 140, 70), (120, 40, 120), (230, 110, 30), (90, 160, 200),
+    (160, 110, 70), (200, 200, 120),
+], dtype=np.float64)
+CLOTHES_PALETTE = np.array([
+    (180, 40, 40), (40, 60, 150), (60, 130, 60), (200, 170, 60), (90, 90, 90),
+    (150, 70, 140), (230, 230, 230), (40, 40, 40),
+], dtype=np.float64)
+FACADE_PALETTE = np.array([
+    (170, 150, 130), (150, 120, 100), (190, 180, 160), (120, 110, 105), (160, 160, 170),
+    (140, 100, 80), (200, 190, 170),
+], dtype=np.float64)
+PROP_RGB = {
+    PropKind.POLE: (120, 120, 125), PropKind.PARKED_CAR: (110, 120, 140),
+    PropKind.TREE: (60, 110, 50), PropKind.STOP_SIGN: (200, 30, 30),
+    PropKind.TRAFFIC_LIGHT_POLE: (70, 70, 75),
+}
+SKIN_RGB = (210, 170, 140)
+GLASS_RGB = (40, 50, 60)
+HEAD_RGB = (35, 35, 35)
+
+
+def id_colour(ident: str, palette: FloatArray) -> FloatArray:
+    """A stable colour (3,) for an actor id (CRC32, not Python's salted hash)."""
+    return palette[_palette_index(ident, len(palette))]
+
+
+@dataclass(frozen=True, slots=True)
+class Boxes:
+    """N oriented boxes. centre (N, 2) [m]; yaw (N,) [rad]; size (N, 3) [m] length (along
+    yaw), width, height; z0 (N,) [m] base height; rgb (N, 3) float 0..255; group (N,)
+    painter's group (boxes of one object share it); order (N,) draw order inside a group."""
+
+    centre: FloatArray
+    yaw: FloatArray
+    size: FloatArray
+    z0: FloatArray
+    rgb: FloatArray
+    group: IntArray
+    order: IntArray
+
+    def __len__(self) -> int:
+        return len(self.yaw)
+
+    @staticmethod
+    def concat(parts: list[Boxes]) -> Boxes:
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return Boxes(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 3)), np.zeros(0),
+                         np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64))
+        offset, groups = 0, []
+        for p in parts:
+            groups.append(p.group + offset)
+            offset += int(p.group.max()) + 1
+        return Boxes(*(np.concatenate([getattr(p, f) for p in parts])
+                       for f in ("centre", "yaw", "size", "z0", "rgb")),
+                     group=np.concatenate(groups), order=np.concatenate([p.order for p in parts]))
+
+
+@dataclass(frozen=True, slots=True)
+class Walls:
+    """S vertical wall pieces of buildings: p0, p1 (S, 2) [m] in counter-clockwise outline
+    order (outward normal = right of p0 -> p1); height (S,) [m]; rgb (S, 3)."""
+
+    p0: FloatArray
+    p1: FloatArray
+    height: FloatArray
+    rgb: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class SignalHeads:
+    """H traffic-light heads: position (H, 3) [m] head centre; yaw (H,) direction the
+    lamps face [rad]; link_head (L,) the head of each entry of ``signal_links``."""
+
+    position: FloatArray
+    yaw: FloatArray
+    link_head: IntArray
+
+
+@dataclass(frozen=True, slots=True)
+class StaticScene:
+    """The per-town part: ground rasters, walls, props as boxes, signal heads."""
+
+    ground: GroundRaster
+    walls: Walls
+    props: Boxes
+    heads: SignalHeads
+
+
+def _walls(geometry: MapGeometry) -> Walls:
+    p0s, p1s, hs, rgbs = [], [], [], []
+    for i, b in enumerate(geometry.buildings):
+        ring = np.asarray(b.outline, dtype=np.float64)
+        if len(ring) > 2 and np.allclose(ring[0], ring[-1]):
+            ring = ring[:-1]
+        a, c = ring, np.roll(ring, -1, axis=0)
+        length = np.linalg.norm(c - a, axis=1)
+        pieces = np.maximum(1, np.ceil(length / WALL_PIECE_M)).astype(np.int64)
+        seg = np.repeat(np.arange(len(a)), pieces)
+        k = np.arange(len(seg)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+        t0, t1 = k / pieces[seg], (k + 1) / pieces[seg]
+        d = c[seg] - a[seg]
+        p0s.append(a[seg] + d * t0[:, None])
+        p1s.append(a[seg] + d * t1[:, None])
+        hs.append(np.full(len(seg), b.height_m))
+        rgbs.append(np.tile(FACADE_PALETTE[i % len(FACADE_PALETTE)], (len(seg), 1)))
+    if not p0s:
+        return Walls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 3)))
+    return Walls(np.concatenate(p0s), np.concatenate(p1s), np.concatenate(hs),
+                 np.concatenate(rgbs))
+
+
+def _box_rows(rows: list[tuple]) -> Boxes:
+    """Boxes from rows (cx, cy, yaw, l, w, h, z0, rgb, group, order)."""
+    if not rows:
+        return Boxes.concat([])
+    cols = list(zip(*rows, strict=True))
+    return Boxes(
+        centre=np.stack([np.asarray(cols[0], float), np.asarray(cols[1], float)], axis=1),
+        yaw=np.asarray(cols[2], float), size=np.stack([np.asarray(c, float) for c in cols[3:6]], 1),
+        z0=np.asarray(cols[6], float), rgb=np.asarray(cols[7], float).reshape(-1, 3),
+        group=np.asarray(cols[8], np.int64), order=np.asarray(cols[9], np.int64))
+
+
+def _props(geometry: MapGeometry) -> Boxes:
+    """Props as boxes: trees are a trunk and a crown, stop signs a pole and a plate."""
+    rows: list[tuple] = []
+    for g, p in enumerate(geometry.props):
+        (x, y), yaw = p.position, p.yaw_rad
+        length, width, height = (float(v) for v in p.size)
+        rgb = PROP_RGB.get(p.kind, (120, 120, 120))
+        if p.kind == PropKind.TREE:
+            rows.append((x, y, yaw, 0.3, 0.3, height * 0.45, 0.0, (90, 65, 40), g, 0))
+            rows.append((x, y, yaw, length, width, height * 0.6, height * 0.4, rgb, g, 1))
+        elif p.kind == PropKind.STOP_SIGN:
+            rows.append((x, y, yaw, 0.08, 0.08, height - 0.75, 0.0, (150, 150, 150), g, 0))
+            rows.append((x, y, yaw, 0.05, 0.75, 0.75, height - 0.75, rgb, g, 1))
+        else:
+            rows.append((x, y, yaw, length, width, height, 0.0, rgb, g, 0))
+    return _box_rows(rows)
+
+
+def _heads(geometry: MapGeometry) -> SignalHeads:
+    """One head per distinct hanging position; lamps face against the from_lane's end."""
+    lane_end = {ln.id: ln.centreline[-2:] for ln in geometry.lanes if len(ln.centreline) >= 2}
+    keyed: dict[tuple[int, int, int], list[int]] = {}
+    yaw_of: dict[tuple[int, int, int], float] = {}
+    for i, link in enumerate(geometry.signal_links):
+        key = tuple(int(v) for v in np.rint(np.asarray(link.head_position) * 10.0))
+        keyed.setdefault(key, []).append(i)  # type: ignore[arg-type]
+        if key not in yaw_of and link.from_lane in lane_end:
+            (ax, ay), (bx, by) = lane_end[link.from_lane]
+            yaw_of[key] = float(np.arctan2(ay - by, ax - bx))  # facing oncoming traffic
+    keys = list(keyed)
+    pos = np.array([geometry.signal_links[keyed[k][0]].head_position for k in keys],
+                   dtype=np.float64).reshape(-1, 3)
+    link_head = np.zeros(len(geometry.signal_links), dtype=np.int64)
+    for h, k in enumerate(keys):
+        link_head[keyed[k]] = h
+    return SignalHeads(position=pos, yaw=np.array([yaw_of.get(k, 0.0) for k in keys]),
+                       link_head=link_head)
+
+
+def build_static_scene(geometry: MapGeometry) -> StaticScene:
+    """Everything the sensors need from a town that does not change with time."""
+    return StaticScene(ground=build_ground_raster(geometry), walls=_walls(geometry),
+                       props=_props(geometry), heads=_heads(geometry))
+
+
+_CACHE: dict[int, tuple[MapGeometry, StaticScene]] = {}
+_CACHE_SIZE = 2
+
+
+def static_scene(geometry: MapGeometry) -> StaticScene:
+    """:func:`build_static_scene`, memoised per geometry object (a pure cache: the scene is
+    a function of the frozen geometry)."""
+    hit = _CACHE.get(id(geometry))
+    if hit is not None and hit[0] is geometry:
+        return hit[1]
+    scene = build_static_scene(geometry)
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[id(geometry)] = (geometry, scene)
+    return scene
+
+
+_HEAD_RANK = np.array([1, 2, 3, 0])  # by LightState value: RED, YELLOW, GREEN, OFF
+_RANK_STATE = np.array([LightState.OFF, LightState.RED, LightState.YELLOW, LightState.GREEN])
+
+
+def head_states(heads: SignalHeads, signal_state: IntArray) -> IntArray:
+    """LightState (H,) per head: green if any of its links is green, else yellow if any is
+    yellow, else red if any is red, else off (also when the snapshot lacks the links)."""
+    state = np.asarray(signal_state, dtype=np.int64)
+    n = min(len(state), len(heads.link_head))
+    rank = np.zeros(len(heads.yaw), dtype=np.int64)
+    np.maximum.at(rank, heads.link_head[:n], _HEAD_RANK[np.clip(state[:n], 0, 3)])
+    return _RANK_STATE[rank]
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _palette_index(ident: str, size: int) -> int:
+    return zlib.crc32(ident.encode()) % size
+
+
+def actor_boxes(actors: Actors, detailed: bool, near_xy: FloatArray | None = None,
+                radius_m: float = np.inf) -> Boxes:
+    """Boxes of the actors within ``radius_m`` of ``near_xy`` (vectorised). ``detailed``
+    (camera): vehicles get a body and a glass cabin, pedestrians a body and a head;
+    otherwise (LiDAR) one box each."""
+    keep = np.arange(len(actors))
+    if near_xy is not None and len(actors):
+        d = np.hypot(*(np.asarray(actors.position, float) - near_xy).T)
+        keep = np.flatnonzero(d < radius_m)
+    n = len(keep)
+    if n == 0:
+        return Boxes.concat([])
+    size = np.asarray(actors.size, dtype=np.float64)[keep].copy()
+    ped = np.asarray(actors.kind)[keep] == ActorKind.PEDESTRIAN
+    ids = [actors.ids[i] for i in keep]
+    bad = np.any(size <= 0.0, axis=1)
+    size[bad & ped] = PEDESTRIAN_SIZE_M
+    size[bad & ~ped] = (4.5, 1.8, 1.5)
+    rgb = np.array([id_colour(i, CLOTHES_PALETTE if p else VEHICLE_PALETTE)
+                    for i, p in zip(ids, ped, strict=True)]).reshape(n, 3)
+    centre = np.asarray(actors.position, float)[keep]
+    yaw = np.asarray(actors.yaw_rad, float)[keep]
+    group = np.arange(n, dtype=np.int64)
+    if not detailed:
+        return Boxes(centre, yaw, size, np.zeros(n), rgb, group, np.zeros(n, np.int64))
+    body_h = np.where(ped, 0.85, 0.55) * size[:, 2]
+    body = Boxes(centre, yaw, np.stack([size[:, 0], size[:, 1], body_h], 1), np.zeros(n), rgb,
+                 group, np.zeros(n, np.int64))
+    back = np.where(ped, 0.0, -0.08 * size[:, 0])
+    top_centre = centre + back[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], 1)
+    top_size = np.stack([np.where(ped, 0.25, 0.55 * size[:, 0]),
+                         np.where(ped, 0.25, 0.9 * size[:, 1]), size[:, 2] - body_h], 1)
+    top_rgb = np.where(ped[:, None], np.array(SKIN_RGB, float), np.array(GLASS_RGB, float))
+    top = Boxes(top_centre, yaw, top_size, body_h, top_rgb, group, np.ones(n, np.int64))
+    return Boxes(*(np.concatenate([getattr(body, f), getattr(top, f)])
+                   for f in ("centre", "yaw", "size", "z0", "rgb", "group", "order")))
+
+
+def head_boxes(heads: SignalHeads) -> Boxes:
+    """Signal heads as dark boxes (lamps are drawn by the camera on their front face)."""
+    n = len(heads.yaw)
+    d, w, h = HEAD_SIZE_M
+    return Boxes(heads.position[:, :2].copy(), heads.yaw.copy(), np.tile([d, w, h], (n, 1)),
+                 heads.position[:, 2] - h / 2.0, np.tile(np.array(HEAD_RGB, float), (n, 1)),
+                 np.arange(n, dtype=np.int64), np.zeros(n, np.int64))
+
+
+def box_corners(boxes: Boxes) -> FloatArray:
+    """Corners (N, 8, 3) [m]: bottom 0..3 then top 4..7, counter-clockwise from rear-right."""
+    c, s = np.cos(boxes.yaw), np.sin(boxes.yaw)
+    hl, hw = boxes.size[:, 0] / 2.0, boxes.size[:, 1] / 2.0
+    lx = np.array([-1.0, 1.0, 1.0, -1.0])[None, :] * hl[:, None]
+    ly = np.array([-1.0, -1.0, 1.0, 1.0])[None, :] * hw[:, None]
+    x = boxes.centre[:, 0:1] + lx * c[:, None] - ly * s[:, None]
+    y = boxes.centre[:, 1:2] + lx * s[:, None] + ly * c[:, None]
+    z0 = np.repeat(boxes.z0[:, None], 4, axis=1)
+    z1 = z0 + boxes.size[:, 2:3]
+    bottom = np.stack([x, y, z0], axis=-1)
+    top = np.stack([x, y, z1], axis=-1)
+    return np.concatenate([bottom, top], axis=1)
