@@ -133,7 +133,7 @@ def summarize(tallies: Sequence[RouteTally]) -> dict[str, float]:
     return out
 
 
-def summarize_seeds(tallies: Sequence[RouteTally]) -> dict[str, object]:
+def summarize_seeds(tallies: Sequence[RouteTally]) -> dict[str, Any]:
     """Per-seed global figures, and their mean and standard deviation (numpy's, ddof = 0)
     over seeds: ``{"seeds": [...], "per_seed": {seed: {...}}, "mean": {...}, "std": {...}}``."""
     seeds = sorted({t.seed for t in tallies})

@@ -1,0 +1,60 @@
+"""``python -m pipeline evaluate``: closed-loop Leaderboard evaluation of an agent."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "evaluate", help="drive an agent on routes and score it (Leaderboard 1.0 metrics)",
+        description="Drive the expert or a trained checkpoint on every route of a route file "
+        "for every seed, headless in a process pool. Writes OUT/records/*.json (one per route "
+        "and seed; a rerun resumes), OUT/routes/*.png (driven path with infractions), "
+        "OUT/summary.json, OUT/summary.csv, OUT/routes.csv, and prints the paper's Tab. 5 row "
+        "(DS, RC, IS in %, failures and infractions per km; mean +- std over seeds).")
+    parser.add_argument("--agent", required=True,
+                        help="'expert' or the path of a training checkpoint (.pt)")
+    parser.add_argument("--routes", required=True, type=Path, help="route file (CARLA XML)")
+    parser.add_argument("--town", default=None,
+                        help="run every route on this town instead of the one the file names "
+                        "(e.g. a CARLA map imported under another name)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0],
+                        help="simulation seeds; each route runs once per seed (default 0)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="parallel simulations, one process each (default 1)")
+    parser.add_argument("--out", required=True, type=Path, help="output directory")
+    parser.add_argument("--vehicles", type=int, default=None,
+                        help="background vehicles (default: the town's Leaderboard density)")
+    parser.add_argument("--pedestrians", type=int, default=40, help="walkers (default 40)")
+    parser.add_argument("--scenario-rate", type=float, default=None,
+                        help="scenario actors per km of route (default: the rollout's)")
+    parser.add_argument("--video", action="store_true",
+                        help="also write OUT/videos/*.mp4 of camera + top-down view")
+    parser.add_argument("--export-sumo", action="store_true",
+                        help="also write OUT/sumo/*/scene.sumocfg to open in sumo-gui")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from pipeline.evaluate import evaluate_routes
+    from pipeline.rollout import RolloutConfig
+
+    rollout = RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians)
+    if args.scenario_rate is not None:
+        rollout = replace(rollout, scenario_rate_per_km=args.scenario_rate)
+    summary = evaluate_routes(
+        args.agent, args.routes, out=args.out, seeds=tuple(args.seeds), workers=args.workers,
+        town=args.town, video=args.video, export_sumo=args.export_sumo,
+        rollout_config=rollout, progress=not args.no_progress)
+    print(summary["table"])
+    failed = summary["routes_failed"]
+    print(f"{summary['routes_ok']} of {summary['routes_total']} route runs scored, "
+          f"{summary['km_driven']:.2f} km driven per seed; summary: {args.out / 'summary.json'}")
+    for row in failed:
+        print(f"  failed {row['key']}: {row['status']}: {row['error']}")
+    return 0

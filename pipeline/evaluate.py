@@ -1,0 +1,282 @@
+"""Closed-loop batch evaluation: routes x seeds, headless, in a process pool, with
+Leaderboard 1.0 scores.
+
+Each (route, seed) pair runs in a worker process (one SUMO simulation per process, spawn
+context) and writes its record atomically to OUT/records/; a killed batch resumes with the
+pairs that have no record. A route that fails (planning, town, simulation or agent error) is
+recorded with its status and error and the batch goes on. Same seed -> same record, whatever
+the number of workers. OUT/summary.json and OUT/summary.csv hold the global scores.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import hashlib
+import json
+import logging
+import multiprocessing
+import os
+import re
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from networks.errors import NetworkError
+from pipeline.errors import CheckpointError, PipelineError, RouteError
+from pipeline.evaluate_io import load_records, write_json_atomic, write_summary
+from pipeline.plan import RouteSpec
+from pipeline.rollout import RolloutConfig
+from sumo_bridge.errors import BridgeError
+
+log = logging.getLogger(__name__)
+
+RECORD_FORMAT = "sumodrive-eval-record/1"
+RUN_FILE = "run.json"
+PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
+EXPERT = "expert"
+
+
+@dataclass(frozen=True, slots=True)
+class EvalTask:
+    """One (route, seed) pair: everything a worker needs, picklable."""
+
+    agent: str
+    spec: RouteSpec
+    index: int
+    seed: int
+    out: str
+    rollout: RolloutConfig
+    video: bool
+    export_sumo: bool
+
+    @property
+    def key(self) -> str:
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.spec.route_id)
+        return f"{self.index:04d}_{safe}__seed{self.seed}"
+
+
+def evaluate_routes(
+    agent: str,
+    routes: Path,
+    *,
+    out: Path,
+    seeds: Sequence[int] = (0,),
+    workers: int = 1,
+    town: str | None = None,
+    video: bool = False,
+    export_sumo: bool = False,
+    rollout_config: RolloutConfig | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Evaluate ``agent`` ("expert" or a checkpoint path) on every route of ``routes`` for
+    every seed; returns the summary (also written to OUT/summary.json): driving_score,
+    route_completion, infraction_score [%] (mean over routes and seeds), their *_std over
+    seeds, per-km rates, LB 2.x IS, and one row per (route, seed) under "routes"."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if not seeds:
+        raise ValueError("at least one seed is needed")
+    _check_agent(agent)
+    out = Path(out)
+    specs = load_specs(Path(routes), town)
+    rollout = rollout_config or RolloutConfig()
+    run = {"format": RECORD_FORMAT, "agent": agent, "routes": str(routes), "town": town,
+           "routes_sha1": hashlib.sha1(Path(routes).read_bytes()).hexdigest(),
+           "rollout": dataclasses.asdict(rollout), "seeds": sorted(set(seeds))}
+    _claim_out_dir(out, run)
+    tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo)
+             for seed in sorted(set(seeds)) for i, spec in enumerate(specs)]
+    done = {p.stem for p in (out / "records").glob("*.json")}
+    todo = [t for t in tasks if t.key not in done]
+    if len(todo) < len(tasks):
+        log.info("resuming: %d of %d (route, seed) pairs already done", len(tasks) - len(todo),
+                 len(tasks))
+    _run_all(todo, workers, progress)
+    records = load_records(out / "records", [t.key for t in tasks])
+    return write_summary(out, run, records)
+
+
+def load_specs(routes: Path, town: str | None) -> list[RouteSpec]:
+    """Route specs of a route file; ``town`` replaces every route's town (and its net's
+    netOffset is used to convert the file's CARLA coordinates)."""
+    from pipeline.route_xml import load_routes, read_route_xml, town_net_path
+
+    if not routes.is_file():
+        raise FileNotFoundError(f"route file {routes} not found")
+    if town is None:
+        specs = load_routes(routes)
+    else:
+        net = town_net_path(town)
+        specs = [dataclasses.replace(s, town=town) for s in load_routes(
+            routes, {r.town: net for r in read_route_xml(routes)})]
+    if not specs:
+        raise RouteError(f"{routes}: no routes")
+    return specs
+
+
+def _check_agent(agent: str) -> None:
+    if agent != EXPERT and not Path(agent).is_file():
+        raise CheckpointError(f"agent must be 'expert' or a checkpoint file; {agent} not found")
+
+
+def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
+    """Record what this evaluation is; refuse to mix results of another one into OUT."""
+    (out / "records").mkdir(parents=True, exist_ok=True)
+    path = out / RUN_FILE
+    if path.is_file():
+        previous = json.loads(path.read_text())
+        if previous != json.loads(json.dumps(run)):
+            changed = sorted(k for k in run if previous.get(k) != json.loads(json.dumps(run))[k])
+            raise PipelineError(f"{out} holds an evaluation with other settings "
+                                f"({', '.join(changed)} differ); use another --out")
+        return
+    write_json_atomic(path, run)
+
+
+def _run_all(todo: list[EvalTask], workers: int, progress: bool) -> None:
+    """Run every task in a spawn-context pool; a worker that dies takes only its own route."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(todo), desc="evaluate", unit="route", disable=not progress)
+    if todo:
+        broken = _run_pool(todo, workers, bar)
+        # a worker died (e.g. a segfault) and took the pool: rerun the unfinished tasks alone,
+        # so only the culprit is recorded as failed
+        for task in broken:
+            if _run_pool([task], 1, bar):
+                _write_failure(task, "failed_worker_died", "worker process died", 0.0)
+                bar.update(1)
+    bar.close()
+
+
+def _run_pool(tasks: list[EvalTask], workers: int, bar: Any) -> list[EvalTask]:
+    """Run tasks; return those whose worker died before finishing them."""
+    context = multiprocessing.get_context("spawn")
+    broken: list[EvalTask] = []
+    with cf.ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context,
+                                initializer=_init_worker) as pool:
+        futures = {pool.submit(run_task, task): task for task in tasks}
+        for future in cf.as_completed(futures):
+            task = futures[future]
+            try:
+                status = future.result()
+            except cf.process.BrokenProcessPool:
+                broken.append(task)
+                continue
+            bar.set_postfix_str(f"{task.spec.route_id}: {status}", refresh=False)
+            bar.update(1)
+    return broken
+
+
+def _init_worker() -> None:
+    """One thread per worker: workers are the parallelism, and results stay deterministic."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+
+FAILURE_STATUS: tuple[tuple[type[BaseException], str], ...] = (
+    (RouteError, "failed_planning"),
+    (CheckpointError, "failed_agent"),
+    (NetworkError, "failed_town"),
+    (BridgeError, "failed_simulation"),
+    (PipelineError, "failed"),
+    (ValueError, "failed_crash"),
+    (RuntimeError, "failed_crash"),
+    (ArithmeticError, "failed_crash"),
+)
+
+
+def run_task(task: EvalTask) -> str:
+    """Drive one (route, seed) pair and write its record; returns its status. Runs in a
+    worker process. Errors listed in FAILURE_STATUS are recorded, not raised."""
+    started = time.perf_counter()
+    try:
+        record = drive_task(task)
+    except tuple(cls for cls, _ in FAILURE_STATUS) as exc:
+        status = next(s for cls, s in FAILURE_STATUS if isinstance(exc, cls))
+        log.error("route %s seed %d %s: %s", task.spec.route_id, task.seed, status, exc,
+                  exc_info=status == "failed_crash")
+        _write_failure(task, status, f"{type(exc).__name__}: {exc}",
+                       time.perf_counter() - started)
+        return status
+    write_json_atomic(Path(task.out) / "records" / f"{task.key}.json", record)
+    return "ok"
+
+
+def _write_failure(task: EvalTask, status: str, error: str, wall_s: float) -> None:
+    record = _base_record(task) | {"status": status, "error": error, "wall_s": wall_s}
+    write_json_atomic(Path(task.out) / "records" / f"{task.key}.json", record)
+
+
+def _base_record(task: EvalTask) -> dict[str, Any]:
+    return {"format": RECORD_FORMAT, "key": task.key, "route_id": task.spec.route_id,
+            "index": task.index, "town": task.spec.town, "seed": task.seed}
+
+
+def make_agent(agent: str) -> Any:
+    """The expert, or a learned agent loaded from a checkpoint path."""
+    if agent == EXPERT:
+        from pipeline.expert import ExpertAgent
+
+        return ExpertAgent()
+    from model.agent import load_agent
+
+    return load_agent(Path(agent))
+
+
+def drive_task(task: EvalTask) -> dict[str, Any]:
+    """Plan, drive and monitor one route; render its artefacts; return its record."""
+    from networks.registry import load_geometry, town_files
+    from pipeline.evaluate_render import export_sumo_scene, render_route_png
+    from pipeline.planner import plan_route
+    from pipeline.rollout import run_route
+    from pipeline.route_monitor import RouteMonitor
+
+    route = plan_route(task.spec)
+    agent = make_agent(task.agent)
+    monitor = RouteMonitor()
+    observers: list[Any] = [monitor]
+    video = _video_observer(task) if task.video else None
+    if video is not None:
+        observers.append(video)
+    result = run_route(route, agent, task.seed, task.rollout, observers,
+                       sensor_source_factory=_sensor_factory(agent))
+    outcome = monitor.outcome()
+    out = Path(task.out)
+    geometry = load_geometry(task.spec.town)
+    render_route_png(geometry, route, outcome, out / "routes" / f"{task.key}.png",
+                     title=f"{task.spec.town} route {task.spec.route_id} seed {task.seed}: "
+                     f"{result.end_reason}")
+    if video is not None:
+        video.close()
+    if task.export_sumo:
+        files = town_files(task.spec.town)
+        export_sumo_scene(out / "sumo" / task.key, files.net_path.resolve(),
+                          files.poly_path.resolve() if files.poly_path else None, route, outcome)
+    return _base_record(task) | {
+        "status": "ok", "error": None, "length_m": route.length_m,
+        "progress_pct": outcome.progress_pct, "outside_share": outcome.outside_share,
+        "end_reason": result.end_reason, "ticks": result.ticks,
+        "sim_time_s": result.sim_time_s, "wall_s": result.wall_s,
+        "events": [e.to_dict() for e in outcome.events],
+        "path": [[round(float(x), 2), round(float(y), 2)]
+                 for x, y in outcome.path[::PATH_EVERY_TICKS]],
+    }
+
+
+def _sensor_factory(agent: Any) -> Any:
+    """The rollout's sensor source factory for agents that need sensors (None otherwise)."""
+    if not getattr(agent, "needs_sensors", False):
+        return None
+    from sensors.rig import sensor_source_factory  # the sensors package's adapter
+
+    return sensor_source_factory(agent)
+
+
+def _video_observer(task: EvalTask) -> Any:
+    from pipeline.evaluate_render import VideoObserver
+
+    return VideoObserver(Path(task.out) / "videos" / f"{task.key}.mp4")
