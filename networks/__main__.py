@@ -42,8 +42,15 @@ def _list(args: argparse.Namespace) -> int:
 def _build(args: argparse.Namespace) -> int:
     from networks.registry import builtin_towns, load_geometry, town_files
 
+    if args.spec:
+        from networks.builder import build_town
+
+        out = Path(args.out or ".")
+        out.mkdir(parents=True, exist_ok=True)
+        print("\n".join(str(p) for p in build_town(Path(args.spec), out)))
+        return 0
     if not args.all and not args.name:
-        raise ValueError("give a town NAME or --all")
+        raise ValueError("give a town NAME, --all or --spec FILE")
     names = builtin_towns() if args.all else [args.name]
     for name in tqdm(names, desc="building", disable=None):
         files = town_files(name)
@@ -85,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="build (or verify the cache of) built-in towns")
     p.add_argument("name", nargs="?", help="town to build")
     p.add_argument("--all", action="store_true", help="build every built-in town")
+    p.add_argument("--spec", metavar="F.yaml", help="build your own town spec instead "
+                   "(format: networks/spec.py) into --out")
+    p.add_argument("--out", metavar="DIR", help="output folder for --spec (default .)")
     p.set_defaults(handler=_build)
     p = sub.add_parser("show", help="draw a town's map to a PNG")
     p.add_argument("name", help="town name (see `list`)")

@@ -155,7 +155,20 @@ def read_net(net_path: Path) -> _RawNet:
     return net
 
 
+def _neighbours(net: _RawNet) -> dict[str, set[str]]:
+    """Junction id -> the other junctions it shares a (non-internal) edge with."""
+    out: dict[str, set[str]] = {}
+    for eid, (frm, to) in net.edge_ends.items():
+        if not eid.startswith(":") and frm != to:
+            out.setdefault(frm, set()).add(to)
+            out.setdefault(to, set()).add(frm)
+    return out
+
+
 def _junctions(net: _RawNet) -> tuple[Junction, ...]:
+    """Junctions with their kinds; a node reached from one neighbour only (SUMO types it
+    'priority' when it has a turnaround) counts as a dead end."""
+    neighbours = _neighbours(net)
     out = []
     for j in net.junctions:
         jtype = j.attrib.get("type", "priority")
@@ -167,6 +180,8 @@ def _junctions(net: _RawNet) -> tuple[Junction, ...]:
             h = DEAD_END_HALF_SIZE_M
             poly = centre + np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
         kind = _JUNCTION_KINDS.get(jtype, JunctionKind.PRIORITY)
+        if kind == JunctionKind.PRIORITY and len(neighbours.get(j.attrib["id"], ())) <= 1:
+            kind = JunctionKind.DEAD_END
         out.append(Junction(j.attrib["id"], kind, counter_clockwise(poly), centre))
     return tuple(out)
 

@@ -318,5 +318,9 @@ def load_spec(path: Path) -> TownSpec:
         raise SpecError(f"cannot read spec {path}: {exc}") from None
     try:
         return parse_spec(raw, path.name)
-    except (TypeError, ValueError) as exc:
+    except SpecError as exc:
+        if str(exc).startswith(path.name):
+            raise
+        raise SpecError(f"{path.name}: {exc}") from None
+    except (TypeError, ValueError, KeyError, IndexError) as exc:
         raise SpecError(f"{path.name}: {exc}") from None
