@@ -66,7 +66,8 @@ def plan_file(path: str | os.PathLike[str], nets: Nets | None = None,
         try:
             planned.append(_plan_record(record, nets, max_snap_m))
         except (RouteError, NetworkError) as exc:
-            problems.append(RouteProblem(record.route_id, record.town, record.line, str(exc)))
+            reason = str(exc).removeprefix(f"route {record.route_id!r} ({record.town}): ")
+            problems.append(RouteProblem(record.route_id, record.town, record.line, reason))
     return planned, problems
 
 

@@ -1,0 +1,119 @@
+"""Route generation on the built-in towns, and the ``routes`` CLI."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from networks import registry
+from pipeline.plan import RoadOption
+from pipeline.planner import plan_route
+from pipeline.route_gen import (
+    LONG_MIN_M,
+    SHORT_RANGE_M,
+    TINY_MAX_M,
+    generate_routes,
+    maneuver_spans,
+)
+from pipeline.route_xml import load_routes, write_routes
+from tests.conftest import CARLA_MAPS, CARLA_ROUTES, REPO, needs_shared
+
+KINDS = ("tiny", "short", "long")
+
+
+@pytest.mark.parametrize("town", registry.builtin_towns())
+def test_generated_routes_plan_to_their_end_in_every_builtin_town(town: str) -> None:
+    for kind in KINDS:
+        specs = generate_routes(town, kind, 4, seed=3)
+        assert len(specs) == 4, (town, kind)
+        assert len({s.route_id for s in specs}) == 4
+        for spec in specs:
+            route = plan_route(spec)
+            assert np.linalg.norm(route.points[-1] - spec.keypoints[-1]) < 1.0
+            n = len(maneuver_spans(route))
+            if kind == "tiny":
+                assert n == 1 and route.length_m < TINY_MAX_M
+            elif kind == "short":
+                assert n >= 2 and SHORT_RANGE_M[0] <= route.length_m <= SHORT_RANGE_M[1]
+            else:
+                assert route.length_m > LONG_MIN_M
+
+
+def test_same_seed_same_routes_and_no_duplicates(tmp_path: Path) -> None:
+    a = generate_routes("Town05", "tiny", 30, seed=11)
+    b = generate_routes("Town05", "tiny", 30, seed=11)
+    c = generate_routes("Town05", "tiny", 30, seed=12)
+    assert [s.keypoints.tolist() for s in a] == [s.keypoints.tolist() for s in b]
+    assert [s.keypoints.tolist() for s in a] != [s.keypoints.tolist() for s in c]
+    ends = {tuple(np.round(s.keypoints, 1).ravel()) for s in a}
+    assert len(ends) == len(a)
+    # through a route file and back, the same dense route
+    path = tmp_path / "t.xml"
+    write_routes(path, a)
+    for spec, back in zip(a, load_routes(path), strict=True):
+        np.testing.assert_allclose(back.keypoints, spec.keypoints, atol=1e-9)
+        assert plan_route(back).edges == plan_route(spec).edges
+
+
+def test_tiny_routes_start_before_the_manoeuvre() -> None:
+    for spec in generate_routes("Town05", "tiny", 10, seed=0):
+        route = plan_route(spec)
+        (lo, _, command), = maneuver_spans(route)
+        assert command in (RoadOption.LEFT, RoadOption.RIGHT, RoadOption.STRAIGHT)
+        assert route.s_m[lo] > 3.0  # follow-lane approach before the command
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pipeline", "routes", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize(("content", "needle"), [
+    ("<routes><route id='3' town='Town05'><waypoint x='0' y='0'/></route></routes>",
+     "route '3': needs at least 2 waypoints"),
+    ("not xml at all", "not valid XML"),
+])
+def test_cli_bad_file_one_line_no_traceback(tmp_path: Path, content: str, needle: str) -> None:
+    bad = tmp_path / "bad.xml"
+    bad.write_text(content)
+    proc = _cli("validate", str(bad))
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert needle in proc.stderr
+
+
+def test_cli_validate_names_each_bad_route(tmp_path: Path) -> None:
+    good = generate_routes("Town05", "tiny", 2, seed=0)
+    path = tmp_path / "mix.xml"
+    write_routes(path, good)
+    text = path.read_text().replace('town="Town05"', 'town="Nowhere"', 1)
+    path.write_text(text)
+    proc = _cli("validate", str(path))
+    assert proc.returncode == 1, proc.stderr
+    assert "unknown town 'Nowhere'" in proc.stdout and "1 ok, 1 bad" in proc.stdout
+
+
+def test_cli_generate_stats_show(tmp_path: Path) -> None:
+    out = tmp_path / "short.xml"
+    proc = _cli("generate", "--town", "Town05", "--kind", "short", "--count", "3", "--seed",
+                "2", "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert len(load_routes(out)) == 3
+    stats = _cli("stats", str(out))
+    assert stats.returncode == 0 and "3 routes" in stats.stdout and "left" in stats.stdout
+    png = tmp_path / "short.png"
+    show = _cli("show", str(out), "-o", str(png))
+    assert show.returncode == 0 and png.stat().st_size > 10_000
+
+
+@needs_shared
+def test_cli_validate_carla_file_off_road_waypoint() -> None:
+    proc = _cli("validate", str(CARLA_ROUTES / "routes_town04_long.xml"), "--town",
+                str(CARLA_MAPS / "Town04.net.xml"))
+    assert proc.returncode == 1
+    assert "route '35' (Town04): waypoint 30" in proc.stdout and "off the road" in proc.stdout
+    assert "19 ok, 1 bad" in proc.stdout
