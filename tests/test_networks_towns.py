@@ -1,0 +1,156 @@
+"""networks: built-in towns meet their counts, builds are deterministic and cached,
+real CARLA maps import, and the CLI reports user errors as one line."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import networks.registry as registry
+from networks.builder import build_town
+from networks.errors import UnknownTownError
+from networks.geometry import JunctionKind
+from networks.stats import town_stats
+from tests.conftest import CARLA_MAPS, REPO, needs_shared
+
+BUILTIN = ["Town01", "Town02", "Town03", "Town04", "Town05", "Town06", "Town07", "Town10"]
+MIN_KM = {"Town04": 8.0, "Town06": 8.0}  # highway towns (issue 2); others 3 km
+
+
+def test_builtin_towns_are_listed() -> None:
+    assert registry.builtin_towns() == BUILTIN
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_builtin_town_meets_its_counts(name: str) -> None:
+    s = town_stats(name)
+    assert s.road_km >= MIN_KM.get(name, 3.0)
+    if name != "Town07":  # the rural town is exempt from the 8-signal rule
+        assert s.junctions[JunctionKind.TRAFFIC_LIGHT] >= 8
+    assert s.junctions[JunctionKind.ALLWAY_STOP] + s.junctions[JunctionKind.PRIORITY_STOP] >= 2
+    assert s.crossings >= 10 and s.sidewalks >= 20
+    assert s.buildings >= 50 and s.props >= 100
+    assert s.strongly_connected == 1.0  # every car edge reaches every other
+
+
+def test_geometry_reload_from_disk_is_fast() -> None:
+    registry.load_geometry("Town05")
+    registry._GEOMETRY.clear()
+    t0 = time.perf_counter()
+    geometry = registry.load_geometry("Town05")
+    assert time.perf_counter() - t0 < 0.5
+    assert geometry.name == "Town05" and len(geometry.signal_links) > 50
+    assert registry.load_geometry("Town05") is geometry  # in-memory cache
+
+
+def test_building_twice_gives_identical_bytes(tmp_path: Path) -> None:
+    spec = registry.SPEC_DIR / "Town01.yaml"
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    net_a, poly_a = build_town(spec, a)
+    net_b, poly_b = build_town(spec, b)
+    assert net_a.read_bytes() == net_b.read_bytes()
+    assert poly_a.read_bytes() == poly_b.read_bytes()
+
+
+def test_spec_change_triggers_rebuild(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    specs, cache = tmp_path / "specs", tmp_path / "cache"
+    specs.mkdir()
+    monkeypatch.setattr(registry, "SPEC_DIR", specs)
+    monkeypatch.setenv("SUMODRIVE_CACHE", str(cache))
+    text = "name: Tiny\nnodes: {a: [0, 0], b: [300, 0]}\nroads: [{path: [a, b], speed_kmh: 30}]\n"
+    (specs / "Tiny.yaml").write_text(text)
+    first = registry.town_files("Tiny")
+    mtime = first.net_path.stat().st_mtime_ns
+    assert registry.town_files("Tiny").net_path == first.net_path  # unchanged: cached
+    assert first.net_path.stat().st_mtime_ns == mtime
+    (specs / "Tiny.yaml").write_text(text.replace("30", "50"))
+    second = registry.town_files("Tiny")
+    assert second.net_path != first.net_path
+    assert 'speed="13.89"' in second.net_path.read_text()
+    assert 'speed="8.33"' in first.net_path.read_text()
+
+
+def test_unknown_town_lists_known_ones() -> None:
+    with pytest.raises(UnknownTownError, match="Town05"):
+        registry.town_files("Town99")
+
+
+@needs_shared
+def test_import_carla_sumo_net() -> None:
+    files = registry.import_town("CarlaT01", sumo_net=CARLA_MAPS / "Town01.net.xml")
+    assert files.source == "sumo-net" and "CarlaT01" in registry.list_towns()
+    assert Path(os.environ["SUMODRIVE_HOME"]) in files.net_path.parents
+    geometry = registry.load_geometry("CarlaT01")
+    assert list(geometry.net_offset) == [0.06, 328.61]  # <location netOffset> of the file
+    tls = [j for j in geometry.junctions if j.kind == JunctionKind.TRAFFIC_LIGHT]
+    assert len(tls) >= 5 and len(geometry.signal_links) > 0
+    assert geometry.sidewalks == ()  # the CARLA nets have none (shared/carla/README.md)
+
+
+@needs_shared
+def test_import_carla_opendrive_with_sidewalks() -> None:
+    files = registry.import_town("XodrT01", opendrive=CARLA_MAPS / "Town01.xodr",
+                                 guess_sidewalks=True)
+    assert files.source == "opendrive"
+    geometry = registry.load_geometry("XodrT01")
+    assert len(geometry.lanes) > 100
+    assert len(geometry.sidewalks) > 20 and len(geometry.crossings) > 10
+
+
+def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "networks", *args], capture_output=True,
+                          text=True, cwd=REPO, env={**os.environ, **(env or {})}, timeout=120)
+
+
+def _assert_one_line_error(proc: subprocess.CompletedProcess[str], needle: str) -> None:
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], proc.stderr
+
+
+def test_cli_unknown_town() -> None:
+    _assert_one_line_error(_cli("show", "NoSuchTown", "-o", "/tmp/x.png"), "unknown town")
+
+
+def test_cli_missing_and_corrupt_net(tmp_path: Path) -> None:
+    _assert_one_line_error(_cli("import", "--sumo-net", str(tmp_path / "no.net.xml"),
+                                "--name", "Gone"), "not found")
+    bad = tmp_path / "bad.net.xml"
+    bad.write_text("<net><edge id='x'>")
+    _assert_one_line_error(_cli("import", "--sumo-net", str(bad), "--name", "Bad"), "corrupt")
+
+
+def test_cli_corrupted_user_town(tmp_path: Path) -> None:
+    home = {"SUMODRIVE_HOME": str(tmp_path)}
+    net = tmp_path / "ok.net.xml"
+    build_town(registry.SPEC_DIR / "Town02.yaml", tmp_path)
+    (tmp_path / "Town02.net.xml").rename(net)
+    assert _cli("import", "--sumo-net", str(net), "--name", "Mine", env=home).returncode == 0
+    (tmp_path / "towns" / "Mine" / "Mine.net.xml").write_text("garbage <")
+    _assert_one_line_error(_cli("show", "Mine", "-o", str(tmp_path / "m.png"), env=home),
+                           "corrupt net file")
+
+
+def test_cli_bad_spec(tmp_path: Path) -> None:
+    spec = tmp_path / "Bad.yaml"
+    spec.write_text("name: Bad\nroads:\n  - {path: [a, b]}\n")
+    _assert_one_line_error(_cli("build", "--spec", str(spec), "--out", str(tmp_path)),
+                           "unknown node 'a'")
+
+
+def test_cli_list_and_show(tmp_path: Path) -> None:
+    proc = _cli("list")
+    assert proc.returncode == 0, proc.stderr
+    rows = {line.split()[0]: line.split() for line in proc.stdout.splitlines()[1:]}
+    assert set(BUILTIN) <= set(rows) and rows["Town05"][-1] == "built-in"
+    out = tmp_path / "map.png"
+    assert _cli("show", "Town03", "-o", str(out)).returncode == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 50_000
