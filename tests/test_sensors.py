@@ -1,0 +1,201 @@
+"""Sensors on constructed scenes with hand-computed expectations (issue 3).
+
+Scene: a straight two-way road along +x, the ego at the origin facing +x; camera at
+(1.3, 0, 2.3), LiDAR at (1.3, 0, 2.5). Pinhole of the 256 px crop: f = 400 / (2 tan 50 deg)
+= 167.82 px, principal point (128, 128).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from networks.geometry import Lane, MapGeometry, SignalLink
+from sensors.bev import lidar_bev, lidar_bev_counts
+from sensors.camera import render_camera
+from sensors.config import BevConfig, CameraConfig, LidarConfig
+from sensors.errors import NoEgoError
+from sensors.lidar import LidarSweep, combine_sweeps, lidar_sweep
+from sensors.synthetic import ego_state
+from sumo_bridge.snapshot import ActorKind, Actors, LightState, Snapshot
+
+F_PX = 400.0 / (2.0 * math.tan(math.radians(50.0)))
+CAM_X, CAM_Z, LIDAR_Z = 1.3, 2.3, 2.5
+NO_DROP = LidarConfig(dropoff_general=0.0, dropoff_zero_intensity=0.0)
+
+
+def _road(signal_head: tuple[float, float, float] | None = None) -> MapGeometry:
+    fwd = Lane("e_0", "e", 0, np.array([[-100.0, -1.75], [12.0, -1.75]]), 3.5, 13.9, 112.0, False)
+    on = Lane("f_0", "f", 0, np.array([[18.0, -1.75], [200.0, -1.75]]), 3.5, 13.9, 182.0, False)
+    back = Lane("b_0", "b", 0, np.array([[200.0, 1.75], [-100.0, 1.75]]), 3.5, 13.9, 300.0, False)
+    links = ()
+    if signal_head is not None:
+        links = (SignalLink("t", 0, "e_0", ":j_0", "f_0", np.array([[12.0, 0.0], [12.0, -3.5]]),
+                            np.array(signal_head)),)
+    return MapGeometry(
+        name="road", net_path="", bounds=np.array([-100.0, -20.0, 200.0, 20.0]),
+        net_offset=np.zeros(2), lanes=(fwd, on, back), junctions=(), sidewalks=(),
+        crossings=(), markings=(), buildings=(), props=(), signal_links=links, stop_zones=())
+
+
+def _snapshot(boxes: list[tuple[float, float, float, float, float]],
+              signal: list[LightState] | None = None) -> Snapshot:
+    """Vehicles as (x, y, length, width, height) at yaw 0."""
+    n = len(boxes)
+    b = np.array(boxes, dtype=np.float64).reshape(n, 5)
+    actors = Actors(ids=tuple(f"box{i}" for i in range(n)),
+                    kind=np.full(n, ActorKind.VEHICLE, np.int64), position=b[:, :2],
+                    yaw_rad=np.zeros(n), speed_mps=np.zeros(n), size=b[:, 2:],
+                    lane_ids=("",) * n, signals=np.zeros(n, np.int64))
+    return Snapshot(tick=0, time_s=0.0, ego=ego_state(np.zeros(2), 0.0), actors=actors,
+                    signal_state=np.array(signal or [], dtype=np.int64))
+
+
+def _changed(img: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    return np.any(img != ref, axis=2)
+
+
+def test_box_ahead_projects_where_the_pinhole_model_says() -> None:
+    road, cfg = _road(), CameraConfig()
+    empty = render_camera(_snapshot([]), road, cfg)
+    img = render_camera(_snapshot([(10.0, 0.0, 4.0, 2.0, 1.5)]), road, cfg)
+    rows, cols = np.nonzero(_changed(img, empty))
+    depth = 10.0 - 2.0 - CAM_X  # front face 8 m ahead of the ego centre
+    assert img.shape == (256, 256, 3) and img.dtype == np.uint8
+    assert abs(rows.max() - (128.0 + F_PX * CAM_Z / depth)) <= 1.0  # bottom edge row 185.6
+    half = F_PX * 1.0 / depth  # 25.05 px: half the 2 m width at 6.7 m
+    assert abs(cols.min() - (128.0 - half)) <= 1.0
+    assert abs(cols.max() - (128.0 + half)) <= 1.0
+    assert abs((cols.min() + cols.max()) / 2.0 - 128.0) <= 0.5  # centred on the centre column
+
+
+def test_smaller_output_scales_the_projection() -> None:
+    road, cfg = _road(), CameraConfig(output_px=128)
+    empty = render_camera(_snapshot([]), road, cfg)
+    img = render_camera(_snapshot([(10.0, 0.0, 4.0, 2.0, 1.5)]), road, cfg)
+    rows, cols = np.nonzero(_changed(img, empty))
+    assert img.shape == (128, 128, 3)
+    # crop pixel i -> (i + 0.5) / 2 - 0.5; bottom edge 185.6 -> 92.55, columns 103..153 -> 51..76
+    assert abs(rows.max() - 92.55) <= 1.0
+    assert abs(cols.min() - 51.2) <= 1.0 and abs(cols.max() - 76.3) <= 1.0
+
+
+def test_lidar_returns_of_a_box_lie_on_its_front_face_and_roof() -> None:
+    pts = np.concatenate([lidar_sweep(_snapshot([(10.0, 0.0, 4.0, 2.0, 1.5)]), _road(), NO_DROP,
+                                      np.random.default_rng(0), phase=p) for p in (0, 1)])
+    on_box = (np.abs(pts[:, 1]) < 1.0) & (pts[:, 0] > 7.0) & (pts[:, 0] < 12.5)
+    face = on_box & (pts[:, 2] > 0.05) & (pts[:, 2] < 1.49)
+    roof = on_box & (np.abs(pts[:, 2] - 1.5) < 1e-4)
+    assert face.sum() > 20 and roof.sum() > 5
+    np.testing.assert_allclose(pts[face, 0], 8.0, atol=1e-4)  # 10 m minus half of 4 m
+    assert np.all((pts[roof, 0] >= 8.0 - 1e-4) & (pts[roof, 0] <= 12.0 + 1e-4))
+    # Shadow: rays over the rear top edge (x = 12, z = 1.5) reach the ground at
+    # x = 1.3 + 10.7 * 2.5 / 1.0 = 28.05; no ground returns behind the box before that.
+    shadow = (np.abs(pts[:, 1]) < 0.9) & (pts[:, 0] > 12.5) & (pts[:, 0] < 27.5)
+    assert shadow.sum() == 0
+    assert np.any((np.abs(pts[:, 1]) < 0.9) & (pts[:, 0] > 28.1) & (pts[:, 0] < 32.0))
+
+
+def test_box_hidden_behind_a_nearer_one_is_absent_from_camera_and_lidar() -> None:
+    road, cfg = _road(), CameraConfig()
+    near, far = (10.0, 0.0, 4.0, 2.4, 3.0), (25.0, 0.0, 4.0, 1.8, 1.5)  # near box > 2.5 m
+    empty = render_camera(_snapshot([]), road, cfg)
+    assert _changed(render_camera(_snapshot([far]), road, cfg), empty).sum() > 100
+    only_near = render_camera(_snapshot([near]), road, cfg)
+    np.testing.assert_array_equal(render_camera(_snapshot([near, far]), road, cfg), only_near)
+
+    def sweep(boxes):
+        return lidar_sweep(_snapshot(boxes), road, LidarConfig(), np.random.default_rng(3),
+                           phase=0)
+
+    assert np.any(np.abs(sweep([far])[:, 0] - 23.0) < 1e-4)  # visible alone: face at 23 m
+    np.testing.assert_array_equal(sweep([near, far]), sweep([near]))
+
+
+def test_bev_cells_follow_the_documented_convention() -> None:
+    cfg = BevConfig()
+    pts = np.array([[10.0, 3.0, 0.0], [10.0, 3.0, 1.0], [10.0, -15.9, 0.0],
+                    [10.0, 20.0, 0.0], [0.5, 0.0, 0.0]] + [[20.0, -5.0, 0.2]] * 7)
+    counts = lidar_bev_counts(pts, cfg)
+    # row = floor((1.3 + 32 - x) * 8), column = floor((16 - y) * 8)
+    assert counts[0, 186, 104] == 1 and counts[1, 186, 104] == 1
+    assert counts[0, 186, 255] == 1  # 15.9 m right is the last column
+    assert counts[0, 106, 168] == 5  # seven points clipped at 5
+    assert counts.sum() == 8  # y = 20 m (inside the cvpr2021 bug's range) and x < 1.3 dropped
+    bev = lidar_bev(pts, cfg)
+    assert bev.dtype == np.float32 and bev[0, 106, 168] == 1.0 and bev[0, 186, 104] == 0.2
+
+
+def test_empty_flat_road_gives_returns_only_in_channel_0() -> None:
+    rng = np.random.default_rng(0)
+    pts = np.concatenate([lidar_sweep(_snapshot([]), _road(), LidarConfig(), rng, phase=p)
+                          for p in (0, 1)])
+    counts = lidar_bev_counts(pts, BevConfig())
+    assert counts[0].sum() > 1000 and counts[1].sum() == 0
+    np.testing.assert_allclose(pts[:, 2], 0.0, atol=1e-4)
+    assert np.all(np.hypot(pts[:, 0] - 1.3, pts[:, 1]) <= 85.0)
+
+
+def test_dropout_and_noise_are_seeded() -> None:
+    cfg = LidarConfig(noise_std_m=0.05)
+    snap, road = _snapshot([(10.0, 0.0, 4.0, 2.0, 1.5)]), _road()
+    a = lidar_sweep(snap, road, cfg, np.random.default_rng(7), phase=0)
+    b = lidar_sweep(snap, road, cfg, np.random.default_rng(7), phase=0)
+    c = lidar_sweep(snap, road, cfg, np.random.default_rng(8), phase=0)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape != c.shape or not np.array_equal(a, c)
+    full = lidar_sweep(snap, road, NO_DROP, np.random.default_rng(7), phase=0)
+    assert 0.45 < len(a) / len(full) < 0.6  # CARLA's 45 % general drop-off, plus intensity
+
+
+def test_halves_cover_front_and_back_and_combine_in_the_latest_frame() -> None:
+    snap, road = _snapshot([]), _road()
+    first = lidar_sweep(snap, road, NO_DROP, np.random.default_rng(0), phase=0)
+    second = lidar_sweep(snap, road, NO_DROP, np.random.default_rng(0), phase=1)
+    az0 = np.arctan2(first[:, 1], first[:, 0] - 1.3)
+    az1 = np.arctan2(second[:, 1], second[:, 0] - 1.3)
+    step = 2.0 * math.pi / NO_DROP.columns_per_revolution  # 937 columns: 468 then 469
+    assert np.all(az0 >= -1e-6) and np.all(az0 < math.pi - step / 2)  # left half first
+    assert np.all((az1 <= 1e-6) | (az1 >= math.pi - 1.5 * step))  # then the right half
+    prev = LidarSweep(first, np.array([0.0, 0.0]), 0.0, 0)
+    cur = LidarSweep(second, np.array([1.0, 0.0]), 0.0, 1)
+    combined = combine_sweeps([prev, cur])
+    np.testing.assert_allclose(combined[: len(first), 0], first[:, 0] - 1.0, atol=1e-5)
+    np.testing.assert_array_equal(combined[len(first):], second)
+
+
+def test_traffic_light_head_shows_the_signal_colour() -> None:
+    head = (15.0, -3.0, 5.0)
+    road, cfg = _road(signal_head=head), CameraConfig()
+    depth = 15.0 - 0.175 - 0.01 - CAM_X  # lamps on the head's front face
+    col = round(128.0 + F_PX * 3.0 / depth)
+    red_row = round(128.0 - F_PX * (5.0 + 0.32 - CAM_Z) / depth)
+    green_row = round(128.0 - F_PX * (5.0 - 0.32 - CAM_Z) / depth)
+    red = render_camera(_snapshot([], [LightState.RED]), road, cfg).astype(int)
+    green = render_camera(_snapshot([], [LightState.GREEN]), road, cfg).astype(int)
+    r_px, g_px = red[red_row, col], green[green_row, col]
+    assert r_px[0] > 200 and r_px[1] < 80  # red lamp lit
+    assert g_px[1] > 200 and g_px[0] < 80  # green lamp lit
+    assert green[red_row, col].max() < 80 and red[green_row, col].max() < 80  # others dark
+
+
+def test_no_ego_is_a_specific_error() -> None:
+    snap = Snapshot(tick=0, time_s=0.0, ego=None, actors=Actors.empty(),
+                    signal_state=np.zeros(0, np.int64))
+    with pytest.raises(NoEgoError):
+        render_camera(snap, _road(), CameraConfig())
+    with pytest.raises(NoEgoError):
+        lidar_sweep(snap, _road(), LidarConfig(), np.random.default_rng(0), phase=0)
+
+
+def test_configs_reject_nonsense() -> None:
+    with pytest.raises(ValueError):
+        CameraConfig(hfov_deg=190.0)
+    with pytest.raises(ValueError):
+        CameraConfig(crop_top_px=100)
+    with pytest.raises(ValueError):
+        LidarConfig(dropoff_general=1.0)
+    with pytest.raises(ValueError):
+        BevConfig(clip_count=300)
