@@ -46,8 +46,9 @@ RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay")
 
 @dataclass(frozen=True, slots=True)
 class TrainConfig:
-    """What to train. ``preset``: preset name or YAML path; ``validate_every``: epochs
-    between closed-loop validations on ``val_routes`` (0 = never)."""
+    """What to train. ``preset``: preset name or YAML path; ``threads``: torch intra-op
+    threads (0 = torch's default; results are bit-identical for the same thread count);
+    ``validate_every``: epochs between closed-loop validations on ``val_routes`` (0 = never)."""
 
     data: str
     out: str
@@ -57,6 +58,7 @@ class TrainConfig:
     batch_size: int = 16
     seed: int = 0
     workers: int = 0
+    threads: int = 0
     lr: float = LEARNING_RATE
     weight_decay: float = WEIGHT_DECAY
     resume: bool = False
@@ -68,8 +70,8 @@ class TrainConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        if self.epochs < 1 or self.batch_size < 1 or self.workers < 0:
-            raise ValueError("epochs and batch size must be >= 1, workers >= 0")
+        if self.epochs < 1 or self.batch_size < 1 or self.workers < 0 or self.threads < 0:
+            raise ValueError("epochs and batch size must be >= 1, workers and threads >= 0")
         if self.lr <= 0 or self.weight_decay < 0:
             raise ValueError("lr must be > 0 and weight decay >= 0")
         if self.validate_every < 0:
@@ -118,6 +120,8 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
 def train(cfg: TrainConfig) -> list[dict[str, Any]]:
     """Run training; returns the per-epoch metrics (also in RUN/metrics.csv)."""
     torch.use_deterministic_algorithms(True)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
     evaluate = _closed_loop_evaluator(cfg) if cfg.validate_every else None
     trainer = make_trainer(cfg)
     run = Path(cfg.out)

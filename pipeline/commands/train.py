@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="AdamW weight decay (default 0.01, paper)")
     parser.add_argument("--seed", type=int, default=0, help="weights, shuffling and dropout")
     parser.add_argument("--workers", type=int, default=0, help="data loader processes")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="torch CPU threads (0 = torch default; on a busy shared CPU 1 is "
+                        "often fastest). Runs are bit-identical for the same thread count")
     parser.add_argument("--resume", action="store_true",
                         help="continue RUN from RUN/last.pt up to --epochs")
     parser.add_argument("--validate-every", type=int, default=0, metavar="N",
@@ -46,6 +49,7 @@ def _handle(args: argparse.Namespace) -> int:
     cfg = TrainConfig(
         data=args.data, out=args.out, preset=args.config, val_data=args.val_data,
         epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, workers=args.workers,
+        threads=args.threads,
         lr=args.lr, weight_decay=args.weight_decay, resume=args.resume,
         validate_every=args.validate_every, val_routes=args.val_routes,
         val_seeds=tuple(args.val_seeds), val_workers=args.val_workers, val_town=args.val_town,
