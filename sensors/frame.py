@@ -1,0 +1,30 @@
+"""What a learned agent sees in one tick, made from a snapshot: :class:`SensorFrame`."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry
+from pipeline.agents import SensorFrame
+from pipeline.plan import RoadOption
+from sensors.bev import lidar_bev
+from sensors.camera import render_camera
+from sensors.config import BevConfig, CameraConfig
+from sensors.measurements import measure
+from sumo_bridge.snapshot import Snapshot
+
+
+def make_sensor_frame(snapshot: Snapshot, geometry: MapGeometry, *, camera: CameraConfig,
+                      bev: BevConfig, lidar_points: npt.NDArray, target_point: npt.NDArray,
+                      command: RoadOption) -> SensorFrame:
+    """Camera crop, LiDAR BEV, speed, compass, target point (2,) [m] ego frame, command.
+
+    ``lidar_points`` (N, 4) ego frame: the combined last revolution, e.g.
+    :meth:`sensors.lidar.Lidar.points` after :meth:`sensors.lidar.Lidar.step` this tick."""
+    m = measure(snapshot)
+    return SensorFrame(camera=render_camera(snapshot, geometry, camera),
+                       lidar_bev=lidar_bev(lidar_points, bev), speed_mps=m.speed_mps,
+                       compass_rad=m.compass_rad,
+                       target_point=np.asarray(target_point, dtype=np.float64).reshape(2),
+                       command=RoadOption(command))

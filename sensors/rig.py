@@ -1,0 +1,124 @@
+"""Adapters between the sensors and the pipeline: the collector's rig and the rollout's
+sensor source for learned agents.
+
+* :class:`SensorRig` renders what a dataset stores at a recorded frame: the camera crop
+  and the LiDAR BEV counts of the last revolution (previous tick's half + this tick's).
+* :func:`sensor_source_factory` gives ``pipeline.rollout.run_route`` a factory
+  ``(route, geometry) -> SensorSource``; the source is called every tick, sweeps the
+  LiDAR every tick (half a revolution each) and returns a full
+  :class:`pipeline.agents.SensorFrame`, with the target point and command from the
+  route as TransFuser's agent computes them (RoutePlanner(4 m, 50 m) over the plan
+  downsampled to a point every 50 m and at every command or lane change).
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry
+from pipeline.agents import SensorFrame
+from pipeline.plan import DenseRoute, RoadOption
+from sensors.bev import lidar_bev_counts
+from sensors.camera import render_camera
+from sensors.config import BevConfig, CameraConfig, LidarConfig
+from sensors.errors import NoEgoError
+from sensors.frame import make_sensor_frame
+from sensors.lidar import Lidar, LidarSweep, combine_sweeps, lidar_sweep
+from sumo_bridge.frames import world_to_ego
+from sumo_bridge.snapshot import Snapshot
+
+AGENT_PLANNER_MIN_M = 4.0  # TransFuser cvpr2021 transfuser_agent: RoutePlanner(4.0, 50.0)
+AGENT_PLANNER_MAX_M = 50.0
+PLAN_SPACING_M = 50.0  # Leaderboard: the agent's global plan, downsampled to ~50 m
+
+
+class SensorRig:
+    """Camera and LiDAR at a model preset's resolution (defaults: TransFuser's 256/256)."""
+
+    def __init__(self, image_px: int = 256, bev_px: int = 256, *,
+                 lidar: LidarConfig | None = None) -> None:
+        self.camera_config = CameraConfig(output_px=image_px)
+        self.bev_config = BevConfig(pixels=bev_px)
+        self.lidar_config = lidar or LidarConfig()
+
+    def camera(self, snapshot: Snapshot, geometry: MapGeometry) -> npt.NDArray[np.uint8]:
+        """(image_px, image_px, 3) uint8 RGB."""
+        return render_camera(snapshot, geometry, self.camera_config)
+
+    def lidar_points(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
+                     rng: np.random.Generator) -> npt.NDArray[np.float32]:
+        """The revolution ending at ``snapshot`` (N, 4): the previous tick's half, moved into
+        this tick's ego frame, and this tick's half."""
+        sweeps = []
+        for snap in (previous, snapshot):
+            if snap.ego is None:
+                raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
+            pts = lidar_sweep(snap, geometry, self.lidar_config, rng, phase=snap.tick)
+            sweeps.append(LidarSweep(pts, np.asarray(snap.ego.position, float),
+                                     float(snap.ego.yaw_rad), snap.tick))
+        return combine_sweeps(sweeps)
+
+    def lidar_counts(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
+                     rng: np.random.Generator) -> npt.NDArray[np.uint8]:
+        """BEV counts (2, bev_px, bev_px) uint8 clipped at 5 (the dataset's ``lidar_bev``)."""
+        return lidar_bev_counts(self.lidar_points(previous, snapshot, geometry, rng),
+                                self.bev_config)
+
+
+def _downsample(route: DenseRoute, spacing_m: float) -> npt.NDArray[np.int64]:
+    """Route indices of the agent's plan: ends, command and lane changes, every spacing_m."""
+    keep = {0, len(route.points) - 1}
+    keep.update((np.flatnonzero(np.diff(route.commands) != 0) + 1).tolist())
+    lanes = route.lane_ids
+    keep.update(i for i in range(1, len(lanes)) if lanes[i].rsplit("_", 1)[0]
+                == lanes[i - 1].rsplit("_", 1)[0] and lanes[i] != lanes[i - 1])
+    last = 0.0
+    for i, s in enumerate(route.s_m):
+        if s - last >= spacing_m:
+            keep.add(i)
+            last = s
+    return np.array(sorted(keep), dtype=np.int64)
+
+
+class RouteSensorSource:
+    """Per-route SensorSource: call it every tick with the new snapshot."""
+
+    def __init__(self, route: DenseRoute, geometry: MapGeometry, rig: SensorRig,
+                 rng: np.random.Generator) -> None:
+        from pipeline.expert import RoutePlanner  # the route planner TransFuser's agent uses
+
+        self.route, self.geometry, self.rig = route, geometry, rig
+        self._plan = _downsample(route, PLAN_SPACING_M)
+        self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
+                                     AGENT_PLANNER_MAX_M)
+        self._lidar = Lidar(rig.lidar_config, rng)
+
+    def __call__(self, snapshot: Snapshot, tick: int) -> SensorFrame:
+        ego = snapshot.ego
+        if ego is None:
+            raise NoEgoError("the snapshot has no ego vehicle")
+        self._lidar.step(snapshot, self.geometry)
+        k = int(self._plan[self._planner.step(np.asarray(ego.position, float))])
+        target = world_to_ego(self.route.points[k][None], ego.position, ego.yaw_rad)[0]
+        return make_sensor_frame(snapshot, self.geometry, camera=self.rig.camera_config,
+                                 bev=self.rig.bev_config, lidar_points=self._lidar.points(),
+                                 target_point=target,
+                                 command=RoadOption(int(self.route.commands[k])))
+
+
+def sensor_source_factory(agent: Any) -> Callable[[DenseRoute, MapGeometry], RouteSensorSource]:
+    """Factory for ``run_route``: sources at the agent's ``sensor_resolution`` (camera_px,
+    bev_px) when it has one, else 256/256. LiDAR noise is seeded per route id."""
+    res = getattr(agent, "sensor_resolution", None)
+    rig = SensorRig(getattr(res, "camera_px", 256), getattr(res, "bev_px", 256))
+
+    def factory(route: DenseRoute, geometry: MapGeometry) -> RouteSensorSource:
+        seed = zlib.crc32(route.spec.route_id.encode())
+        return RouteSensorSource(route, geometry, rig, np.random.default_rng([seed, 3]))
+
+    return factory
