@@ -15,7 +15,7 @@ from networks import netconvert
 from networks.furniture import write_furniture
 from networks.spec import TownSpec, load_spec
 
-BUILDER_VERSION = "2"  # bump when the builder's output changes for an unchanged spec
+BUILDER_VERSION = "3"  # bump when the builder's output changes for an unchanged spec
 KMH_TO_MPS = 1.0 / 3.6
 TLS_CYCLE_S = 60  # urban fixed-time cycle (typical 60-90 s, HCM)
 JUNCTION_RADIUS_M = 6.0  # kerb radius at urban corners
@@ -29,6 +29,9 @@ NETCONVERT_OPTIONS = (
     "--default.junctions.radius", str(JUNCTION_RADIUS_M),
     "--junctions.corner-detail", "5",
     "--roundabouts.guess", "true",
+    # Untyped junctions become priority junctions (major road by edge priority), never
+    # right-before-left: CARLA has none, and SUMO's 4-way right-before-left gridlocks.
+    "--junctions.right-before-left.speed-threshold", "0",
     "--no-warnings", "true",
 )
 _HEADER_COMMENT = re.compile(r"<!--.*?-->\s*", re.DOTALL)

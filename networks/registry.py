@@ -107,6 +107,9 @@ def _builtin_files(name: str) -> TownFiles:
             try:
                 build_town(SPEC_DIR / f"{name}.yaml", tmp)
                 os.replace(tmp, out)
+                for stale in out.parent.glob(f"{name}-*"):  # builds of older specs
+                    if stale != out and stale.is_dir():
+                        shutil.rmtree(stale, ignore_errors=True)
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
     return files
