@@ -38,6 +38,7 @@ WALKERS_PER_VEHICLE = 0.5  # default pedestrians = half the vehicle count
 EGO_ID = "ego"
 EGO_TYPE = "sumodrive_ego"
 _KEEP_ROUTE = 1  # moveToXY: map onto the ego's own route edges (SUMO bitset)
+EGO_SUMO_DECEL_MPS2 = 1000.0  # moveToXY jumps read as decelerations to SUMO
 _FREE_PLACEMENT = 2  # fallback when the ego has left its route
 _OPEN: list[Session] = []
 NO_CONTROL = Control()  # coast: no steer, throttle or brake
@@ -121,6 +122,9 @@ class Session:
         self._reader = ActorReader(EGO_ID)
         p = config.ego
         define_type(ActorType(EGO_TYPE, p.length_m, p.width_m, p.height_m, "passenger", 1.0))
+        # The ego's motion is ours: SUMO must not warn that "its" braking is an emergency.
+        libsumo.vehicletype.setDecel(EGO_TYPE, EGO_SUMO_DECEL_MPS2)
+        libsumo.vehicletype.setEmergencyDecel(EGO_TYPE, EGO_SUMO_DECEL_MPS2)
         self.traffic = Traffic(self.rng, config.vehicle_count, config.walker_count)
         self._reader.sizes = self.traffic.sizes
         keys = None
