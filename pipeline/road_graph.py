@@ -183,6 +183,18 @@ class RoadGraph:
         node = self.net.getEdge(edge).getToNode().getID()
         return chain, conn.getDirection(), node in self._junction_nodes
 
+    def link_state(self, from_lane: str, via_lane: str) -> str:
+        """SUMO link state of the connection from ``from_lane`` through ``via_lane``
+        ('M' major, 'm' minor, '=' equal, 's' stop, 'w' all-way stop, ...); '' if none."""
+        try:
+            lane = self.net.getLane(from_lane)
+        except KeyError:
+            return ""
+        for c in lane.getOutgoing():
+            if c.getViaLaneID() == via_lane:
+                return str(c.getState())
+        return ""
+
     def successors(self, edge: str) -> list[tuple[str, float]]:
         """(next edge, metres to drive to its end) for every drivable connection."""
         return self._successors(edge)

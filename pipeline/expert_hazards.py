@@ -1,0 +1,244 @@
+"""What makes the expert slow down or stop: route progress, curvature, and hazards.
+
+Every hazard becomes a stopping point at a distance d [m] ahead of the ego's front along
+the route; its speed limit is the stopping profile v = sqrt(v_end^2 + 2 a max(d, 0)), so
+the expert brakes smoothly and halts at the point (v_end = a leader's speed, else 0).
+Vectorised over actors and route points with numpy.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry
+from pipeline.plan import DenseRoute
+from sumo_bridge.snapshot import ActorKind, LightState, Snapshot
+
+FloatArray = npt.NDArray[np.float64]
+
+VEHICLE_MIN_M = 10.0  # auto_pilot.py: vehicles within max(10, 3 v) m
+VEHICLE_SPEED_FACTOR_S = 3.0  # auto_pilot.py: the 3 v of max(10, 3 v)
+MIN_GAP_M = 4.0  # ours: bumper-to-bumper gap kept to a leader
+CORRIDOR_MARGIN_M = 0.4  # ours: lateral slack of the route corridor
+PREDICT_S = 1.0  # ours: actors are also checked where they will be in 1 s
+WALKER_HORIZON_S = 2.0  # ours: a walker's path segment is 2 s of its motion (>= 1.5 m)
+WALKER_GAP_M = 3.0  # ours: stop this far before a crossing walker
+LIGHT_LOOKAHEAD_M = 45.0  # ours: lights further ahead are ignored
+STOP_LINE_MARGIN_M = 0.5  # ours: halt with the bumper this far before the line
+HARD_DECEL_MPS2 = 6.0  # ours: a yellow that needs more than this to stop is run
+STOP_SPEED_MPS = 0.1  # Leaderboard 1.0 stop-sign criterion
+STOP_CLEAR_M = 6.0  # ours: a halt this close to the stop line clears the stop sign
+YIELD_LOOKAHEAD_M = 20.0  # ours: minor links closer than this are checked for priority traffic
+YIELD_RADIUS_M = 35.0  # ours: priority vehicles within this of the junction centre
+YIELD_TIME_S = 4.0  # ours: ... that reach it within this time
+MINOR_STATES = frozenset("m=sw")  # SUMO link states that must yield (minor, equal, stop)
+
+
+@dataclass(frozen=True, slots=True)
+class JunctionEntry:
+    """Where the route enters a junction: s_m [m] at the stop line, the approach lane, the
+    first internal lane, the junction id."""
+
+    s_m: float
+    from_lane: str
+    via_lane: str
+    junction_id: str
+
+
+class RouteIndex:
+    """Arc-length bookkeeping on a dense route: monotonic progress, curvature, entries."""
+
+    SEARCH_BACK, SEARCH_AHEAD = 3, 40  # points searched around the last progress index
+
+    def __init__(self, route: DenseRoute) -> None:
+        self.route = route
+        self.points, self.s_m = route.points, route.s_m
+        self._i = 0
+        dyaw = np.abs(np.diff(np.unwrap(route.yaw_rad)))
+        ds = np.maximum(np.diff(route.s_m), 1e-6)
+        kappa = np.concatenate([dyaw / ds, [0.0]])
+        self.kappa = np.convolve(kappa, np.ones(3) / 3.0, mode="same")  # 3 m smoothing
+        internal = np.array([lane.startswith(":") for lane in route.lane_ids])
+        starts = np.flatnonzero(internal[1:] & ~internal[:-1]) + 1
+        self.entries = tuple(
+            JunctionEntry(float(route.s_m[i]), route.lane_ids[i - 1], route.lane_ids[i],
+                          route.lane_ids[i][1:].rsplit("_", 2)[0]) for i in starts)
+
+    def progress(self, xy: FloatArray) -> float:
+        """Arc length [m] of the ego's projection; never moves backwards."""
+        lo = max(self._i - self.SEARCH_BACK, 0)
+        hi = min(self._i + self.SEARCH_AHEAD, len(self.points))
+        d = np.linalg.norm(self.points[lo:hi] - xy, axis=1)
+        self._i = max(self._i, lo + int(np.argmin(d)))
+        i = self._i
+        if i + 1 < len(self.points):
+            seg = self.points[i + 1] - self.points[i]
+            t = float(np.clip(np.dot(xy - self.points[i], seg) / max(seg @ seg, 1e-9), 0, 1))
+            return float(self.s_m[i] + t * (self.s_m[i + 1] - self.s_m[i]))
+        return float(self.s_m[i])
+
+    def index_at(self, s: float) -> int:
+        return int(np.clip(np.searchsorted(self.s_m, s), 0, len(self.s_m) - 1))
+
+    def max_curvature(self, s0: float, s1: float) -> float:
+        return float(self.kappa[self.index_at(s0): self.index_at(s1) + 1].max(initial=0.0))
+
+    def project(self, xy: FloatArray, s0: float, s1: float) -> tuple[FloatArray, FloatArray]:
+        """For points (N, 2): lateral distance to the route between s0 and s1 and the arc
+        length of the nearest route point, (N,) each [m]."""
+        i0, i1 = self.index_at(s0), self.index_at(s1) + 1
+        pts = self.points[i0:i1]
+        if not len(pts) or not len(xy):
+            return np.full(len(xy), np.inf), np.zeros(len(xy))
+        d = np.linalg.norm(xy[:, None, :] - pts[None, :, :], axis=2)
+        j = np.argmin(d, axis=1)
+        return d[np.arange(len(xy)), j], self.s_m[i0 + j]
+
+
+def stop_speed(distance_m: float, decel_mps2: float, end_mps: float = 0.0) -> float:
+    """Highest speed [m/s] from which braking at decel stops (or slows to end_mps) in d."""
+    return math.sqrt(end_mps * end_mps + 2.0 * decel_mps2 * max(distance_m, 0.0)) \
+        if distance_m > 0 else 0.0
+
+
+class Hazards:
+    """Per-route hazard logic over one geometry (stop-sign memory lives here)."""
+
+    def __init__(self, geometry: MapGeometry, index: RouteIndex) -> None:
+        self.geometry, self.index = geometry, index
+        self._speed = {lane.id: lane.speed_mps for lane in geometry.lanes}
+        self._links: dict[str, list[int]] = {}
+        for k, link in enumerate(geometry.signal_links):
+            self._links.setdefault(link.via_lane, []).append(k)
+        self._stops = {zone.lane_id: zone for zone in geometry.stop_zones}
+        self._centres = {j.id: (j.centre, j.polygon) for j in geometry.junctions}
+        self.cleared: set[str] = set()
+        self._minor = self._minor_entries()
+
+    def _minor_entries(self) -> frozenset[float]:
+        """Stop-line positions of entries through minor links of unsignalised junctions."""
+        if not self.geometry.net_path or not os.path.isfile(self.geometry.net_path):
+            return frozenset()
+        from pipeline.road_graph import road_graph
+
+        graph = road_graph(self.geometry.net_path)
+        out = set()
+        for e in self.index.entries:
+            if e.via_lane not in self._links and graph.link_state(e.from_lane, e.via_lane) \
+                    in MINOR_STATES:
+                out.add(e.s_m)
+        return frozenset(out)
+
+    def lane_speed(self, s_ego: float) -> float:
+        lane = self.index.route.lane_ids[self.index.index_at(s_ego)]
+        return self._speed.get(lane, math.inf)
+
+    def stop_limit(self, snap: Snapshot, s_ego: float, decel: float) -> tuple[float, str]:
+        """(speed limit [m/s], reason) from the nearest binding hazard."""
+        assert snap.ego is not None
+        front = s_ego + 0.5 * snap.ego.length_m
+        candidates = [
+            (*self._leader(snap, s_ego, front, decel), "vehicle"),
+            (self._walker(snap, s_ego, front, decel), math.inf, "walker"),
+            *self._junction_limits(snap, s_ego, front, decel),
+        ]
+        best, reason = math.inf, ""
+        for limit, _, why in candidates:
+            if limit < best:
+                best, reason = limit, why
+        return best, reason
+
+    def _leader(self, snap: Snapshot, s_ego: float, front: float, decel: float
+                ) -> tuple[float, float]:
+        ego, actors = snap.ego, snap.actors
+        assert ego is not None
+        cars = np.flatnonzero(actors.kind != ActorKind.PEDESTRIAN)
+        if not len(cars):
+            return math.inf, math.inf
+        v = ego.speed_mps
+        look = max(VEHICLE_MIN_M, VEHICLE_SPEED_FACTOR_S * v) + v * v / (2 * decel) + MIN_GAP_M
+        heading = np.stack([np.cos(actors.yaw_rad[cars]), np.sin(actors.yaw_rad[cars])], axis=1)
+        now = actors.position[cars]
+        later = now + heading * (actors.speed_mps[cars] * PREDICT_S)[:, None]
+        half = 0.5 * ego.width_m + 0.5 * actors.size[cars, 1] + CORRIDOR_MARGIN_M
+        best = math.inf
+        for pos, moving_away in ((now, True), (later, False)):
+            lat, s = self.index.project(pos, s_ego, s_ego + look)
+            hit = (lat < half) & (s > s_ego)
+            for k in np.flatnonzero(hit):
+                gap = s[k] - front - 0.5 * actors.size[cars[k], 0] - MIN_GAP_M
+                along = actors.speed_mps[cars[k]] if moving_away else 0.0
+                best = min(best, stop_speed(gap, decel, float(along)) if gap > 0 else 0.0)
+        return best, math.inf
+
+    def _walker(self, snap: Snapshot, s_ego: float, front: float, decel: float) -> float:
+        ego, actors = snap.ego, snap.actors
+        assert ego is not None
+        walkers = np.flatnonzero(actors.kind == ActorKind.PEDESTRIAN)
+        if not len(walkers):
+            return math.inf
+        look = max(VEHICLE_MIN_M, 2.0 * ego.speed_mps) + ego.speed_mps ** 2 / (2 * decel)
+        heading = np.stack([np.cos(actors.yaw_rad[walkers]), np.sin(actors.yaw_rad[walkers])], 1)
+        reach = np.maximum(actors.speed_mps[walkers] * WALKER_HORIZON_S, 1.5)
+        best = math.inf
+        for f in np.linspace(0.0, 1.0, 5):
+            pos = actors.position[walkers] + heading * (reach * f)[:, None]
+            lat, s = self.index.project(pos, s_ego, s_ego + look)
+            for k in np.flatnonzero((lat < 0.5 * ego.width_m + 0.8) & (s > s_ego)):
+                best = min(best, stop_speed(s[k] - front - WALKER_GAP_M, decel))
+        return best
+
+    def _junction_limits(self, snap: Snapshot, s_ego: float, front: float, decel: float
+                         ) -> list[tuple[float, float, str]]:
+        assert snap.ego is not None
+        v = snap.ego.speed_mps
+        out = []
+        for entry in self.index.entries:
+            d = entry.s_m - front - STOP_LINE_MARGIN_M
+            if entry.s_m <= s_ego or entry.s_m - s_ego > LIGHT_LOOKAHEAD_M:
+                continue
+            light = self._light(snap, entry)
+            if light == LightState.RED or (
+                    light == LightState.YELLOW and v * v / (2 * max(d, 0.1)) < HARD_DECEL_MPS2):
+                out.append((stop_speed(d, decel), d, "red light" if light == LightState.RED
+                            else "yellow light"))
+            zone = self._stops.get(entry.from_lane)
+            if zone is not None and entry.from_lane not in self.cleared:
+                if v < STOP_SPEED_MPS and d < STOP_CLEAR_M:
+                    self.cleared.add(entry.from_lane)
+                else:
+                    out.append((stop_speed(d, decel), d, "stop sign"))
+            if entry.s_m in self._minor and d < YIELD_LOOKAHEAD_M and self._priority_traffic(
+                    snap, entry):
+                out.append((stop_speed(d, decel), d, "yield"))
+        return out
+
+    def _light(self, snap: Snapshot, entry: JunctionEntry) -> LightState | None:
+        links = self._links.get(entry.via_lane)
+        if not links or len(snap.signal_state) <= max(links):
+            return None
+        return LightState(int(min(snap.signal_state[k] for k in links)))
+
+    def _priority_traffic(self, snap: Snapshot, entry: JunctionEntry) -> bool:
+        """Vehicles on other approaches that reach the junction within YIELD_TIME_S."""
+        if entry.junction_id not in self._centres:
+            return False
+        centre, _ = self._centres[entry.junction_id]
+        actors = snap.actors
+        cars = [k for k in np.flatnonzero(actors.kind == ActorKind.VEHICLE)
+                if actors.lane_ids[k] != entry.from_lane]
+        if not cars:
+            return False
+        cars_arr = np.asarray(cars)
+        rel = centre - actors.position[cars_arr]
+        dist = np.linalg.norm(rel, axis=1)
+        heading = np.stack([np.cos(actors.yaw_rad[cars_arr]), np.sin(actors.yaw_rad[cars_arr])], 1)
+        approaching = np.einsum("ij,ij->i", rel, heading) > 0
+        speed = actors.speed_mps[cars_arr]
+        soon = dist < np.minimum(YIELD_RADIUS_M, speed * YIELD_TIME_S + 5.0)
+        return bool(np.any(approaching & soon & (speed > 0.5)))

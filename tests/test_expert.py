@@ -1,0 +1,201 @@
+"""Expert decisions on constructed snapshots (no simulator): a straight road a_0 from
+x = 0 to 100 m, a junction lane :J_0_0 to x = 110 m, then b_0 to x = 200 m, all at y = 0."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from networks.geometry import (
+    Junction,
+    JunctionKind,
+    Lane,
+    MapGeometry,
+    SignalLink,
+    StopZone,
+)
+from pipeline.agents import AgentInput
+from pipeline.expert import ExpertAgent, RoutePlanner, downsample_indices
+from pipeline.plan import DenseRoute, RoadOption, RouteSpec
+from sumo_bridge.snapshot import ActorKind, Actors, Control, EgoState, LightState, Snapshot
+
+EGO_LENGTH, EGO_WIDTH = 4.5, 2.0
+
+
+def _lane(lane_id: str, x0: float, x1: float, internal: bool = False) -> Lane:
+    return Lane(lane_id, lane_id.rsplit("_", 1)[0], 0, np.array([[x0, 0.0], [x1, 0.0]]), 3.5,
+                13.89, x1 - x0, internal)
+
+
+def _geometry(light: bool = True, stop: bool = False) -> MapGeometry:
+    links = (SignalLink("T", 0, "a_0", ":J_0_0", "b_0", np.array([[100, -1.75], [100, 1.75]]),
+                        np.array([100.0, -3.0, 5.0])),) if light else ()
+    zones = (StopZone("a_0", "J", np.array([[100, -1.75], [100, 1.75]]),
+                      np.array([[94, -1.75], [100, -1.75], [100, 1.75], [94, 1.75]])),) \
+        if stop else ()
+    square = np.array([[100, -5], [110, -5], [110, 5], [100, 5]], float)
+    return MapGeometry(
+        "Line", "", np.array([0, -10, 200, 10], float), np.zeros(2),
+        (_lane("a_0", 0, 100), _lane(":J_0_0", 100, 110, True), _lane("b_0", 110, 200)),
+        (Junction("J", JunctionKind.TRAFFIC_LIGHT if light else JunctionKind.ALLWAY_STOP,
+                  square, np.array([105.0, 0.0])),),
+        (), (), (), (), (), links, zones)
+
+
+def _route() -> DenseRoute:
+    x = np.arange(0.0, 201.0)
+    lanes = tuple("a_0" if v < 100 else ":J_0_0" if v < 110 else "b_0" for v in x)
+    cmds = np.full(len(x), int(RoadOption.LANEFOLLOW))
+    cmds[92:110] = int(RoadOption.STRAIGHT)
+    spec = RouteSpec("line", "Line", np.array([[0.0, 0.0], [200.0, 0.0]]), np.zeros(2))
+    return DenseRoute(spec, np.stack([x, np.zeros_like(x)], 1), np.zeros(len(x)), lanes,
+                      cmds.astype(np.int64), x.copy(), ("a", "b"))
+
+
+def _ego(x: float, speed: float) -> EgoState:
+    return EgoState(np.array([x, 0.0]), 0.0, speed, 0.0, 0.0, EGO_LENGTH, EGO_WIDTH, 1.5,
+                    "a_0" if x < 100 else "b_0", Control())
+
+
+def _actors(rows: list[tuple[ActorKind, float, float, float, float]]) -> Actors:
+    """rows: kind, x, y, yaw, speed."""
+    if not rows:
+        return Actors.empty()
+    arr = np.array([[r[1], r[2], r[3], r[4]] for r in rows], float)
+    kinds = [r[0] for r in rows]
+    size = np.array([[4.5, 2.0, 1.5] if k != ActorKind.PEDESTRIAN else [0.5, 0.5, 1.8]
+                     for k in kinds])
+    return Actors(tuple(f"a{i}" for i in range(len(rows))), np.array(kinds, np.int64),
+                  arr[:, :2], arr[:, 2], arr[:, 3], size, ("",) * len(rows),
+                  np.zeros(len(rows), np.int64))
+
+
+def _drive(expert: ExpertAgent, geometry: MapGeometry, xs: list[float], speed: float,
+           light: LightState = LightState.GREEN,
+           actors: Actors | None = None) -> Control:
+    """Advance the expert through ego positions xs (so its planners progress); the last
+    control is returned."""
+    control = Control()
+    for tick, x in enumerate(xs):
+        snap = Snapshot(tick, tick * 0.05, _ego(x, speed), actors or Actors.empty(),
+                        np.array([int(light)] * len(geometry.signal_links), np.int64))
+        control = expert.act(AgentInput(tick, tick * 0.05, None, snap, geometry, _route()))
+    return control
+
+
+def _expert(seed: int = 0) -> ExpertAgent:
+    expert = ExpertAgent()
+    expert.reset(_route(), np.random.default_rng(seed))
+    return expert
+
+
+APPROACH = [float(x) for x in range(0, 97)]  # ends with the front 0.75 m before the line
+
+
+def test_red_light_ahead_brakes_green_goes() -> None:
+    geometry = _geometry()
+    red = _drive(_expert(), geometry, APPROACH, speed=4.0, light=LightState.RED)
+    assert red.brake == 1.0 and red.throttle == 0.0
+    # yellow: stop when it takes < 6 m/s^2 (front 1.75 m before the line at 4 m/s: 4.6)
+    yellow = _drive(_expert(), geometry, [*APPROACH[:-1], 95.5], speed=4.0,
+                    light=LightState.YELLOW)
+    assert yellow.brake == 1.0
+    # ... but run it when stopping would take more (1.25 m at 4 m/s: 6.4 m/s^2)
+    late = _drive(_expert(), geometry, APPROACH, speed=4.0, light=LightState.YELLOW)
+    assert late.brake == 0.0
+    green = _drive(_expert(), geometry, APPROACH, speed=4.0, light=LightState.GREEN)
+    assert green.brake == 0.0 and green.throttle > 0.0
+
+
+def test_red_light_far_away_does_not_brake() -> None:
+    control = _drive(_expert(), _geometry(), [float(x) for x in range(0, 40)], speed=5.0,
+                     light=LightState.RED)
+    assert control.brake == 0.0 and control.throttle > 0.0
+
+
+def test_vehicle_ahead_at_5m_brakes_and_clear_road_goes() -> None:
+    geometry = _geometry(light=False)
+    xs = [float(x) for x in range(0, 41)]
+    ahead = _actors([(ActorKind.VEHICLE, 45.0, 0.0, 0.0, 0.0)])  # centre 5 m ahead, stopped
+    assert _drive(_expert(), geometry, xs, 3.0, actors=ahead).brake == 1.0
+    # the same car one lane to the left (3.5 m) is not in the path
+    beside = _actors([(ActorKind.VEHICLE, 45.0, 3.5, 0.0, 0.0)])
+    assert _drive(_expert(), geometry, xs, 3.0, actors=beside).brake == 0.0
+    # behind the ego does not matter
+    behind = _actors([(ActorKind.VEHICLE, 35.0, 0.0, 0.0, 0.0)])
+    assert _drive(_expert(), geometry, xs, 3.0, actors=behind).brake == 0.0
+
+
+def test_walker_crossing_brakes_walker_leaving_does_not() -> None:
+    geometry = _geometry(light=False)
+    xs = [float(x) for x in range(0, 96)]
+    crossing = _actors([(ActorKind.PEDESTRIAN, 103.0, -3.0, math.pi / 2, 1.4)])
+    assert _drive(_expert(), geometry, xs, 5.0, actors=crossing).brake == 1.0
+    leaving = _actors([(ActorKind.PEDESTRIAN, 103.0, -3.0, -math.pi / 2, 1.4)])
+    assert _drive(_expert(), geometry, xs, 5.0, actors=leaving).brake == 0.0
+
+
+def test_stop_sign_brakes_until_halted_then_goes() -> None:
+    geometry = _geometry(light=False, stop=True)
+    expert = _expert()
+    # front 1.25 m before the line at 5 m/s: the 3 m/s^2 profile allows sqrt(7.5) = 2.74
+    assert _drive(expert, geometry, APPROACH, speed=5.0).brake == 1.0
+    assert expert.last_reason == "stop sign"
+    assert expert.last_desired_mps == pytest.approx(math.sqrt(7.5))
+    # creeping at 0.5 m/s 0.75 m before the line is not a halt: still limited
+    _drive(expert, geometry, [96.5], speed=0.5)
+    assert expert.last_reason == "stop sign"
+    assert expert.last_desired_mps == pytest.approx(math.sqrt(4.5))
+    # halted (0.05 < 0.1 m/s): the sign is cleared, the expert drives on at cruise speed
+    control = _drive(expert, geometry, [96.5, 96.5], speed=0.05)
+    assert control.brake == 0.0 and control.throttle > 0.0
+    assert expert.last_reason == "" and expert.last_desired_mps == 7.0
+    # the same approach without a sign or light: no braking
+    assert _drive(_expert(), _geometry(light=False), APPROACH, speed=5.0).brake == 0.0
+
+
+def test_speed_cruise_and_lane_limit() -> None:
+    expert = _expert()
+    xs = [float(x) for x in range(0, 30)]
+    _drive(expert, _geometry(light=False), xs, 7.0)
+    snap = Snapshot(0, 0.0, _ego(30.0, 7.0), Actors.empty(), np.zeros(0, np.int64))
+    assert expert.desired_speed(snap, _geometry(light=False), np.array([34.0, 0.0])) == 7.0
+
+
+def test_target_point_and_command_follow_the_far_node() -> None:
+    expert = _expert()
+    geometry = _geometry(light=False)
+    _drive(expert, geometry, [float(x) for x in range(0, 60)], 5.0)
+    # far plan: 0, 50, 92 (command change), 100 (50 m spacing), 110, 150, 200
+    assert expert.target_point_world.tolist() == [92.0, 0.0]
+    assert expert.command == RoadOption.STRAIGHT
+
+
+def test_route_planner_pops_to_farthest_point_in_range() -> None:
+    points = np.stack([np.arange(0.0, 30.0), np.zeros(30)], 1)
+    planner = RoutePlanner(points, 4.0, 50.0)
+    # from x = 10.3 the points within 4 m are x = 7..14; 14 is reached, aim at 15
+    assert planner.step(np.array([10.3, 0.0])) == 15
+    assert planner.step(np.array([10.3, 0.0])) == 15  # never goes back
+    # near the end: x = 26..29 lie within 4 m, the farthest (26) is reached, aim at 27
+    assert planner.step(np.array([29.5, 0.0])) == 27
+
+
+def test_downsampled_plan() -> None:
+    assert downsample_indices(_route(), 50.0).tolist() == [0, 50, 92, 100, 110, 150, 200]
+
+
+def test_same_rng_same_controls_and_noise_is_seeded() -> None:
+    xs = [float(x) for x in range(0, 20)]
+    a = [_drive(_expert(3), _geometry(), xs[: i + 1], 5.0).steer for i in range(5)]
+    b = [_drive(_expert(3), _geometry(), xs[: i + 1], 5.0).steer for i in range(5)]
+    c = [_drive(_expert(4), _geometry(), xs[: i + 1], 5.0).steer for i in range(5)]
+    assert a == b and a != c
+    assert max(abs(v) for v in a) < 0.06  # straight road: only N(0, 0.01) noise
+
+
+def test_needs_privileged_input() -> None:
+    with pytest.raises(ValueError, match="privileged"):
+        _expert().act(AgentInput(0, 0.0, None, None, None, None))
