@@ -70,11 +70,12 @@ def test_spec_change_triggers_rebuild(tmp_path: Path, monkeypatch: pytest.Monkey
     mtime = first.net_path.stat().st_mtime_ns
     assert registry.town_files("Tiny").net_path == first.net_path  # unchanged: cached
     assert first.net_path.stat().st_mtime_ns == mtime
+    assert 'speed="8.33"' in first.net_path.read_text()  # 30 km/h
     (specs / "Tiny.yaml").write_text(text.replace("30", "50"))
     second = registry.town_files("Tiny")
     assert second.net_path != first.net_path
-    assert 'speed="13.89"' in second.net_path.read_text()
-    assert 'speed="8.33"' in first.net_path.read_text()
+    assert 'speed="13.89"' in second.net_path.read_text()  # 50 km/h
+    assert not first.net_path.exists()  # the stale build is pruned
 
 
 def test_unknown_town_lists_known_ones() -> None:
