@@ -69,8 +69,8 @@ def _map_member(path: Path, archive: zipfile.ZipFile, handle: Any, name: str) ->
         raise ValueError(f"array {name} is truncated or holds objects")
     if size == 0:
         return np.zeros(shape, dtype)
-    order = "F" if fortran else "C"
-    return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape, order=order)
+    return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=tuple(shape),
+                     order="F" if fortran else "C")
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,12 +26,13 @@ def camera_to_input(camera: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
     if camera.dtype != np.uint8 or camera.shape[-1] != 3:
         raise ValueError(f"camera must be (..., H, W, 3) uint8, got {camera.shape} {camera.dtype}")
     chw = np.moveaxis(camera, -1, -3).astype(np.float32) / 255.0
-    return (chw - _MEAN) / _STD
+    return ((chw - _MEAN) / _STD).astype(np.float32, copy=False)
 
 
 def bev_counts_to_input(counts: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
     """(..., 2, H, W) uint8 clipped point counts 0..5 -> float32 in [0, 1]."""
-    return np.minimum(counts.astype(np.float32), BEV_COUNT_CLIP) / BEV_COUNT_CLIP
+    clipped = np.minimum(counts.astype(np.float32), np.float32(BEV_COUNT_CLIP))
+    return (clipped / np.float32(BEV_COUNT_CLIP)).astype(np.float32, copy=False)
 
 
 def batch_inputs(
