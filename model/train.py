@@ -234,7 +234,8 @@ def _closed_loop_evaluator(cfg: TrainConfig) -> Callable[[Path, Path], dict[str,
 
     def evaluate(checkpoint: Path, out: Path) -> dict[str, float]:
         summary = evaluate_routes(str(checkpoint), routes, out=out, seeds=cfg.val_seeds,
-                                  workers=cfg.val_workers, town=cfg.val_town)
+                                  workers=cfg.val_workers, town=cfg.val_town,
+                                  progress=cfg.progress)
         return {"val_ds": float(summary["driving_score"]),
                 "val_rc": float(summary.get("route_completion", math.nan)),
                 "val_is": float(summary.get("infraction_score", math.nan))}

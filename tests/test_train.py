@@ -158,3 +158,12 @@ def test_dataset_resolution_mismatch_cli_one_line(data: dict[str, Path], tmp_pat
                   "--out", str(tmp_path / "r"), "--epochs", "1", "--no-progress")
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert result.stderr.count("\n") == 1 and "expects 128x128" in result.stderr
+
+
+def test_closed_loop_settings_fail_early(data: dict[str, Path], tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="--val-routes"):
+        _config(data, tmp_path / "a", epochs=1, validate_every=1)
+    with pytest.raises(FileNotFoundError, match="validation routes"):
+        train(_config(data, tmp_path / "b", epochs=1, validate_every=1,
+                      val_routes=str(tmp_path / "none.xml")))
+    assert not (tmp_path / "b").exists()  # failed before training anything
