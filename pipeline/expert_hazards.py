@@ -29,7 +29,7 @@ PREDICT_S = 1.0  # ours: actors are also checked where they will be in 1 s
 WALKER_HORIZON_S = 2.0  # ours: a walker's path segment is 2 s of its motion (>= 1.5 m)
 WALKER_GAP_M = 3.0  # ours: stop this far before a crossing walker
 LIGHT_LOOKAHEAD_M = 45.0  # ours: lights further ahead are ignored
-STOP_LINE_MARGIN_M = 0.5  # ours: halt with the bumper this far before the line
+STOP_LINE_MARGIN_M = 1.0  # ours: halt with the bumper this far before the line
 HARD_DECEL_MPS2 = 6.0  # ours: a yellow that needs more than this to stop is run
 STOP_SPEED_MPS = 0.1  # Leaderboard 1.0 stop-sign criterion
 STOP_CLEAR_M = 6.0  # ours: a halt this close to the stop line clears the stop sign
@@ -119,6 +119,20 @@ class Hazards:
         self._centres = {j.id: (j.centre, j.polygon) for j in geometry.junctions}
         self.cleared: set[str] = set()
         self._minor = self._minor_entries()
+        self._line_s = {e.s_m: self._stop_line_s(e) for e in index.entries}
+
+    def _stop_line_s(self, entry: JunctionEntry) -> float:
+        """Arc length [m] of the painted stop line of an entry (the dense route's first
+        junction point can lie up to a point spacing past it)."""
+        lines = [self.geometry.signal_links[k].stop_line for k in self._links.get(
+            entry.via_lane, [])]
+        if entry.from_lane in self._stops:
+            lines.append(self._stops[entry.from_lane].stop_line)
+        if not lines:
+            return entry.s_m - 1.0
+        mids = np.array([np.asarray(line).mean(axis=0) for line in lines])
+        _, s = self.index.project(mids, entry.s_m - 10.0, entry.s_m + 2.0)
+        return float(min(s.min(), entry.s_m))
 
     def _minor_entries(self) -> frozenset[float]:
         """Stop-line positions of entries through minor links of unsignalised junctions."""
@@ -199,7 +213,7 @@ class Hazards:
         v = snap.ego.speed_mps
         out = []
         for entry in self.index.entries:
-            d = entry.s_m - front - STOP_LINE_MARGIN_M
+            d = self._line_s[entry.s_m] - front - STOP_LINE_MARGIN_M
             if entry.s_m <= s_ego or entry.s_m - s_ego > LIGHT_LOOKAHEAD_M:
                 continue
             light = self._light(snap, entry)

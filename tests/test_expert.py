@@ -91,18 +91,19 @@ def _expert(seed: int = 0) -> ExpertAgent:
     return expert
 
 
-APPROACH = [float(x) for x in range(0, 97)]  # ends with the front 0.75 m before the line
+APPROACH = [float(x) for x in range(0, 97)]  # ends at x = 96: front 1.75 m before the line
 
 
 def test_red_light_ahead_brakes_green_goes() -> None:
     geometry = _geometry()
     red = _drive(_expert(), geometry, APPROACH, speed=4.0, light=LightState.RED)
     assert red.brake == 1.0 and red.throttle == 0.0
-    # yellow: stop when it takes < 6 m/s^2 (front 1.75 m before the line at 4 m/s: 4.6)
-    yellow = _drive(_expert(), geometry, [*APPROACH[:-1], 95.5], speed=4.0,
+    # yellow: stop when it takes < 6 m/s^2 (x = 95: front 2.75 m before the line, stop
+    # point 1 m before it, 4^2 / (2 * 1.75) = 4.6 m/s^2)
+    yellow = _drive(_expert(), geometry, APPROACH[:-1], speed=4.0,
                     light=LightState.YELLOW)
     assert yellow.brake == 1.0
-    # ... but run it when stopping would take more (1.25 m at 4 m/s: 6.4 m/s^2)
+    # ... but run it when stopping would take more (x = 96: 0.75 m at 4 m/s: 10.7 m/s^2)
     late = _drive(_expert(), geometry, APPROACH, speed=4.0, light=LightState.YELLOW)
     assert late.brake == 0.0
     green = _drive(_expert(), geometry, APPROACH, speed=4.0, light=LightState.GREEN)
@@ -140,14 +141,15 @@ def test_walker_crossing_brakes_walker_leaving_does_not() -> None:
 def test_stop_sign_brakes_until_halted_then_goes() -> None:
     geometry = _geometry(light=False, stop=True)
     expert = _expert()
-    # front 1.25 m before the line at 5 m/s: the 3 m/s^2 profile allows sqrt(7.5) = 2.74
+    # x = 96: front 1.75 m before the line, stop point 1 m before it: the 3 m/s^2 profile
+    # allows sqrt(2 * 3 * 0.75) = 2.12 m/s; at 5 m/s that brakes
     assert _drive(expert, geometry, APPROACH, speed=5.0).brake == 1.0
     assert expert.last_reason == "stop sign"
-    assert expert.last_desired_mps == pytest.approx(math.sqrt(7.5))
-    # creeping at 0.5 m/s 0.75 m before the line is not a halt: still limited
+    assert expert.last_desired_mps == pytest.approx(math.sqrt(4.5))
+    # creeping at 0.5 m/s 0.25 m before the stop point is not a halt: still limited
     _drive(expert, geometry, [96.5], speed=0.5)
     assert expert.last_reason == "stop sign"
-    assert expert.last_desired_mps == pytest.approx(math.sqrt(4.5))
+    assert expert.last_desired_mps == pytest.approx(math.sqrt(1.5))
     # halted (0.05 < 0.1 m/s): the sign is cleared, the expert drives on at cruise speed
     control = _drive(expert, geometry, [96.5, 96.5], speed=0.05)
     assert control.brake == 0.0 and control.throttle > 0.0
