@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from networks.geometry import FloatArray, PropKind, StopZone
+from networks.geometry import FloatArray, PropKind, SignalLink, StopZone
 from networks.geometry_build import _RawLane, build_geometry, read_net
 from networks.polylines import band_polygon, offset_polyline, parse_shape
 from networks.spec import Furniture, TownSpec
@@ -118,7 +118,7 @@ def _buildings(walks: list[_RawLane], raster: _Raster, style: Furniture,
     clear = _Raster.__new__(_Raster)
     clear.origin = raster.origin
     kernel = np.ones((2 * int(BUILDING_CLEARANCE_M / RASTER_M) + 1,) * 2, np.uint8)
-    clear.grid = cv2.dilate(raster.grid, kernel)
+    clear.grid = cv2.dilate(raster.grid, kernel).astype(np.uint8)
     out = []
     for walk in walks:
         edge = offset_polyline(walk.shape, -0.5 * walk.width_m)
@@ -180,7 +180,7 @@ def _junction_props(name: str, net_path: Path) -> list[PlacedProp]:
         yaw = float(np.arctan2(-d[1], -d[0]))  # the sign faces the approaching driver
         out.append(PlacedProp(PropKind.STOP_SIGN, float(pos[0]), float(pos[1]), yaw,
                               STOP_SIGN_SIZE_M))
-    heads = {}
+    heads: dict[tuple[float, ...], SignalLink] = {}
     for link in geometry.signal_links:
         heads.setdefault(tuple(np.round(link.head_position[:2], 2)), link)
     for (x, y), _ in sorted(heads.items()):

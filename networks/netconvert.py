@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import functools
+import importlib.metadata
+import json
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -25,9 +28,34 @@ def _tool(name: str) -> str:
 
 @functools.cache
 def version() -> str:
-    """First line of ``netconvert --version`` (part of every built-in town's cache key)."""
-    out = subprocess.run([_tool("netconvert"), "--version"], capture_output=True, text=True)
-    return out.stdout.splitlines()[0].strip() if out.stdout else "unknown"
+    """First line of ``netconvert --version`` (part of every built-in town's cache key).
+
+    Running netconvert costs ~0.2 s, so the answer is memoised on disk next to the town
+    cache, keyed by the executable's path, size and mtime and the eclipse-sumo version.
+    """
+    from networks.registry import cache_dir
+
+    exe = Path(_tool("netconvert")).resolve()
+    st = exe.stat()
+    try:
+        wheel = importlib.metadata.version("eclipse-sumo")
+    except importlib.metadata.PackageNotFoundError:
+        wheel = "none"
+    stamp = f"{exe}:{st.st_size}:{st.st_mtime_ns}:{wheel}"
+    memo = cache_dir() / "netconvert_version.json"
+    try:
+        saved = json.loads(memo.read_text())
+        if saved.get("stamp") == stamp:
+            return str(saved["version"])
+    except (OSError, ValueError, KeyError):
+        pass
+    out = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
+    found = out.stdout.splitlines()[0].strip() if out.stdout else "unknown"
+    memo.parent.mkdir(parents=True, exist_ok=True)
+    tmp = memo.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps({"stamp": stamp, "version": found}))
+    os.replace(tmp, memo)
+    return found
 
 
 def _last_error(stderr: str) -> str:

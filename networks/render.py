@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.artist import Artist  # noqa: E402
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
@@ -54,8 +55,8 @@ def _draw_lines(ax: plt.Axes, geometry: MapGeometry) -> None:
     for kind, (colour, dash, lw) in styles.items():
         lines = [m.polyline for m in geometry.markings if m.kind == kind]
         ax.add_collection(LineCollection(lines, colors=colour, linestyles=dash, lw=lw, zorder=5))
-    for kind, (colour, marker) in PROP_STYLES.items():
-        pts = [p.position for p in geometry.props if p.kind == kind]
+    for prop_kind, (colour, marker) in PROP_STYLES.items():
+        pts = [p.position for p in geometry.props if p.kind == prop_kind]
         if pts:
             xs, ys = zip(*pts, strict=True)
             ax.scatter(xs, ys, s=4, c=colour, marker=marker, lw=0, zorder=6)
@@ -63,7 +64,7 @@ def _draw_lines(ax: plt.Axes, geometry: MapGeometry) -> None:
 
 def _legend(ax: plt.Axes, geometry: MapGeometry) -> None:
     counts = {k: sum(j.kind == k for j in geometry.junctions) for k in JunctionKind}
-    handles = [Patch(color=ROAD_COLOUR, label="road lanes"),
+    handles: list[Artist] = [Patch(color=ROAD_COLOUR, label="road lanes"),
                Patch(color=WALK_COLOUR, label="sidewalks / walking areas"),
                Patch(facecolor=CROSSING_COLOUR, edgecolor="#999999", label="crossings"),
                Patch(color=BUILDING_COLOUR, label=f"buildings ({len(geometry.buildings)})")]

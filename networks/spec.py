@@ -280,7 +280,8 @@ def _apply_junctions(b: _Builder, raw: dict[str, Any]) -> None:
 
 def _furniture(raw: dict[str, Any]) -> Furniture:
     try:
-        fields = {k: tuple(v) if isinstance(v, list) else v for k, v in (raw or {}).items()}
+        fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                                  for k, v in (raw or {}).items()}
         return Furniture(**fields)
     except TypeError as exc:
         raise SpecError(f"furniture: {exc}") from None
