@@ -45,6 +45,7 @@ SIGNAL_HEAD_HEIGHT_M = 5.0  # typical mast-arm signal head height (MUTCD 4D.15: 
 SIGNAL_HEAD_KERB_OFFSET_M = 0.5  # the pole stands just beyond the right kerb
 STOP_ZONE_LENGTH_M = 4.0  # CARLA stop-sign trigger volumes are a few metres long
 BUILDING_DEFAULT_HEIGHT_M = 10.0  # when a footprint carries no height param
+STOREY_HEIGHT_M = 3.0  # OSM building:levels -> height (typical storey, CTBUH)
 DEAD_END_HALF_SIZE_M = 1.0  # square outline for junctions SUMO gives no shape
 
 _JUNCTION_KINDS = {
@@ -317,6 +318,25 @@ def _params(el: ET.Element) -> dict[str, str]:
     return {p.attrib["key"]: p.attrib.get("value", "") for p in el.iter("param")}
 
 
+def _leading_float(text: str) -> float | None:
+    try:
+        return float(text.strip().split()[0])
+    except (ValueError, IndexError):
+        return None
+
+
+def _height(params: dict[str, str]) -> float:
+    """Building height [m]: param ``height`` (ours and OSM's, "12 m" allowed), else OSM
+    ``building:levels`` storeys, else a default."""
+    height = _leading_float(params.get("height", ""))
+    if height is not None and height > 0:
+        return height
+    levels = _leading_float(params.get("building:levels", ""))
+    if levels is not None and levels > 0:
+        return levels * STOREY_HEIGHT_M
+    return BUILDING_DEFAULT_HEIGHT_M
+
+
 def read_polygons(poly_path: Path | None) -> tuple[tuple[Building, ...], tuple[Prop, ...]]:
     """Buildings (polys of type ``building*``) and props (POIs of type ``prop.<kind>``)."""
     if poly_path is None or not poly_path.is_file():
@@ -331,8 +351,7 @@ def read_polygons(poly_path: Path | None) -> tuple[tuple[Building, ...], tuple[P
             continue
         outline = parse_shape(poly.attrib.get("shape", ""))
         if len(outline) >= 3:
-            height = float(_params(poly).get("height", BUILDING_DEFAULT_HEIGHT_M))
-            buildings.append(Building(counter_clockwise(outline), height))
+            buildings.append(Building(counter_clockwise(outline), _height(_params(poly))))
     props = []
     for poi in root.iter("poi"):
         ptype = poi.attrib.get("type", "")

@@ -101,6 +101,7 @@ def convert_source(
         f"{source} file {src}")
     if source == "osm":
         typemap = _typemap("osmPolyconvert.typ.xml")
-        args = ["--osm-files", str(src), "--net-file", str(net), "-o", str(poly)]
+        args = ["--osm-files", str(src), "--net-file", str(net), "--all-attributes", "true",
+                "-o", str(poly)]
         run("polyconvert", args + (["--type-file", str(typemap)] if typemap else []),
             f"osm file {src}")

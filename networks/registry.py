@@ -30,7 +30,7 @@ from networks.geometry_build import build_geometry, read_net
 
 Source = Literal["built-in", "opendrive", "sumo-net", "osm"]
 SPEC_DIR = Path(__file__).resolve().parent / "specs"
-GEOMETRY_VERSION = "2"  # bump when geometry_build changes what it derives
+GEOMETRY_VERSION = "3"  # bump when geometry_build changes what it derives
 _TOWN_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
 _GEOMETRY: dict[str, MapGeometry] = {}
 

@@ -15,6 +15,7 @@ import networks.registry as registry
 from networks.builder import build_town
 from networks.errors import UnknownTownError
 from networks.geometry import JunctionKind
+from networks.polylines import signed_area
 from networks.stats import town_stats
 from tests.conftest import CARLA_MAPS, REPO, needs_shared
 
@@ -103,6 +104,34 @@ def test_import_carla_opendrive_with_sidewalks() -> None:
     geometry = registry.load_geometry("XodrT01")
     assert len(geometry.lanes) > 100
     assert len(geometry.sidewalks) > 20 and len(geometry.crossings) > 10
+
+
+TINY_OSM = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="sumodrive test">
+  <bounds minlat="48.0000" minlon="11.0000" maxlat="48.0040" maxlon="11.0060"/>
+  <node id="1" lat="48.0020" lon="11.0000"/><node id="2" lat="48.0020" lon="11.0030"/>
+  <node id="3" lat="48.0020" lon="11.0060"/><node id="4" lat="48.0000" lon="11.0030"/>
+  <node id="5" lat="48.0040" lon="11.0030"/>
+  <node id="11" lat="48.0025" lon="11.0035"/><node id="12" lat="48.0025" lon="11.0045"/>
+  <node id="13" lat="48.0032" lon="11.0045"/><node id="14" lat="48.0032" lon="11.0035"/>
+  <way id="100"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="highway" v="residential"/></way>
+  <way id="101"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="secondary"/></way>
+  <way id="200"><nd ref="11"/><nd ref="12"/><nd ref="13"/><nd ref="14"/><nd ref="11"/>
+    <tag k="building" v="yes"/><tag k="building:levels" v="4"/></way>
+</osm>
+"""
+
+
+def test_import_osm_with_building(tmp_path: Path) -> None:
+    """A 450 m OSM crossroads with one 4-storey building (about 75 m x 78 m)."""
+    osm = tmp_path / "tiny.osm"
+    osm.write_text(TINY_OSM)
+    registry.import_town("TinyOsm", osm=osm, guess_sidewalks=True)
+    geometry = registry.load_geometry("TinyOsm")
+    assert len(geometry.sidewalks) > 0 and len(geometry.lanes) > 4
+    (building,) = geometry.buildings
+    assert building.height_m == pytest.approx(4 * 3.0)  # building:levels x storey height
+    assert abs(signed_area(building.outline)) == pytest.approx(74.6 * 77.8, rel=0.03)
 
 
 def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
