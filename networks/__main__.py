@@ -63,7 +63,11 @@ def _show(args: argparse.Namespace) -> int:
     from networks.registry import load_geometry
     from networks.render import render_map
 
-    out = render_map(load_geometry(args.name), Path(args.output))
+    window = None
+    if args.around is not None:
+        x, y = args.around
+        window = (x - args.radius, y - args.radius, x + args.radius, y + args.radius)
+    out = render_map(load_geometry(args.name), Path(args.output), window=window)
     print(out)
     return 0
 
@@ -99,6 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("show", help="draw a town's map to a PNG")
     p.add_argument("name", help="town name (see `list`)")
     p.add_argument("-o", "--output", default="map.png", help="PNG path (default map.png)")
+    p.add_argument("--around", nargs=2, type=float, metavar=("X", "Y"),
+                   help="draw only a square window centred here [m, world frame]")
+    p.add_argument("--radius", type=float, default=60.0,
+                   help="half-size of the --around window [m] (default 60)")
     p.set_defaults(handler=_show)
     p = sub.add_parser("import", help="register a user town from OpenDRIVE, a SUMO net or OSM")
     src = p.add_mutually_exclusive_group(required=True)

@@ -30,7 +30,7 @@ PROP_STYLES = {
     PropKind.STOP_SIGN: ("#ff0000", "8"),
     PropKind.TRAFFIC_LIGHT_POLE: ("#9467bd", "^"),
 }
-ROAD_COLOUR, WALK_COLOUR, CROSSING_COLOUR = "#3a3a3a", "#c8c0b0", "#ffffff"
+ROAD_COLOUR, WALK_COLOUR, CROSSING_COLOUR = "#3a3a3a", "#c8c0b0", "#6e6e6e"
 BUILDING_COLOUR = "#8c6d4f"
 
 
@@ -42,13 +42,13 @@ def _draw_areas(ax: plt.Axes, geometry: MapGeometry) -> None:
         polys = [j.polygon for j in geometry.junctions if j.kind == kind]
         ax.add_collection(PolyCollection(polys, facecolor=colour, alpha=0.55, lw=0, zorder=3))
     ax.add_collection(PolyCollection(geometry.crossings, facecolor=CROSSING_COLOUR,
-                                     edgecolor="#999999", lw=0.2, zorder=4))
+                                     edgecolor="#f5f5f5", hatch="||||", lw=0.0, zorder=4))
     ax.add_collection(PolyCollection([b.outline for b in geometry.buildings],
                                      facecolor=BUILDING_COLOUR, edgecolor="#4d3b2a", lw=0.3,
                                      zorder=2))
 
 
-def _draw_lines(ax: plt.Axes, geometry: MapGeometry) -> None:
+def _draw_lines(ax: plt.Axes, geometry: MapGeometry, marker_size: float) -> None:
     styles = {MarkingKind.SOLID: ("#f0e68c", "solid", 0.5),
               MarkingKind.DASHED: ("#ffffff", (0, (4, 4)), 0.4),
               MarkingKind.STOP: ("#ffffff", "solid", 1.2)}
@@ -59,14 +59,15 @@ def _draw_lines(ax: plt.Axes, geometry: MapGeometry) -> None:
         pts = [p.position for p in geometry.props if p.kind == prop_kind]
         if pts:
             xs, ys = zip(*pts, strict=True)
-            ax.scatter(xs, ys, s=4, c=colour, marker=marker, lw=0, zorder=6)
+            ax.scatter(xs, ys, s=marker_size, c=colour, marker=marker, lw=0, zorder=6)
 
 
 def _legend(ax: plt.Axes, geometry: MapGeometry) -> None:
     counts = {k: sum(j.kind == k for j in geometry.junctions) for k in JunctionKind}
     handles: list[Artist] = [Patch(color=ROAD_COLOUR, label="road lanes"),
                Patch(color=WALK_COLOUR, label="sidewalks / walking areas"),
-               Patch(facecolor=CROSSING_COLOUR, edgecolor="#999999", label="crossings"),
+               Patch(facecolor=CROSSING_COLOUR, edgecolor="#f5f5f5", hatch="||||",
+                     label=f"crossings ({len(geometry.crossings)})"),
                Patch(color=BUILDING_COLOUR, label=f"buildings ({len(geometry.buildings)})")]
     handles += [Patch(color=c, alpha=0.55, label=f"{k.name.lower()} ({counts[k]})")
                 for k, c in JUNCTION_COLOURS.items() if counts[k]]
@@ -77,15 +78,20 @@ def _legend(ax: plt.Axes, geometry: MapGeometry) -> None:
               frameon=False)
 
 
-def render_map(geometry: MapGeometry, out: Path, dpi: int = 200) -> Path:
-    """Draw roads, sidewalks, crossings, junction kinds, markings, buildings and props."""
+def render_map(geometry: MapGeometry, out: Path, dpi: int = 200,
+               window: tuple[float, float, float, float] | None = None) -> Path:
+    """Draw roads, sidewalks, crossings, junction kinds, markings, buildings and props.
+
+    window: (xmin, ymin, xmax, ymax) [m] to draw only part of the town (default: all).
+    """
     fig, ax = plt.subplots(figsize=(11, 8.5))
     ax.set_facecolor("#e8efe0")
     _draw_areas(ax, geometry)
-    _draw_lines(ax, geometry)
+    span = (window[2] - window[0]) if window is not None else 1000.0
+    _draw_lines(ax, geometry, marker_size=float(min(60.0, 4.0 * 1000.0 / max(span, 1.0))))
     _legend(ax, geometry)
-    xmin, ymin, xmax, ymax = geometry.bounds
-    pad = 0.03 * max(xmax - xmin, ymax - ymin) + 20.0
+    xmin, ymin, xmax, ymax = window if window is not None else geometry.bounds
+    pad = 0.0 if window is not None else 0.03 * max(xmax - xmin, ymax - ymin) + 20.0
     ax.set_xlim(xmin - pad, xmax + pad)
     ax.set_ylim(ymin - pad, ymax + pad)
     ax.set_aspect("equal")
