@@ -61,12 +61,14 @@ class ActorReader:
         self.ego_id = ego_id
         self.sizes: dict[str, tuple[float, float, float]] = {}
         self.kinds: dict[str, ActorKind] = {}
+        self.speed_override: dict[str, float] = {}  # scripted actors: their true speed
         self.teleports = 0
         self.arrived_vehicles: tuple[str, ...] = ()
         self.arrived_persons: tuple[str, ...] = ()
         self._static_for: tuple[str, ...] = ()  # ids the cached size/kind arrays belong to
         self._size = np.zeros((0, 3))
         self._kind = np.zeros(0, np.int64)
+        self._index: dict[str, int] = {}
 
     def after_step(self) -> None:
         """Remember what arrived this step, count teleports."""
@@ -88,6 +90,7 @@ class ActorReader:
                 if a in self.kinds:
                     kind[i] = self.kinds[a]
             self._kind, self._static_for = kind, ids
+            self._index = {a: i for i, a in enumerate(ids)}
         return self._size.copy(), self._kind.copy()
 
     def read(self) -> tuple[Actors, str]:
@@ -113,6 +116,9 @@ class ActorReader:
         signals = np.zeros(len(ids), dtype=np.int64)
         signals[:n_veh] = np.fromiter(map(_V.getSignals, vehicles), np.int64, count=n_veh)
         speed = np.concatenate([_column(_V.getSpeed, vehicles), _column(_P.getSpeed, persons)])
+        for aid, v in self.speed_override.items():
+            if aid in self._index:
+                speed[self._index[aid]] = v
         lanes = tuple(map(_V.getLaneID, vehicles)) + tuple(map(_P.getLaneID, persons))
         return Actors(ids=self._static_for, kind=kind, position=pos, yaw_rad=yaw, speed_mps=speed,
                       size=size, lane_ids=lanes, signals=signals), ego_lane

@@ -27,6 +27,8 @@ from sumo_bridge.dynamics import VehicleParams, VehicleState, step
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.extract import ActorReader, SignalReader
 from sumo_bridge.frames import yaw_to_sumo_angle
+from sumo_bridge.scenario_actors import ScenarioDirector
+from sumo_bridge.scenarios import ALL_KINDS, ScenarioKind, ScenarioSite, plan_scenarios
 from sumo_bridge.snapshot import SIM_STEP_S, Control, EgoState, Snapshot
 from sumo_bridge.traffic import VEHICLE_TYPES, ActorType, Traffic, define_type
 
@@ -136,7 +138,7 @@ class Session:
         self._control = Control()
         self._tick = 0
         self._snapshot: Snapshot | None = None
-        self.scenarios: object | None = None
+        self.scenarios: ScenarioDirector | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
     def __enter__(self) -> Session:
@@ -210,6 +212,21 @@ class Session:
         except libsumo.TraCIException:
             libsumo.vehicle.moveToXY(EGO_ID, "", -1, x, y, angle, keepRoute=_FREE_PLACEMENT)
 
+    def add_scenarios(self, route_points: np.ndarray, route_lane_ids: tuple[str, ...],
+                      rate_per_km: float, rng: np.random.Generator,
+                      kinds: tuple[ScenarioKind, ...] = ALL_KINDS) -> tuple[ScenarioSite, ...]:
+        """Plan scenario actors along the ego's route (points (N, 2) [m], lane ids (N,)) at
+        ``rate_per_km`` and run them from the next tick on; returns the planned sites."""
+        if self._ego is None:
+            raise EgoPlacementError("add the ego before its scenarios")
+        sites = plan_scenarios(np.asarray(route_points, dtype=np.float64),
+                               tuple(route_lane_ids), self.geometry, rate_per_km, rng, kinds)
+        walk = self.traffic.walkways.ids
+        self.scenarios = ScenarioDirector(sites, route_points, self._reader, self._ego_route[0],
+                                          walk[0] if walk else self._ego_route[0],
+                                          self.config.step_s)
+        return sites
+
     def spawn_vehicle(self, actor_id: str, route_edges: tuple[str, ...], lane_index: int,
                       pos_m: float, speed_mps: float = 0.0,
                       actor_type: ActorType = VEHICLE_TYPES[1]) -> None:
@@ -233,7 +250,7 @@ class Session:
             self._control = control
             self._push_ego()
         if self.scenarios is not None:
-            self.scenarios.update(self)  # type: ignore[attr-defined]
+            self.scenarios.update(self._ego)
         try:
             libsumo.simulationStep()
         except libsumo.TraCIException as exc:
