@@ -50,7 +50,6 @@ COMPLETION_RADIUS_M = 10.0  # Leaderboard 1.0 RouteCompletionTest DISTANCE_THRES
 PROGRESS_WINDOW_M = 10.0  # how far ahead along the route one tick may advance progress
 ROUTE_SEARCH_BACK_M, ROUTE_SEARCH_AHEAD_M = 10.0, 50.0  # route window for deviation distance
 STOP_LINE_MARGIN_M = 0.5  # lateral slack when matching a crossing point to a stop line
-CONTACT_REACH_M = 15.0  # actors farther (centre to centre) than this cannot touch the ego
 
 
 class InfractionKind(enum.StrEnum):
@@ -116,7 +115,9 @@ class EgoTick:
     position, front (2,) [m] footprint centre and front-bumper centre; prev_front the front
     one tick earlier (None on the first tick); step_m distance the centre moved since then;
     elapsed_s since the route started; route_index the progress index into route.points;
-    route_distance_m distance from the route near that index [m]."""
+    route_distance_m distance from the route near that index [m]; footprint (4, 2) [m] the
+    ego's corners; touching (K,) indices into snapshot.actors of the actors whose boxes
+    overlap the footprint (computed once per tick for all collision criteria)."""
 
     snapshot: Snapshot
     ego: EgoState
@@ -127,6 +128,8 @@ class EgoTick:
     elapsed_s: float
     route_index: int
     route_distance_m: float
+    footprint: FloatArray
+    touching: npt.NDArray[np.int64]
 
     def event(self, kind: InfractionKind, message: str, **fields: object) -> InfractionEvent:
         """An event of this tick at the ego's position."""
@@ -137,9 +140,39 @@ class EgoTick:
 
 
 def ego_footprint(ego: EgoState) -> FloatArray:
-    """Corners (4, 2) [m] of the ego's footprint."""
-    return box_corners(ego.position[None, :], np.array([ego.yaw_rad]), np.array([ego.length_m]),
-                       np.array([ego.width_m]))[0]
+    """Corners (4, 2) [m] of the ego's footprint (front-left, rear-left, rear-right,
+    front-right)."""
+    c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+    hl, hw = 0.5 * ego.length_m, 0.5 * ego.width_m
+    x, y = float(ego.position[0]), float(ego.position[1])
+    return np.array([[x + hl * c - hw * s, y + hl * s + hw * c],
+                     [x - hl * c - hw * s, y - hl * s + hw * c],
+                     [x - hl * c + hw * s, y - hl * s - hw * c],
+                     [x + hl * c + hw * s, y + hl * s - hw * c]])
+
+
+def touching_actors(snapshot: Snapshot, footprint: FloatArray) -> npt.NDArray[np.int64]:
+    """Indices (K,) of the snapshot actors whose boxes overlap the ego footprint (4, 2):
+    centre distance below the sum of half diagonals first, then the separating-axis test."""
+    actors = snapshot.actors
+    if len(actors) == 0:
+        return np.zeros(0, np.int64)
+    centre = footprint.mean(axis=0)
+    reach = 0.5 * float(np.hypot(*(footprint[0] - footprint[2])))
+    d = actors.position - centre
+    half_diag = 0.5 * np.hypot(actors.size[:, 0], actors.size[:, 1])
+    idx = np.flatnonzero(d[:, 0] ** 2 + d[:, 1] ** 2 <= (half_diag + reach) ** 2)
+    if len(idx) == 0:
+        return idx
+    boxes = box_corners(actors.position[idx], actors.yaw_rad[idx], actors.size[idx, 0],
+                        actors.size[idx, 1])
+    return idx[boxes_overlap(footprint, boxes)]
+
+
+def touching_of_kind(tick: EgoTick, kinds: tuple[ActorKind, ...]) -> list[str]:
+    """Ids of the touching actors whose kind is one of kinds."""
+    actors = tick.snapshot.actors
+    return [actors.ids[i] for i in tick.touching if int(actors.kind[i]) in kinds]
 
 
 class Criterion:
@@ -168,13 +201,13 @@ class _ContactCriterion(Criterion):
         super().__init__(geometry, route)
         self._last_contact_s: dict[str, float] = {}
 
-    def contacts(self, tick: EgoTick, footprint: FloatArray) -> list[str]:
+    def contacts(self, tick: EgoTick) -> list[str]:
         raise NotImplementedError
 
     def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
         now = tick.snapshot.time_s
         events = []
-        for other in self.contacts(tick, ego_footprint(tick.ego)):
+        for other in self.contacts(tick):
             last = self._last_contact_s.get(other)
             if last is None or now - last > COLLISION_REPEAT_S:
                 events.append(tick.event(self.kind, f"{self.kind.value} with {other}",
@@ -183,28 +216,11 @@ class _ContactCriterion(Criterion):
         return tuple(events)
 
 
-def touching_actors(
-    tick: EgoTick, footprint: FloatArray, kinds: tuple[ActorKind, ...]
-) -> list[str]:
-    """Ids of the snapshot actors of the given kinds whose boxes overlap the ego footprint."""
-    actors = tick.snapshot.actors
-    if len(actors) == 0:
-        return []
-    d = actors.position - tick.position
-    near = (np.hypot(d[:, 0], d[:, 1]) < CONTACT_REACH_M) & np.isin(actors.kind, kinds)
-    idx = np.flatnonzero(near)
-    if len(idx) == 0:
-        return []
-    boxes = box_corners(actors.position[idx], actors.yaw_rad[idx], actors.size[idx, 0],
-                        actors.size[idx, 1])
-    return [actors.ids[i] for i in idx[boxes_overlap(footprint, boxes)]]
-
-
 class PedestrianCollision(_ContactCriterion):
     kind = InfractionKind.COLLISION_PEDESTRIAN
 
-    def contacts(self, tick: EgoTick, footprint: FloatArray) -> list[str]:
-        return touching_actors(tick, footprint, (ActorKind.PEDESTRIAN,))
+    def contacts(self, tick: EgoTick) -> list[str]:
+        return touching_of_kind(tick, (ActorKind.PEDESTRIAN,))
 
 
 class VehicleCollision(_ContactCriterion):
@@ -212,8 +228,8 @@ class VehicleCollision(_ContactCriterion):
 
     kind = InfractionKind.COLLISION_VEHICLE
 
-    def contacts(self, tick: EgoTick, footprint: FloatArray) -> list[str]:
-        return touching_actors(tick, footprint, (ActorKind.VEHICLE, ActorKind.BICYCLE))
+    def contacts(self, tick: EgoTick) -> list[str]:
+        return touching_of_kind(tick, (ActorKind.VEHICLE, ActorKind.BICYCLE))
 
 
 class StaticCollision(_ContactCriterion):
@@ -225,29 +241,32 @@ class StaticCollision(_ContactCriterion):
         super().__init__(geometry, route)
         props = geometry.props
         self._prop_ids = [f"prop:{i}:{p.kind.name.lower()}" for i, p in enumerate(props)]
-        self._prop_xy = np.array([p.position for p in props]).reshape(-1, 2)
         self._prop_boxes = box_corners(
-            self._prop_xy, np.array([p.yaw_rad for p in props]),
+            np.array([p.position for p in props]), np.array([p.yaw_rad for p in props]),
             np.array([p.size[0] for p in props]), np.array([p.size[1] for p in props]),
         ) if props else np.zeros((0, 4, 2))
+        self._prop_bounds = np.concatenate([self._prop_boxes.min(axis=1),
+                                            self._prop_boxes.max(axis=1)], axis=1)
         self._buildings = tuple(np.asarray(b.outline, np.float64) for b in geometry.buildings)
         self._building_bounds = polygon_bounds(self._buildings)
 
-    def contacts(self, tick: EgoTick, footprint: FloatArray) -> list[str]:
-        hits = touching_actors(tick, footprint, (ActorKind.STATIC,))
-        if len(self._prop_xy):
-            d = self._prop_xy - tick.position
-            near = np.flatnonzero(np.hypot(d[:, 0], d[:, 1]) < CONTACT_REACH_M)
-            hits += [self._prop_ids[i] for i in near[boxes_overlap(footprint,
-                                                                   self._prop_boxes[near])]]
+    def contacts(self, tick: EgoTick) -> list[str]:
+        hits = touching_of_kind(tick, (ActorKind.STATIC,))
+        footprint = tick.footprint
         lo, hi = footprint.min(axis=0), footprint.max(axis=0)
-        b = self._building_bounds
-        if len(b):
-            near = np.flatnonzero((b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0])
-                                  & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1]))
-            hits += [f"building:{i}" for i in near
-                     if box_polygon_overlap(footprint, self._buildings[i])]
+        for bounds, test in ((self._prop_bounds, self._touches_prop),
+                             (self._building_bounds, self._touches_building)):
+            if len(bounds):
+                near = np.flatnonzero((bounds[:, 0] <= hi[0]) & (bounds[:, 2] >= lo[0])
+                                      & (bounds[:, 1] <= hi[1]) & (bounds[:, 3] >= lo[1]))
+                hits += [name for name in (test(i, footprint) for i in near) if name]
         return hits
+
+    def _touches_prop(self, i: int, footprint: FloatArray) -> str:
+        return self._prop_ids[i] if boxes_overlap(footprint, self._prop_boxes[i:i + 1])[0] else ""
+
+    def _touches_building(self, i: int, footprint: FloatArray) -> str:
+        return f"building:{i}" if box_polygon_overlap(footprint, self._buildings[i]) else ""
 
 
 class RedLight(Criterion):
@@ -333,14 +352,15 @@ class OutsideLanes(Criterion):
     """Off-road (centre farther than width / 2 + 1.3 m from every driving lane centreline) or
     wrong-way (every lane under the ego points 150..210 deg away from its heading, outside
     junctions). Accumulates the distance driven so; one event at the end of the route with its
-    share of the route length (as Leaderboard 1.0, which reduces RC by that share)."""
+    share of the route length (as Leaderboard 1.0, which reduces RC by that share), placed
+    where the ego first left the lanes."""
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         super().__init__(geometry, route)
         self._index = lane_index(geometry)
         self.outside_m = 0.0
         self.outside_now = False
-        self._first: tuple[int, float, tuple[float, float]] | None = None
+        self._first: EgoTick | None = None  # where the ego first left the lanes
 
     def _is_outside(self, tick: EgoTick) -> bool:
         hit = self._index.query(tick.position)
@@ -355,6 +375,8 @@ class OutsideLanes(Criterion):
         self.outside_now = self._is_outside(tick)
         if self.outside_now:
             self.outside_m += tick.step_m
+            if self._first is None:
+                self._first = tick
         return ()
 
     @property
@@ -364,9 +386,10 @@ class OutsideLanes(Criterion):
     def finish(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
         if self.outside_m <= 0.0:
             return ()
-        return (tick.event(InfractionKind.OUTSIDE_LANES,
-                           f"{self.outside_m:.1f} m outside lanes ({100 * self.share:.1f} %)",
-                           distance_m=self.outside_m, share=self.share),)
+        first = self._first or tick
+        return (first.event(InfractionKind.OUTSIDE_LANES,
+                            f"{self.outside_m:.1f} m outside lanes ({100 * self.share:.1f} %)",
+                            distance_m=self.outside_m, share=self.share),)
 
 
 _LANE_INDEX_CACHE: dict[str, LaneIndex] = {}

@@ -21,6 +21,8 @@ IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 GRID_CELL_M = 25.0  # lane index cell size; a few lanes per cell in a town
+NEAR_LINES_M = 40.0  # stop lines considered around the ego ...
+NEAR_REFRESH_M = 10.0  # ... refreshed after this much movement (steps are < 2 m at 20 Hz)
 _EPS = 1e-9
 
 
@@ -171,22 +173,38 @@ class StopLines:
         self._half_len = 0.5 * np.hypot(along[:, 0], along[:, 1]) + margin_m
         self._along = along / np.maximum(2.0 * (self._half_len - margin_m), _EPS)[:, None]
         self._dir = direction
+        self._near = np.arange(len(self._mid))
+        self._near_at: FloatArray | None = None
 
     def __len__(self) -> int:
         return len(self._mid)
 
+    def _nearby(self, point: FloatArray) -> IntArray:
+        """Lines within NEAR_LINES_M of point, recomputed once the point has moved more
+        than NEAR_REFRESH_M (so a step shorter than their difference cannot miss one)."""
+        if self._near_at is None or float(np.hypot(*(point - self._near_at))) > NEAR_REFRESH_M:
+            d = self._mid - point
+            reach = NEAR_LINES_M + self._half_len
+            self._near = np.flatnonzero(d[:, 0] ** 2 + d[:, 1] ** 2 <= reach ** 2)
+            self._near_at = point.copy()
+        return self._near
+
     def crossed(self, start: FloatArray, end: FloatArray) -> IntArray:
         """Indices of the lines the point moving from start (2,) to end (2,) crossed forwards
         (from the approach side to the far side, within the line's extent)."""
-        if len(self._mid) == 0:
-            return np.zeros(0, dtype=np.int64)
-        side0 = ((start - self._mid) * self._dir).sum(axis=1)
-        side1 = ((end - self._mid) * self._dir).sum(axis=1)
+        near = self._nearby(end)
+        if len(near) == 0:
+            return near
+        mid, direction = self._mid[near], self._dir[near]
+        side0 = ((start - mid) * direction).sum(axis=1)
+        side1 = ((end - mid) * direction).sum(axis=1)
         forward = (side0 < 0.0) & (side1 >= 0.0)
+        if not forward.any():
+            return near[:0]
         t = np.where(forward, -side0 / np.maximum(side1 - side0, _EPS), 0.0)
         hit = start + t[:, None] * (end - start)
-        lateral = np.abs(((hit - self._mid) * self._along).sum(axis=1))
-        return np.flatnonzero(forward & (lateral <= self._half_len))
+        lateral = np.abs(((hit - mid) * self._along[near]).sum(axis=1))
+        return near[forward & (lateral <= self._half_len[near])]
 
 
 def lane_end_direction(lane: Lane) -> FloatArray:

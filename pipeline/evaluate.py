@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from networks.errors import NetworkError
+from pipeline.criteria import route_time_limit_s
 from pipeline.errors import CheckpointError, PipelineError, RouteError
 from pipeline.evaluate_io import load_records, write_json_atomic, write_summary
 from pipeline.plan import RouteSpec
@@ -37,6 +38,8 @@ RECORD_FORMAT = "sumodrive-eval-record/1"
 RUN_FILE = "run.json"
 PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
 EXPERT = "expert"
+BASELINE_PREFIX = "baseline:"
+TIMEOUT_SLACK_S = 1.0  # the rollout's own time cap sits past the Leaderboard timeout
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,8 +121,11 @@ def load_specs(routes: Path, town: str | None) -> list[RouteSpec]:
 
 
 def _check_agent(agent: str) -> None:
-    if agent != EXPERT and not Path(agent).is_file():
-        raise CheckpointError(f"agent must be 'expert' or a checkpoint file; {agent} not found")
+    if agent == EXPERT or agent.startswith(BASELINE_PREFIX):
+        return
+    if not Path(agent).is_file():
+        raise CheckpointError(f"agent must be 'expert', '{BASELINE_PREFIX}NAME' or a "
+                              f"checkpoint file; {agent} not found")
 
 
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
@@ -217,11 +223,16 @@ def _base_record(task: EvalTask) -> dict[str, Any]:
 
 
 def make_agent(agent: str) -> Any:
-    """The expert, or a learned agent loaded from a checkpoint path."""
+    """The expert, a baseline ("baseline:constant-throttle", model.baselines) or a learned
+    agent loaded from a checkpoint path."""
     if agent == EXPERT:
         from pipeline.expert import ExpertAgent
 
         return ExpertAgent()
+    if agent.startswith(BASELINE_PREFIX):
+        from model.baselines import make_baseline
+
+        return make_baseline(agent[len(BASELINE_PREFIX):])
     from model.agent import load_agent
 
     return load_agent(Path(agent))
@@ -242,7 +253,11 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
     video = _video_observer(task) if task.video else None
     if video is not None:
         observers.append(video)
-    result = run_route(route, agent, task.seed, task.rollout, observers,
+    rollout = task.rollout
+    if rollout.max_time_s is None:  # let the route monitor's timeout criterion end it
+        rollout = dataclasses.replace(
+            rollout, max_time_s=route_time_limit_s(route.length_m) + TIMEOUT_SLACK_S)
+    result = run_route(route, agent, task.seed, rollout, observers,
                        sensor_source_factory=_sensor_factory(agent))
     outcome = monitor.outcome()
     out = Path(task.out)

@@ -113,14 +113,20 @@ def _draw_path(ax, outcome: RouteOutcome) -> None:
         ax.plot(masked[:, 0], masked[:, 1], color="#e377c2", lw=3.0, label="outside lanes")
 
 
+INFRACTION_FIRST = frozenset({  # drawn above route-level markers that may share a spot
+    InfractionKind.COLLISION_PEDESTRIAN, InfractionKind.COLLISION_VEHICLE,
+    InfractionKind.COLLISION_STATIC, InfractionKind.RED_LIGHT, InfractionKind.STOP_SIGN})
+
+
 def _draw_events(ax, events: tuple[InfractionEvent, ...]) -> None:
     seen: set[InfractionKind] = set()
     for event in events:
         marker, colour = EVENT_STYLE[event.kind]
         label = None if event.kind in seen else event.kind.value.replace("_", " ")
         seen.add(event.kind)
-        ax.plot(*event.position, marker=marker, color=colour, ms=11, mec="white", mew=1.0,
-                ls="none", label=label, zorder=5)
+        ax.plot(*event.position, marker=marker, color=colour, ms=9, mec="white", mew=1.0,
+                ls="none", label=label, zorder=5 if event.kind in INFRACTION_FIRST else 4,
+                alpha=0.9)
 
 
 def export_sumo_scene(out_dir: Path, net_path: Path, poly_path: Path | None, route: DenseRoute,

@@ -27,6 +27,8 @@ from pipeline.criteria import (
     EgoTick,
     InfractionEvent,
     OutsideLanes,
+    ego_footprint,
+    touching_actors,
 )
 from pipeline.plan import DenseRoute
 from sumo_bridge.snapshot import Control, EgoState, Snapshot
@@ -139,8 +141,10 @@ class RouteMonitor:
         front = _front(ego)
         step = 0.0 if self._prev_pos is None else float(np.hypot(*(pos - self._prev_pos)))
         distance = self._progress.update(pos)
+        footprint = ego_footprint(ego)
         tick = EgoTick(snapshot, ego, pos, front, self._prev_front, step,
-                       snapshot.time_s - self._start_s, self._progress.index, distance)
+                       snapshot.time_s - self._start_s, self._progress.index, distance,
+                       footprint, touching_actors(snapshot, footprint))
         for criterion in self._criteria:
             self._events.extend(criterion.update(tick))
         self._remember(pos, front)

@@ -1,0 +1,77 @@
+"""``python -m pipeline bench evaluate``: real-time factor of expert evaluation per core.
+
+Drives the expert on a few generated short routes of the town in this process (one SUMO
+simulation at a time, as an evaluation worker does), with background traffic and the route
+monitor, and reports simulated seconds per wall second and per CPU second (the per-core
+figure), plus what the criteria cost per tick. Target: >= 20x real time per core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+from pipeline.rollout import RolloutConfig
+from pipeline.route_monitor import RouteMonitor
+from sumo_bridge.snapshot import Control, Snapshot
+
+BENCH_ROUTES = 3  # short routes per measurement
+TARGET_RTF = 20.0  # issue 5: >= 20x real time per core
+
+
+class _TimedMonitor(RouteMonitor):
+    """The route monitor, timing its own work per tick."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.spent_s = 0.0
+        self.calls = 0
+
+    def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
+        started = time.perf_counter()
+        reason = super().on_tick(snapshot, control)
+        self.spent_s += time.perf_counter() - started
+        self.calls += 1
+        return reason
+
+
+def _agent_name() -> str:
+    try:
+        import pipeline.expert  # noqa: F401
+    except ModuleNotFoundError:
+        return "baseline:constant-throttle"
+    return "expert"
+
+
+def run(args: argparse.Namespace) -> None:
+    from pipeline.evaluate import make_agent
+    from pipeline.planner import plan_route
+    from pipeline.rollout import run_route
+    from pipeline.route_gen import generate_routes
+
+    agent_name = _agent_name()
+    specs = generate_routes(args.town, "short", BENCH_ROUTES, args.seed)
+    config = RolloutConfig(vehicles=args.vehicles, max_time_s=args.seconds,
+                           scenario_rate_per_km=0.0)
+    sim_s = wall_s = cpu_s = monitor_s = 0.0
+    ticks = 0
+    rows: list[tuple[str, Any, float]] = []
+    for spec in specs:
+        route = plan_route(spec)
+        monitor = _TimedMonitor()
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        result = run_route(route, make_agent(agent_name), args.seed, config, [monitor])
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        sim_s, wall_s, cpu_s = sim_s + result.sim_time_s, wall_s + wall, cpu_s + cpu
+        monitor_s, ticks = monitor_s + monitor.spent_s, ticks + monitor.calls
+        rows.append((spec.route_id, result, wall))
+    print(f"bench evaluate: {agent_name} on {len(specs)} short {args.town} routes, "
+          f"{args.vehicles} background vehicles, <= {args.seconds:.0f} s each, 1 process")
+    for route_id, result, wall in rows:
+        print(f"  {route_id}: {result.sim_time_s:6.1f} s simulated in {wall:5.1f} s wall "
+              f"({result.end_reason})")
+    print(f"  real-time factor: {sim_s / wall_s:.1f}x wall, {sim_s / cpu_s:.1f}x per core "
+          f"(CPU time; target >= {TARGET_RTF:.0f}x)")
+    print(f"  criteria: {1e3 * monitor_s / max(ticks, 1):.3f} ms/tick = "
+          f"{100 * monitor_s / wall_s:.1f} % of the wall time")

@@ -1,0 +1,164 @@
+"""Batch evaluation on real SUMO runs: records, summary, resume after a kill, determinism
+across worker counts, crash isolation, artefacts, CLI errors, and the expert's RC in Town05.
+
+Most tests drive the constant-throttle baseline (it leaves its route within ~15 s, so a
+route costs about a second); the expert tests drive the real expert."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.evaluate import evaluate_routes
+from pipeline.plan import RouteSpec
+from pipeline.rollout import RolloutConfig
+
+REPO = Path(__file__).resolve().parents[1]
+BASELINE = "baseline:constant-throttle"
+QUIET = RolloutConfig(vehicles=30, pedestrians=10, scenario_rate_per_km=0.0)
+
+
+@pytest.fixture(scope="module")
+def town05_routes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three generated short Town05 routes and one whose keypoints lie far off the road."""
+    from pipeline.route_gen import generate_routes
+    from pipeline.route_xml import write_routes
+
+    specs = generate_routes("Town05", "short", 3, seed=0)
+    assert len(specs) == 3
+    bad = RouteSpec("off_the_map", "Town05", np.array([[5000.0, 5000.0], [5100.0, 5000.0]]),
+                    np.zeros(2))
+    path = tmp_path_factory.mktemp("routes") / "town05.xml"
+    write_routes(path, [*specs, bad])
+    return path
+
+
+def _records(out: Path) -> dict[str, dict]:
+    return {p.stem: json.loads(p.read_text()) for p in sorted((out / "records").glob("*.json"))}
+
+
+def _without_timing(record: dict) -> dict:
+    return {k: v for k, v in record.items() if k != "wall_s"}
+
+
+@pytest.mark.sumo
+def test_batch_scores_records_artefacts_and_isolates_a_failing_route(town05_routes, tmp_path):
+    out = tmp_path / "eval"
+    summary = evaluate_routes(BASELINE, town05_routes, out=out, seeds=(0,), workers=2,
+                              export_sumo=True, rollout_config=QUIET, progress=False)
+    records = _records(out)
+    assert len(records) == 4
+    failed = [r for r in records.values() if r["status"] != "ok"]
+    assert [(r["route_id"], r["status"]) for r in failed] == [("off_the_map", "failed_planning")]
+    assert "RouteError" in failed[0]["error"]
+    assert summary["routes_ok"] == 3 and len(summary["routes_failed"]) == 1
+    # driving straight ahead leaves every route: deviation ends it, RC stays low
+    ok = [r for r in records.values() if r["status"] == "ok"]
+    assert all(r["end_reason"] == "route_deviation" for r in ok)
+    assert 0.0 < summary["route_completion"] < 50.0
+    assert summary["per_km"]["route_deviation"] == pytest.approx(3 / summary["km_driven"])
+    for key in ("driving_score", "route_completion", "infraction_score",
+                "driving_score_std", "lb2_infraction_score"):
+        assert key in summary
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["driving_score"] == pytest.approx(summary["driving_score"])
+    assert (out / "summary.csv").read_text().startswith("seed,")
+    for record in ok:
+        png = out / "routes" / f"{record['key']}.png"
+        assert png.stat().st_size > 10_000
+        cfg = (out / "sumo" / record["key"] / "scene.sumocfg").read_text()
+        assert "net-file" in cfg and "evaluation.add.xml" in cfg
+
+
+@pytest.mark.sumo
+def test_same_seed_gives_identical_records_with_one_or_two_workers(town05_routes, tmp_path):
+    runs = {}
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        evaluate_routes(BASELINE, town05_routes, out=out, seeds=(3,), workers=workers,
+                        rollout_config=QUIET, progress=False)
+        runs[workers] = {k: _without_timing(r) for k, r in _records(out).items()}
+    assert runs[1] == runs[2]
+
+
+@pytest.mark.sumo
+def test_a_killed_batch_resumes_with_the_unfinished_routes(town05_routes, tmp_path):
+    out = tmp_path / "eval"
+    argv = [sys.executable, "-m", "pipeline", "evaluate", "--agent", BASELINE,
+            "--routes", str(town05_routes), "--out", str(out), "--seeds", "0", "1",
+            "--workers", "1", "--vehicles", "30", "--pedestrians", "10",
+            "--scenario-rate", "0", "--no-progress"]
+    proc = subprocess.Popen(argv, cwd=REPO, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while len(list((out / "records").glob("*.json"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = _records(out)
+    assert 2 <= len(before) < 8
+    done = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    after = _records(out)
+    assert len(after) == 8
+    for key, record in before.items():
+        assert after[key] == record  # kept as it was, not driven again
+    assert "DS %" in done.stdout
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    bad = subprocess.run([sys.executable, "-m", "pipeline", "evaluate", "--agent", "expert",
+                          "--routes", str(tmp_path / "none.xml"), "--out", str(tmp_path / "o")],
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().count("\n") == 0 and "not found" in bad.stderr
+    assert "Traceback" not in bad.stderr
+    ckpt = subprocess.run([sys.executable, "-m", "pipeline", "evaluate", "--agent",
+                           str(tmp_path / "missing.pt"), "--routes", str(tmp_path / "r.xml"),
+                           "--out", str(tmp_path / "o")],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert ckpt.returncode == 2 and "checkpoint" in ckpt.stderr and "Traceback" not in ckpt.stderr
+
+
+@pytest.mark.sumo
+def test_other_settings_in_the_same_out_dir_are_refused(town05_routes, tmp_path):
+    from pipeline.errors import PipelineError
+
+    out = tmp_path / "eval"
+    (out / "records").mkdir(parents=True)
+    (out / "run.json").write_text(json.dumps({"agent": "expert"}))
+    with pytest.raises(PipelineError, match="other settings"):
+        evaluate_routes(BASELINE, town05_routes, out=out, rollout_config=QUIET, progress=False)
+
+
+@pytest.mark.sumo
+def test_expert_completes_a_short_town05_route(town05_routes, tmp_path):
+    from pipeline.route_xml import load_routes, write_routes
+
+    one = tmp_path / "one.xml"
+    write_routes(one, load_routes(town05_routes)[:1])
+    summary = evaluate_routes("expert", one, out=tmp_path / "eval", seeds=(0,), progress=False,
+                              rollout_config=RolloutConfig(scenario_rate_per_km=0.0))
+    assert summary["route_completion"] >= 90.0, summary["routes"]
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_expert_scores_rc_at_least_90_on_generated_town05_short_routes(tmp_path):
+    from pipeline.route_gen import generate_routes
+    from pipeline.route_xml import write_routes
+
+    routes = tmp_path / "short.xml"
+    write_routes(routes, generate_routes("Town05", "short", 8, seed=1))
+    summary = evaluate_routes("expert", routes, out=tmp_path / "eval", seeds=(0,), workers=2,
+                              progress=False)
+    assert summary["routes_ok"] == summary["routes_total"]
+    assert summary["route_completion"] >= 90.0, summary["table"]
