@@ -115,7 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--osm", metavar="F.osm", help="OpenStreetMap extract")
     p.add_argument("--name", required=True, help="name to register the town under")
     p.add_argument("--guess-sidewalks", action="store_true",
-                   help="let netconvert add sidewalks, crossings and walking areas")
+                   help="add pedestrian infrastructure: an OpenDRIVE map's own sidewalk "
+                   "lanes are imported, missing sidewalks, crossings and walking areas are "
+                   "guessed by netconvert")
     p.set_defaults(handler=_import)
     return parser
 

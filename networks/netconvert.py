@@ -97,6 +97,12 @@ def convert_source(
     if source == "osm":
         extra = ["--geometry.remove", "true", "--ramps.guess", "true", "--junctions.join", "true",
                  "--tls.guess-signals", "true", "--tls.join", "true"]
+    if source == "opendrive" and guess_sidewalks:
+        # Import the map's own sidewalk lanes (CARLA's maps have them); guess the rest.
+        maps = [_typemap(n) for n in ("opendriveNetconvert.typ.xml",
+                                      "opendriveNetconvertPedestrians.typ.xml")]
+        if all(m is not None for m in maps):
+            extra = ["--type-files", ",".join(str(m) for m in maps)]
     run("netconvert", [flag, str(src), *COMMON_OPTIONS, *extra, *ped, "-o", str(net)],
         f"{source} file {src}")
     if source == "osm":

@@ -39,6 +39,7 @@ JUNCTION_TYPES = ("traffic_light", "allway_stop", "priority_stop", "priority",
                   "right_before_left")
 ROAD_OPTIONS = ("lanes", "speed_kmh", "sidewalk_m", "lane_width_m")
 RING_ARC_POINTS = 6  # intermediate shape points per ring / roundabout edge
+CURVE_POINTS = 15  # intermediate shape points of a bent road (curve_m)
 _NODE_ID = re.compile(r"^[A-Za-z0-9_]+$")
 _TOP_KEYS = {"name", "seed", "defaults", "nodes", "grids", "rings", "roundabouts", "roads",
              "junctions", "furniture", "description"}
@@ -253,7 +254,7 @@ def _curve(a: tuple[float, float], c: tuple[float, float], amp: float
     dx, dy = c[0] - a[0], c[1] - a[1]
     norm = math.hypot(dx, dy)
     nx, ny = -dy / norm, dx / norm
-    ts = [t / (RING_ARC_POINTS + 1) for t in range(1, RING_ARC_POINTS + 1)]
+    ts = [t / (CURVE_POINTS + 1) for t in range(1, CURVE_POINTS + 1)]
     return [(a[0] + dx * t + nx * amp * math.sin(math.pi * t),
              a[1] + dy * t + ny * amp * math.sin(math.pi * t)) for t in ts]
 
