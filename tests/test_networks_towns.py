@@ -184,3 +184,34 @@ def test_cli_list_and_show(tmp_path: Path) -> None:
     out = tmp_path / "map.png"
     assert _cli("show", "Town03", "-o", str(out)).returncode == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 50_000
+
+
+def _sumo_tool(name: str) -> Path:
+    import sumo  # the eclipse-sumo wheel ships SUMO's python tools
+
+    return Path(sumo.SUMO_HOME) / "tools" / name
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("name", BUILTIN)
+def test_town_runs_traffic_and_pedestrians_in_sumo(name: str, tmp_path: Path) -> None:
+    """120 s of SUMO (the binary, not libsumo) with a vehicle and a walker every 2 s:
+    every route is routable, nothing jams, teleports or errors."""
+    files = registry.town_files(name)
+    trips, walks = tmp_path / "trips.xml", tmp_path / "walks.xml"
+    common = [sys.executable, str(_sumo_tool("randomTrips.py")), "-n", str(files.net_path),
+              "-e", "120", "-p", "2"]
+    subprocess.run([*common, "-o", str(trips), "--seed", "1", "--validate"], check=True,
+                   capture_output=True, timeout=120)
+    subprocess.run([*common, "-o", str(walks), "--seed", "2", "--pedestrians",
+                    "--prefix", "walker"], check=True, capture_output=True, timeout=120)
+    proc = subprocess.run(
+        ["sumo", "-n", str(files.net_path), "-a", str(files.poly_path),
+         "-r", f"{trips},{walks}", "--end", "300", "--no-step-log", "--time-to-teleport",
+         "300", "--duration-log.statistics"],
+        capture_output=True, text=True, timeout=300)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log[-2000:]
+    for bad in ("Error", "Teleporting", "jammed", "collision"):
+        assert bad not in log, log[-2000:]
+    assert "Inserted: 60" in log  # all 60 vehicles got onto the network
