@@ -71,6 +71,8 @@ def _show(args: argparse.Namespace) -> int:
         tp = shard["target_point"][i]
         axes[1, col].plot((BEV_SIDE_M - tp[1]) * w / (2 * BEV_SIDE_M),
                           (BEV_AHEAD_M - tp[0]) * h / BEV_AHEAD_M, "x", color="magenta")
+        axes[1, col].set_xlim(-0.5, w - 0.5)
+        axes[1, col].set_ylim(h - 0.5, -0.5)
         for ax in axes[:, col]:
             ax.set_xticks([])
             ax.set_yticks([])
