@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -122,18 +123,45 @@ def _ground(img: UInt8Array, ground: GroundRaster, cam: FloatArray, yaw: float,
     _warp_band(img, ground.rgb, ground.pixels_per_m, ground, proj, (split, n))
 
 
+@dataclass(frozen=True, slots=True)
+class _View:
+    """The camera for culling: position cam (3,) [m], yaw [rad], tan of the half
+    horizontal field of view of the output, draw distance [m]."""
+
+    cam: FloatArray
+    yaw: float
+    tan_half: float
+    draw_m: float
+
+    @staticmethod
+    def of(cam: FloatArray, yaw: float, config: CameraConfig) -> _View:
+        cu = config.principal_px[0]
+        half = max(cu + 0.5, config.output_px - 0.5 - cu) / config.focal_px
+        return _View(cam, yaw, half, config.draw_distance_m)
+
+    def sees(self, centre: FloatArray, radius: FloatArray) -> npt.NDArray[np.bool_]:
+        """Which objects (centres (N, 2), bounding radii (N,) [m]) may be in view."""
+        rel = centre - self.cam[:2]
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        z = rel[:, 0] * c + rel[:, 1] * s
+        x = rel[:, 0] * s - rel[:, 1] * c
+        return ((z > -radius) & (np.abs(x) <= self.tan_half * z + radius * (1.0 + self.tan_half))
+                & (np.hypot(rel[:, 0], rel[:, 1]) < self.draw_m + radius))
+
+
 def _shade(rgb: FloatArray, normal: FloatArray) -> FloatArray:
     """Lambert shading of colours (..., 3) by unit normals (..., 3)."""
     lum = AMBIENT + DIFFUSE * np.clip(normal @ SUN, 0.0, 1.0)
     return rgb * lum[..., None]
 
 
-def _box_faces(boxes: Boxes, cam: FloatArray, draw_m: float):
+def _box_faces(boxes: Boxes, view: _View):
     """Visible faces of boxes: quads (F, 4, 3), rgb (F, 3), key (F,) painter's depth."""
-    near = np.hypot(*(boxes.centre - cam[:2]).T) < draw_m
+    cam = view.cam
+    near = view.sees(boxes.centre, np.hypot(boxes.size[:, 0], boxes.size[:, 1]) / 2.0)
     if not np.any(near):
         return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
-    b = Boxes(*(getattr(boxes, f)[near] for f in Boxes.__slots__))
+    b = boxes.take(near)
     corners = box_corners(b)
     c, s = np.cos(b.yaw), np.sin(b.yaw)
     z, o = np.zeros_like(c), np.ones_like(c)
@@ -151,31 +179,33 @@ def _box_faces(boxes: Boxes, cam: FloatArray, draw_m: float):
     return quads[visible], rgb[visible], key[visible]
 
 
-def _wall_faces(walls: Walls, cam: FloatArray, draw_m: float):
+def _wall_faces(walls: Walls, view: _View):
     """Visible wall pieces: quads (F, 4, 3), rgb (F, 3), key (F,)."""
-    mid = (walls.p0 + walls.p1) / 2.0
-    d = walls.p1 - walls.p0
-    normal = np.stack([d[:, 1], -d[:, 0]], 1) / np.maximum(
-        np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
-    dist = np.hypot(*(mid - cam[:2]).T)
-    keep = (dist < draw_m) & (np.einsum("nk,nk->n", normal, cam[:2] - mid) > 1e-9)
+    cam = view.cam
+    mid, normal = walls.mid, walls.normal
+    to_cam = cam[:2] - mid
+    keep = view.sees(mid, walls.half_len) & \
+        (to_cam[:, 0] * normal[:, 0] + to_cam[:, 1] * normal[:, 1] > 1e-9)
+    dist = np.hypot(to_cam[keep, 0], to_cam[keep, 1])
     p0, p1, h = walls.p0[keep], walls.p1[keep], walls.height[keep]
     zero = np.zeros_like(h)
     quads = np.stack([np.column_stack([p0, zero]), np.column_stack([p1, zero]),
                       np.column_stack([p1, h]), np.column_stack([p0, h])], axis=1)
     n3 = np.column_stack([normal[keep], zero])
-    return quads, _shade(walls.rgb[keep], n3), dist[keep]
+    return quads, _shade(walls.rgb[keep], n3), dist
 
 
-def _lamp_faces(scene: StaticScene, snapshot: Snapshot, cam: FloatArray, draw_m: float):
+def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View):
     """Lamp squares on the front faces of signal heads that face the camera."""
+    cam = view.cam
     heads = scene.heads
     if len(heads.yaw) == 0:
         return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
     facing = np.stack([np.cos(heads.yaw), np.sin(heads.yaw)], 1)
     to_cam = cam[:2] - heads.position[:, :2]
     dist = np.linalg.norm(to_cam, axis=1)
-    keep = (dist < draw_m) & (np.einsum("nk,nk->n", facing, to_cam) > 0.0)
+    keep = view.sees(heads.position[:, :2], np.ones(len(dist))) & \
+        (np.einsum("nk,nk->n", facing, to_cam) > 0.0)
     if not np.any(keep):
         return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
     states = head_states(heads, snapshot.signal_state)[keep]
@@ -210,8 +240,10 @@ def _clip_near(poly: FloatArray, near: float) -> FloatArray:
     return np.array(out).reshape(-1, 3)
 
 
-def _project(quads: FloatArray, cam: FloatArray, yaw: float, config: CameraConfig):
-    """Quads (F, 4, 3) world -> list of int32 fixed-point pixel polygons and kept indices."""
+def _project(quads: FloatArray, cam: FloatArray, yaw: float,
+             config: CameraConfig) -> list[tuple[int, npt.NDArray[np.int32]]]:
+    """Quads (F, 4, 3) world -> (face index, int32 fixed-point pixel polygon) of the faces
+    that reach the image; faces crossing the near plane are clipped."""
     pc = (quads - cam) @ world_to_camera_matrix(yaw).T
     f = config.focal_px
     cu, cv = config.principal_px
@@ -223,13 +255,14 @@ def _project(quads: FloatArray, cam: FloatArray, yaw: float, config: CameraConfi
     n = config.output_px
     lo, hi = uv.min(axis=1), uv.max(axis=1)
     inside = front & np.all(hi >= -1.0, axis=1) & np.all(lo <= n, axis=1)
-    polys = {int(i): np.rint(uv[i] * SUB).astype(np.int32) for i in np.flatnonzero(inside)}
+    fixed = np.rint(np.clip(uv, -4 * n, 5 * n) * SUB).astype(np.int32)
+    polys = [(int(i), fixed[i]) for i in np.flatnonzero(inside)]
     for i in np.flatnonzero(partly):
         clipped = _clip_near(pc[i], near)
         if len(clipped) >= 3:
             p = np.stack([cu + f * clipped[:, 0] / clipped[:, 2],
                           cv + f * clipped[:, 1] / clipped[:, 2]], axis=1)
-            polys[int(i)] = np.rint(np.clip(p, -4 * n, 5 * n) * SUB).astype(np.int32)
+            polys.append((int(i), np.rint(np.clip(p, -4 * n, 5 * n) * SUB).astype(np.int32)))
     return polys
 
 
@@ -241,19 +274,22 @@ def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfi
     scene = static_scene(geometry)
     img = _sky(config).copy()
     _ground(img, scene.ground, cam, yaw, config)
+    view = _View.of(cam, yaw, config)
+    props = scene.props
+    props = props.take(view.sees(props.centre, np.hypot(props.size[:, 0], props.size[:, 1])))
     boxes = Boxes.concat([actor_boxes(snapshot.actors, True, cam[:2], config.draw_distance_m),
-                          scene.props,
-                          head_boxes(scene.heads)])
-    parts = [_box_faces(boxes, cam, config.draw_distance_m),
-             _wall_faces(scene.walls, cam, config.draw_distance_m),
-             _lamp_faces(scene, snapshot, cam, config.draw_distance_m)]
+                          props, head_boxes(scene.heads)])
+    parts = [_box_faces(boxes, view), _wall_faces(scene.walls, view),
+             _lamp_faces(scene, snapshot, view)]
     quads = np.concatenate([p[0] for p in parts])
     rgb = np.concatenate([p[1] for p in parts])
     key = np.concatenate([p[2] for p in parts])
     polys = _project(quads, cam, yaw, config)
-    colours = np.clip(np.rint(rgb), 0, 255).astype(np.int64).tolist()
-    for i in np.argsort(-key, kind="stable"):
-        poly = polys.get(int(i))
-        if poly is not None:
-            cv2.fillConvexPoly(img, poly, colours[i], cv2.LINE_8, SHIFT)
+    if not polys:
+        return img
+    index = np.array([i for i, _ in polys])
+    order = np.argsort(-key[index], kind="stable")
+    colours = np.clip(np.rint(rgb[index]), 0, 255).astype(np.int64).tolist()
+    for k in order.tolist():
+        cv2.fillConvexPoly(img, polys[k][1], colours[k], cv2.LINE_8, SHIFT)
     return img

@@ -136,16 +136,16 @@ def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
     return image
 
 
-def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> None:
-    """Min building-wall hits into the range image (C, E) in place."""
+def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
+    """Min building-wall hits into the range image (C, E) in place. Returns per column the
+    horizontal distance (C,) [m] beyond which a wall blocks every channel (inf: none)."""
     walls = static_scene(geometry).walls
     o = rays.origin[:2]
-    mid = (walls.p0 + walls.p1) / 2.0
-    e = walls.p1 - walls.p0
-    normal = np.stack([e[:, 1], -e[:, 0]], 1)
-    keep = (np.hypot(*(mid - o).T) < rays.config.range_m + 10.0) & \
-        (np.einsum("nk,nk->n", normal, o - mid) > EPS)
-    p0, e, height = walls.p0[keep], e[keep], walls.height[keep]
+    to_o = o - walls.mid
+    keep = (np.hypot(to_o[:, 0], to_o[:, 1]) < rays.config.range_m + walls.half_len) & \
+        (to_o[:, 0] * walls.normal[:, 0] + to_o[:, 1] * walls.normal[:, 1] > EPS)
+    p0, height = walls.p0[keep], walls.height[keep]
+    e = walls.p1[keep] - p0
     a0 = np.arctan2(p0[:, 1] - o[1], p0[:, 0] - o[0])
     p1 = p0 + e
     span = (np.arctan2(p1[:, 1] - o[1], p1[:, 0] - o[0]) - a0 + np.pi) % (2 * np.pi) - np.pi
@@ -156,26 +156,37 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> None:
     safe = np.where(np.abs(denom) > EPS, denom, EPS)
     r = (w0[:, 0] * we[:, 1] - w0[:, 1] * we[:, 0]) / safe
     u = (w0[:, 0] * d[:, 1] - w0[:, 1] * d[:, 0]) / safe
-    ok = (np.abs(denom) > EPS) & (r > 0.05) & (u >= -1e-6) & (u <= 1.0 + 1e-6)
+    ok = (np.abs(denom) > EPS) & (r > 0.05) & (r < rays.config.range_m) & \
+        (u >= -1e-6) & (u <= 1.0 + 1e-6)
     wall, col, r = wall[ok], col[ok], r[ok]
     z = rays.origin[2]
+    # A wall whose top is above the highest beam at its distance hides all behind it.
+    covers = height[wall] - z >= r * math.tan(rays.elev[0])
+    blocked = np.full(len(rays.az_world), np.inf)
+    np.minimum.at(blocked, col[covers], r[covers])
+    seen = r <= blocked[col]
+    wall, col, r = wall[seen], col[seen], r[seen]
     entry, ch = rays.channel_band(np.arctan2(-z, r), np.arctan2(height[wall] - z, r))
     t = r[entry] / np.cos(rays.elev[ch])
     np.minimum.at(image.reshape(-1), col[entry] * image.shape[1] + ch, t)
+    return blocked
 
 
-def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray) -> None:
-    """Min box hits (3D slab test) into the range image (C, E) in place."""
+def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) -> None:
+    """Min box hits (3D slab test) into the range image (C, E) in place; boxes behind a
+    column's blocking wall (``blocked`` (C,) [m]) are skipped."""
     o = rays.origin
     rel = boxes.centre - o[:2]
     dist = np.hypot(rel[:, 0], rel[:, 1])
     radius = np.hypot(boxes.size[:, 0], boxes.size[:, 1]) / 2.0
     keep = (dist - radius < rays.config.range_m) & (dist > radius)  # sensor outside the box
-    b = Boxes(*(getattr(boxes, f)[keep] for f in Boxes.__slots__))
+    b = boxes.take(keep)
     rel, dist, radius = rel[keep], dist[keep], radius[keep]
     centre_az = np.arctan2(rel[:, 1], rel[:, 0])
     half = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
     box, col = rays.column_span(centre_az - half, centre_az + half)
+    front = (dist - radius)[box] < blocked[col]
+    box, col = box[front], col[front]
     near, far = (dist - radius)[box], (dist + radius)[box]
     z0, z1 = b.z0[box] - o[2], (b.z0 + b.size[:, 2])[box] - o[2]
     e_hi = np.arctan2(z1, np.where(z1 >= 0.0, near, far))
@@ -207,18 +218,21 @@ def _slab(o: FloatArray, az: FloatArray, elev: FloatArray, b: Boxes, box: IntArr
     return np.where((t_out >= t_in) & (t_in > 0.0), t_in, np.inf)
 
 
+def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> FloatArray:
+    image = _ground(rays, geometry)
+    blocked = _walls(rays, geometry, image)
+    scene = static_scene(geometry)
+    boxes = Boxes.concat([actor_boxes(snapshot.actors, False, rays.origin[:2],
+                                      rays.config.range_m + 10.0), scene.props,
+                          head_boxes(scene.heads)])
+    _boxes(rays, boxes, image, blocked)
+    return image
+
+
 def range_image(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
                 phase: int) -> FloatArray:
     """Nearest-hit range (C, E) [m] of this tick's rays (inf: no hit within the world)."""
-    rays = _rays(snapshot, config, phase)
-    image = _ground(rays, geometry)
-    _walls(rays, geometry, image)
-    scene = static_scene(geometry)
-    boxes = Boxes.concat([actor_boxes(snapshot.actors, False, rays.origin[:2],
-                                      config.range_m + 10.0), scene.props,
-                          head_boxes(scene.heads)])
-    _boxes(rays, boxes, image)
-    return image
+    return _range_image(_rays(snapshot, config, phase), snapshot, geometry)
 
 
 def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
@@ -227,24 +241,28 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     ``phase`` (0 .. ticks_per_revolution - 1) of a revolution, with CARLA's dropout and
     optional Gaussian range noise drawn from ``rng``."""
     rays = _rays(snapshot, config, phase)
-    image = range_image(snapshot, geometry, config, phase)
-    kept = rng.random(image.shape) >= config.dropoff_general
-    col, ch = np.nonzero(kept & (image <= config.range_m))
-    t = image[col, ch]
+    image = _range_image(rays, snapshot, geometry)
+    n_ch = image.shape[1]
+    kept = rng.random(image.size) >= config.dropoff_general
+    idx = np.flatnonzero(kept & (image.reshape(-1) <= config.range_m))
+    t = image.reshape(-1)[idx]
     intensity = np.exp(-config.atmosphere_attenuation * t)
     limit = config.dropoff_intensity_limit
-    p_drop = np.where(intensity < limit,
-                      config.dropoff_zero_intensity * (1.0 - intensity / limit), 0.0)
+    p_drop = np.maximum(config.dropoff_zero_intensity * (1.0 - intensity / limit), 0.0)
     stay = rng.random(len(t)) >= p_drop
-    col, ch, t, intensity = col[stay], ch[stay], t[stay], intensity[stay]
+    idx, t, intensity = idx[stay], t[stay], intensity[stay]
     if config.noise_std_m > 0.0:
         t = t + rng.normal(0.0, config.noise_std_m, len(t))
-    az = rays.az_world[col] - rays.yaw
-    ce = np.cos(rays.elev[ch])
+    col, ch = np.divmod(idx, n_ch)
+    az = rays.az_world - rays.yaw
+    horiz = t * np.cos(rays.elev)[ch]
     mx, my, mz = config.mount_m
-    pts = np.stack([mx + t * ce * np.cos(az), my + t * ce * np.sin(az),
-                    mz + t * np.sin(rays.elev[ch]), intensity], axis=1)
-    return pts.astype(np.float32)
+    pts = np.empty((len(t), 4), dtype=np.float32)
+    pts[:, 0] = mx + horiz * np.cos(az)[col]
+    pts[:, 1] = my + horiz * np.sin(az)[col]
+    pts[:, 2] = mz + t * np.sin(rays.elev)[ch]
+    pts[:, 3] = intensity
+    return pts
 
 
 def combine_sweeps(sweeps: list[LidarSweep]) -> npt.NDArray[np.float32]:

@@ -70,6 +70,10 @@ class Boxes:
     def __len__(self) -> int:
         return len(self.yaw)
 
+    def take(self, which: npt.NDArray) -> Boxes:
+        """The boxes selected by a mask or an index array."""
+        return Boxes(*(getattr(self, f)[which] for f in Boxes.__slots__))
+
     @staticmethod
     def concat(parts: list[Boxes]) -> Boxes:
         parts = [p for p in parts if len(p)]
@@ -88,12 +92,23 @@ class Boxes:
 @dataclass(frozen=True, slots=True)
 class Walls:
     """S vertical wall pieces of buildings: p0, p1 (S, 2) [m] in counter-clockwise outline
-    order (outward normal = right of p0 -> p1); height (S,) [m]; rgb (S, 3)."""
+    order; height (S,) [m]; rgb (S, 3); derived: mid (S, 2) [m] midpoints, normal (S, 2)
+    unit outward normals (right of p0 -> p1), half_len (S,) [m]."""
 
     p0: FloatArray
     p1: FloatArray
     height: FloatArray
     rgb: FloatArray
+    mid: FloatArray
+    normal: FloatArray
+    half_len: FloatArray
+
+    @staticmethod
+    def of(p0: FloatArray, p1: FloatArray, height: FloatArray, rgb: FloatArray) -> Walls:
+        d = p1 - p0
+        length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        normal = np.stack([d[:, 1], -d[:, 0]], 1) / length[:, None]
+        return Walls(p0, p1, height, rgb, (p0 + p1) / 2.0, normal, length / 2.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,9 +149,9 @@ def _walls(geometry: MapGeometry) -> Walls:
         hs.append(np.full(len(seg), b.height_m))
         rgbs.append(np.tile(FACADE_PALETTE[i % len(FACADE_PALETTE)], (len(seg), 1)))
     if not p0s:
-        return Walls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 3)))
-    return Walls(np.concatenate(p0s), np.concatenate(p1s), np.concatenate(hs),
-                 np.concatenate(rgbs))
+        return Walls.of(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 3)))
+    return Walls.of(np.concatenate(p0s), np.concatenate(p1s), np.concatenate(hs),
+                    np.concatenate(rgbs))
 
 
 def _box_rows(rows: list[tuple]) -> Boxes:

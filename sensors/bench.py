@@ -1,0 +1,160 @@
+"""``python -m pipeline bench sensors``: ms per camera frame and per LiDAR sweep + BEV.
+
+Scene: real snapshots of ``--town`` (default Town05) with ``--vehicles`` background
+vehicles, recorded every 0.5 s while the expert drives a generated route for
+``--seconds``; walkers are added on the sidewalks around the ego until at least
+BUSY_PEDESTRIANS stand within BUSY_RADIUS_M (the issue's busy scene). Without the bridge
+or the town, a constructed busy grid town (sensors/synthetic.py). Each snapshot is
+rendered REPEATS times and its fastest time kept (the machine is shared; the minimum is
+the cost without interference); the figures are medians over snapshots, on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+from tqdm import tqdm
+
+from networks.geometry import MapGeometry
+from sensors import camera as cam_mod
+from sensors import lidar as lidar_mod
+from sensors.bev import lidar_bev
+from sensors.config import BevConfig, CameraConfig, LidarConfig
+from sensors.raster import GroundClass
+from sensors.scene import build_static_scene, static_scene
+from sensors.synthetic import PED_SIZE, busy_snapshot, grid_town
+from sumo_bridge.snapshot import ActorKind, Actors, Snapshot
+
+BUSY_PEDESTRIANS = 20  # issue 3: 20+ pedestrians near the ego
+BUSY_RADIUS_M = 40.0
+REPEATS = 3
+TARGET_MS = 4.0  # issue 3: camera + LiDAR together <= 4 ms on one core
+
+
+class _Collector:
+    """Tick observer keeping every 10th snapshot."""
+
+    def __init__(self) -> None:
+        self.snapshots: list[Snapshot] = []
+        self.geometry: MapGeometry | None = None
+
+    def on_start(self, route, geometry, first) -> None:
+        self.geometry = geometry
+
+    def on_tick(self, snapshot, control) -> None:
+        if snapshot.tick % 10 == 0 and snapshot.ego is not None:
+            self.snapshots.append(snapshot)
+
+
+def _real_scene(args: argparse.Namespace) -> tuple[MapGeometry, list[Snapshot], str]:
+    from pipeline.expert import ExpertAgent
+    from pipeline.rollout import RolloutConfig, run_route
+    from sensors.__main__ import _route
+
+    route = _route(args.town, args.seed, "long")
+    collector = _Collector()
+    config = RolloutConfig(vehicles=args.vehicles, pedestrians=BUSY_PEDESTRIANS * 3,
+                           scenario_rate_per_km=0.0, max_time_s=args.seconds)
+    run_route(route, ExpertAgent(), args.seed, config, [collector])
+    assert collector.geometry is not None
+    where = f"{args.town} (SUMO, route {route.spec.route_id})"
+    return collector.geometry, collector.snapshots, where
+
+
+def _add_walkers(snap: Snapshot, geometry: MapGeometry, rng: np.random.Generator) -> Snapshot:
+    """Add walkers on sidewalk cells within BUSY_RADIUS_M of the ego up to BUSY_PEDESTRIANS."""
+    a, ego = snap.actors, snap.ego
+    assert ego is not None
+    near = np.hypot(*(a.position - ego.position).T) < BUSY_RADIUS_M
+    missing = BUSY_PEDESTRIANS - int(np.sum(near & (a.kind == ActorKind.PEDESTRIAN)))
+    if missing <= 0:
+        return snap
+    cand = ego.position + rng.uniform(-BUSY_RADIUS_M, BUSY_RADIUS_M, (missing * 400, 2))
+    ground = static_scene(geometry).ground
+    inside = np.hypot(*(cand - ego.position).T) < BUSY_RADIUS_M - 1.0
+    cand = cand[inside & (ground.classes_at(cand) == GroundClass.SIDEWALK)][:missing]
+    n = len(cand)
+    ids = a.ids + tuple(f"bench.walker{i}" for i in range(n))
+    actors = Actors(ids=ids, kind=np.concatenate([a.kind, np.full(n, ActorKind.PEDESTRIAN)]),
+                    position=np.concatenate([a.position, cand]),
+                    yaw_rad=np.concatenate([a.yaw_rad, rng.uniform(-np.pi, np.pi, n)]),
+                    speed_mps=np.concatenate([a.speed_mps, np.zeros(n)]),
+                    size=np.concatenate([a.size, np.tile(PED_SIZE, (n, 1))]),
+                    lane_ids=a.lane_ids + ("",) * n,
+                    signals=np.concatenate([a.signals, np.zeros(n, np.int64)]))
+    return Snapshot(snap.tick, snap.time_s, ego, actors, snap.signal_state)
+
+
+def _best_ms(fn: Callable[[], object]) -> float:
+    best = np.inf
+    for _ in range(REPEATS):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best * 1e3
+
+
+def _stages(snap: Snapshot, geometry: MapGeometry, cc: CameraConfig, lc: LidarConfig) -> dict:
+    """Fastest ms of the main stages on one snapshot: where the time goes."""
+    scene = static_scene(geometry)
+    c, yaw = cam_mod.camera_pose(snap, cc)
+    img = cam_mod._sky(cc).copy()
+    rays = lidar_mod._rays(snap, lc, 0)
+    image = lidar_mod._ground(rays, geometry)
+    return {
+        "camera ground warp": _best_ms(lambda: cam_mod._ground(img, scene.ground, c, yaw, cc)),
+        "camera walls cull": _best_ms(lambda: cam_mod._wall_faces(scene.walls, c, 90.0)),
+        "lidar ground": _best_ms(lambda: lidar_mod._ground(rays, geometry)),
+        "lidar walls": _best_ms(lambda: lidar_mod._walls(rays, geometry, image.copy())),
+    }
+
+
+def run(args: argparse.Namespace) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        geometry, snaps, where = _real_scene(args)
+    except (ImportError, ValueError, OSError) as exc:  # no bridge or no town: constructed scene
+        print(f"(no SUMO scene: {exc}; using the constructed grid town)")
+        geometry = grid_town(blocks=6)
+        snaps = [busy_snapshot(geometry, seed=args.seed + i, vehicles=args.vehicles,
+                               pedestrians=BUSY_PEDESTRIANS + 5, ego_lane=i) for i in range(20)]
+        where = "constructed 6x6 grid town"
+    t = time.perf_counter()
+    build_static_scene(geometry)
+    build_s = time.perf_counter() - t
+    rng = np.random.default_rng(args.seed)
+    snaps = [_add_walkers(s, geometry, rng) for s in snaps]
+    cc, lc, bc = CameraConfig(), LidarConfig(), BevConfig()
+    static_scene(geometry)
+    cam_ms, lid_ms = [], []
+    for i, s in enumerate(tqdm(snaps, desc="sensors", unit="snapshot")):
+        cam_ms.append(_best_ms(lambda s=s: cam_mod.render_camera(s, geometry, cc)))
+        lid_ms.append(_best_ms(lambda s=s, i=i: lidar_bev(
+            lidar_mod.lidar_sweep(s, geometry, lc, rng, phase=i), bc)))
+    _report(where, snaps, geometry, build_s, np.array(cam_ms), np.array(lid_ms),
+            _stages(snaps[len(snaps) // 2], geometry, cc, lc))
+
+
+def _report(where: str, snaps: list[Snapshot], geometry: MapGeometry, build_s: float,
+            cam: np.ndarray, lid: np.ndarray, stages: dict) -> None:
+    vehicles = [int(np.sum(s.actors.kind != ActorKind.PEDESTRIAN)) for s in snaps]
+    peds = [int(np.sum((s.actors.kind == ActorKind.PEDESTRIAN) & (np.hypot(
+        *(s.actors.position - s.ego.position).T) < BUSY_RADIUS_M))) for s in snaps if s.ego]
+    total = np.median(cam + lid)
+    print(f"scene: {where}; {len(snaps)} snapshots; vehicles in town {min(vehicles)}-"
+          f"{max(vehicles)}; pedestrians within {BUSY_RADIUS_M:.0f} m of the ego: "
+          f"median {int(np.median(peds))}")
+    print(f"map: {len(geometry.buildings)} buildings, {len(geometry.props)} props, "
+          f"{len(geometry.lanes)} lanes; static scene build (once per town) {build_s:.2f} s")
+    print(f"camera 256x256 (crop of 400x300, 100 deg): median {np.median(cam):.2f} ms, "
+          f"p90 {np.percentile(cam, 90):.2f} ms")
+    print(f"LiDAR half sweep ({LidarConfig().columns_per_revolution // 2} x 64 rays) + BEV "
+          f"256x256: median {np.median(lid):.2f} ms, p90 {np.percentile(lid, 90):.2f} ms")
+    verdict = "meets" if total <= TARGET_MS else "misses"
+    print(f"together: {total:.2f} ms per tick = {1e3 / total:.0f} frames/s on one core "
+          f"({verdict} the {TARGET_MS:.0f} ms target; CARLA + TransFuser: 5-10 frames/s)")
+    print("stages (ms): " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()))
