@@ -10,6 +10,7 @@ into the footprint centre here (sumo_bridge/frames.py).
 from __future__ import annotations
 
 from itertools import chain
+from typing import Any
 
 import libsumo
 import numpy as np
@@ -29,12 +30,17 @@ class _Getters:
     only forward to them; calling them directly halves the per-call cost)."""
 
     def __init__(self, domain: str) -> None:
-        raw = getattr(libsumo, "_libsumo", None)
-        public = getattr(libsumo, domain)
-        for name in ("getIDList", "getPosition", "getAngle", "getSpeed", "getLaneID",
-                     "getSignals"):
-            fn = getattr(raw, f"{domain}_{name}", None) if raw is not None else None
-            setattr(self, name, fn if fn is not None else getattr(public, name, None))
+        self.getIDList = self._pick(domain, "getIDList")
+        self.getPosition = self._pick(domain, "getPosition")
+        self.getAngle = self._pick(domain, "getAngle")
+        self.getSpeed = self._pick(domain, "getSpeed")
+        self.getLaneID = self._pick(domain, "getLaneID")
+        self.getSignals = self._pick(domain, "getSignals") if domain == "vehicle" else int
+
+    @staticmethod
+    def _pick(domain: str, name: str) -> Any:
+        raw = getattr(getattr(libsumo, "_libsumo", None), f"{domain}_{name}", None)
+        return raw if raw is not None else getattr(getattr(libsumo, domain), name)
 
 
 _V, _P = _Getters("vehicle"), _Getters("person")

@@ -28,7 +28,7 @@ def pose_at(points: FloatArray, cum: FloatArray, s_m: float) -> tuple[FloatArray
     if len(points) == 1:
         return points[0].copy(), 0.0
     s = min(max(s_m, 0.0), float(cum[-1]))
-    i = int(min(np.searchsorted(cum, s, side="right") - 1, len(points) - 2))
+    i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(points) - 2)
     seg = points[i + 1] - points[i]
     length = float(cum[i + 1] - cum[i])
     frac = (s - cum[i]) / length if length > 0 else 0.0
@@ -62,4 +62,4 @@ def first_crossing(a: FloatArray, b: FloatArray) -> tuple[float, float, float] |
     along_a = arc_length(a)[i] + u[i, j] * np.linalg.norm(r[i])
     along_b = arc_length(b)[j] + v[i, j] * np.linalg.norm(t[j])
     cos = abs(float(np.dot(r[i], t[j]))) / (np.linalg.norm(r[i]) * np.linalg.norm(t[j]))
-    return float(along_a), float(along_b), math.acos(min(cos, 1.0))
+    return float(along_a), float(along_b), math.acos(min(float(cos), 1.0))

@@ -302,6 +302,6 @@ def lane_pose(lane_id: str, s_m: float) -> tuple[np.ndarray, float]:
     cum = np.concatenate([[0.0], np.cumsum(seg_len)])
     if not 0.0 <= s_m <= cum[-1]:
         raise EgoPlacementError(f"s = {s_m} m outside lane {lane_id!r} (0..{cum[-1]:.1f} m)")
-    i = int(min(np.searchsorted(cum, s_m, side="right") - 1, len(seg) - 1))
+    i = min(int(np.searchsorted(cum, s_m, side="right")) - 1, len(seg) - 1)
     frac = (s_m - cum[i]) / seg_len[i] if seg_len[i] > 0 else 0.0
     return shape[i] + frac * seg[i], math.atan2(seg[i, 1], seg[i, 0])
