@@ -21,7 +21,8 @@ TARGET_RTF = 20.0  # issue 5: >= 20x real time per core
 
 
 class _TimedMonitor(RouteMonitor):
-    """The route monitor, timing its own work per tick."""
+    """The route monitor, timing its own work per tick in CPU time (robust to a loaded
+    machine, as the per-core real-time factor)."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -29,9 +30,9 @@ class _TimedMonitor(RouteMonitor):
         self.calls = 0
 
     def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
-        started = time.perf_counter()
+        started = time.process_time()
         reason = super().on_tick(snapshot, control)
-        self.spent_s += time.perf_counter() - started
+        self.spent_s += time.process_time() - started
         self.calls += 1
         return reason
 
@@ -52,8 +53,7 @@ def run(args: argparse.Namespace) -> None:
 
     agent_name = _agent_name()
     specs = generate_routes(args.town, "short", BENCH_ROUTES, args.seed)
-    config = RolloutConfig(vehicles=args.vehicles, max_time_s=args.seconds,
-                           scenario_rate_per_km=0.0)
+    config = RolloutConfig(vehicles=args.vehicles, max_time_s=args.seconds)
     sim_s = wall_s = cpu_s = monitor_s = 0.0
     ticks = 0
     rows: list[tuple[str, Any, float]] = []
@@ -67,11 +67,13 @@ def run(args: argparse.Namespace) -> None:
         monitor_s, ticks = monitor_s + monitor.spent_s, ticks + monitor.calls
         rows.append((spec.route_id, result, wall))
     print(f"bench evaluate: {agent_name} on {len(specs)} short {args.town} routes, "
-          f"{args.vehicles} background vehicles, <= {args.seconds:.0f} s each, 1 process")
+          f"{args.vehicles} background vehicles, {config.pedestrians} walkers, "
+          f"{config.scenario_rate_per_km:g} scenarios/km, <= {args.seconds:.0f} s each, "
+          "1 process")
     for route_id, result, wall in rows:
         print(f"  {route_id}: {result.sim_time_s:6.1f} s simulated in {wall:5.1f} s wall "
               f"({result.end_reason})")
     print(f"  real-time factor: {sim_s / wall_s:.1f}x wall, {sim_s / cpu_s:.1f}x per core "
           f"(CPU time; target >= {TARGET_RTF:.0f}x)")
-    print(f"  criteria: {1e3 * monitor_s / max(ticks, 1):.3f} ms/tick = "
-          f"{100 * monitor_s / wall_s:.1f} % of the wall time")
+    print(f"  per tick: {1e3 * cpu_s / max(ticks, 1):.2f} ms CPU in all, of which criteria "
+          f"{1e3 * monitor_s / max(ticks, 1):.3f} ms ({100 * monitor_s / cpu_s:.1f} %)")

@@ -157,8 +157,9 @@ def touching_actors(snapshot: Snapshot, footprint: FloatArray) -> npt.NDArray[np
     actors = snapshot.actors
     if len(actors) == 0:
         return np.zeros(0, np.int64)
-    centre = footprint.mean(axis=0)
-    reach = 0.5 * float(np.hypot(*(footprint[0] - footprint[2])))
+    centre = 0.5 * (footprint[0] + footprint[2])
+    diag = footprint[0] - footprint[2]
+    reach = 0.5 * math.hypot(diag[0], diag[1])
     d = actors.position - centre
     half_diag = 0.5 * np.hypot(actors.size[:, 0], actors.size[:, 1])
     idx = np.flatnonzero(d[:, 0] ** 2 + d[:, 1] ** 2 <= (half_diag + reach) ** 2)
@@ -361,6 +362,7 @@ class OutsideLanes(Criterion):
         self.outside_m = 0.0
         self.outside_now = False
         self._first: EgoTick | None = None  # where the ego first left the lanes
+        self._first_tick = True
 
     def _is_outside(self, tick: EgoTick) -> bool:
         hit = self._index.query(tick.position)
@@ -372,7 +374,9 @@ class OutsideLanes(Criterion):
         return bool(np.all(diff >= math.radians(WRONG_WAY_MIN_DEG)))
 
     def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
-        self.outside_now = self._is_outside(tick)
+        if tick.step_m > 0.0 or self._first_tick:  # standing still cannot change the answer
+            self.outside_now = self._is_outside(tick)
+            self._first_tick = False
         if self.outside_now:
             self.outside_m += tick.step_m
             if self._first is None:

@@ -47,29 +47,34 @@ class RouteProgress:
     def __init__(self, route: DenseRoute) -> None:
         self._points = np.asarray(route.points, np.float64)
         self._dir = np.stack([np.cos(route.yaw_rad), np.sin(route.yaw_rad)], axis=1)
-        self._s = np.asarray(route.s_m, np.float64)
+        s = np.asarray(route.s_m, np.float64)
+        self._s = s
+        n = len(s)
+        # per route point: end of the progress window, and the deviation search window
+        self._ahead_end = np.maximum(np.searchsorted(s, s + PROGRESS_WINDOW_M, "right"),
+                                     np.arange(n) + 1)
+        self._near_lo = np.searchsorted(s, s - ROUTE_SEARCH_BACK_M)
+        self._near_hi = np.maximum(np.searchsorted(s, s + ROUTE_SEARCH_AHEAD_M, "right"),
+                                   self._near_lo + 1)
         self.length_m = route.length_m
+        self._end = (float(self._points[-1, 0]), float(self._points[-1, 1]))
         self.index = 0
         self.completed = False
 
     def update(self, position: FloatArray) -> float:
         """Advance with the ego centre (2,) [m]; returns the distance from the route [m]."""
-        s_now = self._s[self.index]
-        hi = int(np.searchsorted(self._s, s_now + PROGRESS_WINDOW_M, side="right"))
-        ahead = slice(self.index, max(hi, self.index + 1))
-        rel = position - self._points[ahead]
-        dist = np.hypot(rel[:, 0], rel[:, 1])
-        passed = np.flatnonzero(((rel * self._dir[ahead]).sum(axis=1) > 0.0)
-                                & (dist < COMPLETION_RADIUS_M))
+        i = self.index
+        rel = position - self._points[i:self._ahead_end[i]]
+        d2 = rel[:, 0] ** 2 + rel[:, 1] ** 2
+        along = rel[:, 0] * self._dir[i:self._ahead_end[i], 0] + rel[:, 1] * self._dir[
+            i:self._ahead_end[i], 1]
+        passed = np.flatnonzero((along > 0.0) & (d2 < COMPLETION_RADIUS_M ** 2))
         if len(passed):
-            self.index += int(passed[-1])
-        lo = int(np.searchsorted(self._s, self._s[self.index] - ROUTE_SEARCH_BACK_M))
-        hi = int(np.searchsorted(self._s, self._s[self.index] + ROUTE_SEARCH_AHEAD_M, "right"))
-        window = self._points[lo:max(hi, lo + 1)] - position
-        distance = float(np.hypot(window[:, 0], window[:, 1]).min())
-        end = self._points[-1] - position
-        if (self._s[self.index] >= self.length_m - COMPLETION_RADIUS_M
-                and math.hypot(end[0], end[1]) < COMPLETION_RADIUS_M):
+            i = self.index = i + int(passed[-1])
+        window = self._points[self._near_lo[i]:self._near_hi[i]] - position
+        distance = math.sqrt(float((window[:, 0] ** 2 + window[:, 1] ** 2).min()))
+        if (self._s[i] >= self.length_m - COMPLETION_RADIUS_M and math.hypot(
+                self._end[0] - position[0], self._end[1] - position[1]) < COMPLETION_RADIUS_M):
             self.completed = True
         return distance
 
@@ -110,7 +115,8 @@ class RouteMonitor:
         self._criteria: list[Criterion] = []
         self._events: list[InfractionEvent] = []
         self._path: list[tuple[float, float]] = []
-        self._outside: list[bool] = []
+        self._outside_flags: list[bool] = []
+        self._outside: list[OutsideLanes] = []
         self._last_tick: EgoTick | None = None
         self.end_reason = ""
 
@@ -119,11 +125,12 @@ class RouteMonitor:
             raise ValueError(f"route {route.spec.route_id} has no points")
         self._route = route
         self._criteria = [cls(geometry, route) for cls in self._criteria_types]
+        self._outside = [c for c in self._criteria if isinstance(c, OutsideLanes)]
         self._progress = RouteProgress(route)
         self._start_s = first.time_s
         self._prev_pos: FloatArray | None = None
         self._prev_front: FloatArray | None = None
-        self._events, self._path, self._outside = [], [], []
+        self._events, self._path, self._outside_flags = [], [], []
         self._last_tick = None
         self.end_reason = ""
         if first.ego is not None:
@@ -150,8 +157,7 @@ class RouteMonitor:
         self._remember(pos, front)
         self._last_tick = tick
         self._path.append((float(pos[0]), float(pos[1])))
-        self._outside.append(any(isinstance(c, OutsideLanes) and c.outside_now
-                                 for c in self._criteria))
+        self._outside_flags.append(bool(self._outside) and self._outside[0].outside_now)
         self.end_reason = self._end_reason()
         return self.end_reason or None
 
@@ -169,7 +175,7 @@ class RouteMonitor:
         if self._last_tick is not None:
             for criterion in self._criteria:
                 events.extend(criterion.finish(self._last_tick))
-        outside = [c for c in self._criteria if isinstance(c, OutsideLanes)]
+        outside = self._outside
         last = self._last_tick
         return RouteOutcome(
             route_id=self._route.spec.route_id,
@@ -181,7 +187,7 @@ class RouteMonitor:
             ticks=len(self._path),
             sim_time_s=0.0 if last is None else last.elapsed_s,
             path=np.asarray(self._path, np.float64).reshape(-1, 2),
-            path_outside=np.asarray(self._outside, bool),
+            path_outside=np.asarray(self._outside_flags, bool),
         )
 
 
