@@ -15,7 +15,7 @@ from networks import netconvert
 from networks.furniture import write_furniture
 from networks.spec import TownSpec, load_spec
 
-BUILDER_VERSION = "4"  # bump when the builder's output changes for an unchanged spec
+BUILDER_VERSION = "5"  # bump when the builder's output changes for an unchanged spec
 KMH_TO_MPS = 1.0 / 3.6
 TLS_CYCLE_S = 60  # urban fixed-time cycle (typical 60-90 s, HCM)
 JUNCTION_RADIUS_M = 6.0  # kerb radius at urban corners

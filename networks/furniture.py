@@ -25,7 +25,7 @@ from sumo_bridge.frames import yaw_to_sumo_angle
 RASTER_M = 0.5  # occupancy raster resolution
 RASTER_MARGIN_M = 80.0  # room around the net's bounds for roadside buildings
 BUILDING_CLEARANCE_M = 1.0  # buildings keep this far from any road, walk or other building
-POLE_OFFSET_M = 0.5  # street lights just behind the sidewalk
+POLE_OFFSET_M = 1.0  # street lights in the verge, 1 m behind the sidewalk (> 2 raster cells)
 TREE_OFFSET_M = 1.6
 PARKED_CAR_OFFSET_M = 2.8  # centre of a car parked in the verge behind the sidewalk
 PARKED_CAR_SIZE_M = (4.5, 1.9, 1.5)  # a mid-size car, l, w, h

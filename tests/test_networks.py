@@ -115,7 +115,7 @@ def test_priority_stop_zones_only_on_the_minor_road(tmp_path: Path) -> None:
     assert sorted(z.lane_id for z in geometry.stop_zones) == ["n-c_1", "s-c_1"]
 
 
-def test_buildings_keep_off_roads_and_sidewalks(tmp_path: Path) -> None:
+def test_buildings_and_props_keep_off_roads(tmp_path: Path) -> None:
     from matplotlib.path import Path as MplPath
 
     geometry, _, _ = _build(tmp_path, _cross_spec("traffic_light"))
@@ -126,6 +126,11 @@ def test_buildings_keep_off_roads_and_sidewalks(tmp_path: Path) -> None:
         assert not MplPath(b.outline).contains_points(points).any()
         assert signed_area(b.outline) > 0  # counter-clockwise
         assert b.height_m > 0
+    props = np.array([p.position for p in geometry.props])
+    assert len(props) > 10
+    for lane in geometry.lanes:  # no pole, tree, car or sign stands in a car lane
+        assert not MplPath(band_polygon(lane.centreline, lane.width_m)).contains_points(
+            props).any(), lane.id
 
 
 @pytest.mark.parametrize(("spec", "needle"), [

@@ -14,7 +14,7 @@ import pytest
 import networks.registry as registry
 from networks.builder import build_town
 from networks.errors import UnknownTownError
-from networks.geometry import JunctionKind
+from networks.geometry import JunctionKind, PropKind
 from networks.polylines import signed_area
 from networks.stats import town_stats
 from tests.conftest import CARLA_MAPS, REPO, needs_shared
@@ -36,6 +36,8 @@ def test_builtin_town_meets_its_counts(name: str) -> None:
     assert s.junctions[JunctionKind.ALLWAY_STOP] + s.junctions[JunctionKind.PRIORITY_STOP] >= 2
     assert s.crossings >= 10 and s.sidewalks >= 20
     assert s.buildings >= 50 and s.props >= 100
+    kinds = {p.kind for p in registry.load_geometry(name).props}
+    assert kinds == set(PropKind)  # poles, parked cars, trees, stop signs, signal poles
     assert s.strongly_connected == 1.0  # every car edge reaches every other
 
 
