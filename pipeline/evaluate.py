@@ -39,6 +39,9 @@ RUN_FILE = "run.json"
 PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
 EXPERT = "expert"
 BASELINE_PREFIX = "baseline:"
+# CARLA projects route keypoints onto the nearest lane at any distance (the TransFuser short
+# routes' square corners lie up to ~8 m off the road); beyond this the route file is wrong.
+KEYPOINT_SNAP_M = 30.0
 TIMEOUT_SLACK_S = 1.0  # the rollout's own time cap sits past the Leaderboard timeout
 
 
@@ -246,7 +249,7 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
     from pipeline.rollout import run_route
     from pipeline.route_monitor import RouteMonitor
 
-    route = plan_route(task.spec)
+    route = plan_route(task.spec, max_snap_m=KEYPOINT_SNAP_M)
     agent = make_agent(task.agent)
     monitor = RouteMonitor()
     observers: list[Any] = [monitor]

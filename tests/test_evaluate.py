@@ -20,6 +20,7 @@ import pytest
 from pipeline.evaluate import evaluate_routes
 from pipeline.plan import RouteSpec
 from pipeline.rollout import RolloutConfig
+from tests.conftest import CARLA_MAPS, CARLA_ROUTES, needs_shared
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINE = "baseline:constant-throttle"
@@ -137,6 +138,24 @@ def test_other_settings_in_the_same_out_dir_are_refused(town05_routes, tmp_path)
     (out / "run.json").write_text(json.dumps({"agent": "expert"}))
     with pytest.raises(PipelineError, match="other settings"):
         evaluate_routes(BASELINE, town05_routes, out=out, rollout_config=QUIET, progress=False)
+
+
+@pytest.mark.sumo
+@needs_shared
+def test_town_override_runs_a_carla_route_file_on_an_imported_town(tmp_path):
+    from networks import registry
+    from pipeline.route_xml import read_route_xml, write_route_xml
+
+    registry.import_town("EvalCarla01", sumo_net=CARLA_MAPS / "Town01.net.xml")
+    records = read_route_xml(CARLA_ROUTES / "routes_town01_short.xml")[:2]
+    assert {r.town for r in records} == {"Town01"}
+    routes = tmp_path / "carla_short.xml"
+    write_route_xml(routes, records)
+    out = tmp_path / "eval"
+    summary = evaluate_routes(BASELINE, routes, out=out, town="EvalCarla01",
+                              rollout_config=QUIET, progress=False)
+    assert summary["routes_ok"] == 2
+    assert {r["town"] for r in _records(out).values()} == {"EvalCarla01"}
 
 
 @pytest.mark.sumo
