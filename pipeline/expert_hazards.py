@@ -26,6 +26,7 @@ VEHICLE_SPEED_FACTOR_S = 3.0  # auto_pilot.py: the 3 v of max(10, 3 v)
 MIN_GAP_M = 4.0  # ours: bumper-to-bumper gap kept to a leader
 CORRIDOR_MARGIN_M = 0.4  # ours: lateral slack of the route corridor
 PREDICT_S = 1.0  # ours: actors are also checked where they will be in 1 s
+MAX_ACTOR_SPEED_MPS = 20.0  # ours: bound for the pre-filter radius of predicted positions
 WALKER_HORIZON_S = 2.0  # ours: a walker's path segment is 2 s of its motion (>= 1.5 m)
 WALKER_GAP_M = 3.0  # ours: stop this far before a crossing walker
 LIGHT_LOOKAHEAD_M = 45.0  # ours: lights further ahead are ignored
@@ -83,7 +84,7 @@ class RouteIndex:
         return float(self.s_m[i])
 
     def index_at(self, s: float) -> int:
-        return int(np.clip(np.searchsorted(self.s_m, s), 0, len(self.s_m) - 1))
+        return min(int(np.searchsorted(self.s_m, s)), len(self.s_m) - 1)
 
     def max_curvature(self, s0: float, s1: float) -> float:
         return float(self.kappa[self.index_at(s0): self.index_at(s1) + 1].max(initial=0.0))
@@ -95,15 +96,23 @@ class RouteIndex:
         pts = self.points[i0:i1]
         if not len(pts) or not len(xy):
             return np.full(len(xy), np.inf), np.zeros(len(xy))
-        d = np.linalg.norm(xy[:, None, :] - pts[None, :, :], axis=2)
-        j = np.argmin(d, axis=1)
-        return d[np.arange(len(xy)), j], self.s_m[i0 + j]
+        diff = xy[:, None, :] - pts[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", diff, diff)
+        j = np.argmin(d2, axis=1)
+        return np.sqrt(d2[np.arange(len(xy)), j]), self.s_m[i0 + j]
 
 
 def stop_speed(distance_m: float, decel_mps2: float, end_mps: float = 0.0) -> float:
     """Highest speed [m/s] from which braking at decel stops (or slows to end_mps) in d."""
     return math.sqrt(end_mps * end_mps + 2.0 * decel_mps2 * max(distance_m, 0.0)) \
         if distance_m > 0 else 0.0
+
+
+def _near(snap: Snapshot, mask: npt.NDArray[np.bool_], radius_m: float) -> npt.NDArray[np.int64]:
+    """Indices of actors selected by mask within radius_m of the ego (cheap pre-filter)."""
+    assert snap.ego is not None
+    d = snap.actors.position - snap.ego.position
+    return np.flatnonzero(mask & (np.einsum("ij,ij->i", d, d) < radius_m * radius_m))
 
 
 class Hazards:
@@ -171,11 +180,12 @@ class Hazards:
                 ) -> tuple[float, float]:
         ego, actors = snap.ego, snap.actors
         assert ego is not None
-        cars = np.flatnonzero(actors.kind != ActorKind.PEDESTRIAN)
-        if not len(cars):
-            return math.inf, math.inf
         v = ego.speed_mps
         look = max(VEHICLE_MIN_M, VEHICLE_SPEED_FACTOR_S * v) + v * v / (2 * decel) + MIN_GAP_M
+        cars = _near(snap, actors.kind != ActorKind.PEDESTRIAN, look + ego.length_m + PREDICT_S
+                     * MAX_ACTOR_SPEED_MPS)
+        if not len(cars):
+            return math.inf, math.inf
         heading = np.stack([np.cos(actors.yaw_rad[cars]), np.sin(actors.yaw_rad[cars])], axis=1)
         now = actors.position[cars]
         later = now + heading * (actors.speed_mps[cars] * PREDICT_S)[:, None]
@@ -193,19 +203,21 @@ class Hazards:
     def _walker(self, snap: Snapshot, s_ego: float, front: float, decel: float) -> float:
         ego, actors = snap.ego, snap.actors
         assert ego is not None
-        walkers = np.flatnonzero(actors.kind == ActorKind.PEDESTRIAN)
+        look = max(VEHICLE_MIN_M, 2.0 * ego.speed_mps) + ego.speed_mps ** 2 / (2 * decel)
+        walkers = _near(snap, actors.kind == ActorKind.PEDESTRIAN, look + ego.length_m + 10.0)
         if not len(walkers):
             return math.inf
-        look = max(VEHICLE_MIN_M, 2.0 * ego.speed_mps) + ego.speed_mps ** 2 / (2 * decel)
         heading = np.stack([np.cos(actors.yaw_rad[walkers]), np.sin(actors.yaw_rad[walkers])], 1)
         reach = np.maximum(actors.speed_mps[walkers] * WALKER_HORIZON_S, 1.5)
-        best = math.inf
-        for f in np.linspace(0.0, 1.0, 5):
-            pos = actors.position[walkers] + heading * (reach * f)[:, None]
-            lat, s = self.index.project(pos, s_ego, s_ego + look)
-            for k in np.flatnonzero((lat < 0.5 * ego.width_m + 0.8) & (s > s_ego)):
-                best = min(best, stop_speed(s[k] - front - WALKER_GAP_M, decel))
-        return best
+        frac = np.linspace(0.0, 1.0, 5)
+        # (W, 5, 2) samples along each walker's path segment, projected at once
+        pos = actors.position[walkers][:, None, :] + heading[:, None, :] * (
+            reach[:, None, None] * frac[None, :, None])
+        lat, s = self.index.project(pos.reshape(-1, 2), s_ego, s_ego + look)
+        hit = (lat < 0.5 * ego.width_m + 0.8) & (s > s_ego)
+        if not hit.any():
+            return math.inf
+        return stop_speed(float(s[hit].min()) - front - WALKER_GAP_M, decel)
 
     def _junction_limits(self, snap: Snapshot, s_ego: float, front: float, decel: float
                          ) -> list[tuple[float, float, str]]:
