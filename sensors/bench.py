@@ -5,8 +5,8 @@ vehicles, recorded every 0.5 s while the expert drives a generated route for
 ``--seconds``; walkers are added on the sidewalks around the ego until at least
 BUSY_PEDESTRIANS stand within BUSY_RADIUS_M (the issue's busy scene). Without the bridge
 or the town, a constructed busy grid town (sensors/synthetic.py). Each snapshot is
-rendered REPEATS times and its fastest time kept (the machine is shared; the minimum is
-the cost without interference); the figures are medians over snapshots, on one core.
+rendered REPEATS times and its fastest CPU time kept (the machine is shared: CPU time and
+the minimum exclude other processes); the figures are medians over snapshots, one core.
 """
 
 from __future__ import annotations
@@ -90,11 +90,13 @@ def _add_walkers(snap: Snapshot, geometry: MapGeometry, rng: np.random.Generator
 
 
 def _best_ms(fn: Callable[[], object]) -> float:
+    """Fastest of REPEATS runs in CPU time of this thread [ms] (time.thread_time: what one
+    core spends, not counting time the shared machine gives to other processes)."""
     best = np.inf
     for _ in range(REPEATS):
-        t = time.perf_counter()
+        t = time.thread_time()
         fn()
-        best = min(best, time.perf_counter() - t)
+        best = min(best, time.thread_time() - t)
     return best * 1e3
 
 
@@ -103,11 +105,12 @@ def _stages(snap: Snapshot, geometry: MapGeometry, cc: CameraConfig, lc: LidarCo
     scene = static_scene(geometry)
     c, yaw = cam_mod.camera_pose(snap, cc)
     img = cam_mod._sky(cc).copy()
+    view = cam_mod._View.of(c, yaw, cc)
     rays = lidar_mod._rays(snap, lc, 0)
     image = lidar_mod._ground(rays, geometry)
     return {
         "camera ground warp": _best_ms(lambda: cam_mod._ground(img, scene.ground, c, yaw, cc)),
-        "camera walls cull": _best_ms(lambda: cam_mod._wall_faces(scene.walls, c, 90.0)),
+        "camera walls cull": _best_ms(lambda: cam_mod._wall_faces(scene.walls, view)),
         "lidar ground": _best_ms(lambda: lidar_mod._ground(rays, geometry)),
         "lidar walls": _best_ms(lambda: lidar_mod._walls(rays, geometry, image.copy())),
     }
@@ -132,9 +135,14 @@ def run(args: argparse.Namespace) -> None:
     static_scene(geometry)
     cam_ms, lid_ms = [], []
     for i, s in enumerate(tqdm(snaps, desc="sensors", unit="snapshot")):
-        cam_ms.append(_best_ms(lambda s=s: cam_mod.render_camera(s, geometry, cc)))
-        lid_ms.append(_best_ms(lambda s=s, i=i: lidar_bev(
-            lidar_mod.lidar_sweep(s, geometry, lc, rng, phase=i), bc)))
+        def camera(s: Snapshot = s) -> object:
+            return cam_mod.render_camera(s, geometry, cc)
+
+        def lidar(s: Snapshot = s, i: int = i) -> object:
+            return lidar_bev(lidar_mod.lidar_sweep(s, geometry, lc, rng, phase=i), bc)
+
+        cam_ms.append(_best_ms(camera))
+        lid_ms.append(_best_ms(lidar))
     _report(where, snaps, geometry, build_s, np.array(cam_ms), np.array(lid_ms),
             _stages(snaps[len(snaps) // 2], geometry, cc, lc))
 

@@ -21,6 +21,7 @@ tick phase p covers columns [p, p + 1) * columns / ticks_per_revolution.
 from __future__ import annotations
 
 import collections
+import functools
 import math
 from dataclasses import dataclass
 
@@ -98,6 +99,31 @@ class _Rays:
         return owner, c_lo[owner] + off
 
 
+@dataclass(frozen=True, slots=True)
+class _Fan:
+    """Per (config, phase) constants: ego-frame azimuths (C,), elevations (E,), unit ray
+    directions (C * E, 3) in the ego frame (row-major over column, channel)."""
+
+    az: FloatArray
+    elev: FloatArray
+    k0: int
+    k1: int
+    directions: FloatArray
+
+
+@functools.lru_cache(maxsize=16)
+def _fan(config: LidarConfig, phase: int) -> _Fan:
+    cols, ticks = config.columns_per_revolution, config.ticks_per_revolution
+    k0, k1 = phase * cols // ticks, (phase + 1) * cols // ticks
+    az = 2.0 * math.pi * np.arange(k0, k1) / cols
+    elev = np.radians(np.linspace(config.upper_fov_deg, config.lower_fov_deg, config.channels))
+    ce = np.cos(elev)[None, :]
+    directions = np.stack([np.cos(az)[:, None] * ce, np.sin(az)[:, None] * ce,
+                           np.broadcast_to(np.sin(elev)[None, :], (len(az), len(elev)))],
+                          axis=-1).reshape(-1, 3)
+    return _Fan(az, elev, k0, k1, directions)
+
+
 def _rays(snapshot: Snapshot, config: LidarConfig, phase: int) -> _Rays:
     ego = snapshot.ego
     if ego is None:
@@ -105,12 +131,9 @@ def _rays(snapshot: Snapshot, config: LidarConfig, phase: int) -> _Rays:
     c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
     mx, my, mz = config.mount_m
     origin = np.array([ego.position[0] + mx * c - my * s, ego.position[1] + mx * s + my * c, mz])
-    cols, ticks = config.columns_per_revolution, config.ticks_per_revolution
-    p = phase % ticks
-    k0, k1 = p * cols // ticks, (p + 1) * cols // ticks
-    az = 2.0 * math.pi * np.arange(k0, k1) / cols
-    elev = np.radians(np.linspace(config.upper_fov_deg, config.lower_fov_deg, config.channels))
-    return _Rays(origin, float(ego.yaw_rad), az + ego.yaw_rad, elev, k0, k1, cols, config)
+    fan = _fan(config, phase % config.ticks_per_revolution)
+    return _Rays(origin, float(ego.yaw_rad), fan.az + ego.yaw_rad, fan.elev, fan.k0, fan.k1,
+                 config.columns_per_revolution, config)
 
 
 def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
@@ -129,7 +152,7 @@ def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
     h, w = ground.classes.shape
     np.clip(u, 0, w - 1, out=u)  # the raster's margin is terrain, so clipping is exact
     np.clip(v, 0, h - 1, out=v)
-    raised = _RAISED_LUT[ground.classes[v, u]]
+    raised = _RAISED_LUT[ground.classes.reshape(-1).take(v * w + u)]
     r_raised = (rays.origin[2] - KERB_HEIGHT_M) / tan_down[down]
     horiz = np.where(raised, r_raised[None, :], r[None, :])
     image[:, down] = horiz / np.cos(rays.elev[down])[None, :]
@@ -222,8 +245,9 @@ def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> Floa
     image = _ground(rays, geometry)
     blocked = _walls(rays, geometry, image)
     scene = static_scene(geometry)
-    boxes = Boxes.concat([actor_boxes(snapshot.actors, False, rays.origin[:2],
-                                      rays.config.range_m + 10.0), scene.props,
+    props, reach = scene.props, rays.config.range_m + 10.0
+    props = props.take(np.hypot(*(props.centre - rays.origin[:2]).T) < reach)
+    boxes = Boxes.concat([actor_boxes(snapshot.actors, False, rays.origin[:2], reach), props,
                           head_boxes(scene.heads)])
     _boxes(rays, boxes, image, blocked)
     return image
@@ -242,7 +266,6 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     optional Gaussian range noise drawn from ``rng``."""
     rays = _rays(snapshot, config, phase)
     image = _range_image(rays, snapshot, geometry)
-    n_ch = image.shape[1]
     kept = rng.random(image.size) >= config.dropoff_general
     idx = np.flatnonzero(kept & (image.reshape(-1) <= config.range_m))
     t = image.reshape(-1)[idx]
@@ -253,14 +276,9 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     idx, t, intensity = idx[stay], t[stay], intensity[stay]
     if config.noise_std_m > 0.0:
         t = t + rng.normal(0.0, config.noise_std_m, len(t))
-    col, ch = np.divmod(idx, n_ch)
-    az = rays.az_world - rays.yaw
-    horiz = t * np.cos(rays.elev)[ch]
-    mx, my, mz = config.mount_m
+    d = _fan(config, phase % config.ticks_per_revolution).directions[idx]
     pts = np.empty((len(t), 4), dtype=np.float32)
-    pts[:, 0] = mx + horiz * np.cos(az)[col]
-    pts[:, 1] = my + horiz * np.sin(az)[col]
-    pts[:, 2] = mz + t * np.sin(rays.elev)[ch]
+    pts[:, :3] = d * t[:, None] + np.asarray(config.mount_m)
     pts[:, 3] = intensity
     return pts
 

@@ -81,7 +81,8 @@ class RenderObserver:
 
 
 def _tile(img: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
-    return cv2.resize(img, (SHEET_TILE_PX, SHEET_TILE_PX), interpolation=cv2.INTER_NEAREST)
+    tile = cv2.resize(img, (SHEET_TILE_PX, SHEET_TILE_PX), interpolation=cv2.INTER_NEAREST)
+    return np.asarray(tile, dtype=np.uint8)
 
 
 def contact_sheet(frames: list[tuple[float, npt.NDArray[np.uint8], npt.NDArray[np.uint8],
@@ -95,4 +96,4 @@ def contact_sheet(frames: list[tuple[float, npt.NDArray[np.uint8], npt.NDArray[n
         cv2.putText(row, f"t = {t:5.1f} s", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
                     (255, 255, 255), 1, cv2.LINE_AA)
         rows.append(row)
-    return np.concatenate(rows, axis=0)
+    return np.concatenate(rows, axis=0).astype(np.uint8, copy=False)

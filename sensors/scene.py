@@ -84,9 +84,11 @@ class Boxes:
         for p in parts:
             groups.append(p.group + offset)
             offset += int(p.group.max()) + 1
-        return Boxes(*(np.concatenate([getattr(p, f) for p in parts])
-                       for f in ("centre", "yaw", "size", "z0", "rgb")),
-                     group=np.concatenate(groups), order=np.concatenate([p.order for p in parts]))
+        def cat(field: str) -> npt.NDArray:
+            return np.concatenate([getattr(p, field) for p in parts])
+
+        return Boxes(centre=cat("centre"), yaw=cat("yaw"), size=cat("size"), z0=cat("z0"),
+                     rgb=cat("rgb"), group=np.concatenate(groups), order=cat("order"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,8 +192,9 @@ def _heads(geometry: MapGeometry) -> SignalHeads:
     keyed: dict[tuple[int, int, int], list[int]] = {}
     yaw_of: dict[tuple[int, int, int], float] = {}
     for i, link in enumerate(geometry.signal_links):
-        key = tuple(int(v) for v in np.rint(np.asarray(link.head_position) * 10.0))
-        keyed.setdefault(key, []).append(i)  # type: ignore[arg-type]
+        hx, hy, hz = (int(v) for v in np.rint(np.asarray(link.head_position) * 10.0))
+        key = (hx, hy, hz)
+        keyed.setdefault(key, []).append(i)
         if key not in yaw_of and link.from_lane in lane_end:
             (ax, ay), (bx, by) = lane_end[link.from_lane]
             yaw_of[key] = float(np.arctan2(ay - by, ax - bx))  # facing oncoming traffic

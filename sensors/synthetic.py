@@ -68,7 +68,11 @@ def grid_town(blocks: int = 4, block_m: float = 90.0, seed: int = 0) -> MapGeome
     lanes: list[Lane] = []
     marks: list[Marking] = []
     walks: list[FloatArray] = []
-    crossings, junctions, buildings, props, links = [], [], [], [], []
+    crossings: list[FloatArray] = []
+    junctions: list[Junction] = []
+    buildings: list[Building] = []
+    props: list[Prop] = []
+    links: list[SignalLink] = []
     gap = HALF_ROAD + SIDEWALK_W
     nodes = [(i * block_m, j * block_m) for i in range(blocks + 1) for j in range(blocks + 1)]
     for n, (x, y) in enumerate(nodes):

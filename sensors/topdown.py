@@ -109,11 +109,11 @@ def topdown_classes(snapshot: Snapshot, geometry: MapGeometry, config: TopDownCo
     raster_to_world = ground.pixel_to_world_matrix()
     px_to_raster = np.linalg.inv(w2p @ raster_to_world)
     n = config.pixels
-    out = cv2.warpAffine(ground.classes, px_to_raster[:2], (n, n),
-                         flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=int(GroundClass.TERRAIN))
+    out: UInt8Array = np.ascontiguousarray(cv2.warpAffine(
+        ground.classes, px_to_raster[:2], (n, n), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT, borderValue=int(GroundClass.TERRAIN)), dtype=np.uint8)
     ppm = config.pixels_per_m
-    route_points = getattr(route, "points", route)
+    route_points = route.points if isinstance(route, DenseRoute) else route
     if route_points is not None and len(route_points) >= 2:
         pts = _polys(w2p, [np.asarray(route_points, float)])
         cv2.polylines(out, pts, False, int(TopDownClass.ROUTE),
@@ -158,4 +158,4 @@ def _fill_boxes(out: UInt8Array, w2p: FloatArray, corners: FloatArray, cls: int,
 
 def topdown_rgb(classes: UInt8Array) -> UInt8Array:
     """Colour picture (H, W, 3) uint8 of a top-down class map."""
-    return TOPDOWN_RGB[classes]
+    return np.asarray(TOPDOWN_RGB[classes], dtype=np.uint8)
