@@ -59,7 +59,8 @@ class RoadGraph:
             raise RouteError(f"{net_path}: net file not found")
         self.net_path = net_path
         self.net = sumolib.net.readNet(net_path, withInternal=True)
-        self.net_offset = tuple(float(v) for v in self.net.getLocationOffset())
+        off = self.net.getLocationOffset()
+        self.net_offset: tuple[float, float] = (float(off[0]), float(off[1]))
         self._lanes = [lane for edge in self.net.getEdges() for lane in edge.getLanes()
                        if lane.allows(VEHICLE_CLASS)]
         self._build_segments()

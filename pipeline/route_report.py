@@ -118,7 +118,7 @@ def draw_routes(routes: Sequence[DenseRoute], nets: Nets | None, out: str | os.P
     for ax, town in zip(axes[0], towns, strict=True):
         graph = road_graph(resolve_net(town, nets))
         segs = np.stack([graph.segment_starts, graph.segment_ends], axis=1)
-        ax.add_collection(LineCollection(segs, colors="0.75", linewidths=0.6))
+        ax.add_collection(LineCollection(list(segs), colors="0.75", linewidths=0.6))
         mine = [r for r in routes if r.spec.town == town]
         for i, route in enumerate(mine):
             colour = cmap(i % 20)

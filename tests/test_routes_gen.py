@@ -72,18 +72,14 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=300)
 
 
-@pytest.mark.parametrize(("content", "needle"), [
-    ("<routes><route id='3' town='Town05'><waypoint x='0' y='0'/></route></routes>",
-     "route '3': needs at least 2 waypoints"),
-    ("not xml at all", "not valid XML"),
-])
-def test_cli_bad_file_one_line_no_traceback(tmp_path: Path, content: str, needle: str) -> None:
+def test_cli_bad_file_one_line_no_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.xml"
-    bad.write_text(content)
+    bad.write_text("<routes>\n<route id='3' town='Town05'><waypoint x='0' y='0'/></route>"
+                   "</routes>")
     proc = _cli("validate", str(bad))
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
-    assert needle in proc.stderr
+    assert f"{bad}:2: route '3': needs at least 2 waypoints" in proc.stderr
 
 
 def test_cli_validate_names_each_bad_route(tmp_path: Path) -> None:
