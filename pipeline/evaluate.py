@@ -42,7 +42,8 @@ BASELINE_PREFIX = "baseline:"
 # CARLA projects route keypoints onto the nearest lane at any distance (the TransFuser short
 # routes' square corners lie up to ~8 m off the road); beyond this the route file is wrong.
 KEYPOINT_SNAP_M = 30.0
-TIMEOUT_SLACK_S = 1.0  # the rollout's own time cap sits past the Leaderboard timeout
+TIMEOUT_SLACK_S = 1.0
+END_MAX_TIME = "max_time"  # the rollout's own time cap sits past the Leaderboard timeout
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,8 +92,9 @@ def evaluate_routes(
     rollout = rollout_config or RolloutConfig()
     run = {"format": RECORD_FORMAT, "agent": agent, "routes": str(routes), "town": town,
            "routes_sha1": hashlib.sha1(Path(routes).read_bytes()).hexdigest(),
-           "rollout": dataclasses.asdict(rollout), "seeds": sorted(set(seeds))}
-    _claim_out_dir(out, run)
+           "rollout": dataclasses.asdict(rollout)}
+    _claim_out_dir(out, run)  # records are per (route, seed): more seeds may join later
+    run["seeds"] = sorted(set(seeds))
     tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo)
              for seed in sorted(set(seeds)) for i, spec in enumerate(specs)]
     done = {p.stem for p in (out / "records").glob("*.json")}
@@ -124,11 +126,13 @@ def load_specs(routes: Path, town: str | None) -> list[RouteSpec]:
 
 
 def _check_agent(agent: str) -> None:
-    if agent == EXPERT or agent.startswith(BASELINE_PREFIX):
+    """Fail before the batch on an agent no route could run (loads a checkpoint once)."""
+    if agent == EXPERT:
         return
-    if not Path(agent).is_file():
+    if not agent.startswith(BASELINE_PREFIX) and not Path(agent).is_file():
         raise CheckpointError(f"agent must be 'expert', '{BASELINE_PREFIX}NAME' or a "
                               f"checkpoint file; {agent} not found")
+    make_agent(agent)
 
 
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
@@ -277,7 +281,8 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
     return _base_record(task) | {
         "status": "ok", "error": None, "length_m": route.length_m,
         "progress_pct": outcome.progress_pct, "outside_share": outcome.outside_share,
-        "end_reason": result.end_reason, "ticks": result.ticks,
+        # the monitor's reason; without one the rollout stopped at a configured max_time_s
+        "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,
         "sim_time_s": result.sim_time_s, "wall_s": result.wall_s,
         "events": [e.to_dict() for e in outcome.events],
         "path": [[round(float(x), 2), round(float(y), 2)]

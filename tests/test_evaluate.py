@@ -181,3 +181,38 @@ def test_expert_scores_rc_at_least_90_on_generated_town05_short_routes(tmp_path)
                               progress=False)
     assert summary["routes_ok"] == summary["routes_total"]
     assert summary["route_completion"] >= 90.0, summary["table"]
+
+
+@pytest.mark.sumo
+@pytest.mark.slow  # ~1 min: torch in two processes and Town05's sensor scene
+def test_a_checkpoint_agent_drives_on_rendered_sensors(town05_routes, tmp_path):
+    import torch
+
+    from model.checkpoint import save_checkpoint
+    from model.config import ModelConfig
+    from model.transfuser import build_model
+    from pipeline.route_xml import load_routes, write_routes
+
+    torch.manual_seed(0)
+    tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
+            "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
+            "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+    model = build_model(ModelConfig.from_dict(tiny))
+    ckpt = tmp_path / "tiny.pt"
+    save_checkpoint(ckpt, {"model_config": model.config.to_dict(), "model": model.state_dict(),
+                           "epoch": 1})
+    one = tmp_path / "one.xml"
+    write_routes(one, load_routes(town05_routes)[:1])
+    capped = RolloutConfig(vehicles=30, pedestrians=10, scenario_rate_per_km=0.0, max_time_s=3.0)
+    summary = evaluate_routes(str(ckpt), one, out=tmp_path / "eval", rollout_config=capped,
+                              progress=False)
+    (record,) = _records(tmp_path / "eval").values()
+    assert record["status"] == "ok", record.get("error")
+    assert record["end_reason"] == "max_time" and record["ticks"] == 60
+    assert summary["routes_ok"] == 1
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"\x00" * 64)
+    from pipeline.errors import CheckpointError
+
+    with pytest.raises(CheckpointError):
+        evaluate_routes(str(corrupt), one, out=tmp_path / "bad", progress=False)
