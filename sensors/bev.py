@@ -18,14 +18,14 @@ def lidar_bev_counts(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.u
 
     points (N, >= 3) in the ego frame [m], z above the ground under the ego. Channel 0:
     z <= height_threshold_m; channel 1: above."""
-    p = np.asarray(points, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float32)
     n = config.pixels
-    row = np.floor((config.origin_x_m + config.ahead_m - p[:, 0]) * config.rows_per_m)
-    col = np.floor((config.side_m - p[:, 1]) * config.cols_per_m)
-    inside = (row >= 0) & (row < n) & (col >= 0) & (col < n)
-    above = (p[:, 2] > config.height_threshold_m).astype(np.int64)
-    flat = (above * n + row.astype(np.int64)) * n + col.astype(np.int64)
-    counts = np.bincount(flat[inside], minlength=2 * n * n)
+    row = (np.float32(config.origin_x_m + config.ahead_m) - p[:, 0]) * np.float32(config.rows_per_m)
+    col = (np.float32(config.side_m) - p[:, 1]) * np.float32(config.cols_per_m)
+    inside = (row >= 0) & (row < n) & (col >= 0) & (col < n)  # before truncation: exact floor
+    above = p[inside, 2] > np.float32(config.height_threshold_m)
+    flat = (above * n + row[inside].astype(np.int64)) * n + col[inside].astype(np.int64)
+    counts = np.bincount(flat, minlength=2 * n * n)
     return np.minimum(counts, config.clip_count).astype(np.uint8).reshape(2, n, n)
 
 

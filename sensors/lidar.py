@@ -108,7 +108,7 @@ class _Fan:
     elev: FloatArray
     k0: int
     k1: int
-    directions: FloatArray
+    directions: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
 
 
 @functools.lru_cache(maxsize=16)
@@ -118,10 +118,10 @@ def _fan(config: LidarConfig, phase: int) -> _Fan:
     az = 2.0 * math.pi * np.arange(k0, k1) / cols
     elev = np.radians(np.linspace(config.upper_fov_deg, config.lower_fov_deg, config.channels))
     ce = np.cos(elev)[None, :]
-    directions = np.stack([np.cos(az)[:, None] * ce, np.sin(az)[:, None] * ce,
-                           np.broadcast_to(np.sin(elev)[None, :], (len(az), len(elev)))],
-                          axis=-1).reshape(-1, 3)
-    return _Fan(az, elev, k0, k1, directions)
+    dx = (np.cos(az)[:, None] * ce).astype(np.float32).reshape(-1)
+    dy = (np.sin(az)[:, None] * ce).astype(np.float32).reshape(-1)
+    dz = np.broadcast_to(np.sin(elev)[None, :], (len(az), len(elev))).astype(np.float32)
+    return _Fan(az, elev, k0, k1, (dx, dy, dz.reshape(-1)))
 
 
 def _rays(snapshot: Snapshot, config: LidarConfig, phase: int) -> _Rays:
@@ -276,9 +276,11 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     idx, t, intensity = idx[stay], t[stay], intensity[stay]
     if config.noise_std_m > 0.0:
         t = t + rng.normal(0.0, config.noise_std_m, len(t))
-    d = _fan(config, phase % config.ticks_per_revolution).directions[idx]
+    t32 = t.astype(np.float32)
     pts = np.empty((len(t), 4), dtype=np.float32)
-    pts[:, :3] = d * t[:, None] + np.asarray(config.mount_m)
+    for k, (d, m) in enumerate(zip(_fan(config, phase % config.ticks_per_revolution).directions,
+                                   config.mount_m, strict=True)):
+        pts[:, k] = d.take(idx) * t32 + np.float32(m)
     pts[:, 3] = intensity
     return pts
 
