@@ -260,7 +260,7 @@ class StaticCollision(_ContactCriterion):
             if len(bounds):
                 near = np.flatnonzero((bounds[:, 0] <= hi[0]) & (bounds[:, 2] >= lo[0])
                                       & (bounds[:, 1] <= hi[1]) & (bounds[:, 3] >= lo[1]))
-                hits += [name for name in (test(i, footprint) for i in near) if name]
+                hits += [name for name in (test(int(i), footprint) for i in near) if name]
         return hits
 
     def _touches_prop(self, i: int, footprint: FloatArray) -> str:

@@ -90,9 +90,10 @@ def evaluate_routes(
     out = Path(out)
     specs = load_specs(Path(routes), town)
     rollout = rollout_config or RolloutConfig()
-    run = {"format": RECORD_FORMAT, "agent": agent, "routes": str(routes), "town": town,
-           "routes_sha1": hashlib.sha1(Path(routes).read_bytes()).hexdigest(),
-           "rollout": dataclasses.asdict(rollout)}
+    run: dict[str, Any] = {
+        "format": RECORD_FORMAT, "agent": agent, "routes": str(routes), "town": town,
+        "routes_sha1": hashlib.sha1(Path(routes).read_bytes()).hexdigest(),
+        "rollout": dataclasses.asdict(rollout)}
     _claim_out_dir(out, run)  # records are per (route, seed): more seeds may join later
     run["seeds"] = sorted(set(seeds))
     tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo)

@@ -208,8 +208,8 @@ class VideoObserver:
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             h, w = frame.shape[:2]
-            self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"),
-                                           VIDEO_FPS, (w, h))
+            fourcc = cv2.VideoWriter_fourcc(*"mp4v")  # type: ignore[attr-defined]
+            self._writer = cv2.VideoWriter(str(self.path), fourcc, VIDEO_FPS, (w, h))
         self._writer.write(np.ascontiguousarray(frame))
 
     def close(self) -> None:
