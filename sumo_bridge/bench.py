@@ -14,6 +14,7 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 
 import libsumo
 import numpy as np
@@ -25,6 +26,7 @@ from sumo_bridge.traffic import Traffic
 
 WARMUP_S = 10.0  # simulated seconds before timing starts (initial insertions)
 EGO_CRUISE_MPS = 6.0
+CHUNKS = 3
 
 
 def _ticks(seconds: float, step_s: float) -> int:
@@ -39,12 +41,22 @@ def bridge_steps_per_s(config: SessionConfig, seconds: float) -> tuple[float, in
         snap = sim.add_ego(lane.id, 1.0, (lane.edge_id,))
         for _ in range(_ticks(WARMUP_S, config.step_s)):
             snap = sim.step(_cruise(snap.ego.speed_mps if snap.ego else 0.0))
-        n = _ticks(seconds, config.step_s)
-        start = time.process_time()
-        for _ in tqdm(range(n), desc="bridge", unit="step", leave=False):
-            snap = sim.step(_cruise(snap.ego.speed_mps if snap.ego else 0.0))
-        elapsed = time.process_time() - start
-        return n / elapsed, len(snap.actors)
+        chunks = []
+        with tqdm(total=_ticks(seconds, config.step_s), desc="bridge", unit="step",
+                  leave=False) as bar:
+            for n in _chunks(_ticks(seconds, config.step_s)):
+                start = time.process_time()
+                for _ in range(n):
+                    snap = sim.step(_cruise(snap.ego.speed_mps if snap.ego else 0.0))
+                chunks.append(n / (time.process_time() - start))
+                bar.update(n)
+        return max(chunks), len(snap.actors)
+
+
+def _chunks(n: int) -> list[int]:
+    """Split n ticks into CHUNKS timed parts; the fastest is reported (least disturbed by
+    the other processes sharing the CPU)."""
+    return [n // CHUNKS + (1 if i < n % CHUNKS else 0) for i in range(CHUNKS)]
 
 
 def _cruise(speed_mps: float) -> Control:
@@ -57,35 +69,54 @@ def bare_steps_per_s(config: SessionConfig, seconds: float) -> float:
     try:
         traffic = Traffic(np.random.default_rng(config.seed), config.vehicle_count,
                           config.walker_count)
-        n_warm, n = _ticks(WARMUP_S, config.step_s), _ticks(seconds, config.step_s)
-        start = 0.0
-        for i in range(n_warm + n):
-            if i == n_warm:
-                start = time.process_time()
-            libsumo.simulationStep()
-            traffic.replace_arrived(libsumo.simulation.getArrivedIDList(),
-                                    libsumo.simulation.getArrivedPersonIDList())
-        return n / (time.process_time() - start)
+        chunks = []
+        for n in [_ticks(WARMUP_S, config.step_s), *_chunks(_ticks(seconds, config.step_s))]:
+            start = time.process_time()
+            for _ in range(n):
+                libsumo.simulationStep()
+                traffic.replace_arrived(libsumo.simulation.getArrivedIDList(),
+                                        libsumo.simulation.getArrivedPersonIDList())
+            chunks.append(n / (time.process_time() - start))
+        return max(chunks[1:])
     finally:
         libsumo.close()
+
+
+@dataclass(frozen=True, slots=True)
+class SimBench:
+    """bridge_sps / bare_sps [steps/s of CPU time]; actors in the bridge's last snapshot."""
+
+    bridge_sps: float
+    bare_sps: float
+    actors: int
+
+    @property
+    def overhead(self) -> float:
+        return self.bare_sps / self.bridge_sps
+
+
+def measure(config: SessionConfig, seconds: float) -> SimBench:
+    """Bare libsumo in a subprocess, then the bridge in this process, same demand."""
+    cmd = [sys.executable, "-m", "sumo_bridge.bench", "--town", config.town, "--seed",
+           str(config.seed), "--vehicles", str(config.vehicle_count), "--seconds", str(seconds)]
+    bare = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    bare_sps = float(json.loads(bare.stdout.strip().splitlines()[-1])["steps_per_s"])
+    bridge_sps, actors = bridge_steps_per_s(config, seconds)
+    return SimBench(bridge_sps, bare_sps, actors)
 
 
 def run(args: argparse.Namespace) -> None:
     """Print bridge steps/s, bare libsumo steps/s and their ratio for ``args.town``."""
     config = SessionConfig(town=args.town, seed=args.seed, vehicles=args.vehicles)
-    cmd = [sys.executable, "-m", "sumo_bridge.bench", "--town", args.town, "--seed",
-           str(args.seed), "--vehicles", str(args.vehicles), "--seconds", str(args.seconds)]
-    bare = subprocess.run(cmd, check=True, capture_output=True, text=True)
-    bare_sps = json.loads(bare.stdout.strip().splitlines()[-1])["steps_per_s"]
-    bridge_sps, actors = bridge_steps_per_s(config, args.seconds)
-    sim_s = args.seconds
+    result = measure(config, args.seconds)
     print(f"town {args.town}: {config.vehicle_count} vehicles, {config.walker_count} walkers "
-          f"requested, {actors} actors in the last snapshot, {sim_s:.0f} s simulated")
-    print(f"bridge (ego + snapshot every tick): {bridge_sps:8.1f} steps/s "
-          f"(real-time factor {bridge_sps * config.step_s:.1f})")
-    print(f"bare libsumo (same net and demand): {bare_sps:8.1f} steps/s "
-          f"(real-time factor {bare_sps * config.step_s:.1f})")
-    print(f"overhead: {bare_sps / bridge_sps:.2f}x (target <= 1.5x)")
+          f"requested, {result.actors} actors in the last snapshot, {args.seconds:.0f} s "
+          "simulated")
+    for name, sps in (("bridge (ego + snapshot every tick)", result.bridge_sps),
+                      ("bare libsumo (same net and demand)", result.bare_sps)):
+        print(f"{name}: {sps:8.1f} steps/s (real-time factor {sps * config.step_s:.1f})")
+    print(f"overhead: {result.overhead:.2f}x (target <= 1.5x); CPU time of the simulating "
+          f"process, fastest of {CHUNKS} parts")
 
 
 def main() -> None:

@@ -161,3 +161,16 @@ def test_imported_carla_town01_simulates_120_s_cleanly(tmp_path: Path) -> None:
                          guess_sidewalks=True)
     log = tmp_path / "sumo.log"
     simulate_120_s(SessionConfig(town="CarlaTown01", seed=1, error_log=str(log)), log)
+
+
+def test_bench_sim_measures_bridge_and_bare(capsys: pytest.CaptureFixture[str]) -> None:
+    import argparse
+
+    from sumo_bridge import bench
+
+    result = bench.measure(SessionConfig(town="Town05", vehicles=20), 1.5)
+    assert result.bridge_sps > 0 and result.bare_sps > 0 and result.actors > 0
+    assert result.overhead == pytest.approx(result.bare_sps / result.bridge_sps)
+    bench.run(argparse.Namespace(town="Town05", seconds=1.0, vehicles=10, seed=0))
+    out = capsys.readouterr().out
+    assert "bridge (ego" in out and "bare libsumo" in out and "overhead:" in out
