@@ -28,6 +28,7 @@ from sumo_bridge.frames import world_to_ego
 from sumo_bridge.snapshot import Control, EgoState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
+MANEUVERS = (RoadOption.LEFT, RoadOption.RIGHT, RoadOption.STRAIGHT)
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,12 +135,25 @@ class ExpertAgent:
         far_k = self._far.step(ego.position)
         far_i = int(self._far_idx[far_k])
         self.target_point_world = self._route.points[far_i]
-        self.command = RoadOption(int(self._route.commands[far_i]))
+        self.command = self._command(ego.position, far_i)
         desired = self.desired_speed(snapshot, geometry, near)
         aim = world_to_ego(near[None], ego.position, ego.yaw_rad)[0]
         control = self.controller.from_target(aim, desired, ego.speed_mps)
         steer = control.steer + float(self._rng.normal(0.0, self.config.steer_noise))
         return Control(float(np.clip(steer, -1.0, 1.0)), control.throttle, control.brake)
+
+    def _command(self, ego_xy: FloatArray, far_i: int) -> RoadOption:
+        """The far node's command (TransFuser), except inside a junction manoeuvre (its
+        lead-in and the junction itself), which keeps its manoeuvre until the exit.
+        TransFuser's far node already points at the junction exit (LANEFOLLOW) from ~7.5 m
+        before the junction, so its junction frames are labelled follow-lane; we keep them
+        labelled with the manoeuvre they perform."""
+        assert self._route is not None
+        here = self._index.index_at(self._index.progress(ego_xy))
+        current = RoadOption(int(self._route.commands[here]))
+        if current in MANEUVERS:
+            return current
+        return RoadOption(int(self._route.commands[far_i]))
 
     def desired_speed(self, snapshot: Snapshot, geometry: MapGeometry, near: FloatArray
                       ) -> float:

@@ -173,6 +173,13 @@ def test_target_point_and_command_follow_the_far_node() -> None:
     # far plan: 0, 50, 92 (command change), 100 (50 m spacing), 110, 150, 200
     assert expert.target_point_world.tolist() == [92.0, 0.0]
     assert expert.command == RoadOption.STRAIGHT
+    # at x = 95 the far node is the junction exit (110, follow lane), but the ego is in the
+    # manoeuvre (92..109): the command stays STRAIGHT until the exit, then follows the lane
+    _drive(expert, geometry, [float(x) for x in range(60, 96)], 5.0)
+    assert expert.target_point_world.tolist() == [110.0, 0.0]
+    assert expert.command == RoadOption.STRAIGHT
+    _drive(expert, geometry, [float(x) for x in range(96, 112)], 5.0)
+    assert expert.command == RoadOption.LANEFOLLOW
 
 
 def test_route_planner_pops_to_farthest_point_in_range() -> None:
