@@ -27,7 +27,6 @@ from pipeline.criteria_geometry import (
     box_polygon_overlap,
     boxes_overlap,
     lane_end_direction,
-    points_in_polygon,
     polygon_bounds,
 )
 from pipeline.plan import DenseRoute
@@ -311,7 +310,8 @@ class RedLight(Criterion):
 
 class StopSign(Criterion):
     """Crossing a stop line without having been below STOP_SPEED_MPS inside its zone (the
-    ego's front or centre in the zone polygon) since the last crossing."""
+    ego's footprint overlapping the zone polygon, as CARLA's trigger-volume test of the
+    ego's bounding box) since the last crossing."""
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         super().__init__(geometry, route)
@@ -328,13 +328,12 @@ class StopSign(Criterion):
         if not self._zones:
             return ()
         if tick.ego.speed_mps < STOP_SPEED_MPS:
-            probes = np.stack([tick.front, tick.position])
+            lo, hi = tick.footprint.min(axis=0), tick.footprint.max(axis=0)
             b = self._bounds
-            near = np.flatnonzero((b[:, 0] <= probes[:, 0].max()) & (b[:, 2] >= probes[:, 0].min())
-                                  & (b[:, 1] <= probes[:, 1].max())
-                                  & (b[:, 3] >= probes[:, 1].min()))
+            near = np.flatnonzero((b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0])
+                                  & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1]))
             for i in near:
-                if points_in_polygon(probes, np.asarray(self._zones[i].polygon)).any():
+                if box_polygon_overlap(tick.footprint, np.asarray(self._zones[i].polygon)):
                     self._stopped[i] = True
         if tick.prev_front is None:
             return ()

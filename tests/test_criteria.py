@@ -229,6 +229,15 @@ def test_rolling_through_a_stop_sign_is_an_infraction_and_stopping_is_not():
               + drive(stop_x, 120.0, 3.0))
     stopped, _ = run(geo, route, states)
     assert kinds(stopped) == []
+    # a stop with the whole car short of the zone (front at x = 89.5, zone from 90) is no stop
+    early_x = 89.5 - EGO_LENGTH / 2
+    early = (drive(80.0, early_x, 3.0) + [ego(early_x, speed=0.0)] * 5
+             + drive(early_x, 120.0, 3.0))
+    assert kinds(run(geo, route, early)[0]) == [InfractionKind.STOP_SIGN]
+    # ... but with the front 0.5 m into the zone it counts
+    in_x = 90.5 - EGO_LENGTH / 2
+    in_zone = drive(80.0, in_x, 3.0) + [ego(in_x, speed=0.0)] * 5 + drive(in_x, 120.0, 3.0)
+    assert kinds(run(geo, route, in_zone)[0]) == []
     # slowing to 0.2 m/s is not a stop (threshold 0.1 m/s)
     crawled = drive(80.0, stop_x, 3.0) + [ego(stop_x, speed=0.2)] * 5 + drive(stop_x, 120.0, 3.0)
     outcome, _ = run(geo, route, crawled)
