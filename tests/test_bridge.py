@@ -11,7 +11,7 @@ import pytest
 
 from networks import registry
 from networks.errors import UnknownTownError
-from sumo_bridge.errors import SessionOpenError
+from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.session import NO_CONTROL, Session, SessionConfig
 from sumo_bridge.snapshot import ActorKind, Control, Snapshot
 from tests.conftest import CARLA_MAPS, needs_shared
@@ -122,6 +122,41 @@ def test_only_one_session_at_a_time_and_reopen_works(grid_net: Path) -> None:
 def test_unknown_town_raises() -> None:
     with pytest.raises(UnknownTownError):
         Session(SessionConfig(town="NoSuchTown"))
+
+
+def test_missing_or_corrupt_net_raises_and_a_later_session_works(grid_net: Path,
+                                                                 tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError):
+        Session(SessionConfig(town="x", net_path=str(tmp_path / "absent.net.xml")))
+    corrupt = tmp_path / "corrupt.net.xml"
+    corrupt.write_bytes(grid_net.read_bytes()[:3000])
+    with pytest.raises(SimulationError):
+        Session(SessionConfig(town="x", net_path=str(corrupt)))
+    with Session(grid(grid_net, vehicles=2, pedestrians=0)) as sim:
+        assert sim.step().tick == 1
+
+
+def test_bad_ego_placement_raises(grid_net: Path) -> None:
+    with Session(grid(grid_net, vehicles=0, pedestrians=0)) as sim:
+        with pytest.raises(EgoPlacementError):
+            sim.add_ego("no_such_lane", 0.0, ("A0A1",))
+        with pytest.raises(EgoPlacementError):
+            sim.add_ego(LANE, 500.0, ("A0A1",))  # the lane is 137.6 m long
+
+
+def test_ego_can_start_inside_a_junction(grid_net: Path) -> None:
+    # The junction lane from A0A1 straight on to A1A2 starts at A0A1_1's end (1.6, 142.8).
+    with Session(grid(grid_net, vehicles=0, pedestrians=0)) as sim:
+        junction_lane = next(
+            ln for ln in sim.geometry.lanes if ln.internal
+            and np.allclose(ln.centreline[0], [LANE_X, 142.8])
+            and np.allclose(ln.centreline[-1, 0], LANE_X))
+        start = sim.add_ego(junction_lane.id, 2.0, ("A0A1", "A1A2"), speed_mps=5.0)
+        assert start.ego is not None
+        np.testing.assert_allclose(start.ego.position, [LANE_X, 144.8], atol=1e-6)
+        end = run_ticks(sim, 20, Control())[-1]
+    assert end.ego is not None and end.ego.lane_id in (junction_lane.id, "A1A2_1")
+    assert end.ego.position[1] == pytest.approx(144.8 + 5.0, abs=0.2)  # ~5 m/s for 1 s
 
 
 def simulate_120_s(config: SessionConfig, log: Path) -> None:
