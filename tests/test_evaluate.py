@@ -81,11 +81,17 @@ def test_batch_scores_records_artefacts_and_isolates_a_failing_route(town05_rout
 
 @pytest.mark.sumo
 def test_same_seed_gives_identical_records_with_one_or_two_workers(town05_routes, tmp_path):
+    # the expert reacts to the seeded traffic, so its drive depends on everything simulated
+    from pipeline.route_xml import load_routes, write_routes
+
+    capped = RolloutConfig(vehicles=60, pedestrians=20, max_time_s=15.0)
+    two = tmp_path / "two.xml"
+    write_routes(two, load_routes(town05_routes)[:2])
     runs = {}
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        evaluate_routes(BASELINE, town05_routes, out=out, seeds=(3,), workers=workers,
-                        rollout_config=QUIET, progress=False)
+        evaluate_routes("expert", two, out=out, seeds=(3,), workers=workers,
+                        rollout_config=capped, progress=False)
         runs[workers] = {k: _without_timing(r) for k, r in _records(out).items()}
     assert runs[1] == runs[2]
 
