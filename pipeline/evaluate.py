@@ -173,15 +173,19 @@ def _run_pool(tasks: list[EvalTask], workers: int, bar: Any) -> list[EvalTask]:
     with cf.ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context,
                                 initializer=_init_worker) as pool:
         futures = {pool.submit(run_task, task): task for task in tasks}
-        for future in cf.as_completed(futures):
-            task = futures[future]
-            try:
-                status = future.result()
-            except cf.process.BrokenProcessPool:
-                broken.append(task)
-                continue
-            bar.set_postfix_str(f"{task.spec.route_id}: {status}", refresh=False)
-            bar.update(1)
+        try:
+            for future in cf.as_completed(futures):
+                task = futures[future]
+                try:
+                    status = future.result()
+                except cf.process.BrokenProcessPool:
+                    broken.append(task)
+                    continue
+                bar.set_postfix_str(f"{task.spec.route_id}: {status}", refresh=False)
+                bar.update(1)
+        except BaseException:  # Ctrl-C or an unexpected error: do not start queued routes
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     return broken
 
 
