@@ -154,3 +154,16 @@ def test_carla_short_routes_need_carla_snapping(number: str) -> None:
     for spec in specs:
         route = plan_route(spec, net, max_snap_m=CARLA_SNAP_M)
         assert route.length_m > 5.0 and len(route.points) == len(route.lane_ids)
+
+
+@needs_shared
+def test_carla_routes_plan_on_an_imported_carla_town() -> None:
+    from networks import registry
+
+    files = registry.import_town("CarlaTown02", sumo_net=CARLA_MAPS / "Town02.net.xml")
+    nets = {"Town02": files.net_path}  # the route files name the CARLA town
+    for kind in ("tiny", "long"):
+        specs = load_routes(CARLA_ROUTES / f"routes_town02_{kind}.xml", nets)
+        for spec in specs:
+            route = plan_route(spec, files.net_path)
+            assert np.linalg.norm(route.points[-1] - spec.keypoints[-1]) < 2.0
