@@ -77,19 +77,21 @@ def render_route_png(geometry: MapGeometry, route: DenseRoute, outcome: RouteOut
     import matplotlib.pyplot as plt
 
     box = _view_box(route, outcome.path)
-    span = max(box[2] - box[0], box[3] - box[1])
-    size_in = 8.0
-    fig, ax = plt.subplots(figsize=(size_in, size_in), dpi=110)
-    _draw_map(ax, geometry, box, m_to_pt=0.8 * size_in * 72.0 / span)
+    width_m, height_m = box[2] - box[0], box[3] - box[1]
+    size_in = 8.0  # the longer side; the other follows the view's aspect (at least 4 in)
+    fig_w = size_in if width_m >= height_m else max(4.0, size_in * width_m / height_m)
+    fig_h = size_in if height_m > width_m else max(4.0, size_in * height_m / width_m)
+    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
+    _draw_map(ax, geometry, box, m_to_pt=0.8 * size_in * 72.0 / max(width_m, height_m))
     ax.plot(route.points[:, 0], route.points[:, 1], color="#1f77b4", lw=1.2, ls="--",
             label="planned route")
     _draw_path(ax, outcome)
     ax.plot(*route.points[0], marker="^", color="#1f77b4", ms=9, ls="none", label="start")
     ax.plot(*route.points[-1], marker="h", color="#1f77b4", ms=9, ls="none", label="end")
     _draw_events(ax, outcome.events)
-    ax.set_xlim(box[0], box[0] + span)
-    ax.set_ylim(box[1], box[1] + span)
-    ax.set_aspect("equal")
+    ax.set_xlim(box[0], box[2])
+    ax.set_ylim(box[1], box[3])
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title or f"route {outcome.route_id}", fontsize=10)
