@@ -109,7 +109,7 @@ def _stages(snap: Snapshot, geometry: MapGeometry, cc: CameraConfig, lc: LidarCo
     rays = lidar_mod._rays(snap, lc, 0)
     image = lidar_mod._ground(rays, geometry)
     return {
-        "camera ground warp": _best_ms(lambda: cam_mod._ground(img, scene.ground, c, yaw, cc)),
+        "camera ground warp": _best_ms(lambda: cam_mod._ground(img, scene, c, yaw, cc)),
         "camera walls cull": _best_ms(lambda: cam_mod._wall_faces(scene.walls, view)),
         "lidar ground": _best_ms(lambda: lidar_mod._ground(rays, geometry)),
         "lidar walls": _best_ms(lambda: lidar_mod._walls(rays, geometry, image.copy())),

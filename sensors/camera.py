@@ -28,7 +28,7 @@ import numpy.typing as npt
 from networks.geometry import MapGeometry
 from sensors.config import CameraConfig
 from sensors.errors import NoEgoError
-from sensors.raster import GROUND_RGB, GroundClass, GroundRaster
+from sensors.raster import GROUND_RGB, GroundClass
 from sensors.scene import (
     HEAD_SIZE_M,
     Boxes,
@@ -38,6 +38,7 @@ from sensors.scene import (
     box_corners,
     head_boxes,
     head_states,
+    near_tile,
     static_scene,
 )
 from sumo_bridge.snapshot import LightState, Snapshot
@@ -48,7 +49,8 @@ UInt8Array = npt.NDArray[np.uint8]
 SUN = np.array([0.35, 0.55, 0.76]) / np.linalg.norm([0.35, 0.55, 0.76])  # light direction
 AMBIENT, DIFFUSE = 0.55, 0.45
 SKY_TOP, SKY_HORIZON = np.array([70, 120, 190.0]), np.array([175, 200, 225.0])
-FAR_BAND_M = 20.0  # ground beyond this distance comes from the half-resolution texture
+FAR_BAND_M = 20.0  # ground nearer than this comes from the high-resolution near tile
+MIN_FAR_PPM = 3.0  # use the half-resolution town raster for far ground down to this
 SHIFT = 4
 SUB = float(1 << SHIFT)
 LAMP_SIDE_M = 0.24
@@ -94,15 +96,16 @@ def _sky(config: CameraConfig) -> UInt8Array:
     return np.ascontiguousarray(np.broadcast_to(rows[:, None, :], (n, n, 3))).astype(np.uint8)
 
 
-def _warp_band(dst: UInt8Array, src: UInt8Array, ppm: float, ground: GroundRaster,
+def _warp_band(dst: UInt8Array, src: UInt8Array, ppm: float, origin: tuple[float, float],
                proj: FloatArray, rows: tuple[int, int]) -> None:
-    """Warp a ground texture at ``ppm`` into dst rows [r0, r1) given world->image ``proj``."""
+    """Warp a ground texture (pixels_per_m ``ppm``, top-left at ``origin``) into dst rows
+    [r0, r1) given the world->image homography ``proj``."""
     r0, r1 = rows
     if r1 <= r0:
         return
     s = 1.0 / ppm
-    a = np.array([[s, 0.0, ground.origin[0] + 0.5 * s],
-                  [0.0, -s, ground.origin[1] - 0.5 * s], [0.0, 0.0, 1.0]])
+    a = np.array([[s, 0.0, origin[0] + 0.5 * s], [0.0, -s, origin[1] - 0.5 * s],
+                  [0.0, 0.0, 1.0]])
     shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])
     h = shift @ proj @ a
     border = tuple(int(v) for v in GROUND_RGB[GroundClass.TERRAIN])
@@ -111,16 +114,24 @@ def _warp_band(dst: UInt8Array, src: UInt8Array, ppm: float, ground: GroundRaste
                         borderValue=border)
 
 
-def _ground(img: UInt8Array, ground: GroundRaster, cam: FloatArray, yaw: float,
+def _ground(img: UInt8Array, scene: StaticScene, cam: FloatArray, yaw: float,
             config: CameraConfig) -> None:
+    """Far ground (beyond FAR_BAND_M) from the town raster (half resolution when that is
+    still >= MIN_FAR_PPM), near ground from the 10 px/m tile around the camera."""
+    ground = scene.ground
     rot = world_to_camera_matrix(yaw)
     proj = intrinsics(config) @ np.column_stack([rot[:, 0], rot[:, 1], -rot @ cam])
     n = config.output_px
     horizon = config.principal_px[1]
     first = min(n, max(0, math.floor(horizon) + 1))
     split = min(n, max(first, math.ceil(horizon + config.focal_px * cam[2] / FAR_BAND_M)))
-    _warp_band(img, ground.rgb_half, ground.pixels_per_m / 2.0, ground, proj, (first, split))
-    _warp_band(img, ground.rgb, ground.pixels_per_m, ground, proj, (split, n))
+    if ground.pixels_per_m / 2.0 >= MIN_FAR_PPM:
+        _warp_band(img, ground.rgb_half, ground.pixels_per_m / 2.0, ground.origin, proj,
+                   (first, split))
+    else:
+        _warp_band(img, ground.rgb, ground.pixels_per_m, ground.origin, proj, (first, split))
+    tile = near_tile(scene, cam[:2])
+    _warp_band(img, tile.rgb, tile.pixels_per_m, tile.origin, proj, (split, n))
 
 
 @dataclass(frozen=True, slots=True)
@@ -273,7 +284,7 @@ def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfi
     cam, yaw = camera_pose(snapshot, config)
     scene = static_scene(geometry)
     img = _sky(config).copy()
-    _ground(img, scene.ground, cam, yaw, config)
+    _ground(img, scene, cam, yaw, config)
     view = _View.of(cam, yaw, config)
     props = scene.props
     props = props.take(view.sees(props.centre, np.hypot(props.size[:, 0], props.size[:, 1])))

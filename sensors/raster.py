@@ -150,56 +150,135 @@ def _zebra(polygon: FloatArray) -> list[FloatArray]:
     return stripes
 
 
-def _fill(img: UInt8Array, origin: tuple[float, float], ppm: float,
-          polygons: list[FloatArray], value: int) -> None:
-    pts = [_pixels(origin, ppm, p) for p in polygons if len(p) >= 3]
-    if pts:
-        cv2.fillPoly(img, pts, int(value), lineType=cv2.LINE_8, shift=SHIFT)
+@dataclass(frozen=True, slots=True)
+class _Layer:
+    """Polygons (world [m]) painted with one class, and their boxes (N, 4) xmin ymin xmax ymax."""
+
+    value: int
+    polygons: tuple[FloatArray, ...]
+    boxes: FloatArray
+
+    @staticmethod
+    def of(value: int, polygons: list[FloatArray]) -> _Layer:
+        polys = tuple(np.asarray(p, dtype=np.float64) for p in polygons if len(p) >= 3)
+        boxes = np.array([[*p.min(axis=0), *p.max(axis=0)] for p in polys]).reshape(-1, 4)
+        return _Layer(int(value), polys, boxes)
+
+    def within(self, x0: float, y0: float, x1: float, y1: float) -> list[FloatArray]:
+        b = self.boxes
+        hit = (b[:, 2] >= x0) & (b[:, 0] <= x1) & (b[:, 3] >= y0) & (b[:, 1] <= y1)
+        return [self.polygons[i] for i in np.flatnonzero(hit)]
 
 
-def _lines(img: UInt8Array, origin: tuple[float, float], ppm: float,
-           lines: list[FloatArray], width_m: float, value: int) -> None:
-    _fill(img, origin, ppm, [_band(p, width_m) for p in lines if len(p) >= 2], value)
+@dataclass(frozen=True, slots=True)
+class GroundPrimitives:
+    """A town's ground as class layers in paint order; the kerb is derived after
+    ``sidewalk_layer`` as sidewalk cells within KERB_WIDTH_M of road cells."""
+
+    layers: tuple[_Layer, ...]
+    sidewalk_layer: int
 
 
-def _class_raster(geometry: MapGeometry, origin: tuple[float, float], ppm: float,
-                  shape: tuple[int, int]) -> UInt8Array:
-    img = np.zeros(shape, dtype=np.uint8)
-    _fill(img, origin, ppm, [b.outline for b in geometry.buildings], GroundClass.BUILDING)
-    _fill(img, origin, ppm, [j.polygon for j in geometry.junctions], GroundClass.ROAD)
-    _fill(img, origin, ppm, [_band(ln.centreline, ln.width_m) for ln in geometry.lanes
-                             if len(ln.centreline) >= 2], GroundClass.ROAD)
-    road = img == GroundClass.ROAD
-    _fill(img, origin, ppm, list(geometry.sidewalks), GroundClass.SIDEWALK)
-    k = max(1, round(KERB_WIDTH_M * ppm))
-    near_road = cv2.dilate(road.astype(np.uint8), np.ones((2 * k + 1, 2 * k + 1), np.uint8)) > 0
-    img[near_road & (img == GroundClass.SIDEWALK)] = GroundClass.KERB
-    _fill(img, origin, ppm, list(geometry.crossings), GroundClass.ROAD)
-    _fill(img, origin, ppm, [s for c in geometry.crossings if len(c) >= 3 for s in _zebra(c)],
-          GroundClass.CROSSING)
+def ground_primitives(geometry: MapGeometry) -> GroundPrimitives:
+    """Every ground polygon of a town (lane bands, dashes, zebra stripes precomputed)."""
     solid = [m.polyline for m in geometry.markings if m.kind == MarkingKind.SOLID]
     dashed = [d for m in geometry.markings if m.kind == MarkingKind.DASHED
               for d in dashes(m.polyline)]
-    _lines(img, origin, ppm, solid + dashed, LINE_WIDTH_M, GroundClass.MARKING)
     stops = [m.polyline for m in geometry.markings if m.kind == MarkingKind.STOP]
     stops += [s.stop_line for s in geometry.signal_links]
     stops += [z.stop_line for z in geometry.stop_zones]
-    _lines(img, origin, ppm, stops, STOP_LINE_WIDTH_M, GroundClass.STOP_LINE)
+    layers = (
+        _Layer.of(GroundClass.BUILDING, [b.outline for b in geometry.buildings]),
+        _Layer.of(GroundClass.ROAD, [j.polygon for j in geometry.junctions]
+                  + [_band(ln.centreline, ln.width_m) for ln in geometry.lanes
+                     if len(ln.centreline) >= 2]),
+        _Layer.of(GroundClass.SIDEWALK, list(geometry.sidewalks)),
+        _Layer.of(GroundClass.ROAD, list(geometry.crossings)),
+        _Layer.of(GroundClass.CROSSING, [z for c in geometry.crossings if len(c) >= 3
+                                         for z in _zebra(c)]),
+        _Layer.of(GroundClass.MARKING, [_band(p, LINE_WIDTH_M) for p in solid + dashed
+                                        if len(p) >= 2]),
+        _Layer.of(GroundClass.STOP_LINE, [_band(p, STOP_LINE_WIDTH_M) for p in stops
+                                          if len(p) >= 2]),
+    )
+    return GroundPrimitives(layers, sidewalk_layer=2)
+
+
+def render_classes(prims: GroundPrimitives, origin: tuple[float, float], ppm: float,
+                   shape: tuple[int, int]) -> UInt8Array:
+    """Class raster (H, W) of the window whose top-left pixel centre is at origin + 0.5 px."""
+    img = np.zeros(shape, dtype=np.uint8)
+    x0, y1 = origin
+    x1, y0 = x0 + shape[1] / ppm, y1 - shape[0] / ppm
+    for k, layer in enumerate(prims.layers):
+        if k == prims.sidewalk_layer:
+            road = (img == GroundClass.ROAD).astype(np.uint8)
+        for p in layer.within(x0, y0, x1, y1):  # one call each: fillPoly is even-odd
+            cv2.fillPoly(img, [_pixels(origin, ppm, p)], layer.value, cv2.LINE_8, SHIFT)
+        if k == prims.sidewalk_layer:
+            r = max(1, round(KERB_WIDTH_M * ppm))
+            near_road = cv2.dilate(road, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
+            img[near_road & (img == GroundClass.SIDEWALK)] = GroundClass.KERB
     return img
 
 
-def build_ground_raster(geometry: MapGeometry, max_pixels: int = MAX_RASTER_PIXELS) -> GroundRaster:
+GRAIN_PERIOD = 64  # the grain pattern repeats every 64 cells
+_GRAIN = np.random.default_rng(0).integers(0, 2 * TEXTURE_AMPLITUDE + 1,
+                                           size=(GRAIN_PERIOD, GRAIN_PERIOD), dtype=np.uint8)
+_GROUND_RGB_LIFTED = np.clip(GROUND_RGB.astype(np.int16) + TEXTURE_AMPLITUDE, 0,
+                             255).astype(np.uint8)
+
+
+def textured(classes: UInt8Array, origin: tuple[float, float], ppm: float) -> UInt8Array:
+    """RGB (H, W, 3) of a class raster with a fixed +-TEXTURE_AMPLITUDE grain indexed by
+    the world cell, so overlapping tiles at one resolution agree pixel for pixel."""
+    h, w = classes.shape
+    iu = (round(origin[0] * ppm) + np.arange(w)) % GRAIN_PERIOD
+    iv = (-round(origin[1] * ppm) + np.arange(h)) % GRAIN_PERIOD
+    grain = _GRAIN[np.ix_(iv, iu)]
+    rgb = _GROUND_RGB_LIFTED[classes]
+    return np.asarray(cv2.subtract(rgb, cv2.merge([grain, grain, grain])), dtype=np.uint8)
+
+
+def build_ground_raster(geometry: MapGeometry, max_pixels: int = MAX_RASTER_PIXELS,
+                        prims: GroundPrimitives | None = None) -> GroundRaster:
     """Rasterise a town's ground at up to MAX_PIXELS_PER_M within ``max_pixels`` cells."""
     xmin, ymin, xmax, ymax = (float(v) for v in geometry.bounds)
     width_m, height_m = xmax - xmin + 2 * MARGIN_M, ymax - ymin + 2 * MARGIN_M
     ppm = min(MAX_PIXELS_PER_M, math.sqrt(max_pixels / (width_m * height_m)))
     shape = (math.ceil(height_m * ppm), math.ceil(width_m * ppm))
     origin = (xmin - MARGIN_M, ymax + MARGIN_M)
-    classes = _class_raster(geometry, origin, ppm, shape)
-    rgb = GROUND_RGB[classes]
-    grain = np.random.default_rng(0).integers(-TEXTURE_AMPLITUDE, TEXTURE_AMPLITUDE + 1,
-                                              size=shape, dtype=np.int16)
-    rgb = np.clip(rgb.astype(np.int16) + grain[..., None], 0, 255).astype(np.uint8)
-    half = cv2.resize(rgb, (shape[1] // 2, shape[0] // 2), interpolation=cv2.INTER_AREA)
+    classes = render_classes(prims or ground_primitives(geometry), origin, ppm, shape)
+    rgb = textured(classes, origin, ppm)
+    half = np.asarray(cv2.resize(rgb, (shape[1] // 2, shape[0] // 2),
+                                 interpolation=cv2.INTER_AREA), dtype=np.uint8)
     return GroundRaster(classes=classes, rgb=rgb, rgb_half=half, origin=origin,
                         pixels_per_m=ppm)
+
+
+TILE_CELL_M = 32.0  # near tiles are cached per cell of this size
+TILE_SPAN_M = 96.0  # each tile covers its cell and one cell around it
+TILE_PIXELS_PER_M = 10.0
+
+
+@dataclass(frozen=True, slots=True)
+class GroundTile:
+    """A high-resolution RGB window (H, W, 3) of the ground; origin (x0, y1) [m]."""
+
+    rgb: UInt8Array
+    origin: tuple[float, float]
+    pixels_per_m: float
+
+
+def render_tile(prims: GroundPrimitives, cell: tuple[int, int]) -> GroundTile:
+    """The tile of a cell (i, j): world window centred on the cell, TILE_SPAN_M wide."""
+    cx, cy = (cell[0] + 0.5) * TILE_CELL_M, (cell[1] + 0.5) * TILE_CELL_M
+    n = round(TILE_SPAN_M * TILE_PIXELS_PER_M)
+    origin = (cx - TILE_SPAN_M / 2.0, cy + TILE_SPAN_M / 2.0)
+    classes = render_classes(prims, origin, TILE_PIXELS_PER_M, (n, n))
+    return GroundTile(textured(classes, origin, TILE_PIXELS_PER_M), origin, TILE_PIXELS_PER_M)
+
+
+def tile_cell(xy: FloatArray) -> tuple[int, int]:
+    """The cell of a world point."""
+    return int(math.floor(xy[0] / TILE_CELL_M)), int(math.floor(xy[1] / TILE_CELL_M))

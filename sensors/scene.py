@@ -15,7 +15,15 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry, PropKind
-from sensors.raster import GroundRaster, build_ground_raster
+from sensors.raster import (
+    GroundPrimitives,
+    GroundRaster,
+    GroundTile,
+    build_ground_raster,
+    ground_primitives,
+    render_tile,
+    tile_cell,
+)
 from sumo_bridge.snapshot import ActorKind, Actors, LightState
 
 FloatArray = npt.NDArray[np.float64]
@@ -125,12 +133,15 @@ class SignalHeads:
 
 @dataclass(frozen=True, slots=True)
 class StaticScene:
-    """The per-town part: ground rasters, walls, props as boxes, signal heads."""
+    """The per-town part: ground rasters, walls, props as boxes, signal heads; the ground
+    primitives and a small cache of high-resolution near-ground tiles (see near_tile)."""
 
     ground: GroundRaster
     walls: Walls
     props: Boxes
     heads: SignalHeads
+    prims: GroundPrimitives
+    tiles: dict[tuple[int, int], GroundTile]
 
 
 def _walls(geometry: MapGeometry) -> Walls:
@@ -210,8 +221,26 @@ def _heads(geometry: MapGeometry) -> SignalHeads:
 
 def build_static_scene(geometry: MapGeometry) -> StaticScene:
     """Everything the sensors need from a town that does not change with time."""
-    return StaticScene(ground=build_ground_raster(geometry), walls=_walls(geometry),
-                       props=_props(geometry), heads=_heads(geometry))
+    prims = ground_primitives(geometry)
+    return StaticScene(ground=build_ground_raster(geometry, prims=prims),
+                       walls=_walls(geometry), props=_props(geometry), heads=_heads(geometry),
+                       prims=prims, tiles={})
+
+
+TILE_CACHE = 9  # tiles kept per town (a 3 x 3 neighbourhood of cells)
+
+
+def near_tile(scene: StaticScene, xy: FloatArray) -> GroundTile:
+    """The high-resolution ground tile around a world point (rendered on first use; a tile
+    is a pure function of the town and its cell, so caching changes no output)."""
+    cell = tile_cell(xy)
+    tile = scene.tiles.get(cell)
+    if tile is None:
+        tile = render_tile(scene.prims, cell)
+        if len(scene.tiles) >= TILE_CACHE:
+            scene.tiles.pop(next(iter(scene.tiles)))
+        scene.tiles[cell] = tile
+    return tile
 
 
 _CACHE: dict[int, tuple[MapGeometry, StaticScene]] = {}
