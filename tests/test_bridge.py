@@ -13,7 +13,7 @@ from networks import registry
 from networks.errors import UnknownTownError
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.session import NO_CONTROL, Session, SessionConfig
-from sumo_bridge.snapshot import ActorKind, Control, Snapshot
+from sumo_bridge.snapshot import ActorKind, Control, LightState, Snapshot
 from tests.conftest import CARLA_MAPS, needs_shared
 
 pytestmark = pytest.mark.sumo
@@ -165,8 +165,10 @@ def simulate_120_s(config: SessionConfig, log: Path) -> None:
         target_vehicles, target_walkers = sim.traffic.n_vehicles, sim.traffic.n_walkers
         assert target_vehicles > 0 and target_walkers > 0
         crossed = False
+        seen = np.zeros((len(sim.signal_keys), 4), dtype=bool)  # link x LightState
         for tick in range(2400):
             snap = sim.step()
+            seen[np.arange(len(snap.signal_state)), snap.signal_state] = True
             crossed = crossed or any("_c" in lane for lane in snap.actors.lane_ids
                                      if lane.startswith(":"))
             if tick % 600 == 599:
@@ -174,6 +176,11 @@ def simulate_120_s(config: SessionConfig, log: Path) -> None:
                 assert (kinds == ActorKind.VEHICLE).sum() >= 0.9 * target_vehicles
                 assert (kinds == ActorKind.PEDESTRIAN).sum() >= 0.9 * target_walkers
         assert sim.teleports == 0
+        if config.net_path is None:  # signal_state follows MapGeometry.signal_links
+            assert len(snap.signal_state) == len(sim.geometry.signal_links)
+        cycling = seen[:, LightState.RED] & seen[:, LightState.GREEN]
+        if len(cycling):  # the 1-lane grid has no traffic lights
+            assert cycling.mean() >= 0.9, "traffic lights do not cycle through red and green"
     text = log.read_text() if log.exists() else ""
     assert "Error" not in text and "teleport" not in text.lower(), text[:500]
     assert crossed, "no pedestrian used a crossing in 120 s"
