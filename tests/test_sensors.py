@@ -199,3 +199,30 @@ def test_configs_reject_nonsense() -> None:
         LidarConfig(dropoff_general=1.0)
     with pytest.raises(ValueError):
         BevConfig(clip_count=300)
+
+
+def test_raised_sidewalk_returns_at_kerb_height() -> None:
+    base = _road()
+    walk = np.array([[-100.0, -3.5], [200.0, -3.5], [200.0, -6.5], [-100.0, -6.5]])
+    road = MapGeometry(**{**{f: getattr(base, f) for f in MapGeometry.__slots__},
+                          "name": "road+walk", "sidewalks": (walk,)})
+    pts = np.concatenate([lidar_sweep(_snapshot([]), road, NO_DROP, np.random.default_rng(0),
+                                      phase=p) for p in (0, 1)])
+    on_walk = (pts[:, 1] < -4.0) & (pts[:, 1] > -6.0) & (np.abs(pts[:, 0]) < 30.0)
+    on_road = (np.abs(pts[:, 1]) < 3.0) & (np.abs(pts[:, 0]) < 30.0)
+    assert on_walk.sum() > 50
+    np.testing.assert_allclose(pts[on_walk, 2], 0.15, atol=1e-4)  # KERB_HEIGHT_M
+    np.testing.assert_allclose(pts[on_road, 2], 0.0, atol=1e-4)
+
+
+def test_camera_output_does_not_depend_on_the_tile_cache() -> None:
+    from sensors.scene import static_scene
+
+    road, cfg = _road(), CameraConfig()
+    snap = _snapshot([(10.0, 0.0, 4.0, 2.0, 1.5)])
+    first = render_camera(snap, road, cfg)
+    far = Snapshot(tick=0, time_s=0.0, ego=ego_state(np.array([150.0, 0.0]), 0.0),
+                   actors=Actors.empty(), signal_state=np.zeros(0, np.int64))
+    render_camera(far, road, cfg)  # loads other tiles
+    static_scene(road).tiles.clear()
+    np.testing.assert_array_equal(render_camera(snap, road, cfg), first)
