@@ -119,8 +119,23 @@ class Session:
         except libsumo.TraCIException as exc:
             raise SimulationError(f"SUMO could not start on {self._net}: {exc}") from None
         _OPEN.append(self)
-        self.rng = np.random.default_rng(config.seed)
         self._geometry: MapGeometry | None = None
+        self._ego: VehicleState | None = None
+        self._ego_route: tuple[str, ...] = ()
+        self._control = Control()
+        self._tick = 0
+        self._snapshot: Snapshot | None = None
+        self.scenarios: ScenarioDirector | None = None
+        try:
+            self._populate()
+        except BaseException:
+            self.close()  # a failed start must not leave libsumo running
+            raise
+
+    def _populate(self) -> None:
+        """Types, background traffic and signal reader of the freshly started simulation."""
+        config = self.config
+        self.rng = np.random.default_rng(config.seed)
         self._reader = ActorReader(EGO_ID)
         p = config.ego
         define_type(ActorType(EGO_TYPE, p.length_m, p.width_m, p.height_m, "passenger", 1.0))
@@ -133,12 +148,6 @@ class Session:
         if config.net_path is None:
             keys = tuple((s.tls_id, s.link_index) for s in self.geometry.signal_links)
         self._signals = SignalReader(keys)
-        self._ego: VehicleState | None = None
-        self._ego_route: tuple[str, ...] = ()
-        self._control = Control()
-        self._tick = 0
-        self._snapshot: Snapshot | None = None
-        self.scenarios: ScenarioDirector | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
     def __enter__(self) -> Session:
