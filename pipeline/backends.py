@@ -1,0 +1,261 @@
+"""Where batch work runs: a local process pool (default) or Ray tasks on a cluster.
+
+One mechanism for every batch command: ``run_ordered(fn, jobs, ...)`` calls ``fn`` on each
+job somewhere and yields the results **in job order**, so what the driver writes from them
+(manifests, summaries) is the same whatever the backend or worker count.
+
+Outputs. With ``out`` given, ``fn`` is called as ``fn(job, out=out_dir)`` and may write files
+under ``out_dir``:
+
+- local: ``out_dir`` is ``out`` itself (workers share the driver's filesystem);
+- ray: ``out_dir`` is a fresh scratch directory on whichever node runs the task; the task
+  returns the files' bytes with its result and the **driver** writes them under ``out``
+  (atomically, same relative paths) before yielding the result. So a multi-node cluster
+  needs no shared filesystem and a lost worker loses no shard: its task is rerun.
+
+Without ``out``, ``fn(job)`` is called and any side effects must land on a filesystem the
+driver can read (true for a local Ray cluster; on a real cluster, a shared mount).
+
+Worker loss. A worker process that dies (segfault, OOM kill, node lost) reruns its job, at
+most ``max_retries`` times: Ray's task retries on the ray backend, a rebuilt pool on the
+local one. Exceptions raised by ``fn`` itself are not retried; they reach the caller as
+the original exception (a ``PipelineError`` stays one).
+
+Ray is optional (``pip install 'sumodrive[ray]'``). ``fn`` and jobs must be picklable
+(module-level functions, ``functools.partial``, frozen dataclasses), and on a remote
+cluster every node needs sumodrive installed (same version) and the towns available.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import multiprocessing
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+from pipeline.errors import PipelineError
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("local", "ray")
+RAY_INSTALL_HINT = "--backend ray needs Ray: pip install 'sumodrive[ray]' (or 'ray>=2.9')"
+# Environment the workers must see like the driver: user/town dirs, one BLAS thread per
+# worker (workers are the parallelism; more threads only oversubscribe the cores).
+FORWARDED_ENV = ("SUMODRIVE_HOME", "SUMODRIVE_CACHE")
+WORKER_THREADS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+# Finished ray results held for their turn, per worker: bounds the driver's memory when
+# one slow job holds up the ordered output.
+MAX_AHEAD = 4
+
+J = TypeVar("J")
+R = TypeVar("R")
+
+
+class BackendError(PipelineError):
+    """A backend that cannot be used (Ray missing, cluster unreachable) or a job whose
+    worker kept dying past ``max_retries``."""
+
+
+@dataclass(frozen=True, slots=True)
+class Shipped:
+    """A ray task's answer: ``fn``'s result plus the files it wrote, as
+    ``(relative posix path, bytes)`` pairs in sorted path order."""
+
+    result: Any
+    files: tuple[tuple[str, bytes], ...]
+
+
+def run_ordered(
+    fn: Callable[..., R], jobs: Sequence[J], *, workers: int, backend: str = "local",
+    address: str | None = None, max_retries: int = 2, out: Path | None = None,
+) -> Iterator[R]:
+    """Yield ``fn(job)`` (or ``fn(job, out=out_dir)``) for every job, in job order, running
+    up to ``workers`` jobs at once on ``backend`` ("local" or "ray"; ``address`` = a Ray
+    cluster, None = a local one of ``workers`` CPUs). Stopping the iteration early cancels
+    the jobs not started."""
+    if backend not in BACKENDS:
+        raise BackendError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if workers < 1 or max_retries < 0:
+        raise ValueError("workers must be >= 1 and max_retries >= 0")
+    if backend == "ray":
+        return _run_ray(fn, jobs, workers, address, max_retries, out)
+    if address is not None:
+        raise BackendError("--address is for --backend ray")
+    if workers == 1:
+        return _run_inline(fn, jobs, out)
+    return _run_pool(fn, jobs, workers, max_retries, out)
+
+
+def _call(fn: Callable[..., R], job: Any, out: Path | None) -> R:
+    return fn(job) if out is None else fn(job, out=out)
+
+
+def _run_inline(fn: Callable[..., R], jobs: Sequence[J], out: Path | None) -> Iterator[R]:
+    """One worker: the jobs run in this process, one after the other."""
+    for job in jobs:
+        yield _call(fn, job, out)
+
+
+def _init_pool_worker() -> None:
+    for key, value in WORKER_THREADS_ENV.items():
+        os.environ.setdefault(key, value)
+
+
+def _run_pool(fn: Callable[..., R], jobs: Sequence[J], workers: int, max_retries: int,
+              out: Path | None) -> Iterator[R]:
+    """A spawn-context process pool (one simulation per process). A dead worker breaks the
+    whole pool: the pool is rebuilt and every job not yet finished is resubmitted."""
+    context = multiprocessing.get_context("spawn")
+    lost = [0] * len(jobs)
+    start = 0
+    while start < len(jobs):
+        with cf.ProcessPoolExecutor(min(workers, len(jobs) - start), mp_context=context,
+                                    initializer=_init_pool_worker) as pool:
+            futures = {i: pool.submit(_call, fn, jobs[i], out) for i in range(start, len(jobs))}
+            try:
+                for i in range(start, len(jobs)):
+                    try:
+                        result = futures[i].result()
+                    except cf.process.BrokenProcessPool:
+                        lost[i] += 1
+                        if lost[i] > max_retries:
+                            raise BackendError(f"job {i}: its worker died {lost[i]} times "
+                                               f"(max_retries={max_retries})") from None
+                        log.warning("job %d: worker died, rebuilding the pool", i)
+                        break
+                    start = i + 1
+                    yield result
+            finally:
+                for future in futures.values():
+                    future.cancel()
+
+
+def ship_outputs(fn: Callable[..., Any], job: Any) -> Shipped:
+    """Run ``fn(job, out=scratch)`` in a fresh scratch directory and return its result with the
+    bytes of every file it wrote there. Runs inside a Ray worker."""
+    scratch = Path(tempfile.mkdtemp(prefix="sumodrive-task-"))
+    try:
+        result = fn(job, out=scratch)
+        files = tuple(
+            (path.relative_to(scratch).as_posix(), path.read_bytes())
+            for path in sorted(scratch.rglob("*")) if path.is_file()
+        )
+        return Shipped(result, files)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def write_shipped(out: Path, files: Sequence[tuple[str, bytes]]) -> None:
+    """Write a task's files under ``out`` (driver side), each atomically (tmp + rename)."""
+    from pipeline.dataset import atomic_write_bytes
+
+    root = out.resolve()
+    for relative, data in files:
+        path = (root / relative).resolve()
+        if root not in path.parents:
+            raise BackendError(f"a task wrote outside its output directory: {relative}")
+        atomic_write_bytes(path, lambda handle, data=data: handle.write(data))
+
+
+def require_ray() -> None:
+    """Raise the one-line install hint unless Ray is importable (cheap: imports nothing)."""
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:
+        raise BackendError(RAY_INSTALL_HINT)
+
+
+def import_ray() -> Any:
+    """The ``ray`` module, or a one-line BackendError saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise BackendError(RAY_INSTALL_HINT) from None
+    return ray
+
+
+def _ray_connect(ray: Any, address: str | None, workers: int) -> bool:
+    """Connect to ``address`` or start a local cluster of ``workers`` CPUs on 127.0.0.1;
+    True when this call started it (and so must shut it down)."""
+    if ray.is_initialized():
+        return False
+    env = {k: os.environ[k] for k in FORWARDED_ENV if k in os.environ} | WORKER_THREADS_ENV
+    common = {"runtime_env": {"env_vars": env}, "log_to_driver": False,
+              "logging_level": logging.WARNING, "configure_logging": False}
+    try:
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
+                     **common)
+        else:
+            ray.init(address=address, **common)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        where = address or "a local cluster"
+        raise BackendError(f"cannot start Ray on {where}: {str(exc).splitlines()[0]}") from None
+    return True
+
+
+def _run_ray(fn: Callable[..., R], jobs: Sequence[J], workers: int, address: str | None,
+             max_retries: int, out: Path | None) -> Iterator[R]:
+    ray = import_ray()  # fail here, at the call, not at the first next()
+    return _ray_results(ray, fn, jobs, workers, address, max_retries, out)
+
+
+def _ray_results(ray: Any, fn: Callable[..., R], jobs: Sequence[J], workers: int,
+                 address: str | None, max_retries: int, out: Path | None) -> Iterator[R]:
+    """Keep ``workers`` tasks running; finished ones wait in job order for their turn."""
+    started = _ray_connect(ray, address, workers)
+    task = ray.remote(_ray_task).options(num_cpus=1, max_retries=max_retries,
+                                         retry_exceptions=False)
+    refs: dict[int, Any] = {}
+    submitted = 0
+    try:
+        for i in range(len(jobs)):
+            while True:
+                running = _unfinished(ray, list(refs.values()))
+                while (submitted < len(jobs) and len(running) < workers
+                       and len(refs) < MAX_AHEAD * workers):
+                    refs[submitted] = task.remote(fn, jobs[submitted], out is not None)
+                    running.append(refs[submitted])
+                    submitted += 1
+                if ray.wait([refs[i]], timeout=0)[0]:
+                    break
+                ray.wait(running, num_returns=1)
+            answer = _ray_get(ray, refs.pop(i), i, max_retries)
+            if out is not None:
+                write_shipped(out, answer.files)
+                answer = answer.result
+            yield answer
+    finally:
+        for ref in refs.values():
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+def _unfinished(ray: Any, refs: list[Any]) -> list[Any]:
+    return ray.wait(refs, num_returns=len(refs), timeout=0)[1] if refs else []
+
+
+def _ray_task(fn: Callable[..., Any], job: Any, ship: bool) -> Any:
+    return ship_outputs(fn, job) if ship else fn(job)
+
+
+def _ray_get(ray: Any, ref: Any, index: int, max_retries: int) -> Any:
+    """The task's value; ``fn``'s own exception re-raised as itself."""
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayTaskError as exc:
+        cause = exc.cause
+        if isinstance(cause, BaseException):
+            raise cause from None
+        raise
+    except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+            ray.exceptions.ObjectLostError) as exc:
+        raise BackendError(f"job {index}: its worker died past max_retries={max_retries} "
+                           f"({type(exc).__name__})") from None

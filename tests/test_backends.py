@@ -1,0 +1,117 @@
+"""pipeline.backends, local backend: ordered results, worker loss, shipped outputs, no Ray."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+import pytest
+
+from pipeline.backends import BackendError, Shipped, run_ordered, ship_outputs, write_shipped
+from pipeline.cli import main
+
+
+def square_slowly(x: int) -> tuple[int, int]:
+    """Later jobs finish first (job 0 sleeps longest), so order must come from the driver."""
+    time.sleep(0.05 * (4 - x % 4))
+    return x, x * x
+
+
+def die_once(x: int, marker_dir: Path) -> int:
+    """Kill this worker process the first time job 2 runs (a marker file remembers)."""
+    marker = marker_dir / f"died-{x}"
+    if x == 2 and not marker.exists():
+        marker.touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return x + 100
+
+
+def always_die(x: int) -> int:
+    os.kill(os.getpid(), signal.SIGKILL)
+    return x
+
+
+def reject_three(x: int) -> int:
+    if x == 3:
+        raise ValueError("job 3 is bad")
+    return x
+
+
+def write_two_files(x: int, out: Path) -> str:
+    (out / "shards").mkdir(parents=True, exist_ok=True)
+    (out / "shards" / f"{x:02d}.bin").write_bytes(bytes([x]) * 3)
+    (out / f"top-{x}.txt").write_text(f"job {x}")
+    return f"done {x}"
+
+
+def test_pool_yields_in_job_order_same_as_one_worker() -> None:
+    jobs = list(range(8))
+    expected = [(x, x * x) for x in jobs]
+    assert list(run_ordered(square_slowly, jobs, workers=1)) == expected
+    assert list(run_ordered(square_slowly, jobs, workers=2)) == expected
+
+
+def test_pool_reruns_a_job_whose_worker_died(tmp_path: Path) -> None:
+    results = list(run_ordered(partial(die_once, marker_dir=tmp_path), range(5), workers=2))
+    assert results == [100, 101, 102, 103, 104]
+    assert (tmp_path / "died-2").exists()  # it really died once
+
+
+def test_pool_gives_up_after_max_retries() -> None:
+    with pytest.raises(BackendError, match="died 2 times"):
+        list(run_ordered(always_die, [7], workers=2, max_retries=1))
+
+
+def test_job_exception_reaches_caller_as_itself() -> None:
+    results = run_ordered(reject_three, range(5), workers=2)
+    assert [next(results) for _ in range(3)] == [0, 1, 2]
+    with pytest.raises(ValueError, match="job 3 is bad"):
+        next(results)
+
+
+def test_local_pool_writes_into_out(tmp_path: Path) -> None:
+    results = list(run_ordered(write_two_files, [1, 2], workers=2, out=tmp_path))
+    assert results == ["done 1", "done 2"]
+    assert (tmp_path / "shards" / "02.bin").read_bytes() == b"\x02\x02\x02"
+
+
+def test_shipped_outputs_round_trip_to_the_driver_dir(tmp_path: Path) -> None:
+    shipped = ship_outputs(write_two_files, 5)
+    assert shipped == Shipped("done 5", (("shards/05.bin", b"\x05\x05\x05"),
+                                         ("top-5.txt", b"job 5")))
+    write_shipped(tmp_path / "dataset", shipped.files)
+    assert (tmp_path / "dataset" / "shards" / "05.bin").read_bytes() == b"\x05\x05\x05"
+    assert (tmp_path / "dataset" / "top-5.txt").read_text() == "job 5"
+    assert sorted(p.name for p in (tmp_path / "dataset").rglob("*")) == [
+        "05.bin", "shards", "top-5.txt"]  # no temporary files left behind
+
+
+def test_shipped_file_cannot_escape_the_output_dir(tmp_path: Path) -> None:
+    with pytest.raises(BackendError, match="outside"):
+        write_shipped(tmp_path / "out", [("../evil.txt", b"x")])
+    assert not (tmp_path / "evil.txt").exists()
+
+
+def test_bad_backend_and_address_without_ray() -> None:
+    with pytest.raises(BackendError, match="unknown backend 'spark'"):
+        run_ordered(reject_three, [1], workers=1, backend="spark")
+    with pytest.raises(BackendError, match="--address is for --backend ray"):
+        run_ordered(reject_three, [1], workers=1, address="10.0.0.1:6379")
+
+
+def test_ray_backend_without_ray_says_how_to_install(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now raises ImportError
+    with pytest.raises(BackendError, match=r"pip install 'sumodrive\[ray\]'"):
+        run_ordered(reject_three, [1], workers=1, backend="ray")
+    code = main(["collect", "--town", "Town05", "--count", "1", "--backend", "ray",
+                 "--out", str(tmp_path / "c")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert err.splitlines() == [
+        "error: --backend ray needs Ray: pip install 'sumodrive[ray]' (or 'ray>=2.9')"]
