@@ -8,9 +8,7 @@ collection seed and the route's index, so the dataset is the same whatever ``wor
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import logging
-import multiprocessing
 import platform
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -48,8 +46,16 @@ class CollectConfig:
     image_px: int = 256
     bev_px: int = 256
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    backend: str = "local"
+    address: str | None = None
 
     def __post_init__(self) -> None:
+        if self.backend not in ("local", "ray"):
+            raise ValueError(f"backend must be local or ray, got {self.backend!r}")
+        if self.backend == "ray":
+            from pipeline.backends import require_ray
+
+            require_ray()
         if not self.towns and not self.routes_file:
             raise ValueError("name at least one town or a routes file")
         if self.count < 1 or self.workers < 1:
@@ -243,20 +249,15 @@ def _sumo_version() -> str:
 
 
 def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
-    """Yield (job, shard info) in index order, running up to ``workers`` routes at once."""
-    if config.workers == 1:
-        for job in todo:
-            yield job, collect_route(job, config, out)
-        return
-    context = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(config.workers, mp_context=context) as pool:
-        futures = [pool.submit(collect_route, job, config, out) for job in todo]
-        try:
-            for job, future in zip(todo, futures, strict=True):
-                yield job, future.result()
-        finally:
-            for future in futures:
-                future.cancel()
+    """Yield (job, shard info) in index order, up to ``workers`` routes at once on
+    ``config.backend`` (ray tasks return their shard's bytes; this process writes them)."""
+    from functools import partial
+
+    from pipeline.backends import run_ordered
+
+    results = run_ordered(partial(collect_route, config=config), todo, workers=config.workers,
+                          backend=config.backend, address=config.address, out=out)
+    yield from zip(todo, results, strict=True)
 
 
 def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardInfo:

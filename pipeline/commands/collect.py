@@ -27,7 +27,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop once the dataset holds this many frames")
     p.add_argument("--out", type=Path, default=Path("runs/collect"), help="dataset directory")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1, help="parallel simulations (processes)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="parallel simulations (processes, or Ray tasks in flight)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="local: a process pool on this machine (default); ray: Ray tasks on "
+                   "a cluster (pip install 'sumodrive[ray]'); the shards are the same")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="Ray cluster to join (e.g. 10.0.0.5:6379 or 'auto'); default: start a "
+                   "local one with --workers CPUs. Shards come back to this machine's --out")
     p.add_argument("--vehicles", type=int, default=None,
                    help="background vehicles (default: the town's Leaderboard density)")
     p.add_argument("--pedestrians", type=int, default=40)
@@ -47,6 +54,7 @@ def _run(args: argparse.Namespace) -> int:
         towns=tuple(args.town), kinds=tuple(args.kind), count=args.count,
         routes_file=args.routes, seed=args.seed, workers=args.workers,
         target_frames=args.frames, image_px=args.image_px, bev_px=args.bev_px,
+        backend=args.backend, address=args.address,
         rollout=RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
                               scenario_rate_per_km=args.scenario_rate),
     )
