@@ -47,7 +47,9 @@ RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay")
 @dataclass(frozen=True, slots=True)
 class TrainConfig:
     """What to train. ``preset``: preset name or YAML path; ``threads``: torch intra-op
-    threads (0 = torch's default; results are bit-identical for the same thread count);
+    threads (0 = torch's default, all cores; 1 by default because on a busy shared CPU
+    extra threads wait for each other: measured 20-30 samples/s with 1 thread vs 2 with 2
+    threads on this 2-core machine at load 8; runs are bit-identical for one thread count);
     ``validate_every``: epochs between closed-loop validations on ``val_routes`` (0 = never)."""
 
     data: str
@@ -58,7 +60,7 @@ class TrainConfig:
     batch_size: int = 16
     seed: int = 0
     workers: int = 0
-    threads: int = 0
+    threads: int = 1
     lr: float = LEARNING_RATE
     weight_decay: float = WEIGHT_DECAY
     resume: bool = False

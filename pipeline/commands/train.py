@@ -28,9 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="AdamW weight decay (default 0.01, paper)")
     parser.add_argument("--seed", type=int, default=0, help="weights, shuffling and dropout")
     parser.add_argument("--workers", type=int, default=0, help="data loader processes")
-    parser.add_argument("--threads", type=int, default=0,
-                        help="torch CPU threads (0 = torch default; on a busy shared CPU 1 is "
-                        "often fastest). Runs are bit-identical for the same thread count")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch CPU threads (default 1: on a busy shared CPU more threads "
+                        "wait for each other; 0 = torch default, all cores). Runs are "
+                        "bit-identical for the same thread count")
     parser.add_argument("--resume", action="store_true",
                         help="continue RUN from RUN/last.pt up to --epochs")
     parser.add_argument("--validate-every", type=int, default=0, metavar="N",
