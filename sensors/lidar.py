@@ -140,22 +140,28 @@ def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
     """Range image (C, E) [m] of ground hits (inf for rays at or above the horizon)."""
     ground = static_scene(geometry).ground
     tan_down = -np.tan(rays.elev)
-    down = tan_down > EPS
+    d0 = int(np.argmax(tan_down > EPS)) if np.any(tan_down > EPS) else len(tan_down)
     image = np.full((len(rays.az_world), len(rays.elev)), np.inf)
-    r = rays.origin[2] / tan_down[down]  # horizontal distance to z = 0
+    if d0 == len(tan_down):
+        return image
+    z = rays.origin[2]
+    r = z / tan_down[d0:]  # horizontal distance to z = 0 (channels descend: a tail)
     ppm = ground.pixels_per_m
-    # Raster cell of each ground hit: round(world_to_pixel) = floor(offset + 0.5 - 0.5).
-    u0 = (rays.origin[0] - ground.origin[0]) * ppm
-    v0 = (ground.origin[1] - rays.origin[1]) * ppm
-    u = (u0 + np.cos(rays.az_world)[:, None] * (r * ppm)[None, :]).astype(np.intp)
-    v = (v0 - np.sin(rays.az_world)[:, None] * (r * ppm)[None, :]).astype(np.intp)
+    # Raster cell of each ground hit: round(world_to_pixel) = trunc(offset) (offsets > 0).
+    u0 = np.float32((rays.origin[0] - ground.origin[0]) * ppm)
+    v0 = np.float32((ground.origin[1] - rays.origin[1]) * ppm)
+    rp = (r * ppm).astype(np.float32)[None, :]
+    u = (u0 + np.cos(rays.az_world).astype(np.float32)[:, None] * rp).astype(np.int32)
+    v = (v0 - np.sin(rays.az_world).astype(np.float32)[:, None] * rp).astype(np.int32)
     h, w = ground.classes.shape
     np.clip(u, 0, w - 1, out=u)  # the raster's margin is terrain, so clipping is exact
     np.clip(v, 0, h - 1, out=v)
-    raised = _RAISED_LUT[ground.classes.reshape(-1).take(v * w + u)]
-    r_raised = (rays.origin[2] - KERB_HEIGHT_M) / tan_down[down]
-    horiz = np.where(raised, r_raised[None, :], r[None, :])
-    image[:, down] = horiz / np.cos(rays.elev[down])[None, :]
+    v *= w
+    v += u
+    raised = _RAISED_LUT[ground.classes.reshape(-1).take(v)]
+    cos_e = np.cos(rays.elev[d0:])
+    image[:, d0:] = np.where(raised, ((z - KERB_HEIGHT_M) / tan_down[d0:] / cos_e)[None, :],
+                             (r / cos_e)[None, :])
     return image
 
 
