@@ -75,6 +75,7 @@ class _Rays:
     k1: int
     cols: int
     config: LidarConfig
+    phase: int
 
     def column_span(self, a_lo: FloatArray, a_hi: FloatArray) -> tuple[IntArray, IntArray]:
         """Columns of this tick inside world-azimuth arcs [a_lo, a_hi] (shorter than pi):
@@ -133,7 +134,7 @@ def _rays(snapshot: Snapshot, config: LidarConfig, phase: int) -> _Rays:
     origin = np.array([ego.position[0] + mx * c - my * s, ego.position[1] + mx * s + my * c, mz])
     fan = _fan(config, phase % config.ticks_per_revolution)
     return _Rays(origin, float(ego.yaw_rad), fan.az + ego.yaw_rad, fan.elev, fan.k0, fan.k1,
-                 config.columns_per_revolution, config)
+                 config.columns_per_revolution, config, phase % config.ticks_per_revolution)
 
 
 def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
@@ -179,12 +180,13 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     p1 = p0 + e
     span = (np.arctan2(p1[:, 1] - o[1], p1[:, 0] - o[0]) - a0 + np.pi) % (2 * np.pi) - np.pi
     wall, col = rays.column_span(a0 + np.minimum(span, 0.0), a0 + np.maximum(span, 0.0))
-    d = np.stack([np.cos(rays.az_world[col]), np.sin(rays.az_world[col])], 1)
-    w0, we = p0[wall] - o, e[wall]
-    denom = d[:, 0] * we[:, 1] - d[:, 1] * we[:, 0]
+    ca, sa = np.cos(rays.az_world).take(col), np.sin(rays.az_world).take(col)
+    w0x, w0y = p0[wall, 0] - o[0], p0[wall, 1] - o[1]
+    wex, wey = e[wall, 0], e[wall, 1]
+    denom = ca * wey - sa * wex
     safe = np.where(np.abs(denom) > EPS, denom, EPS)
-    r = (w0[:, 0] * we[:, 1] - w0[:, 1] * we[:, 0]) / safe
-    u = (w0[:, 0] * d[:, 1] - w0[:, 1] * d[:, 0]) / safe
+    r = (w0x * wey - w0y * wex) / safe
+    u = (w0x * sa - w0y * ca) / safe
     ok = (np.abs(denom) > EPS) & (r > 0.05) & (r < rays.config.range_m) & \
         (u >= -1e-6) & (u <= 1.0 + 1e-6)
     wall, col, r = wall[ok], col[ok], r[ok]
@@ -196,7 +198,7 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     seen = r <= blocked[col]
     wall, col, r = wall[seen], col[seen], r[seen]
     entry, ch = rays.channel_band(np.arctan2(-z, r), np.arctan2(height[wall] - z, r))
-    t = r[entry] / np.cos(rays.elev[ch])
+    t = r[entry] * (1.0 / np.cos(rays.elev)).take(ch)
     np.minimum.at(image.reshape(-1), col[entry] * image.shape[1] + ch, t)
     return blocked
 
@@ -222,28 +224,39 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) ->
     e_lo = np.arctan2(z0, np.where(z0 >= 0.0, far, near))
     entry, ch = rays.channel_band(e_lo, e_hi)
     box, col = box[entry], col[entry]
-    t = _slab(o, rays.az_world[col], rays.elev[ch], b, box)
+    ray = col * image.shape[1] + ch
+    t = _slab(rays, ray, b, box)
     hit = np.isfinite(t)
-    np.minimum.at(image.reshape(-1), col[hit] * image.shape[1] + ch[hit], t[hit])
+    np.minimum.at(image.reshape(-1), ray[hit], t[hit])
 
 
-def _slab(o: FloatArray, az: FloatArray, elev: FloatArray, b: Boxes, box: IntArray) -> FloatArray:
-    """Entry distance (M,) [m] of rays from o along (az, elev) into boxes b[box]; inf on miss."""
-    ce = np.cos(elev)
-    yaw = b.yaw[box]
-    c, s = np.cos(yaw), np.sin(yaw)
-    dx, dy, dz = ce * np.cos(az), ce * np.sin(az), np.sin(elev)
-    px, py = o[0] - b.centre[box, 0], o[1] - b.centre[box, 1]
-    lo_ = np.stack([c * px + s * py, -s * px + c * py, o[2] - b.z0[box]])  # origin, box frame
-    ld = np.stack([c * dx + s * dy, -s * dx + c * dy, dz])
-    half = np.stack([b.size[box, 0] / 2.0, b.size[box, 1] / 2.0])
-    bmin = np.concatenate([-half, np.zeros((1, len(box)))])
-    bmax = np.concatenate([half, b.size[box, 2][None, :]])
+def _slab_axis(o: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray):
+    """Entry and exit parameters along one box axis (origin o, direction d, slab lo..hi)."""
+    inv = 1.0 / np.where(np.abs(d) > EPS, d, EPS)
+    t1, t2 = (lo - o) * inv, (hi - o) * inv
+    return np.minimum(t1, t2), np.maximum(t1, t2)
+
+
+def _slab(rays: _Rays, ray: IntArray, b: Boxes, box: IntArray) -> FloatArray:
+    """Entry distance (M,) [m] of rays (flat ray indices) into boxes b[box]; inf on miss.
+
+    Per box: its yaw relative to the ego and the sensor origin in the box frame; per
+    entry: the ray's ego-frame direction (cached) rotated into the box frame."""
+    dx, dy, dz = _fan(rays.config, rays.phase).directions
+    rel = b.yaw - rays.yaw
+    c, s = np.cos(rel), np.sin(rel)
+    cw, sw = np.cos(b.yaw), np.sin(b.yaw)
+    px, py = rays.origin[0] - b.centre[:, 0], rays.origin[1] - b.centre[:, 1]
+    ox, oy, oz = cw * px + sw * py, -sw * px + cw * py, rays.origin[2] - b.z0
+    ex, ey = dx.take(ray), dy.take(ray)
+    cb, sb = c[box], s[box]
+    hl, hw = b.size[box, 0] / 2.0, b.size[box, 1] / 2.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / np.where(np.abs(ld) > EPS, ld, EPS)
-        t1, t2 = (bmin - lo_) * inv, (bmax - lo_) * inv
-    t_in = np.max(np.minimum(t1, t2), axis=0)
-    t_out = np.min(np.maximum(t1, t2), axis=0)
+        in_x, out_x = _slab_axis(ox[box], cb * ex + sb * ey, -hl, hl)
+        in_y, out_y = _slab_axis(oy[box], -sb * ex + cb * ey, -hw, hw)
+        in_z, out_z = _slab_axis(oz[box], dz.take(ray), 0.0, b.size[box, 2])
+    t_in = np.maximum(np.maximum(in_x, in_y), in_z)
+    t_out = np.minimum(np.minimum(out_x, out_y), out_z)
     return np.where((t_out >= t_in) & (t_in > 0.0), t_in, np.inf)
 
 
@@ -284,8 +297,8 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
         t = t + rng.normal(0.0, config.noise_std_m, len(t))
     t32 = t.astype(np.float32)
     pts = np.empty((len(t), 4), dtype=np.float32)
-    for k, (d, m) in enumerate(zip(_fan(config, phase % config.ticks_per_revolution).directions,
-                                   config.mount_m, strict=True)):
+    for k, (d, m) in enumerate(zip(_fan(config, rays.phase).directions, config.mount_m,
+                                   strict=True)):
         pts[:, k] = d.take(idx) * t32 + np.float32(m)
     pts[:, 3] = intensity
     return pts
