@@ -230,7 +230,9 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) ->
     np.minimum.at(image.reshape(-1), ray[hit], t[hit])
 
 
-def _slab_axis(o: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray):
+def _slab_axis(o: npt.NDArray[np.floating], d: npt.NDArray[np.floating],
+               lo: npt.NDArray[np.floating] | float, hi: npt.NDArray[np.floating] | float
+               ) -> tuple[FloatArray, FloatArray]:
     """Entry and exit parameters along one box axis (origin o, direction d, slab lo..hi)."""
     inv = 1.0 / np.where(np.abs(d) > EPS, d, EPS)
     t1, t2 = (lo - o) * inv, (hi - o) * inv
