@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from typing import Any
 
 from pipeline.rollout import RolloutConfig
 from pipeline.route_monitor import RouteMonitor
@@ -56,7 +55,7 @@ def run(args: argparse.Namespace) -> None:
     config = RolloutConfig(vehicles=args.vehicles, max_time_s=args.seconds)
     sim_s = wall_s = cpu_s = monitor_s = 0.0
     ticks = 0
-    rows: list[tuple[str, Any, float]] = []
+    rows: list[tuple[str, str, float, float]] = []
     for spec in specs:
         route = plan_route(spec)
         monitor = _TimedMonitor()
@@ -65,14 +64,13 @@ def run(args: argparse.Namespace) -> None:
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         sim_s, wall_s, cpu_s = sim_s + result.sim_time_s, wall_s + wall, cpu_s + cpu
         monitor_s, ticks = monitor_s + monitor.spent_s, ticks + monitor.calls
-        rows.append((spec.route_id, result, wall))
+        rows.append((spec.route_id, monitor.end_reason or "capped", result.sim_time_s, wall))
     print(f"bench evaluate: {agent_name} on {len(specs)} short {args.town} routes, "
           f"{args.vehicles} background vehicles, {config.pedestrians} walkers, "
           f"{config.scenario_rate_per_km:g} scenarios/km, <= {args.seconds:.0f} s each, "
           "1 process")
-    for route_id, result, wall in rows:
-        print(f"  {route_id}: {result.sim_time_s:6.1f} s simulated in {wall:5.1f} s wall "
-              f"({result.end_reason})")
+    for route_id, reason, sim, wall in rows:
+        print(f"  {route_id}: {sim:6.1f} s simulated in {wall:5.1f} s wall ({reason})")
     print(f"  real-time factor: {sim_s / wall_s:.1f}x wall, {sim_s / cpu_s:.1f}x per core "
           f"(CPU time; target >= {TARGET_RTF:.0f}x)")
     print(f"  per tick: {1e3 * cpu_s / max(ticks, 1):.2f} ms CPU in all, of which criteria "
