@@ -29,13 +29,13 @@ import numpy as np
 
 from pipeline.errors import DatasetError
 from pipeline.plan import RoadOption
+from pipeline.route_report import SHARE_GROUPS
 
 FORMAT = "sumodrive-dataset/1"
 SHARD_KEYS = (
     "camera", "lidar_bev", "waypoints", "target_point", "command", "speed", "steer",
     "throttle", "brake", "position", "yaw",
 )
-MANEUVERS = (RoadOption.LANEFOLLOW, RoadOption.STRAIGHT, RoadOption.LEFT, RoadOption.RIGHT)
 
 
 def atomic_write_bytes(path: Path, write: Any) -> None:
@@ -103,7 +103,8 @@ def load_shard(root: Path, file: str) -> dict[str, np.ndarray]:
 
 
 def dataset_stats(root: Path) -> dict[str, Any]:
-    """#images, #routes and maneuver shares (%) like the paper's Tab. 1."""
+    """#images, #routes and maneuver shares [% of frames] like the paper's Tab. 1 (lane
+    changes count as follow lane, as in ``routes stats``)."""
     manifest = read_manifest(root)
     shards = manifest["shards"]
     totals: Counter[str] = Counter()
@@ -115,5 +116,8 @@ def dataset_stats(root: Path) -> dict[str, Any]:
         "images": frames,
         "routes": len(shards),
         "towns": sorted({s["town"] for s in shards}),
-        "shares_pct": {m.name: 100.0 * totals[m.name] / denominator for m in MANEUVERS},
+        "shares_pct": {
+            group: 100.0 * sum(totals[o.name] for o in options) / denominator
+            for group, options in SHARE_GROUPS.items()
+        },
     }

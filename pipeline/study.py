@@ -290,14 +290,33 @@ def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[
                 spent = max(time.perf_counter() - wall, time.process_time() - started)
                 cost.setdefault(name, []).append(spent * config.workers / 60.0)
             for sim_seed in sim_seeds:
-                rows = [r for r in summary["routes"] if r["seed"] == sim_seed]
                 evals.append({"run": run, "train_set": train_set, "train_seed": seed,
                               "epoch": epoch, "eval_set": name, "sim_seed": sim_seed,
-                              **_scores(rows)})
+                              **_scores(summary["per_seed"][str(sim_seed)])})
                 per_route += [{"run": run, "epoch": epoch, "eval_set": name,
                                "sim_seed": sim_seed, "route_id": r["route_id"],
-                               "driving_score": r["driving_score"]} for r in rows]
+                               "driving_score": r["driving_score"]}
+                              for r in summary["routes"]
+                              if r["seed"] == sim_seed and r.get("status") == "ok"]
     return evals, per_route, {k: sum(v) / len(v) for k, v in cost.items()}
+
+
+def _evaluate(agent: str, routes: Path, where: Path, sim_seeds: tuple[int, ...],
+              config: StudyConfig) -> dict[str, Any]:
+    from pipeline.evaluate import evaluate_routes
+    from pipeline.rollout import RolloutConfig
+
+    rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians)
+    return evaluate_routes(agent, routes, out=where, seeds=sim_seeds, workers=config.workers,
+                           rollout_config=rollout, progress=False)
+
+
+def _scores(per_seed: Mapping[str, float]) -> dict[str, float]:
+    """An evaluation's figures for one simulation seed, named as the report expects."""
+    row = {k: per_seed[k] for k in ("driving_score", "route_completion", "infraction_score")}
+    row |= {f"per_km.{k.removesuffix('_per_km')}": v for k, v in per_seed.items()
+            if k.endswith("_per_km")}
+    return row
 
 
 def _seeded_names(spec: EvalSetSpec) -> list[str]:
@@ -364,17 +383,17 @@ def _train_set_table(data: Mapping[str, Path], config: StudyConfig) -> pd.DataFr
     for name in config.train_sets:
         s = dataset_stats(data[name])
         rows[name] = {"# images": s["images"], "# routes": s["routes"],
-                      **{k.lower(): round(v, 1) for k, v in s["shares_pct"].items()}}
+                      **{k: round(v, 1) for k, v in s["shares_pct"].items()}}
     return pd.DataFrame(rows).T
 
 
 def _eval_set_table(routes: Mapping[str, Path], config: StudyConfig) -> pd.DataFrame:
-    from pipeline.route_stats import route_set_stats
+    from pipeline.route_report import plan_file, route_stats
 
     rows = {}
     for s in [*config.val_sets, config.test]:
-        stats = route_set_stats(routes[s.name])
-        rows[s.name] = {"# routes": stats["count"], "type": s.kind,
-                        "mean length [m]": round(stats["mean_length_m"], 1),
-                        **{k.lower(): round(v, 1) for k, v in stats["shares_pct"].items()}}
+        stats = route_stats(plan_file(routes[s.name])[0])
+        rows[s.name] = {"# routes": stats.count, "type": s.kind,
+                        "mean length [m]": round(float(stats.lengths_m.mean()), 1),
+                        **{k: round(v, 1) for k, v in stats.shares_pct.items()}}
     return pd.DataFrame(rows).T

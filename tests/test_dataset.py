@@ -61,8 +61,8 @@ def test_shard_round_trip_and_stats(tmp_path) -> None:
     np.testing.assert_array_equal(loaded["command"], arrays["command"])
     stats = dataset.dataset_stats(tmp_path)
     assert stats["images"] == 4 and stats["routes"] == 1
-    assert stats["shares_pct"]["LANEFOLLOW"] == pytest.approx(75.0)
-    assert stats["shares_pct"]["LEFT"] == pytest.approx(25.0)
+    assert stats["shares_pct"]["follow lane"] == pytest.approx(75.0)
+    assert stats["shares_pct"]["left"] == pytest.approx(25.0)
     assert not list(tmp_path.rglob("*.tmp"))
 
 

@@ -66,6 +66,6 @@ def _run(args: argparse.Namespace) -> int:
 
         collect(config, args.out, resume=args.resume, progress=progress)
     stats = dataset_stats(args.out)
-    shares = ", ".join(f"{k.lower()} {v:.1f}%" for k, v in stats["shares_pct"].items())
+    shares = ", ".join(f"{k} {v:.1f}%" for k, v in stats["shares_pct"].items())
     print(f"{args.out}: {stats['images']} images from {stats['routes']} routes ({shares})")
     return 0

@@ -34,8 +34,8 @@ def _stats(args: argparse.Namespace) -> int:
     for root in args.dirs:
         s = dataset_stats(root)
         sh = s["shares_pct"]
-        print(f"{str(root):<32} {s['images']:>8} {s['routes']:>8} {sh['LANEFOLLOW']:>6.1f}% "
-              f"{sh['STRAIGHT']:>7.1f}% {sh['LEFT']:>5.1f}% {sh['RIGHT']:>5.1f}%  "
+        print(f"{str(root):<32} {s['images']:>8} {s['routes']:>8} {sh['follow lane']:>6.1f}% "
+              f"{sh['straight']:>7.1f}% {sh['left']:>5.1f}% {sh['right']:>5.1f}%  "
               f"{','.join(s['towns'])}")
     return 0
 
