@@ -286,11 +286,12 @@ def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfi
     img = _sky(config).copy()
     _ground(img, scene, cam, yaw, config)
     view = _View.of(cam, yaw, config)
-    props = scene.props
+    props = scene.props_near(cam[:2], config.draw_distance_m)
     props = props.take(view.sees(props.centre, np.hypot(props.size[:, 0], props.size[:, 1])))
     boxes = Boxes.concat([actor_boxes(snapshot.actors, True, cam[:2], config.draw_distance_m),
                           props, head_boxes(scene.heads)])
-    parts = [_box_faces(boxes, view), _wall_faces(scene.walls, view),
+    parts = [_box_faces(boxes, view),
+             _wall_faces(scene.walls_near(cam[:2], config.draw_distance_m), view),
              _lamp_faces(scene, snapshot, view)]
     quads = np.concatenate([p[0] for p in parts])
     rgb = np.concatenate([p[1] for p in parts])

@@ -169,7 +169,7 @@ def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
 def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     """Min building-wall hits into the range image (C, E) in place. Returns per column the
     horizontal distance (C,) [m] beyond which a wall blocks every channel (inf: none)."""
-    walls = static_scene(geometry).walls
+    walls = static_scene(geometry).walls_near(rays.origin[:2], rays.config.range_m)
     o = rays.origin[:2]
     to_o = o - walls.mid
     keep = (np.hypot(to_o[:, 0], to_o[:, 1]) < rays.config.range_m + walls.half_len) & \
@@ -266,7 +266,8 @@ def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> Floa
     image = _ground(rays, geometry)
     blocked = _walls(rays, geometry, image)
     scene = static_scene(geometry)
-    props, reach = scene.props, rays.config.range_m + 10.0
+    reach = rays.config.range_m + 10.0
+    props = scene.props_near(rays.origin[:2], reach)
     props = props.take(np.hypot(*(props.centre - rays.origin[:2]).T) < reach)
     boxes = Boxes.concat([actor_boxes(snapshot.actors, False, rays.origin[:2], reach), props,
                           head_boxes(scene.heads)])

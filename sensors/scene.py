@@ -8,6 +8,7 @@ heads). Camera and LiDAR both read these, so they agree on what exists.
 from __future__ import annotations
 
 import functools
+import math
 import zlib
 from dataclasses import dataclass
 
@@ -30,6 +31,7 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 WALL_PIECE_M = 6.0  # walls split so that depth sorting of pieces stays right
+PROP_REACH_M = 5.0  # props are smaller than this around their centre
 HEAD_SIZE_M = (0.35, 0.35, 1.0)  # signal head box: depth, width, height
 KERB_HEIGHT_M = 0.15  # sidewalks are raised by this much (LiDAR)
 PEDESTRIAN_SIZE_M = (0.45, 0.5, 1.8)  # fallback when a snapshot has zero sizes
@@ -99,6 +101,46 @@ class Boxes:
                      rgb=cat("rgb"), group=np.concatenate(groups), order=cat("order"))
 
 
+GRID_CELL_M = 32.0  # spatial index cell of walls and props
+
+
+@dataclass(frozen=True, slots=True)
+class GridIndex:
+    """Items bucketed by a square grid of their centres: ``order`` lists item indices cell
+    by cell (row-major), ``starts`` (nx * ny + 1,) the offset of each cell in it."""
+
+    x0: float
+    y0: float
+    nx: int
+    ny: int
+    order: IntArray
+    starts: IntArray
+
+    @staticmethod
+    def of(centres: FloatArray) -> GridIndex:
+        c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+        lo = c.min(axis=0) if len(c) else np.zeros(2)
+        ij = np.floor((c - lo) / GRID_CELL_M).astype(np.int64)
+        nx, ny = (int(v) + 1 for v in (ij.max(axis=0) if len(c) else (0, 0)))
+        cell = ij[:, 1] * nx + ij[:, 0]
+        order = np.argsort(cell, kind="stable")
+        starts = np.searchsorted(cell[order], np.arange(nx * ny + 1))
+        return GridIndex(float(lo[0]), float(lo[1]), nx, ny, order, starts)
+
+    def near(self, xy: FloatArray, radius_m: float) -> IntArray:
+        """Indices of the items in cells within radius_m of xy (a superset of those
+        within radius_m; callers still test exactly)."""
+        i0 = max(0, math.floor((xy[0] - radius_m - self.x0) / GRID_CELL_M))
+        i1 = min(self.nx - 1, math.floor((xy[0] + radius_m - self.x0) / GRID_CELL_M))
+        j0 = max(0, math.floor((xy[1] - radius_m - self.y0) / GRID_CELL_M))
+        j1 = min(self.ny - 1, math.floor((xy[1] + radius_m - self.y0) / GRID_CELL_M))
+        if i1 < i0 or j1 < j0:
+            return np.zeros(0, np.int64)
+        rows = [self.order[self.starts[j * self.nx + i0]:self.starts[j * self.nx + i1 + 1]]
+                for j in range(j0, j1 + 1)]
+        return np.concatenate(rows)
+
+
 @dataclass(frozen=True, slots=True)
 class Walls:
     """S vertical wall pieces of buildings: p0, p1 (S, 2) [m] in counter-clockwise outline
@@ -119,6 +161,10 @@ class Walls:
         length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
         normal = np.stack([d[:, 1], -d[:, 0]], 1) / length[:, None]
         return Walls(p0, p1, height, rgb, (p0 + p1) / 2.0, normal, length / 2.0)
+
+    def take(self, which: npt.NDArray) -> Walls:
+        """The wall pieces selected by a mask or an index array."""
+        return Walls(*(getattr(self, f)[which] for f in Walls.__slots__))
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,6 +188,16 @@ class StaticScene:
     heads: SignalHeads
     prims: GroundPrimitives
     tiles: dict[tuple[int, int], GroundTile]
+    wall_index: GridIndex
+    prop_index: GridIndex
+
+    def walls_near(self, xy: FloatArray, radius_m: float) -> Walls:
+        """Wall pieces in grid cells within radius_m (+ the longest half piece) of xy."""
+        return self.walls.take(self.wall_index.near(xy, radius_m + WALL_PIECE_M / 2.0))
+
+    def props_near(self, xy: FloatArray, radius_m: float) -> Boxes:
+        """Prop boxes in grid cells within radius_m (+ PROP_REACH_M) of xy."""
+        return self.props.take(self.prop_index.near(xy, radius_m + PROP_REACH_M))
 
 
 def _walls(geometry: MapGeometry) -> Walls:
@@ -222,9 +278,11 @@ def _heads(geometry: MapGeometry) -> SignalHeads:
 def build_static_scene(geometry: MapGeometry) -> StaticScene:
     """Everything the sensors need from a town that does not change with time."""
     prims = ground_primitives(geometry)
+    walls, props = _walls(geometry), _props(geometry)
     return StaticScene(ground=build_ground_raster(geometry, prims=prims),
-                       walls=_walls(geometry), props=_props(geometry), heads=_heads(geometry),
-                       prims=prims, tiles={})
+                       walls=walls, props=props, heads=_heads(geometry),
+                       prims=prims, tiles={}, wall_index=GridIndex.of(walls.mid),
+                       prop_index=GridIndex.of(props.centre))
 
 
 TILE_CACHE = 9  # tiles kept per town (a 3 x 3 neighbourhood of cells)
