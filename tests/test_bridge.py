@@ -88,6 +88,21 @@ def test_vehicle_behind_a_stopped_ego_stops_behind_it(grid_net: Path) -> None:
     assert gaps[-1] < 5.0  # and it is held up by the ego, not elsewhere
 
 
+def test_crossing_traffic_yields_to_the_ego(grid_net: Path) -> None:
+    # The ego (north on B0B1) and a car from the west (A1B1) both 60 m before junction B1
+    # at 8 m/s: without the ego in SUMO they would collide in the junction.
+    with Session(grid(grid_net, vehicles=0, pedestrians=0)) as sim:
+        lanes = {ln.id: ln for ln in sim.geometry.lanes}
+        sim.add_ego("B0B1_1", lanes["B0B1_1"].length_m - 60.0, ("B0B1", "B1B2"), 8.0)
+        sim.spawn_vehicle("foe", ("A1B1", "B1C1"), 1, lanes["A1B1_1"].length_m - 62.0, 8.0)
+        snaps = run_ticks(sim, 300, Control(throttle=0.1))
+    seen = [(s, s.actors.ids.index("foe")) for s in snaps if "foe" in s.actors.ids]
+    gaps = [np.linalg.norm(s.actors.position[i] - s.ego.position) for s, i in seen if s.ego]
+    assert min(gaps) > 5.0
+    assert min(s.actors.speed_mps[i] for s, i in seen) < 1.0  # it stopped to let the ego by
+    assert max(s.actors.speed_mps[i] for s, i in seen[-20:]) > 3.0  # and went on after
+
+
 def snapshots(net: Path, seed: int, ticks: int = 300) -> list[Snapshot]:
     with Session(grid(net, seed=seed, vehicles=40, pedestrians=20)) as sim:
         sim.add_ego(LANE, 30.0, ("A0A1", "A1A2"))

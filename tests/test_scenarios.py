@@ -205,3 +205,13 @@ def test_parked_obstacle_is_static_in_the_lane_and_goes_once_passed(signalised: 
     last = seen[-1][0]
     assert last.ego is not None and last.ego.position[1] > positions[0][1] + 25.0
     assert snaps[-1].tick > last.tick  # removed while the run went on
+
+
+@pytest.mark.sumo
+def test_scenario_runs_repeat_exactly(signalised: Path) -> None:
+    first, _ = drive(signalised, K.RED_LIGHT_RUNNER, ticks=400)
+    again, _ = drive(signalised, K.RED_LIGHT_RUNNER, ticks=400)
+    assert any(a.startswith("scenario.") for s in first for a in s.actors.ids)
+    for a, b in zip(first, again, strict=True):
+        assert a.actors.ids == b.actors.ids
+        np.testing.assert_array_equal(a.actors.position, b.actors.position)
