@@ -31,7 +31,7 @@ from sumo_bridge.snapshot import ActorKind, Actors, Snapshot
 
 BUSY_PEDESTRIANS = 20  # issue 3: 20+ pedestrians near the ego
 BUSY_RADIUS_M = 40.0
-REPEATS = 3
+REPEATS = 5
 TARGET_MS = 4.0  # issue 3: camera + LiDAR together <= 4 ms on one core
 
 
@@ -156,6 +156,9 @@ def _report(where: str, snaps: list[Snapshot], geometry: MapGeometry, build_s: f
     print(f"scene: {where}; {len(snaps)} snapshots; vehicles in town {min(vehicles)}-"
           f"{max(vehicles)}; pedestrians within {BUSY_RADIUS_M:.0f} m of the ego: "
           f"median {int(np.median(peds))}")
+    load = os.getloadavg()[0]
+    print(f"machine: {os.cpu_count()} CPUs, load average {load:.1f} while measuring "
+          "(CPU times inflate when other processes share the cores)")
     print(f"map: {len(geometry.buildings)} buildings, {len(geometry.props)} props, "
           f"{len(geometry.lanes)} lanes; static scene build (once per town) {build_s:.2f} s")
     print(f"camera 256x256 (crop of 400x300, 100 deg): median {np.median(cam):.2f} ms, "
