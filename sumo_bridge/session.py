@@ -122,6 +122,8 @@ class Session:
         self._geometry: MapGeometry | None = None
         self._ego: VehicleState | None = None
         self._ego_route: tuple[str, ...] = ()
+        self._ego_route_id = ""
+        self._ego_attempts = 0
         self._control = Control()
         self._tick = 0
         self._snapshot: Snapshot | None = None
@@ -196,9 +198,11 @@ class Session:
         if self._ego is not None:
             raise EgoPlacementError("the ego is already in the simulation")
         position, yaw = lane_pose(lane_id, s_m)
+        self._ego_attempts += 1  # a rejected route keeps its id in SUMO: never reuse it
+        self._ego_route_id = f"ego.route.{self._ego_attempts}"
         try:
-            libsumo.route.add("ego.route", list(route_edges))
-            libsumo.vehicle.add(EGO_ID, "ego.route", typeID=EGO_TYPE, depart="now",
+            libsumo.route.add(self._ego_route_id, list(route_edges))
+            libsumo.vehicle.add(EGO_ID, self._ego_route_id, typeID=EGO_TYPE, depart="now",
                                 departSpeed="0")
             libsumo.vehicle.setSpeedMode(EGO_ID, 0)
         except libsumo.TraCIException as exc:
@@ -275,7 +279,7 @@ class Session:
 
     def _readd_ego(self) -> None:
         """SUMO lets the ego arrive at its route's end; keep it in the network."""
-        libsumo.vehicle.add(EGO_ID, "ego.route", typeID=EGO_TYPE, depart="now")
+        libsumo.vehicle.add(EGO_ID, self._ego_route_id, typeID=EGO_TYPE, depart="now")
         libsumo.vehicle.setSpeedMode(EGO_ID, 0)
         self._push_ego()
 

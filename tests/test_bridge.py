@@ -157,6 +157,9 @@ def test_bad_ego_placement_raises(grid_net: Path) -> None:
             sim.add_ego("no_such_lane", 0.0, ("A0A1",))
         with pytest.raises(EgoPlacementError):
             sim.add_ego(LANE, 500.0, ("A0A1",))  # the lane is 137.6 m long
+        with pytest.raises(EgoPlacementError):
+            sim.add_ego(LANE, 10.0, ("A0A1", "no_such_edge"))
+        assert sim.add_ego(LANE, 10.0, ("A0A1",)).ego is not None  # a good try still works
 
 
 def test_ego_can_start_inside_a_junction(grid_net: Path) -> None:
