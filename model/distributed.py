@@ -31,7 +31,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
-from torch.utils.data import DataLoader, Sampler
+from torch.utils.data import DataLoader, Sampler, TensorDataset
 
 TORCHRUN_ENV = ("RANK", "WORLD_SIZE", "LOCAL_RANK")
 
@@ -90,9 +90,9 @@ def loader_order(n: int, seed: int) -> list[int]:
     loader over the indices themselves, so it follows torch's sampler exactly."""
     if n == 0:
         return []
-    loader = DataLoader(range(n), batch_size=n, shuffle=True,
+    loader = DataLoader(TensorDataset(torch.arange(n)), batch_size=n, shuffle=True,
                         generator=torch.Generator().manual_seed(seed))
-    return [int(i) for batch in loader for i in batch]
+    return [int(i) for (batch,) in loader for i in batch]
 
 
 class GlobalBatchSampler(Sampler[list[int]]):
