@@ -41,7 +41,7 @@ from sensors.scene import (
     near_tile,
     static_scene,
 )
-from sumo_bridge.snapshot import LightState, Snapshot
+from sumo_bridge.snapshot import ActorKind, Actors, LightState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
 UInt8Array = npt.NDArray[np.uint8]
@@ -238,6 +238,44 @@ def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View):
     return np.concatenate(quads), np.concatenate(rgb), np.concatenate(key)
 
 
+BRAKE_BIT = 8  # SUMO vehicle signal bit 3: brake light (Actors.signals)
+BRAKE_RGB = (255, 35, 30)
+BRAKE_LAMP_M = (0.3, 0.18)  # width, height of one rear lamp
+
+
+def _brake_faces(actors: Actors, view: _View):
+    """Lit rear lamps of braking vehicles whose rear faces the camera (two per vehicle),
+    keyed just after the vehicle's own faces (same group depth as :func:`_box_faces`)."""
+    empty = np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
+    if len(actors) == 0:
+        return empty
+    size = np.asarray(actors.size, dtype=np.float64)
+    braking = ((np.asarray(actors.signals) & BRAKE_BIT) != 0) & \
+        (np.asarray(actors.kind) != ActorKind.PEDESTRIAN) & np.all(size > 0.0, axis=1)
+    idx = np.flatnonzero(braking)
+    idx = idx[view.sees(actors.position[idx], np.hypot(size[idx, 0], size[idx, 1]) / 2.0)]
+    if len(idx) == 0:
+        return empty
+    pos, yaw, (length, width, height) = actors.position[idx], actors.yaw_rad[idx], size[idx].T
+    fwd = np.stack([np.cos(yaw), np.sin(yaw)], 1)
+    left = np.stack([-fwd[:, 1], fwd[:, 0]], 1)
+    rear = pos - fwd * (length / 2.0 + 0.02)[:, None]
+    show = np.einsum("nk,nk->n", view.cam[:2] - rear, -fwd) > 0.0
+    cabin = pos - fwd * (0.08 * length)[:, None]  # as sensors.scene.actor_boxes
+    key = np.minimum(np.hypot(*(pos - view.cam[:2]).T), np.hypot(*(cabin - view.cam[:2]).T))
+    zc = 0.55 * height * 0.7
+    hw, hh = BRAKE_LAMP_M[0] / 2.0, BRAKE_LAMP_M[1] / 2.0
+    quads = []
+    for side in (1.0, -1.0):
+        c = rear + left * (side * (width / 2.0 - 0.1 - hw))[:, None]
+        a, b = c - left * hw, c + left * hw
+        quads.append(np.stack([np.column_stack([a, zc - hh]), np.column_stack([b, zc - hh]),
+                               np.column_stack([b, zc + hh]), np.column_stack([a, zc + hh])], 1))
+    q = np.concatenate(quads)[np.tile(show, 2)]
+    k = np.tile(key - 2e-3, 2)[np.tile(show, 2)]
+    return q, np.tile(np.array(BRAKE_RGB, float), (len(q), 1)), k
+
+
 def _clip_near(poly: FloatArray, near: float) -> FloatArray:
     """Sutherland-Hodgman clip of a camera-frame polygon (K, 3) to z >= near."""
     out = []
@@ -292,7 +330,7 @@ def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfi
                           props, head_boxes(scene.heads)])
     parts = [_box_faces(boxes, view),
              _wall_faces(scene.walls_near(cam[:2], config.draw_distance_m), view),
-             _lamp_faces(scene, snapshot, view)]
+             _lamp_faces(scene, snapshot, view), _brake_faces(snapshot.actors, view)]
     quads = np.concatenate([p[0] for p in parts])
     rgb = np.concatenate([p[1] for p in parts])
     key = np.concatenate([p[2] for p in parts])

@@ -226,3 +226,22 @@ def test_camera_output_does_not_depend_on_the_tile_cache() -> None:
     render_camera(far, road, cfg)  # loads other tiles
     static_scene(road).tiles.clear()
     np.testing.assert_array_equal(render_camera(snap, road, cfg), first)
+
+
+def test_braking_vehicle_shows_lit_rear_lamps() -> None:
+    def snap(signals: int) -> Snapshot:
+        actors = Actors(ids=("lead",), kind=np.array([ActorKind.VEHICLE]),
+                        position=np.array([[10.0, 0.0]]), yaw_rad=np.zeros(1),
+                        speed_mps=np.zeros(1), size=np.array([[4.0, 2.0, 1.5]]),
+                        lane_ids=("",), signals=np.array([signals]))
+        return Snapshot(0, 0.0, ego_state(np.zeros(2), 0.0), actors, np.zeros(0, np.int64))
+
+    road, cfg = _road(), CameraConfig()
+    braking, rolling = render_camera(snap(8), road, cfg), render_camera(snap(0), road, cfg)
+    # Lamps 0.75 m either side at 0.58 m height on the rear face 6.68 m from the camera.
+    depth = 10.0 - 2.0 - 0.02 - CAM_X
+    row = round(128.0 + F_PX * (CAM_Z - 0.55 * 1.5 * 0.7) / depth)
+    for y in (0.75, -0.75):
+        col = round(128.0 - F_PX * y / depth)
+        assert tuple(braking[row, col]) == (255, 35, 30)
+        assert tuple(rolling[row, col]) != (255, 35, 30)
