@@ -169,12 +169,14 @@ class Walls:
 
 @dataclass(frozen=True, slots=True)
 class SignalHeads:
-    """H traffic-light heads: position (H, 3) [m] head centre; yaw (H,) direction the
-    lamps face [rad]; link_head (L,) the head of each entry of ``signal_links``."""
+    """K traffic-light heads in G groups (a group shows one state): position (K, 3) [m]
+    head centre; yaw (K,) direction the lamps face [rad]; link_head (L,) the group of each
+    entry of ``signal_links``; group (K,) the group of each head."""
 
     position: FloatArray
     yaw: FloatArray
     link_head: IntArray
+    group: IntArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -253,26 +255,41 @@ def _props(geometry: MapGeometry) -> Boxes:
     return _box_rows(rows)
 
 
+FAR_HEAD_BEYOND_M = 2.0  # far-side copy: this far past the junction's exit
+MIN_FAR_DEPTH_M = 3.0  # junctions shallower than this get no far-side copy
+
+
 def _heads(geometry: MapGeometry) -> SignalHeads:
-    """One head per distinct hanging position; lamps face against the from_lane's end."""
-    lane_end = {ln.id: ln.centreline[-2:] for ln in geometry.lanes if len(ln.centreline) >= 2}
+    """Heads grouped by hanging position, lamps facing against the from_lane's end; each
+    group also gets a copy across the junction (far-right corner, at the depth of its
+    longest straight-ahead connection), so a car waiting at the stop line still sees it."""
+    lanes = {ln.id: ln.centreline for ln in geometry.lanes if len(ln.centreline) >= 2}
     keyed: dict[tuple[int, int, int], list[int]] = {}
-    yaw_of: dict[tuple[int, int, int], float] = {}
     for i, link in enumerate(geometry.signal_links):
         hx, hy, hz = (int(v) for v in np.rint(np.asarray(link.head_position) * 10.0))
-        key = (hx, hy, hz)
-        keyed.setdefault(key, []).append(i)
-        if key not in yaw_of and link.from_lane in lane_end:
-            (ax, ay), (bx, by) = lane_end[link.from_lane]
-            yaw_of[key] = float(np.arctan2(ay - by, ax - bx))  # facing oncoming traffic
-    keys = list(keyed)
-    pos = np.array([geometry.signal_links[keyed[k][0]].head_position for k in keys],
-                   dtype=np.float64).reshape(-1, 3)
+        keyed.setdefault((hx, hy, hz), []).append(i)
+    pos, yaw, group = [], [], []
     link_head = np.zeros(len(geometry.signal_links), dtype=np.int64)
-    for h, k in enumerate(keys):
-        link_head[keyed[k]] = h
-    return SignalHeads(position=pos, yaw=np.array([yaw_of.get(k, 0.0) for k in keys]),
-                       link_head=link_head)
+    for g, members in enumerate(keyed.values()):
+        link_head[members] = g
+        first = geometry.signal_links[members[0]]
+        p = np.asarray(first.head_position, dtype=np.float64)
+        line = lanes.get(first.from_lane)
+        d = np.array([1.0, 0.0]) if line is None else line[-1] - line[-2]
+        d = d / max(float(np.linalg.norm(d)), 1e-9)
+        pos.append(p)
+        yaw.append(float(np.arctan2(-d[1], -d[0])))  # facing oncoming traffic
+        group.append(g)
+        vias = [lanes[geometry.signal_links[i].via_lane] for i in members
+                if geometry.signal_links[i].via_lane in lanes]
+        depth = max((float(np.dot(v[-1] - v[0], d)) for v in vias), default=0.0)
+        if depth >= MIN_FAR_DEPTH_M:
+            pos.append(p + np.array([*(d * (depth + FAR_HEAD_BEYOND_M)), 0.0]))
+            yaw.append(yaw[-1])
+            group.append(g)
+    return SignalHeads(position=np.array(pos, dtype=np.float64).reshape(-1, 3),
+                       yaw=np.array(yaw, dtype=np.float64), link_head=link_head,
+                       group=np.array(group, dtype=np.int64))
 
 
 def build_static_scene(geometry: MapGeometry) -> StaticScene:
@@ -322,14 +339,20 @@ _HEAD_RANK = np.array([1, 2, 3, 0])  # by LightState value: RED, YELLOW, GREEN, 
 _RANK_STATE = np.array([LightState.OFF, LightState.RED, LightState.YELLOW, LightState.GREEN])
 
 
-def head_states(heads: SignalHeads, signal_state: IntArray) -> IntArray:
-    """LightState (H,) per head: green if any of its links is green, else yellow if any is
-    yellow, else red if any is red, else off (also when the snapshot lacks the links)."""
+def group_states(heads: SignalHeads, signal_state: IntArray) -> IntArray:
+    """LightState (G,) per head group: green if any of its links is green, else yellow if
+    any is yellow, else red if any is red, else off (also when the snapshot lacks them)."""
     state = np.asarray(signal_state, dtype=np.int64)
     n = min(len(state), len(heads.link_head))
-    rank = np.zeros(len(heads.yaw), dtype=np.int64)
+    groups = int(heads.group.max()) + 1 if len(heads.group) else 0
+    rank = np.zeros(groups, dtype=np.int64)
     np.maximum.at(rank, heads.link_head[:n], _HEAD_RANK[np.clip(state[:n], 0, 3)])
     return _RANK_STATE[rank]
+
+
+def head_states(heads: SignalHeads, signal_state: IntArray) -> IntArray:
+    """LightState (K,) per head: its group's state (:func:`group_states`)."""
+    return group_states(heads, signal_state)[heads.group]
 
 
 @functools.lru_cache(maxsize=1 << 16)

@@ -19,7 +19,7 @@ from pipeline.plan import DenseRoute
 from sensors.config import TopDownConfig
 from sensors.errors import NoEgoError
 from sensors.raster import GROUND_RGB, GroundClass
-from sensors.scene import actor_boxes, box_corners, head_states, static_scene
+from sensors.scene import actor_boxes, box_corners, group_states, static_scene
 from sumo_bridge.snapshot import ActorKind, LightState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
@@ -118,7 +118,7 @@ def topdown_classes(snapshot: Snapshot, geometry: MapGeometry, config: TopDownCo
         pts = _polys(w2p, [np.asarray(route_points, float)])
         cv2.polylines(out, pts, False, int(TopDownClass.ROUTE),
                       max(1, round(ROUTE_WIDTH_M * ppm)), cv2.LINE_8, SHIFT)
-    states = head_states(scene.heads, snapshot.signal_state)
+    states = group_states(scene.heads, snapshot.signal_state)
     for link, head in zip(geometry.signal_links, scene.heads.link_head, strict=True):
         cls = _LIGHT_CLASS.get(LightState(int(states[head])))
         if cls is not None:
