@@ -245,3 +245,15 @@ def test_braking_vehicle_shows_lit_rear_lamps() -> None:
         col = round(128.0 - F_PX * y / depth)
         assert tuple(braking[row, col]) == (255, 35, 30)
         assert tuple(rolling[row, col]) != (255, 35, 30)
+
+
+def test_signal_head_also_hangs_across_the_junction() -> None:
+    base = _road(signal_head=(15.0, -3.0, 5.0))
+    via = Lane(":j_0", ":j", 0, np.array([[12.0, -1.75], [18.0, -1.75]]), 3.5, 13.9, 6.0, True)
+    road = MapGeometry(**{**{f: getattr(base, f) for f in MapGeometry.__slots__},
+                          "lanes": base.lanes + (via,)})
+    img = render_camera(_snapshot([], [LightState.GREEN]), road, CameraConfig()).astype(int)
+    # Copy at 15 + 6 m junction depth + 2 m = 23 m; its green lamp 0.32 m below 5 m.
+    depth = 23.0 - 0.175 - 0.01 - CAM_X
+    px = img[round(128.0 - F_PX * (5.0 - 0.32 - CAM_Z) / depth), round(128.0 + F_PX * 3.0 / depth)]
+    assert px[1] > 200 and px[0] < 80
