@@ -7,8 +7,9 @@ route curvature, and by a stopping profile v = sqrt(2 a d) in front of every haz
 leaders in the route corridor (within max(10, 3 v) m), walkers crossing the path, red
 and yellow lights on the links the route uses, stop signs (until halted below 0.1 m/s)
 and, at unsignalised junctions where the route has a minor link, vehicles that have
-priority. Drives through :class:`model.controller.WaypointController`; steering noise
-N(0, 0.01) from the rng given in ``reset``. Pure function of its inputs and that rng.
+priority. A parked obstacle partly in the lane is passed by nudging the path sideways
+(pipeline/expert_nudge.py). Drives through :class:`model.controller.WaypointController`;
+steering noise N(0, 0.01) from the rng given in ``reset``. Pure function of its inputs and that rng.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from model.controller import WaypointController
 from networks.geometry import MapGeometry
 from pipeline.agents import AgentInput
 from pipeline.expert_hazards import Hazards, RouteIndex
+from pipeline.expert_nudge import Nudger
 from pipeline.plan import DenseRoute, RoadOption
 from sumo_bridge.frames import world_to_ego
 from sumo_bridge.snapshot import Control, EgoState, Snapshot
@@ -118,10 +120,12 @@ class ExpertAgent:
         cfg = self.config
         self._route, self._rng = route, rng
         self.controller.reset()
-        self._near = RoutePlanner(route.points, cfg.near_min_m, cfg.near_max_m)
+        self._index = RouteIndex(route)
+        self._nudger = Nudger(self._index)
+        # the near planner shares the index's path array, so a nudge moves the aim too
+        self._near = RoutePlanner(self._index.points, cfg.near_min_m, cfg.near_max_m)
         self._far_idx = downsample_indices(route, cfg.far_spacing_m)
         self._far = RoutePlanner(route.points[self._far_idx], cfg.far_min_m, cfg.far_max_m)
-        self._index = RouteIndex(route)
         self._hazards = None
         self.target_point_world = route.points[self._far_idx[min(1, len(self._far_idx) - 1)]]
         self.command = RoadOption(int(route.commands[0]))
@@ -131,7 +135,8 @@ class ExpertAgent:
         if self._route is None or snapshot is None or geometry is None or snapshot.ego is None:
             raise ValueError("ExpertAgent needs reset() and a privileged observation with an ego")
         ego = snapshot.ego
-        near = self._route.points[self._near.step(ego.position)]
+        self._nudger.update(snapshot, self._index.progress(ego.position))
+        near = self._index.points[self._near.step(ego.position)]
         far_k = self._far.step(ego.position)
         far_i = int(self._far_idx[far_k])
         self.target_point_world = self._route.points[far_i]

@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from networks.geometry import MapGeometry
 from pipeline.plan import DenseRoute
-from sumo_bridge.snapshot import ActorKind, LightState, Snapshot
+from sumo_bridge.snapshot import ActorKind, Actors, LightState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -26,6 +26,7 @@ VEHICLE_SPEED_FACTOR_S = 3.0  # auto_pilot.py: the 3 v of max(10, 3 v)
 MIN_GAP_M = 4.0  # ours: bumper-to-bumper gap kept to a leader
 CORRIDOR_MARGIN_M = 0.4  # ours: lateral slack of the route corridor
 PREDICT_S = 1.0  # ours: actors are also checked where they will be in 1 s
+ONCOMING_REACTION_S = 1.0  # ours: extra time an oncoming car keeps closing in
 MAX_ACTOR_SPEED_MPS = 20.0  # ours: bound for the pre-filter radius of predicted positions
 WALKER_HORIZON_S = 2.0  # ours: a walker's path segment is 2 s of its motion (>= 1.5 m)
 WALKER_GAP_M = 3.0  # ours: stop this far before a crossing walker
@@ -58,7 +59,8 @@ class RouteIndex:
 
     def __init__(self, route: DenseRoute) -> None:
         self.route = route
-        self.points, self.s_m = route.points, route.s_m
+        self.points = route.points.copy()  # the expert's path (the nudger may shift it)
+        self.s_m = route.s_m
         self._i = 0
         dyaw = np.abs(np.diff(np.unwrap(route.yaw_rad)))
         ds = np.maximum(np.diff(route.s_m), 1e-6)
@@ -196,9 +198,17 @@ class Hazards:
             hit = (lat < half) & (s > s_ego)
             for k in np.flatnonzero(hit):
                 gap = s[k] - front - 0.5 * actors.size[cars[k], 0] - MIN_GAP_M
-                along = actors.speed_mps[cars[k]] if moving_away else 0.0
-                best = min(best, stop_speed(gap, decel, float(along)) if gap > 0 else 0.0)
+                along = self._along_speed(actors, int(cars[k]), float(s[k])) if moving_away \
+                    else 0.0
+                if along < 0.0:  # oncoming: it closes the gap while we stop
+                    gap += along * (v / decel + ONCOMING_REACTION_S)
+                best = min(best, stop_speed(gap, decel, max(along, 0.0)) if gap > 0 else 0.0)
         return best, math.inf
+
+    def _along_speed(self, actors: Actors, k: int, s: float) -> float:
+        """An actor's speed along the route [m/s] (negative when it comes towards us)."""
+        yaw = self.index.route.yaw_rad[self.index.index_at(s)]
+        return float(actors.speed_mps[k] * math.cos(actors.yaw_rad[k] - yaw))
 
     def _walker(self, snap: Snapshot, s_ego: float, front: float, decel: float) -> float:
         ego, actors = snap.ego, snap.actors

@@ -208,3 +208,23 @@ def test_same_rng_same_controls_and_noise_is_seeded() -> None:
 def test_needs_privileged_input() -> None:
     with pytest.raises(ValueError, match="privileged"):
         _expert().act(AgentInput(0, 0.0, None, None, None, None))
+
+
+def test_nudges_past_a_parked_obstacle_unless_traffic_comes() -> None:
+    geometry = _geometry(light=False)
+    xs = [float(x) for x in range(0, 31)]
+    parked = (ActorKind.STATIC, 60.0, -0.8, 0.0, 0.0)  # 0.8 m right of the lane centre
+    expert = _expert()
+    route = _route()
+    expert.reset(route, np.random.default_rng(0))
+    control = _drive(expert, geometry, xs, 5.0, actors=_actors([parked]))
+    # shift = -0.8 + (2.0 / 2 + 2.0 / 2 + 0.5) = 1.7 m to the left, alongside the obstacle
+    assert expert._index.points[60, 1] == pytest.approx(1.7)
+    assert expert._index.points[20, 1] == 0.0 and expert._index.points[100, 1] == 0.0
+    assert route.points[60, 1] == 0.0  # the shared route itself is untouched
+    assert control.brake == 0.0 and expert.last_reason == ""
+    # an oncoming car in the shifted path (opposite lane, y = 3.5) stops the pass
+    oncoming = (ActorKind.VEHICLE, 52.0, 3.5, math.pi, 8.0)
+    blocked = _expert()
+    control = _drive(blocked, geometry, xs, 5.0, actors=_actors([parked, oncoming]))
+    assert control.brake == 1.0 and blocked.last_reason == "vehicle"

@@ -1,0 +1,80 @@
+"""Nudging past a parked obstacle that blocks part of the ego's lane.
+
+A static actor (ActorKind.STATIC, the scenario's parked obstacle) in the route corridor
+ahead shifts the expert's path sideways just enough to clear it (left when the obstacle
+sits right of the path, else right), ramped in and out with a smoothstep, never more
+than MAX_NUDGE_M. Traffic in the shifted path is then handled by the normal leader
+logic, so the expert waits for oncoming cars before it passes. Not in junctions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from pipeline.expert_hazards import RouteIndex
+from sumo_bridge.snapshot import ActorKind, Snapshot
+
+FloatArray = npt.NDArray[np.float64]
+
+NUDGE_LOOKAHEAD_M = 35.0  # ours: obstacles this far ahead are planned around
+NUDGE_MARGIN_M = 0.5  # ours: lateral clearance kept to the obstacle
+MAX_NUDGE_M = 2.5  # ours: larger shifts would leave the road; the expert waits instead
+RAMP_IN_M = 12.0  # ours: length of the sideways move before the obstacle
+RAMP_OUT_M = 10.0  # ours: and back after it
+CLEAR_BEFORE_M = 4.0  # ours: fully shifted this far before the obstacle's rear
+
+
+def _smoothstep(t: FloatArray) -> FloatArray:
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+class Nudger:
+    """Keeps the base route points and writes shifted ones into ``index.points``."""
+
+    def __init__(self, index: RouteIndex) -> None:
+        self.index = index
+        self.base = index.points.copy()
+        route = index.route
+        self._normal = np.stack([-np.sin(route.yaw_rad), np.cos(route.yaw_rad)], axis=1)
+        self._internal = np.array([lane.startswith(":") for lane in route.lane_ids])
+        self._shift = np.zeros(len(self.base))
+        self.handled: set[str] = set()
+
+    def update(self, snap: Snapshot, s_ego: float) -> bool:
+        """Plan around new obstacles ahead; True when the path changed."""
+        assert snap.ego is not None
+        actors, ego = snap.actors, snap.ego
+        static = [k for k in np.flatnonzero(actors.kind == ActorKind.STATIC)
+                  if actors.ids[k] not in self.handled]
+        changed = False
+        for k in static:
+            rel = actors.position[k] - ego.position
+            if float(rel @ rel) > (NUDGE_LOOKAHEAD_M + ego.length_m) ** 2:
+                continue
+            lat, s = self.index.project(actors.position[k][None], s_ego, s_ego + NUDGE_LOOKAHEAD_M)
+            i = self.index.index_at(float(s[0]))
+            if s[0] <= s_ego or lat[0] > 0.5 * ego.width_m + actors.size[k, 1] or \
+                    self._internal[max(i - 15, 0): i + 15].any():
+                continue
+            self.handled.add(actors.ids[k])
+            signed = float((actors.position[k] - self.base[i]) @ self._normal[i])
+            need = 0.5 * actors.size[k, 1] + 0.5 * ego.width_m + NUDGE_MARGIN_M
+            shift = signed + need if signed <= 0 else signed - need
+            if abs(shift) > MAX_NUDGE_M or abs(shift) < 1e-3:
+                continue
+            self._add(float(s[0]), 0.5 * float(actors.size[k, 0]), shift)
+            changed = True
+        if changed:
+            self.index.points[:] = self.base + self._normal * self._shift[:, None]
+        return changed
+
+    def _add(self, s_obs: float, half_len: float, shift: float) -> None:
+        s = self.index.s_m
+        start = s_obs - half_len - CLEAR_BEFORE_M
+        end = s_obs + half_len + 2.0
+        w = np.minimum(_smoothstep((s - (start - RAMP_IN_M)) / RAMP_IN_M),
+                       _smoothstep(((end + RAMP_OUT_M) - s) / RAMP_OUT_M))
+        profile = shift * w
+        self._shift = np.where(np.abs(profile) > np.abs(self._shift), profile, self._shift)
