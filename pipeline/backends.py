@@ -52,6 +52,7 @@ WORKER_THREADS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 # Finished ray results held for their turn, per worker: bounds the driver's memory when
 # one slow job holds up the ordered output.
 MAX_AHEAD = 4
+_WORKER_DIED = object()  # sentinel: Ray retried a task max_retries times, its worker died
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -74,22 +75,24 @@ class Shipped:
 def run_ordered(
     fn: Callable[..., R], jobs: Sequence[J], *, workers: int, backend: str = "local",
     address: str | None = None, max_retries: int = 2, out: Path | None = None,
+    lost: Callable[[J], R] | None = None,
 ) -> Iterator[R]:
     """Yield ``fn(job)`` (or ``fn(job, out=out_dir)``) for every job, in job order, running
     up to ``workers`` jobs at once on ``backend`` ("local" or "ray"; ``address`` = a Ray
-    cluster, None = a local one of ``workers`` CPUs). Stopping the iteration early cancels
-    the jobs not started."""
+    cluster, None = a local one of ``workers`` CPUs). A job whose worker keeps dying yields
+    ``lost(job)`` (computed here, in the driver), or raises BackendError when ``lost`` is
+    None. Stopping the iteration early cancels the jobs not started."""
     if backend not in BACKENDS:
         raise BackendError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if workers < 1 or max_retries < 0:
         raise ValueError("workers must be >= 1 and max_retries >= 0")
     if backend == "ray":
-        return _run_ray(fn, jobs, workers, address, max_retries, out)
+        return _run_ray(fn, jobs, workers, address, max_retries, out, lost)
     if address is not None:
         raise BackendError("--address is for --backend ray")
     if workers == 1:
         return _run_inline(fn, jobs, out)
-    return _run_pool(fn, jobs, workers, max_retries, out)
+    return _run_pool(fn, jobs, workers, max_retries, out, lost)
 
 
 def _call(fn: Callable[..., R], job: Any, out: Path | None) -> R:
@@ -102,38 +105,74 @@ def _run_inline(fn: Callable[..., R], jobs: Sequence[J], out: Path | None) -> It
         yield _call(fn, job, out)
 
 
+_SPAWN = multiprocessing.get_context("spawn")
+
+
 def _init_pool_worker() -> None:
     for key, value in WORKER_THREADS_ENV.items():
         os.environ.setdefault(key, value)
 
 
 def _run_pool(fn: Callable[..., R], jobs: Sequence[J], workers: int, max_retries: int,
-              out: Path | None) -> Iterator[R]:
+              out: Path | None, lost: Callable[[J], R] | None) -> Iterator[R]:
     """A spawn-context process pool (one simulation per process). A dead worker breaks the
-    whole pool: the pool is rebuilt and every job not yet finished is resubmitted."""
-    context = multiprocessing.get_context("spawn")
-    lost = [0] * len(jobs)
-    start = 0
-    while start < len(jobs):
-        with cf.ProcessPoolExecutor(min(workers, len(jobs) - start), mp_context=context,
+    whole pool without saying whose job killed it: the job next in turn is then run alone
+    (which shows whether it is the culprit), results already finished are kept, and a new
+    pool takes the rest."""
+    results: dict[int, R] = {}  # finished out of turn; kept across pool rebuilds
+    i = 0
+    while i < len(jobs):
+        broken = False
+        with cf.ProcessPoolExecutor(min(workers, len(jobs) - i), mp_context=_SPAWN,
                                     initializer=_init_pool_worker) as pool:
-            futures = {i: pool.submit(_call, fn, jobs[i], out) for i in range(start, len(jobs))}
+            futures = {j: pool.submit(_call, fn, jobs[j], out)
+                       for j in range(i, len(jobs)) if j not in results}
             try:
-                for i in range(start, len(jobs)):
-                    try:
-                        result = futures[i].result()
-                    except cf.process.BrokenProcessPool:
-                        lost[i] += 1
-                        if lost[i] > max_retries:
-                            raise BackendError(f"job {i}: its worker died {lost[i]} times "
-                                               f"(max_retries={max_retries})") from None
-                        log.warning("job %d: worker died, rebuilding the pool", i)
-                        break
-                    start = i + 1
-                    yield result
+                while i < len(jobs):
+                    if i not in results:
+                        try:
+                            results[i] = futures[i].result()
+                        except cf.process.BrokenProcessPool:
+                            broken = True
+                            break
+                    yield results.pop(i)
+                    i += 1
             finally:
+                _keep_finished(futures, results)
                 for future in futures.values():
                     future.cancel()
+        if broken:
+            log.warning("job %d: a worker died; running it alone", i)
+            results[i] = _run_alone(fn, jobs[i], i, max_retries, out, lost)
+
+
+def _keep_finished(futures: dict[int, cf.Future], results: dict[int, Any]) -> None:
+    for j, future in futures.items():
+        if j not in results and future.done() and not future.cancelled():
+            if future.exception() is None:
+                results[j] = future.result()
+
+
+def _run_alone(fn: Callable[..., R], job: J, index: int, max_retries: int, out: Path | None,
+               lost: Callable[[J], R] | None) -> R:
+    """Run one job in its own worker process, up to ``max(1, max_retries)`` times (the
+    pool's attempt was the first); ``lost(job)`` or BackendError once it always dies."""
+    attempts = max(1, max_retries)
+    for _ in range(attempts):
+        with cf.ProcessPoolExecutor(1, mp_context=_SPAWN, initializer=_init_pool_worker) as pool:
+            try:
+                return pool.submit(_call, fn, job, out).result()
+            except cf.process.BrokenProcessPool:
+                continue
+    return _give_up(job, index, f"its worker died {attempts + 1} times", max_retries, lost)
+
+
+def _give_up(job: J, index: int, why: str, max_retries: int,
+             lost: Callable[[J], R] | None) -> R:
+    if lost is None:
+        raise BackendError(f"job {index}: {why} (max_retries={max_retries})")
+    log.error("job %d: %s; recorded as lost", index, why)
+    return lost(job)
 
 
 def ship_outputs(fn: Callable[..., Any], job: Any) -> Shipped:
@@ -201,13 +240,14 @@ def _ray_connect(ray: Any, address: str | None, workers: int) -> bool:
 
 
 def _run_ray(fn: Callable[..., R], jobs: Sequence[J], workers: int, address: str | None,
-             max_retries: int, out: Path | None) -> Iterator[R]:
+             max_retries: int, out: Path | None, lost: Callable[[J], R] | None) -> Iterator[R]:
     ray = import_ray()  # fail here, at the call, not at the first next()
-    return _ray_results(ray, fn, jobs, workers, address, max_retries, out)
+    return _ray_results(ray, fn, jobs, workers, address, max_retries, out, lost)
 
 
 def _ray_results(ray: Any, fn: Callable[..., R], jobs: Sequence[J], workers: int,
-                 address: str | None, max_retries: int, out: Path | None) -> Iterator[R]:
+                 address: str | None, max_retries: int, out: Path | None,
+                 lost: Callable[[J], R] | None) -> Iterator[R]:
     """Keep ``workers`` tasks running; finished ones wait in job order for their turn."""
     started = _ray_connect(ray, address, workers)
     task = ray.remote(_ray_task).options(num_cpus=1, max_retries=max_retries,
@@ -226,7 +266,11 @@ def _ray_results(ray: Any, fn: Callable[..., R], jobs: Sequence[J], workers: int
                 if ray.wait([refs[i]], timeout=0)[0]:
                     break
                 ray.wait(running, num_returns=1)
-            answer = _ray_get(ray, refs.pop(i), i, max_retries)
+            answer = _ray_get(ray, refs.pop(i))
+            if answer is _WORKER_DIED:
+                why = f"its worker died {max_retries + 1} times"
+                yield _give_up(jobs[i], i, why, max_retries, lost)
+                continue
             if out is not None:
                 write_shipped(out, answer.files)
                 answer = answer.result
@@ -246,8 +290,9 @@ def _ray_task(fn: Callable[..., Any], job: Any, ship: bool) -> Any:
     return ship_outputs(fn, job) if ship else fn(job)
 
 
-def _ray_get(ray: Any, ref: Any, index: int, max_retries: int) -> Any:
-    """The task's value; ``fn``'s own exception re-raised as itself."""
+def _ray_get(ray: Any, ref: Any) -> Any:
+    """The task's value (``_WORKER_DIED`` when Ray gave up on it); ``fn``'s own exception
+    re-raised as itself."""
     try:
         return ray.get(ref)
     except ray.exceptions.RayTaskError as exc:
@@ -256,6 +301,5 @@ def _ray_get(ray: Any, ref: Any, index: int, max_retries: int) -> Any:
             raise cause from None
         raise
     except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
-            ray.exceptions.ObjectLostError) as exc:
-        raise BackendError(f"job {index}: its worker died past max_retries={max_retries} "
-                           f"({type(exc).__name__})") from None
+            ray.exceptions.ObjectLostError):
+        return _WORKER_DIED

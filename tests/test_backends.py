@@ -35,6 +35,14 @@ def always_die(x: int) -> int:
     return x
 
 
+def die_on_two(x: int) -> int:
+    """Job 2 kills its worker every time; the others take a while, so they run with it."""
+    if x == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(0.2)
+    return x
+
+
 def reject_three(x: int) -> int:
     if x == 3:
         raise ValueError("job 3 is bad")
@@ -64,6 +72,12 @@ def test_pool_reruns_a_job_whose_worker_died(tmp_path: Path) -> None:
 def test_pool_gives_up_after_max_retries() -> None:
     with pytest.raises(BackendError, match="died 2 times"):
         list(run_ordered(always_die, [7], workers=2, max_retries=1))
+
+
+def test_only_the_job_that_kills_its_worker_is_lost() -> None:
+    results = list(run_ordered(die_on_two, range(6), workers=2, max_retries=1,
+                               lost=lambda x: f"lost {x}"))
+    assert results == [0, 1, "lost 2", 3, 4, 5]
 
 
 def test_job_exception_reaches_caller_as_itself() -> None:

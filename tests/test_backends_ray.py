@@ -21,9 +21,10 @@ TINY_ROLLOUT = {"vehicles": 5, "pedestrians": 2, "max_time_s": 8.0}
 
 
 def write_or_die(x: int, marker_dir: Path, out: Path) -> tuple[int, int]:
-    """Write shards/<x>.bin; job 1 kills its worker process on the first attempt."""
+    """Write shards/<x>.bin; job 1 kills its worker process on the first attempt, job 5
+    on every attempt."""
     marker = marker_dir / f"died-{x}"
-    if x == 1 and not marker.exists():
+    if (x == 1 and not marker.exists()) or x == 5:
         marker.touch()
         os.kill(os.getpid(), signal.SIGKILL)
     (out / "shards").mkdir(parents=True, exist_ok=True)
@@ -34,11 +35,11 @@ def write_or_die(x: int, marker_dir: Path, out: Path) -> tuple[int, int]:
 def test_ray_orders_results_ships_files_and_survives_a_dead_worker(tmp_path: Path) -> None:
     out, markers = tmp_path / "out", tmp_path / "markers"
     markers.mkdir()
-    results = list(run_ordered(partial(write_or_die, marker_dir=markers), range(5), workers=2,
-                               backend="ray", out=out))
-    assert [x for x, _ in results] == [0, 1, 2, 3, 4]
+    results = list(run_ordered(partial(write_or_die, marker_dir=markers), range(6), workers=2,
+                               backend="ray", out=out, max_retries=1, lost=lambda x: (-x, 0)))
+    assert [x for x, _ in results] == [0, 1, 2, 3, 4, -5]
     assert (markers / "died-1").exists()  # job 1's first worker really died
-    assert os.getpid() not in {pid for _, pid in results}  # the work ran in Ray workers
+    assert os.getpid() not in {pid for _, pid in results[:5]}  # the work ran in Ray workers
     assert {p.name: p.read_bytes() for p in (out / "shards").iterdir()} == {
         "0.bin": b"0", "1.bin": b"1", "2.bin": b"4", "3.bin": b"9", "4.bin": b"16"}
 
