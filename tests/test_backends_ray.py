@@ -89,3 +89,40 @@ def test_ray_collect_equals_local_collect_and_survives_a_dead_worker(tmp_path: P
     assert (markers / "died-1").exists()
     assert [i.to_json() for i in infos] == local["shards"]
     assert _shard_bytes(out) == _shard_bytes(tmp_path / "local")
+
+
+def run_task_into(task, out: Path) -> str:
+    """evaluate's worker function writing under ``out`` (what evaluate.py would call)."""
+    from pipeline.evaluate import run_task
+
+    return run_task(replace(task, out=str(out)))
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_ray_evaluate_gives_the_local_records(tmp_path: Path) -> None:
+    import json
+
+    from pipeline.evaluate import EvalTask, evaluate_routes
+    from pipeline.rollout import RolloutConfig
+    from pipeline.route_gen import generate_routes
+    from pipeline.route_xml import write_routes
+
+    routes = tmp_path / "routes.xml"
+    specs = generate_routes("Town05", "short", 2, seed=0)
+    write_routes(routes, specs)
+    rollout = RolloutConfig(vehicles=20, pedestrians=5, max_time_s=10.0)
+    evaluate_routes("expert", routes, out=tmp_path / "local", seeds=(3,), workers=2,
+                    rollout_config=rollout, progress=False)
+    out = tmp_path / "ray"
+    tasks = [EvalTask(agent="expert", spec=spec, index=i, seed=3, out=str(out), rollout=rollout,
+                      video=False, export_sumo=False) for i, spec in enumerate(specs)]
+    statuses = list(run_ordered(run_task_into, tasks, workers=2, backend="ray", out=out))
+    assert statuses == ["ok", "ok"]
+
+    def records(root: Path) -> dict[str, dict]:
+        return {p.name: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}
+                for p in sorted((root / "records").glob("*.json"))}
+
+    assert records(out) == records(tmp_path / "local")
+    assert len(records(out)) == 2
