@@ -12,7 +12,8 @@ Kinds (CARLA Leaderboard 1.0 scenario in brackets):
   jaywalker: a pedestrian crossing the road in front of the ego outside a crossing (S3).
   red_light_runner: a vehicle crossing a signalised junction across the ego's path (S7-9).
   hard_braking_leader: a vehicle appearing ahead of the ego and braking hard (S2).
-  parked_obstacle: a stopped vehicle partly in the ego's lane (S4-like static obstacle).
+  parked_obstacle: a stopped vehicle partly in the ego's lane (S4-like static obstacle),
+  only where a same-direction lane on the left lets the ego pass it by a lane change.
   junction_priority: a vehicle taking the junction across the ego's path at an
   unsignalised junction (S10).
 """
@@ -48,6 +49,11 @@ JUNCTION_CLEAR_M = 15.0  # mid-block sites keep this far from lane ends
 WALK_SPEED_MPS = 1.6  # a brisk walk
 KERB_SETBACK_M = 2.5  # the jaywalker starts this far beyond the lane edge
 OBSTACLE_SHIFT_M = 0.8  # parked obstacle centre, right of the lane centre
+# The ego passes a parked obstacle on the lane to its left (the expert nudges left), so
+# that lane must run on past it: OBSTACLE_PASS_M of it beyond the obstacle to merge back,
+# which also keeps the obstacle at least OBSTACLE_JUNCTION_CLEAR_M before the junction.
+OBSTACLE_PASS_M = 40.0
+OBSTACLE_JUNCTION_CLEAR_M = 30.0
 LEADER_GAP_M = 25.0  # leader appears this far ahead of the ego
 LEADER_LENGTH_M = 120.0  # route ahead the leader may drive
 CROSS_APPROACH_M = 40.0  # crossing vehicles start up to this far before the junction
@@ -81,17 +87,41 @@ def _lane_widths(geometry: MapGeometry) -> dict[str, float]:
     return {lane.id: lane.width_m for lane in geometry.lanes}
 
 
-def _mid_block(route_s: FloatArray, lane_ids: tuple[str, ...]) -> npt.NDArray[np.bool_]:
-    """(N,) route points on a normal lane at least JUNCTION_CLEAR_M from its ends."""
-    ok = np.zeros(len(lane_ids), dtype=bool)
+def _lane_run_extent(route_s: FloatArray,
+                     lane_ids: tuple[str, ...]) -> tuple[FloatArray, FloatArray]:
+    """(N,), (N,) [m] route distance from each point back to where its lane run starts and
+    on to where it ends (a run = consecutive route points on one lane)."""
+    since, until = np.zeros(len(lane_ids)), np.zeros(len(lane_ids))
     start = 0
     for i in range(1, len(lane_ids) + 1):
         if i == len(lane_ids) or lane_ids[i] != lane_ids[start]:
-            if not lane_ids[start].startswith(":"):
-                s = route_s[start:i]
-                ok[start:i] = (s - s[0] >= JUNCTION_CLEAR_M) & (s[-1] - s >= JUNCTION_CLEAR_M)
+            s = route_s[start:i]
+            since[start:i], until[start:i] = s - s[0], s[-1] - s
             start = i
-    return ok
+    return since, until
+
+
+def _mid_block(route_s: FloatArray, lane_ids: tuple[str, ...]) -> npt.NDArray[np.bool_]:
+    """(N,) route points on a normal lane at least JUNCTION_CLEAR_M from its ends."""
+    since, until = _lane_run_extent(route_s, lane_ids)
+    normal = np.array([not lane.startswith(":") for lane in lane_ids], dtype=bool)
+    return normal & (since >= JUNCTION_CLEAR_M) & (until >= JUNCTION_CLEAR_M)
+
+
+def _passable(route_s: FloatArray, lane_ids: tuple[str, ...],
+              geometry: MapGeometry) -> npt.NDArray[np.bool_]:
+    """(N,) route points where a parked obstacle can be passed on the lane to the left.
+
+    The left lane is the same edge's next lane index (same direction in SUMO) and must be
+    a car lane; the route's lane must run on at least OBSTACLE_PASS_M (and
+    OBSTACLE_JUNCTION_CLEAR_M) past the point, so the left lane does too.
+    """
+    car_lanes = {lane.id for lane in geometry.lanes}
+    with_left = {lane.id for lane in geometry.lanes if not lane.internal
+                 and f"{lane.edge_id}_{lane.index + 1}" in car_lanes}
+    _, until = _lane_run_extent(route_s, lane_ids)
+    left = np.array([lane in with_left for lane in lane_ids], dtype=bool)
+    return left & (until >= max(OBSTACLE_PASS_M, OBSTACLE_JUNCTION_CLEAR_M))
 
 
 def _mid_block_site(kind: ScenarioKind, i: int, points: FloatArray, s: FloatArray,
@@ -173,10 +203,12 @@ def candidate_sites(points: FloatArray, lane_ids: tuple[str, ...],
     widths = _lane_widths(geometry)
     mid = np.flatnonzero(_mid_block(s, lane_ids))
     sites = _crossing_sites(points, s, lane_ids, geometry)
+    passable = _passable(s, lane_ids, geometry)
     for kind in (ScenarioKind.JAYWALKER, ScenarioKind.PARKED_OBSTACLE,
                  ScenarioKind.HARD_BRAKING_LEADER):
+        where = mid[passable[mid]] if kind is ScenarioKind.PARKED_OBSTACLE else mid
         sites[kind] = [_mid_block_site(kind, int(i), points, s, widths.get(lane_ids[i], 3.2))
-                       for i in mid[::5]]
+                       for i in where[::5]]
     return sites
 
 

@@ -119,7 +119,7 @@ def test_crossing_kinds_go_where_the_junction_type_says(signalised: Path,
 
 
 def test_jaywalker_and_obstacle_geometry(signalised: Path) -> None:
-    sites, points = plan(signalised, 50.0, seed=1, kinds=(K.JAYWALKER, K.PARKED_OBSTACLE))
+    sites, points = plan(signalised, 50.0, seed=0, kinds=(K.JAYWALKER, K.PARKED_OBSTACLE))
     assert {c.kind for c in sites} == {K.JAYWALKER, K.PARKED_OBSTACLE}
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     for site in sites:
@@ -131,6 +131,30 @@ def test_jaywalker_and_obstacle_geometry(signalised: Path) -> None:
             assert site.path_conflict_s_m == pytest.approx(4.1)
         else:
             np.testing.assert_allclose(site.path[0], centre + [0.8, 0.0], atol=1e-6)
+
+
+def test_parked_obstacles_only_where_the_left_lane_lets_the_ego_pass(
+        signalised: Path, unsignalised: Path) -> None:
+    only = (K.PARKED_OBSTACLE,)
+    sites, points = plan(signalised, 50.0, seed=2, kinds=only)
+    geometry = build_geometry("grid", signalised, None)
+    _, ids = dense_route(geometry)
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    junction_s = cum[[i for i, lane in enumerate(ids) if lane.startswith(":")]]
+    assert sites
+    for site in sites:
+        # 2 car lanes per direction: the route's rightmost lane _1 has lane _2 to its left
+        lane = ids[int(np.argmin(np.abs(cum - site.route_s_m)))]
+        assert lane.endswith("_1") and f"{lane[:-2]}_2" in {ln.id for ln in geometry.lanes}
+        ahead = junction_s[junction_s > site.route_s_m]
+        assert ahead.size == 0 or ahead[0] - site.route_s_m >= 40.0 - 1.0  # 1 m route points
+    # blocks are 150 m with ~20 m junctions: lane B1B2_1 runs y = 160.4 .. 289.6 (route s
+    # ~160 .. ~290), so no obstacle in its last 40 m (s > ~250)
+    assert not any(251.0 < c.route_s_m < 290.0 for c in sites)
+    # one lane per direction: never an obstacle, other kinds take its place
+    assert plan(unsignalised, 50.0, seed=2, kinds=only)[0] == ()
+    mixed, _ = plan(unsignalised, 50.0, seed=2)
+    assert mixed and K.PARKED_OBSTACLE not in {c.kind for c in mixed}
 
 
 # -- live ----------------------------------------------------------------------------------
@@ -193,9 +217,11 @@ def test_leader_appears_ahead_and_brakes_hard(signalised: Path) -> None:
 
 @pytest.mark.sumo
 def test_parked_obstacle_is_static_in_the_lane_and_goes_once_passed(signalised: Path) -> None:
-    snaps, sites = drive(signalised, K.PARKED_OBSTACLE, ticks=500)
-    actor = first_actor(snaps, "scenario.parked_obstacle.")
-    seen = track(snaps, actor)
+    snaps, sites = drive(signalised, K.PARKED_OBSTACLE, ticks=800)
+    # the first obstacle (~56 m) is already within the 80 m trigger at the start; the
+    # second (~211 m) shows when and how it appears
+    assert [round(c.route_s_m) for c in sites[:2]] == [56, 211]
+    seen = track(snaps, "scenario.parked_obstacle.1")
     assert gap_to_ego(*seen[0]) > 60.0
     positions = np.array([s.actors.position[i] for s, i in seen])
     np.testing.assert_allclose(positions - positions[0], 0.0, atol=1e-6)
