@@ -1,0 +1,108 @@
+"""End to end through real libsumo: collect with the expert, resume a killed collection,
+and evaluate the expert on the collected routes (the Quick start's main job, small)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.sumo
+
+SMALL = ["--town", "Town05", "--kind", "tiny", "--count", "2", "--vehicles", "15",
+         "--pedestrians", "5", "--seed", "3"]
+
+
+def _pipeline(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True,
+                          text=True, timeout=900)
+    if check:
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc
+
+
+def _shards(root: Path) -> dict[str, dict[str, np.ndarray]]:
+    out = {}
+    for path in sorted((root / "shards").glob("*.npz")):
+        with np.load(path) as data:
+            out[path.name] = {k: data[k] for k in data.files}
+    return out
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("collect") / "data"
+    _pipeline("collect", *SMALL, "--out", str(out))
+    return out
+
+
+def test_collect_writes_shards_manifest_and_labels(collected: Path) -> None:
+    manifest = json.loads((collected / "manifest.json").read_text())
+    assert manifest["format"] == "sumodrive-dataset/1"
+    assert (collected / "routes.xml").is_file()
+    shards = _shards(collected)
+    assert len(shards) == len(manifest["shards"]) >= 1
+    for arrays in shards.values():
+        t = len(arrays["camera"])
+        assert arrays["camera"].shape == (t, 256, 256, 3) and arrays["camera"].dtype == np.uint8
+        assert arrays["lidar_bev"].shape == (t, 2, 256, 256) and arrays["lidar_bev"].max() <= 5
+        assert arrays["waypoints"].shape == (t, 4, 2)
+        # The expert drives forward: waypoints of moving frames lie ahead of the car.
+        moving = arrays["speed"] > 2.0
+        assert moving.any()
+        assert (arrays["waypoints"][moving, -1, 0] > 1.0).all()
+        # Consecutive recorded positions are 0.5 s apart: |dp| <= 0.5 s * 20 m/s.
+        steps = np.linalg.norm(np.diff(arrays["position"], axis=0), axis=1)
+        assert steps.max() < 10.0
+
+
+def test_dataset_stats_and_show(collected: Path, tmp_path: Path) -> None:
+    stats = _pipeline("dataset", "stats", str(collected)).stdout
+    assert "Town05" in stats
+    route = json.loads((collected / "manifest.json").read_text())["shards"][0]["route_id"]
+    png = tmp_path / "strip.png"
+    _pipeline("dataset", "show", str(collected), "--route", route, "-o", str(png))
+    assert png.stat().st_size > 10_000
+
+
+def test_collect_refuses_to_overwrite_a_dataset(collected: Path) -> None:
+    before = (collected / "manifest.json").read_bytes()
+    proc = _pipeline("collect", *SMALL, "--out", str(collected), check=False)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "--resume" in proc.stderr
+    assert (collected / "manifest.json").read_bytes() == before
+
+
+def test_killed_collection_resumes_to_the_same_dataset(collected: Path, tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "collect", *SMALL, "--out",
+                             str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while not list((out / "shards").glob("*.npz")) and time.monotonic() < deadline:
+        if proc.poll() is not None:
+            break
+        time.sleep(0.2)
+    proc.kill()
+    proc.wait()
+    _pipeline("collect", *SMALL, "--out", str(out), "--resume")
+    reference, resumed = _shards(collected), _shards(out)
+    assert reference.keys() == resumed.keys()
+    for name, arrays in reference.items():
+        for key, value in arrays.items():
+            np.testing.assert_array_equal(value, resumed[name][key], err_msg=f"{name}:{key}")
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_expert_evaluation_of_the_collected_routes(collected: Path, tmp_path: Path) -> None:
+    out = tmp_path / "eval"
+    _pipeline("evaluate", "--agent", "expert", "--routes", str(collected / "routes.xml"),
+              "--vehicles", "15", "--out", str(out))
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("driving_score", "route_completion", "infraction_score"):
+        assert 0.0 <= summary[key] <= 100.0
+    assert summary["route_completion"] >= 80.0
