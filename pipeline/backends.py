@@ -33,6 +33,7 @@ import logging
 import multiprocessing
 import os
 import shutil
+import socket
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -52,6 +53,7 @@ WORKER_THREADS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 # Finished ray results held for their turn, per worker: bounds the driver's memory when
 # one slow job holds up the ordered output.
 MAX_AHEAD = 4
+CONNECT_TIMEOUT_S = 5.0  # to a cluster's head (GCS) before handing over to ray.init
 _WORKER_DIED = object()  # sentinel: Ray retried a task max_retries times, its worker died
 
 J = TypeVar("J")
@@ -219,6 +221,19 @@ def import_ray() -> Any:
     return ray
 
 
+def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Fail fast (one line) on a ``host:port`` nobody listens on; Ray itself retries for
+    minutes. Other address forms ("auto", "ray://...") are left to Ray."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "/" in address:
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise BackendError(f"cannot reach a Ray cluster at {address}: {exc.strerror or exc}"
+                           ) from None
+
+
 def _ray_connect(ray: Any, address: str | None, workers: int) -> bool:
     """Connect to ``address`` or start a local cluster of ``workers`` CPUs on 127.0.0.1;
     True when this call started it (and so must shut it down)."""
@@ -232,6 +247,7 @@ def _ray_connect(ray: Any, address: str | None, workers: int) -> bool:
             ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
                      **common)
         else:
+            check_reachable(address)
             ray.init(address=address, **common)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = address or "a local cluster"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.backends import run_ordered
+from pipeline.backends import BackendError, run_ordered
 
 pytest.importorskip("ray")
 
@@ -42,6 +42,12 @@ def test_ray_orders_results_ships_files_and_survives_a_dead_worker(tmp_path: Pat
     assert os.getpid() not in {pid for _, pid in results[:5]}  # the work ran in Ray workers
     assert {p.name: p.read_bytes() for p in (out / "shards").iterdir()} == {
         "0.bin": b"0", "1.bin": b"1", "2.bin": b"4", "3.bin": b"9", "4.bin": b"16"}
+
+
+def test_unreachable_cluster_is_one_line_fast() -> None:
+    results = run_ordered(abs, [1], workers=1, backend="ray", address="127.0.0.1:1")
+    with pytest.raises(BackendError, match="cannot reach a Ray cluster at 127.0.0.1:1"):
+        next(results)
 
 
 def _tiny_config(**changes: object):
