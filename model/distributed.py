@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from datetime import timedelta
 
 import numpy as np
 import torch
@@ -34,6 +35,9 @@ from torch import nn
 from torch.utils.data import DataLoader, Sampler, TensorDataset
 
 TORCHRUN_ENV = ("RANK", "WORLD_SIZE", "LOCAL_RANK")
+# How long a rank waits at a collective for the others: rank 0 alone runs validation and
+# closed-loop evaluation between epochs, which takes far longer than torch's 30 min default.
+COLLECTIVE_TIMEOUT_S = 6 * 3600.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,7 +64,8 @@ class DistContext:
         return torch.device(f"cuda:{self.local_rank}" if self.backend == "nccl" else "cpu")
 
 
-def init_from_env(backend: str | None = None) -> DistContext:
+def init_from_env(backend: str | None = None,
+                  timeout_s: float = COLLECTIVE_TIMEOUT_S) -> DistContext:
     """Join the process group torchrun describes in the environment; one-process context
     when WORLD_SIZE is unset or 1. ``backend`` None = nccl with CUDA, else gloo."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -74,8 +79,15 @@ def init_from_env(backend: str | None = None) -> DistContext:
     if backend == "nccl":
         torch.cuda.set_device(ctx.local_rank)
     if not dist.is_initialized():
-        dist.init_process_group(backend, rank=ctx.rank, world_size=world)
+        dist.init_process_group(backend, rank=ctx.rank, world_size=world,
+                                timeout=timedelta(seconds=timeout_s))
     return ctx
+
+
+def barrier(ctx: DistContext) -> None:
+    """Wait until every rank gets here (e.g. after rank 0 wrote a checkpoint)."""
+    if ctx.distributed:
+        dist.barrier()
 
 
 def shutdown(ctx: DistContext) -> None:

@@ -22,6 +22,7 @@ from model.distributed import (
     DistContext,
     GlobalBatchSampler,
     backward_global_mean,
+    barrier,
     init_from_env,
     loader_order,
     shutdown,
@@ -90,9 +91,10 @@ def _train(ctx: DistContext) -> tuple[list[float], nn.Module]:
     return losses, unwrap(model)
 
 
-def test_loader_order_is_the_shuffled_loaders_order() -> None:
+@pytest.mark.parametrize("loader_workers", [0, 2])
+def test_loader_order_is_the_shuffled_loaders_order(loader_workers: int) -> None:
     data = TensorDataset(torch.arange(23))
-    loader = DataLoader(data, batch_size=5, shuffle=True,
+    loader = DataLoader(data, batch_size=5, shuffle=True, num_workers=loader_workers,
                         generator=torch.Generator().manual_seed(4))
     seen = [int(i) for (batch,) in loader for i in batch]
     assert loader_order(23, 4) == seen
@@ -143,6 +145,7 @@ def _worker(out: Path) -> None:
     torch.set_num_threads(1)
     ctx = init_from_env("gloo")
     losses, model = _train(ctx)
+    barrier(ctx)
     flat = torch.cat([p.detach().reshape(-1) for p in model.parameters()])
     gathered = [torch.empty_like(flat) for _ in range(ctx.world_size)]
     torch.distributed.all_gather(gathered, flat)
