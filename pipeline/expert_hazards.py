@@ -29,6 +29,9 @@ PREDICT_S = 1.0  # ours: actors are also checked where they will be in 1 s
 ONCOMING_REACTION_S = 1.0  # ours: extra time an oncoming car keeps closing in
 MAX_ACTOR_SPEED_MPS = 20.0  # ours: bound for the pre-filter radius of predicted positions
 WALKER_HORIZON_S = 2.0  # ours: a walker's path segment is 2 s of its motion (>= 1.5 m)
+WALKER_STILL_MPS = 0.3  # ours: slower walkers are taken as standing
+WALKER_CLEAR_M = 0.8  # ours: lateral room kept to a walking pedestrian's path
+WALKER_STILL_CLEAR_M = 0.5  # ours: and to a standing one
 WALKER_GAP_M = 3.0  # ours: stop this far before a crossing walker
 LIGHT_LOOKAHEAD_M = 45.0  # ours: lights further ahead are ignored
 STOP_LINE_MARGIN_M = 1.0  # ours: halt with the bumper this far before the line
@@ -218,13 +221,17 @@ class Hazards:
         if not len(walkers):
             return math.inf
         heading = np.stack([np.cos(actors.yaw_rad[walkers]), np.sin(actors.yaw_rad[walkers])], 1)
-        reach = np.maximum(actors.speed_mps[walkers] * WALKER_HORIZON_S, 1.5)
+        speed = actors.speed_mps[walkers]
+        # a walker standing still (waiting at the kerb) only counts where it stands
+        reach = np.where(speed > WALKER_STILL_MPS, np.maximum(speed * WALKER_HORIZON_S, 1.5), 0.0)
         frac = np.linspace(0.0, 1.0, 5)
         # (W, 5, 2) samples along each walker's path segment, projected at once
         pos = actors.position[walkers][:, None, :] + heading[:, None, :] * (
             reach[:, None, None] * frac[None, :, None])
         lat, s = self.index.project(pos.reshape(-1, 2), s_ego, s_ego + look)
-        hit = (lat < 0.5 * ego.width_m + 0.8) & (s > s_ego)
+        clear = np.repeat(np.where(speed > WALKER_STILL_MPS, WALKER_CLEAR_M, WALKER_STILL_CLEAR_M),
+                          len(frac))
+        hit = (lat < 0.5 * ego.width_m + clear) & (s > s_ego)
         if not hit.any():
             return math.inf
         return stop_speed(float(s[hit].min()) - front - WALKER_GAP_M, decel)
