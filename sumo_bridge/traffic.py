@@ -54,17 +54,79 @@ def _allows(lane_id: str, vclass: str) -> bool:
     return not allowed or vclass in allowed
 
 
+def _lane_graph(vclass: str) -> dict[str, set[str]]:
+    """Edge id -> edges its ``vclass`` lanes lead to (SUMO links, internal lanes included:
+    for walkers the walking areas and crossings that join sidewalks)."""
+    succ: dict[str, set[str]] = {}
+    for lane in libsumo.lane.getIDList():
+        if not _allows(lane, vclass):
+            continue
+        edge = libsumo.lane.getEdgeID(lane)
+        out = succ.setdefault(edge, set())
+        for link in libsumo.lane.getLinks(lane):
+            if _allows(link[0], vclass):
+                out.add(libsumo.lane.getEdgeID(link[0]))
+    return succ
+
+
+def _postorder(succ: dict[str, set[str]]) -> list[str]:
+    """Nodes of ``succ`` in depth-first finishing order (iterative, sorted for determinism)."""
+    order, seen = [], set()
+    for root in sorted(succ):
+        if root in seen:
+            continue
+        seen.add(root)
+        stack = [(root, iter(sorted(succ[root])))]
+        while stack:
+            node, children = stack[-1]
+            nxt = next((c for c in children if c not in seen and c in succ), None)
+            if nxt is None:
+                order.append(node)
+                stack.pop()
+            else:
+                seen.add(nxt)
+                stack.append((nxt, iter(sorted(succ[nxt]))))
+    return order
+
+
+def reachability_groups(vclass: str, directed: bool) -> dict[str, int]:
+    """Edge id -> label of its strongly connected component in the ``vclass`` lane graph
+    (Kosaraju); undirected (walkers walk sidewalks both ways) gives connected components.
+    Two edges with one label reach each other, so a trip between them has a route."""
+    succ = _lane_graph(vclass)
+    pred: dict[str, set[str]] = {e: set() for e in succ}
+    for a, targets in succ.items():
+        for b in targets & pred.keys():
+            pred[b].add(a)
+            if not directed:
+                succ[b].add(a)
+                pred[a].add(b)
+    label: dict[str, int] = {}
+    for n, root in enumerate(reversed(_postorder(succ))):
+        if root in label:
+            continue
+        label[root], todo = n, [root]
+        while todo:
+            for p in pred[todo.pop()]:
+                if p not in label:
+                    label[p] = n
+                    todo.append(p)
+    return label
+
+
 @dataclass(frozen=True, slots=True)
 class EdgeSet:
     """Non-internal edges usable by one mode: ids (E,), weights (E,) for spawning
-    (proportional to usable lane length), total usable lane length [m]."""
+    (proportional to usable lane length), total usable lane length [m], group (E,) int
+    reachability label (:func:`reachability_groups`): trips stay within one group."""
 
     ids: tuple[str, ...]
     weights: np.ndarray
     lane_length_m: float
+    group: np.ndarray
 
     @staticmethod
-    def scan(vclass: str) -> EdgeSet:
+    def scan(vclass: str, directed: bool = True) -> EdgeSet:
         ids, lengths = [], []
         for edge in libsumo.edge.getIDList():
             if edge.startswith(":"):
@@ -76,7 +138,21 @@ class EdgeSet:
                 lengths.append(len(usable) * libsumo.lane.getLength(f"{edge}_{usable[0]}"))
         total = float(sum(lengths))
         weights = np.asarray(lengths, dtype=np.float64) / total if total else np.zeros(0)
-        return EdgeSet(tuple(ids), weights, total)
+        labels = reachability_groups(vclass, directed)
+        group = np.array([labels.get(e, -1) for e in ids], dtype=np.int64)
+        return EdgeSet(tuple(ids), weights, total, group)
+
+    def pair(self, rng: np.random.Generator) -> tuple[str, str]:
+        """A random (start, goal) in one group; start weighted by lane length, goal too
+        within the start's group. One group: the same draws as an unconstrained pair."""
+        if len(np.unique(self.group)) <= 1:
+            a, b = rng.choice(len(self.ids), size=2, p=self.weights)
+            return self.ids[int(a)], self.ids[int(b)]
+        a = int(rng.choice(len(self.ids), p=self.weights))
+        mates = np.flatnonzero(self.group == self.group[a])
+        w = self.weights[mates]
+        b = int(mates[rng.choice(len(mates), p=w / w.sum())])
+        return self.ids[a], self.ids[b]
 
 
 def density_cap(requested: int, per_km: float, length_m: float) -> int:
@@ -90,7 +166,7 @@ class Traffic:
     def __init__(self, rng: np.random.Generator, n_vehicles: int, n_walkers: int) -> None:
         self._rng = rng
         self.roads = EdgeSet.scan("passenger")
-        self.walkways = EdgeSet.scan("pedestrian")
+        self.walkways = EdgeSet.scan("pedestrian", directed=False)
         self.n_vehicles = density_cap(n_vehicles, MAX_VEHICLES_PER_LANE_KM,
                                       self.roads.lane_length_m)
         self.n_walkers = density_cap(n_walkers, MAX_WALKERS_PER_SIDEWALK_KM,
@@ -108,10 +184,6 @@ class Traffic:
         for _ in range(self.n_walkers):
             self.add_walker()
 
-    def _edge_pair(self, edges: EdgeSet) -> tuple[str, str]:
-        a, b = self._rng.choice(len(edges.ids), size=2, p=edges.weights)
-        return edges.ids[int(a)], edges.ids[int(b)]
-
     def _new_id(self, prefix: str) -> str:
         self._next += 1
         return f"{prefix}.{self._next}"
@@ -120,7 +192,7 @@ class Traffic:
         """Spawn one vehicle on a random edge with a random reachable destination."""
         kind = VEHICLE_TYPES[int(self._rng.choice(len(VEHICLE_TYPES), p=self._shares))]
         for _ in range(ROUTE_TRIES):
-            start, goal = self._edge_pair(self.roads)
+            start, goal = self.roads.pair(self._rng)
             route = libsumo.simulation.findRoute(start, goal, vType=kind.type_id).edges
             if len(route) >= MIN_TRIP_EDGES:
                 break
@@ -137,7 +209,7 @@ class Traffic:
     def add_walker(self) -> str | None:
         """Spawn one pedestrian on a random sidewalk, walking to a random reachable one."""
         for _ in range(ROUTE_TRIES):
-            start, goal = self._edge_pair(self.walkways)
+            start, goal = self.walkways.pair(self._rng)
             stages = libsumo.simulation.findIntermodalRoute(start, goal,
                                                             pType=WALKER_TYPE.type_id)
             if start != goal and len(stages) == 1 and stages[0].edges:

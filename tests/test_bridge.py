@@ -201,6 +201,7 @@ def simulate_120_s(config: SessionConfig, log: Path) -> None:
             assert cycling.mean() >= 0.9, "traffic lights do not cycle through red and green"
     text = log.read_text() if log.exists() else ""
     assert "Error" not in text and "teleport" not in text.lower(), text[:500]
+    assert "No connection" not in text, text[:500]  # every sampled trip had a route
     assert crossed, "no pedestrian used a crossing in 120 s"
 
 
@@ -213,6 +214,22 @@ def test_grid_simulates_120_s_cleanly(grid_net: Path, tmp_path: Path) -> None:
 def test_builtin_town_simulates_120_s_cleanly(town: str, tmp_path: Path) -> None:
     log = tmp_path / "sumo.log"
     simulate_120_s(SessionConfig(town=town, seed=1, error_log=str(log)), log)
+
+
+def test_trips_are_sampled_within_reachable_parts_of_the_town() -> None:
+    with Session(SessionConfig(town="Town07", seed=1, vehicles=0, pedestrians=0)) as sim:
+        roads, walks = sim.traffic.roads, sim.traffic.walkways
+    assert len(set(roads.group.tolist())) == 1  # cars: strongly connected (town_stats)
+    group = dict(zip(walks.ids, walks.group.tolist(), strict=True))
+    # corner a0 of the ring road has no crossing: SUMO finds no walk from one side of the
+    # road a6 -> a0 to the other, so the two sides are apart; consecutive sidewalks along
+    # one side are joined by the corner's walking area
+    assert group["a6-a0"] != group["a0-a6"]
+    assert group["a6-a0"] == group["a0-a1"] and group["a0-a6"] == group["a1-a0"]
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        start, goal = walks.pair(rng)
+        assert group[start] == group[goal]
 
 
 @needs_shared
