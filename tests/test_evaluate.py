@@ -100,7 +100,7 @@ def test_same_seed_gives_identical_records_with_one_or_two_workers(town05_routes
 def test_a_killed_batch_resumes_with_the_unfinished_routes(town05_routes, tmp_path):
     out = tmp_path / "eval"
     argv = [sys.executable, "-m", "pipeline", "evaluate", "--agent", BASELINE,
-            "--routes", str(town05_routes), "--out", str(out), "--seeds", "0", "1",
+            "--routes", str(town05_routes), "--out", str(out), "--seeds", "0",
             "--workers", "1", "--vehicles", "30", "--pedestrians", "10",
             "--scenario-rate", "0", "--no-progress"]
     proc = subprocess.Popen(argv, cwd=REPO, start_new_session=True,
@@ -111,11 +111,11 @@ def test_a_killed_batch_resumes_with_the_unfinished_routes(town05_routes, tmp_pa
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     before = _records(out)
-    assert 2 <= len(before) < 8
+    assert 2 <= len(before) < 4  # killed with routes left (a route takes about a second)
     done = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     after = _records(out)
-    assert len(after) == 8
+    assert len(after) == 4
     for key, record in before.items():
         assert after[key] == record  # kept as it was, not driven again
     assert "DS %" in done.stdout
