@@ -5,6 +5,12 @@ the local backend (1 worker = in this process, 2 = a process pool) and, when Ray
 installed, on a local Ray cluster of 2 CPUs (started once; its start-up is reported apart,
 not charged to the runs). Scaling efficiency = throughput(2) / (2 x throughput(1)); on a
 machine with fewer than 2 free cores it cannot reach 1.
+
+Read the figures with their one-off costs in mind: every fresh worker process pays about
+5 s once per town (imports, the camera's static scene and ground raster, the road graph)
+before its first route. The 1-worker local run drives in this already warm process; the
+pool's workers start cold in every run; Ray's workers stay alive between the two ray runs.
+Short benchmark routes make these costs dominate; long collections amortise them.
 """
 
 from __future__ import annotations
@@ -123,3 +129,4 @@ def run(args: argparse.Namespace) -> None:
 
                 ray.shutdown()
     _report(runs)
+    print("  (fresh workers pay ~5 s start-up each; 1 local worker runs in this warm process)")
