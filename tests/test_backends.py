@@ -129,3 +129,13 @@ def test_ray_backend_without_ray_says_how_to_install(
     assert code == 2
     assert err.splitlines() == [
         "error: --backend ray needs Ray: pip install 'sumodrive[ray]' (or 'ray>=2.9')"]
+
+
+def test_scale_figures_and_efficiency() -> None:
+    from pipeline.bench_scale import ScaleRun, scaling_efficiency
+
+    one = ScaleRun("local", 1, routes=4, samples=100, wall_s=10.0)
+    two = ScaleRun("local", 2, routes=4, samples=100, wall_s=6.25)
+    assert (one.samples_per_s, one.routes_per_min) == (10.0, 24.0)
+    assert two.samples_per_s == 16.0
+    assert scaling_efficiency(one, two) == pytest.approx(0.8)  # 16 / (2 x 10)
