@@ -113,6 +113,14 @@ def stop_speed(distance_m: float, decel_mps2: float, end_mps: float = 0.0) -> fl
         if distance_m > 0 else 0.0
 
 
+def _outline(centre: FloatArray, heading: FloatArray, size: FloatArray) -> FloatArray:
+    """(C, 7, 2) points on each box: centre, 4 corners, front and rear middle [m]."""
+    fwd = heading * (0.5 * size[:, 0])[:, None]
+    left = np.stack([-heading[:, 1], heading[:, 0]], axis=1) * (0.5 * size[:, 1])[:, None]
+    offsets = np.stack([0 * fwd, fwd + left, fwd - left, -fwd + left, -fwd - left, fwd, -fwd], 1)
+    return centre[:, None, :] + offsets
+
+
 def _near(snap: Snapshot, mask: npt.NDArray[np.bool_], radius_m: float) -> npt.NDArray[np.int64]:
     """Indices of actors selected by mask within radius_m of the ego (cheap pre-filter)."""
     assert snap.ego is not None
@@ -192,17 +200,18 @@ class Hazards:
         if not len(cars):
             return math.inf, math.inf
         heading = np.stack([np.cos(actors.yaw_rad[cars]), np.sin(actors.yaw_rad[cars])], axis=1)
-        now = actors.position[cars]
-        later = now + heading * (actors.speed_mps[cars] * PREDICT_S)[:, None]
-        half = 0.5 * ego.width_m + 0.5 * actors.size[cars, 1] + CORRIDOR_MARGIN_M
+        outline = _outline(actors.position[cars], heading, actors.size[cars])  # (C, P, 2)
+        ahead = heading * (actors.speed_mps[cars] * PREDICT_S)[:, None]
         best = math.inf
-        for pos, moving_away in ((now, True), (later, False)):
-            lat, s = self.index.project(pos, s_ego, s_ego + look)
-            hit = (lat < half) & (s > s_ego)
-            for k in np.flatnonzero(hit):
-                gap = s[k] - front - 0.5 * actors.size[cars[k], 0] - MIN_GAP_M
-                along = self._along_speed(actors, int(cars[k]), float(s[k])) if moving_away \
-                    else 0.0
+        for pts, moving_away in ((outline, True), (outline + ahead[:, None, :], False)):
+            lat, s = self.index.project(pts.reshape(-1, 2), s_ego, s_ego + look)
+            hit = ((lat < 0.5 * ego.width_m + CORRIDOR_MARGIN_M) & (s > s_ego)).reshape(
+                len(cars), -1)
+            s_hit = np.where(hit, s.reshape(len(cars), -1), np.inf).min(axis=1)
+            for k in np.flatnonzero(np.isfinite(s_hit)):
+                gap = s_hit[k] - front - MIN_GAP_M
+                along = self._along_speed(actors, int(cars[k]), float(s_hit[k])) \
+                    if moving_away else 0.0
                 if along < 0.0:  # oncoming: it closes the gap while we stop
                     gap += along * (v / decel + ONCOMING_REACTION_S)
                 best = min(best, stop_speed(gap, decel, max(along, 0.0)) if gap > 0 else 0.0)
