@@ -36,6 +36,7 @@ import shutil
 import socket
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -253,6 +254,23 @@ def _ray_connect(ray: Any, address: str | None, workers: int) -> bool:
         where = address or "a local cluster"
         raise BackendError(f"cannot start Ray on {where}: {str(exc).splitlines()[0]}") from None
     return True
+
+
+@contextmanager
+def cluster(backend: str, address: str | None = None, workers: int = 1) -> Iterator[None]:
+    """Keep one Ray connection (or local cluster of ``workers`` CPUs) open for several
+    ``run_ordered`` calls, e.g. a study's collect + evaluate steps, instead of starting one
+    per call (~10 s each). A no-op for the local backend."""
+    if backend != "ray":
+        yield
+        return
+    ray = import_ray()
+    started = _ray_connect(ray, address, workers)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def _run_ray(fn: Callable[..., R], jobs: Sequence[J], workers: int, address: str | None,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.backends import BackendError, run_ordered
+from pipeline.backends import BackendError, cluster, run_ordered
 
 pytest.importorskip("ray")
 
@@ -33,10 +33,17 @@ def write_or_die(x: int, marker_dir: Path, out: Path) -> tuple[int, int]:
 
 
 def test_ray_orders_results_ships_files_and_survives_a_dead_worker(tmp_path: Path) -> None:
+    import ray
+
     out, markers = tmp_path / "out", tmp_path / "markers"
     markers.mkdir()
-    results = list(run_ordered(partial(write_or_die, marker_dir=markers), range(6), workers=2,
-                               backend="ray", out=out, max_retries=1, lost=lambda x: (-x, 0)))
+    with cluster("ray", None, workers=2):
+        results = list(run_ordered(partial(write_or_die, marker_dir=markers), range(6),
+                                   workers=2, backend="ray", out=out, max_retries=1,
+                                   lost=lambda x: (-x, 0)))
+        assert ray.is_initialized()  # the cluster outlives one batch...
+        assert list(run_ordered(abs, [-3, 4], workers=2, backend="ray")) == [3, 4]
+    assert not ray.is_initialized()  # ...and ends with the block
     assert [x for x, _ in results] == [0, 1, 2, 3, 4, -5]
     assert (markers / "died-1").exists()  # job 1's first worker really died
     assert os.getpid() not in {pid for _, pid in results[:5]}  # the work ran in Ray workers
