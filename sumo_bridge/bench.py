@@ -26,7 +26,7 @@ from sumo_bridge.traffic import Traffic
 
 WARMUP_S = 10.0  # simulated seconds before timing starts (initial insertions)
 EGO_CRUISE_MPS = 6.0
-CHUNKS = 3
+CHUNKS = 6  # timed parts per run; the fastest counts
 
 
 def _ticks(seconds: float, step_s: float) -> int:
@@ -95,14 +95,21 @@ class SimBench:
         return self.bare_sps / self.bridge_sps
 
 
-def measure(config: SessionConfig, seconds: float) -> SimBench:
-    """Bare libsumo in a subprocess, then the bridge in this process, same demand."""
+def _bare_in_subprocess(config: SessionConfig, seconds: float) -> float:
     cmd = [sys.executable, "-m", "sumo_bridge.bench", "--town", config.town, "--seed",
            str(config.seed), "--vehicles", str(config.vehicle_count), "--seconds", str(seconds)]
     bare = subprocess.run(cmd, check=True, capture_output=True, text=True)
-    bare_sps = float(json.loads(bare.stdout.strip().splitlines()[-1])["steps_per_s"])
+    return float(json.loads(bare.stdout.strip().splitlines()[-1])["steps_per_s"])
+
+
+def measure(config: SessionConfig, seconds: float) -> SimBench:
+    """Bare libsumo in a subprocess before and after the bridge in this process, same
+    demand; the faster bare run counts (the CPU is shared: a load spike during one run
+    must not pass for bridge overhead, nor hide it)."""
+    before = _bare_in_subprocess(config, seconds)
     bridge_sps, actors = bridge_steps_per_s(config, seconds)
-    return SimBench(bridge_sps, bare_sps, actors)
+    after = _bare_in_subprocess(config, seconds)
+    return SimBench(bridge_sps, max(before, after), actors)
 
 
 def run(args: argparse.Namespace) -> None:
