@@ -22,6 +22,7 @@ import numpy.typing as npt
 from networks.geometry import MapGeometry
 from pipeline.criteria_geometry import (
     LaneIndex,
+    NearbyBounds,
     StopLines,
     box_corners,
     box_polygon_overlap,
@@ -245,21 +246,19 @@ class StaticCollision(_ContactCriterion):
             np.array([p.position for p in props]), np.array([p.yaw_rad for p in props]),
             np.array([p.size[0] for p in props]), np.array([p.size[1] for p in props]),
         ) if props else np.zeros((0, 4, 2))
-        self._prop_bounds = np.concatenate([self._prop_boxes.min(axis=1),
-                                            self._prop_boxes.max(axis=1)], axis=1)
+        self._props = NearbyBounds(np.concatenate([self._prop_boxes.min(axis=1),
+                                                   self._prop_boxes.max(axis=1)], axis=1))
         self._buildings = tuple(np.asarray(b.outline, np.float64) for b in geometry.buildings)
-        self._building_bounds = polygon_bounds(self._buildings)
+        self._building_bounds = NearbyBounds(polygon_bounds(self._buildings))
 
     def contacts(self, tick: EgoTick) -> list[str]:
         hits = touching_of_kind(tick, (ActorKind.STATIC,))
         footprint = tick.footprint
         lo, hi = footprint.min(axis=0), footprint.max(axis=0)
-        for bounds, test in ((self._prop_bounds, self._touches_prop),
+        for bounds, test in ((self._props, self._touches_prop),
                              (self._building_bounds, self._touches_building)):
-            if len(bounds):
-                near = np.flatnonzero((bounds[:, 0] <= hi[0]) & (bounds[:, 2] >= lo[0])
-                                      & (bounds[:, 1] <= hi[1]) & (bounds[:, 3] >= lo[1]))
-                hits += [name for name in (test(int(i), footprint) for i in near) if name]
+            hits += [name for name in (test(int(i), footprint)
+                                       for i in bounds.overlapping(lo, hi)) if name]
         return hits
 
     def _touches_prop(self, i: int, footprint: FloatArray) -> str:

@@ -21,7 +21,7 @@ IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 GRID_CELL_M = 25.0  # lane index cell size; a few lanes per cell in a town
-NEAR_LINES_M = 40.0  # stop lines considered around the ego ...
+NEAR_LINES_M = 40.0  # stop lines and static objects considered around the ego ...
 NEAR_REFRESH_M = 10.0  # ... refreshed after this much movement (steps are < 2 m at 20 Hz)
 _EPS = 1e-9
 
@@ -135,6 +135,7 @@ class LaneIndex:
         self._yaw = np.arctan2(d[:, 1], d[:, 0])
         self._len2 = np.maximum((d * d).sum(axis=1), _EPS)
         self._cells = self._build_cells(reach_m)
+        self._gathered: dict[tuple[int, int], tuple[FloatArray, ...]] = {}
 
     def _build_cells(self, reach_m: float) -> dict[tuple[int, int], IntArray]:
         pad = reach_m + (self._half_w.max() if len(self._half_w) else 0.0)
@@ -147,19 +148,34 @@ class LaneIndex:
                     cells[(cx, cy)].append(seg)
         return {key: np.asarray(val, dtype=np.int64) for key, val in cells.items()}
 
+    def _cell(self, key: tuple[int, int]) -> tuple[FloatArray, ...] | None:
+        """The segment arrays of one grid cell, gathered once and kept: start (K, 2),
+        direction b - a (K, 2), 1 / squared length (K,), half width (K,), yaw (K,),
+        internal (K,)."""
+        cached = self._gathered.get(key)
+        if cached is None:
+            segs = self._cells.get(key)
+            if segs is None:
+                return None
+            a = self._a[segs]
+            cached = (a, self._b[segs] - a, 1.0 / self._len2[segs], self._half_w[segs],
+                      self._yaw[segs], self._internal[segs])
+            self._gathered[key] = cached
+        return cached
+
     def query(self, point: FloatArray) -> LaneHit:
         """Lane relation of one world point (2,) [m]."""
-        key = (math.floor(point[0] / GRID_CELL_M), math.floor(point[1] / GRID_CELL_M))
-        segs = self._cells.get(key)
-        if segs is None:
+        cell = self._cell((math.floor(point[0] / GRID_CELL_M),
+                           math.floor(point[1] / GRID_CELL_M)))
+        if cell is None:
             return LaneHit(math.inf, np.zeros(0), np.zeros(0, bool))
-        a, b = self._a[segs], self._b[segs]
-        t = np.clip(((point - a) * (b - a)).sum(axis=1) / self._len2[segs], 0.0, 1.0)
-        nearest = a + t[:, None] * (b - a)
-        dist = np.hypot(nearest[:, 0] - point[0], nearest[:, 1] - point[1])
-        excess = dist - self._half_w[segs]
+        a, ab, inv_len2, half_w, yaw, internal = cell
+        rel = point - a
+        t = np.clip((rel[:, 0] * ab[:, 0] + rel[:, 1] * ab[:, 1]) * inv_len2, 0.0, 1.0)
+        dx, dy = rel[:, 0] - t * ab[:, 0], rel[:, 1] - t * ab[:, 1]
+        excess = np.sqrt(dx * dx + dy * dy) - half_w
         on = excess <= 0.0
-        return LaneHit(float(excess.min()), self._yaw[segs][on], self._internal[segs][on])
+        return LaneHit(float(excess.min()), yaw[on], internal[on])
 
 
 class StopLines:
@@ -205,6 +221,33 @@ class StopLines:
         hit = start + t[:, None] * (end - start)
         lateral = np.abs(((hit - mid) * self._along[near]).sum(axis=1))
         return near[forward & (lateral <= self._half_len[near])]
+
+
+class NearbyBounds:
+    """Axis-aligned bounds (N, 4) xmin, ymin, xmax, ymax, queried by box overlap around a
+    moving ego: only the subset within NEAR_LINES_M of the last refresh point is tested,
+    refreshed after NEAR_REFRESH_M of movement (a footprint stays well inside that)."""
+
+    def __init__(self, bounds: FloatArray) -> None:
+        self._bounds = bounds.reshape(-1, 4)
+        self._near = np.arange(len(self._bounds))
+        self._near_at: FloatArray | None = None
+
+    def overlapping(self, lo: FloatArray, hi: FloatArray) -> IntArray:
+        """Indices of the bounds that overlap the box [lo, hi] (2,) [m]."""
+        if len(self._bounds) == 0:
+            return self._near
+        centre = 0.5 * (lo + hi)
+        if self._near_at is None or float(np.hypot(*(centre - self._near_at))) > NEAR_REFRESH_M:
+            b = self._bounds
+            r = NEAR_LINES_M
+            self._near = np.flatnonzero((b[:, 0] <= centre[0] + r) & (b[:, 2] >= centre[0] - r)
+                                        & (b[:, 1] <= centre[1] + r)
+                                        & (b[:, 3] >= centre[1] - r))
+            self._near_at = centre.copy()
+        b = self._bounds[self._near]
+        return self._near[(b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0])
+                          & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1])]
 
 
 def lane_end_direction(lane: Lane) -> FloatArray:
