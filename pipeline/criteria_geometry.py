@@ -97,6 +97,9 @@ def polygon_bounds(polygons: tuple[FloatArray, ...]) -> FloatArray:
                      for p in polygons])
 
 
+_Cell = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]
+
+
 @dataclass(frozen=True, slots=True)
 class LaneHit:
     """Where the ego stands relative to the driving lanes.
@@ -135,7 +138,7 @@ class LaneIndex:
         self._yaw = np.arctan2(d[:, 1], d[:, 0])
         self._len2 = np.maximum((d * d).sum(axis=1), _EPS)
         self._cells = self._build_cells(reach_m)
-        self._gathered: dict[tuple[int, int], tuple[FloatArray, ...]] = {}
+        self._gathered: dict[tuple[int, int], _Cell] = {}
 
     def _build_cells(self, reach_m: float) -> dict[tuple[int, int], IntArray]:
         pad = reach_m + (self._half_w.max() if len(self._half_w) else 0.0)
@@ -148,7 +151,7 @@ class LaneIndex:
                     cells[(cx, cy)].append(seg)
         return {key: np.asarray(val, dtype=np.int64) for key, val in cells.items()}
 
-    def _cell(self, key: tuple[int, int]) -> tuple[FloatArray, ...] | None:
+    def _cell(self, key: tuple[int, int]) -> _Cell | None:
         """The segment arrays of one grid cell, gathered once and kept: start (K, 2),
         direction b - a (K, 2), 1 / squared length (K,), half width (K,), yaw (K,),
         internal (K,)."""
