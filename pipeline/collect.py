@@ -227,25 +227,24 @@ def _kept(done: dict[int, dataset.ShardInfo], target: int | None) -> list[datase
 
 def _write_manifest(out: Path, config: CollectConfig, done: dict[int, dataset.ShardInfo],
                     jobs: Sequence[Job]) -> dict[str, Any]:
-    import torch
-
     manifest = {
         "format": dataset.FORMAT,
         "config": {**asdict(config), "rollout": asdict(config.rollout)},
         "seed": config.seed,
         "routes_total": len(jobs),
         "versions": {"python": platform.python_version(), "numpy": np.__version__,
-                     "torch": torch.__version__, "sumo": _sumo_version()},
+                     "torch": _version("torch"), "sumo": _version("eclipse-sumo")},
         "shards": [s.to_json() for s in _kept(done, config.target_frames)],
     }
     dataset.atomic_write_json(out / "manifest.json", manifest)
     return manifest
 
 
-def _sumo_version() -> str:
+def _version(distribution: str) -> str:
+    """Installed version without importing the package (importing torch costs seconds)."""
     from importlib.metadata import version
 
-    return version("eclipse-sumo")
+    return version(distribution)
 
 
 def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
@@ -262,11 +261,10 @@ def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
 
 def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardInfo:
     """Plan, drive and record one route; write its shard. Runs in a worker process."""
-    from sensors.rig import SensorRig
-
     from pipeline.criteria import RouteMonitor
     from pipeline.expert import ExpertAgent
     from pipeline.planner import plan_route
+    from sensors.rig import SensorRig
 
     route = plan_route(job.spec)
     expert = ExpertAgent()
