@@ -63,9 +63,19 @@ def test_expert_halts_fully_at_a_stop_sign() -> None:
     candidates = (plan_route(s) for s in generate_routes("Town05", "tiny", 40, seed=0))
     # the first route that crosses a stop line (a stop-sign lane followed by a junction lane)
     route = next(r for r in candidates if any(
-        a in zones and b.startswith(":") for a, b in zip(r.lane_ids, r.lane_ids[1:])))
+        a in zones and b.startswith(":")
+        for a, b in zip(r.lane_ids[:-1], r.lane_ids[1:], strict=True)))
     result, outcome, spy = _drive(route)
     assert result.end_reason == "completed"
     assert InfractionKind.STOP_SIGN not in [e.kind for e in outcome.events], outcome.events
     at_sign = np.array([speed for speed, why in spy.ticks if why == "stop sign"])
     assert len(at_sign) and at_sign.min() < 0.1
+
+
+@pytest.mark.sumo
+def test_same_seed_same_drive_bit_for_bit() -> None:
+    route = plan_route(generate_routes("Town05", "tiny", 1, seed=4)[0])
+    _, first, _ = _drive(route, seed=7)
+    _, second, _ = _drive(route, seed=7)
+    assert first.ticks == second.ticks
+    assert np.array_equal(first.path, second.path)
