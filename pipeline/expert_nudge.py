@@ -22,6 +22,7 @@ NUDGE_MARGIN_M = 0.5  # ours: lateral clearance kept to the obstacle
 MAX_NUDGE_M = 2.5  # ours: larger shifts would leave the road; the expert waits instead
 RAMP_IN_M = 12.0  # ours: length of the sideways move before the obstacle
 RAMP_OUT_M = 10.0  # ours: and back after it
+BEHIND_M = 30.0  # ours: the shifted band must be free of moving cars this far back
 CLEAR_BEFORE_M = 4.0  # ours: fully shifted this far before the obstacle's rear
 
 
@@ -58,17 +59,33 @@ class Nudger:
             if s[0] <= s_ego or lat[0] > 0.5 * ego.width_m + actors.size[k, 1] or \
                     self._internal[max(i - 15, 0): i + 15].any():
                 continue
-            self.handled.add(actors.ids[k])
             signed = float((actors.position[k] - self.base[i]) @ self._normal[i])
             need = 0.5 * actors.size[k, 1] + 0.5 * ego.width_m + NUDGE_MARGIN_M
             shift = signed + need if signed <= 0 else signed - need
             if abs(shift) > MAX_NUDGE_M or abs(shift) < 1e-3:
+                self.handled.add(actors.ids[k])
                 continue
+            if self._traffic_beside(snap, s_ego, shift):
+                continue  # wait behind the obstacle and try again next tick
+            self.handled.add(actors.ids[k])
             self._add(float(s[0]), 0.5 * float(actors.size[k, 0]), shift)
             changed = True
         if changed:
             self.index.points[:] = self.base + self._normal * self._shift[:, None]
         return changed
+
+    def _traffic_beside(self, snap: Snapshot, s_ego: float, shift: float) -> bool:
+        """Moving vehicles in the shifted lane band from BEHIND_M behind to beside the ego."""
+        assert snap.ego is not None
+        actors = snap.actors
+        cars = np.flatnonzero((actors.kind == ActorKind.VEHICLE) & (actors.speed_mps > 1.0))
+        if not len(cars):
+            return False
+        lo = self.index.index_at(s_ego - BEHIND_M)
+        hi = self.index.index_at(s_ego + snap.ego.length_m) + 1
+        band = self.base[lo:hi] + self._normal[lo:hi] * shift
+        d = np.linalg.norm(actors.position[cars][:, None, :] - band[None], axis=2).min(axis=1)
+        return bool(np.any(d < 0.5 * snap.ego.width_m + 0.5 * actors.size[cars, 1] + 0.4))
 
     def _add(self, s_obs: float, half_len: float, shift: float) -> None:
         s = self.index.s_m

@@ -228,3 +228,15 @@ def test_nudges_past_a_parked_obstacle_unless_traffic_comes() -> None:
     blocked = _expert()
     control = _drive(blocked, geometry, xs, 5.0, actors=_actors([parked, oncoming]))
     assert control.brake == 1.0 and blocked.last_reason == "vehicle"
+
+
+def test_nudge_waits_for_traffic_coming_from_behind() -> None:
+    geometry = _geometry(light=False)
+    parked = (ActorKind.STATIC, 60.0, -0.8, 0.0, 0.0)
+    overtaking = (ActorKind.VEHICLE, 25.0, 3.0, 0.0, 10.0)  # behind-left, faster than us
+    expert = _expert()
+    _drive(expert, geometry, [float(x) for x in range(0, 31)], 5.0,
+           actors=_actors([parked, overtaking]))
+    assert expert._index.points[60, 1] == 0.0  # not shifted yet
+    _drive(expert, geometry, [31.0], 5.0, actors=_actors([parked]))  # it has gone by
+    assert expert._index.points[60, 1] == pytest.approx(1.7)
