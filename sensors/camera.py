@@ -58,6 +58,9 @@ LAMP_OFFSETS_M = {LightState.RED: 0.32, LightState.YELLOW: 0.0, LightState.GREEN
 LAMP_LIT = {LightState.RED: (255, 40, 30), LightState.YELLOW: (255, 200, 20),
             LightState.GREEN: (40, 255, 90)}
 LAMP_DARK = (55, 50, 45)
+_LAMP_STATES = np.array(list(LAMP_OFFSETS_M), dtype=np.int64)  # (3,) drawing order
+_LAMP_DZ = np.array(list(LAMP_OFFSETS_M.values()))  # (3,) [m] above the head centre
+_LAMP_LIT_RGB = np.array([LAMP_LIT[s] for s in LAMP_OFFSETS_M], dtype=np.float64)  # (3, 3)
 # Box faces as corner indices of :func:`sensors.scene.box_corners`.
 BOX_FACES = np.array([[1, 2, 6, 5], [0, 3, 7, 4], [2, 3, 7, 6], [0, 1, 5, 4],
                       [4, 5, 6, 7], [0, 1, 2, 3]])
@@ -175,10 +178,12 @@ def _box_faces(boxes: Boxes, view: _View):
     b = boxes.take(near)
     corners = box_corners(b)
     c, s = np.cos(b.yaw), np.sin(b.yaw)
-    z, o = np.zeros_like(c), np.ones_like(c)
-    normals = np.stack([np.stack([c, s, z], 1), np.stack([-c, -s, z], 1),
-                        np.stack([-s, c, z], 1), np.stack([s, -c, z], 1),
-                        np.stack([z, z, o], 1), np.stack([z, z, -o], 1)], axis=1)  # (N, 6, 3)
+    normals = np.zeros((len(c), 6, 3))  # front, back, left, right, top, bottom
+    normals[:, 0, 0], normals[:, 0, 1] = c, s
+    normals[:, 1, 0], normals[:, 1, 1] = -c, -s
+    normals[:, 2, 0], normals[:, 2, 1] = -s, c
+    normals[:, 3, 0], normals[:, 3, 1] = s, -c
+    normals[:, 4, 2], normals[:, 5, 2] = 1.0, -1.0
     quads = corners[:, BOX_FACES]  # (N, 6, 4, 3)
     centres = quads.mean(axis=2)
     visible = np.einsum("nfk,nfk->nf", normals, cam - centres) > 1e-9
@@ -190,6 +195,20 @@ def _box_faces(boxes: Boxes, view: _View):
     return quads[visible], rgb[visible], key[visible]
 
 
+def _upright_quads(a: FloatArray, b: FloatArray, lo: FloatArray | float,
+                   hi: FloatArray | float) -> FloatArray:
+    """Vertical rectangles (N, 4, 3) [m] with corners (a, lo), (b, lo), (b, hi), (a, hi):
+    a, b (N, 2) ground points, lo, hi (N,) or scalar heights; one allocation."""
+    q = np.empty((len(a), 4, 3))
+    q[:, 0, :2] = a
+    q[:, 1, :2] = b
+    q[:, 2, :2] = b
+    q[:, 3, :2] = a
+    q[:, 0:2, 2] = np.asarray(lo, dtype=np.float64).reshape(-1, 1)
+    q[:, 2:4, 2] = np.asarray(hi, dtype=np.float64).reshape(-1, 1)
+    return q
+
+
 def _wall_faces(walls: Walls, view: _View):
     """Visible wall pieces: quads (F, 4, 3), rgb (F, 3), key (F,)."""
     cam = view.cam
@@ -198,11 +217,10 @@ def _wall_faces(walls: Walls, view: _View):
     keep = view.sees(mid, walls.half_len) & \
         (to_cam[:, 0] * normal[:, 0] + to_cam[:, 1] * normal[:, 1] > 1e-9)
     dist = np.hypot(to_cam[keep, 0], to_cam[keep, 1])
-    p0, p1, h = walls.p0[keep], walls.p1[keep], walls.height[keep]
-    zero = np.zeros_like(h)
-    quads = np.stack([np.column_stack([p0, zero]), np.column_stack([p1, zero]),
-                      np.column_stack([p1, h]), np.column_stack([p0, h])], axis=1)
-    n3 = np.column_stack([normal[keep], zero])
+    h = walls.height[keep]
+    quads = _upright_quads(walls.p0[keep], walls.p1[keep], 0.0, h)
+    n3 = np.zeros((len(h), 3))
+    n3[:, :2] = normal[keep]
     return quads, _shade(walls.rgb[keep], n3), dist
 
 
@@ -223,19 +241,15 @@ def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View):
     pos, fwd, dist = heads.position[keep], facing[keep], dist[keep]
     side = np.stack([-fwd[:, 1], fwd[:, 0]], 1) * (LAMP_SIDE_M / 2.0)
     front = pos[:, :2] + fwd * (HEAD_SIZE_M[0] / 2.0 + 0.01)
-    quads, rgb, key = [], [], []
-    for lamp, dz in LAMP_OFFSETS_M.items():
-        z = pos[:, 2] + dz
-        lo, hi = z - LAMP_SIDE_M / 2.0, z + LAMP_SIDE_M / 2.0
-        quads.append(np.stack([np.column_stack([front - side, lo]),
-                               np.column_stack([front + side, lo]),
-                               np.column_stack([front + side, hi]),
-                               np.column_stack([front - side, hi])], axis=1))
-        lit = np.where((states == lamp)[:, None], np.array(LAMP_LIT[lamp], float),
-                       np.array(LAMP_DARK, float))
-        rgb.append(lit)
-        key.append(dist - 0.5)  # after the head box (its key is the centre distance)
-    return np.concatenate(quads), np.concatenate(rgb), np.concatenate(key)
+    k = len(dist)
+    z = (pos[:, 2][None, :] + _LAMP_DZ[:, None]).reshape(-1)  # lamp-major (3 * K,)
+    quads = _upright_quads(np.tile(front - side, (3, 1)), np.tile(front + side, (3, 1)),
+                           z - LAMP_SIDE_M / 2.0, z + LAMP_SIDE_M / 2.0)
+    lit = (states[None, :] == _LAMP_STATES[:, None]).reshape(-1)
+    rgb = np.where(lit[:, None], np.repeat(_LAMP_LIT_RGB, k, axis=0),
+                   np.array(LAMP_DARK, float))
+    key = np.tile(dist - 0.5, 3)  # after the head box (its key is the centre distance)
+    return quads, rgb, key
 
 
 BRAKE_BIT = 8  # SUMO vehicle signal bit 3: brake light (Actors.signals)
@@ -265,13 +279,11 @@ def _brake_faces(actors: Actors, view: _View):
     key = np.minimum(np.hypot(*(pos - view.cam[:2]).T), np.hypot(*(cabin - view.cam[:2]).T))
     zc = 0.55 * height * 0.7
     hw, hh = BRAKE_LAMP_M[0] / 2.0, BRAKE_LAMP_M[1] / 2.0
-    quads = []
-    for side in (1.0, -1.0):
-        c = rear + left * (side * (width / 2.0 - 0.1 - hw))[:, None]
-        a, b = c - left * hw, c + left * hw
-        quads.append(np.stack([np.column_stack([a, zc - hh]), np.column_stack([b, zc - hh]),
-                               np.column_stack([b, zc + hh]), np.column_stack([a, zc + hh])], 1))
-    q = np.concatenate(quads)[np.tile(show, 2)]
+    offset = np.concatenate([width / 2.0 - 0.1 - hw, -(width / 2.0 - 0.1 - hw)])  # L, R
+    rear2, left2 = np.tile(rear, (2, 1)), np.tile(left, (2, 1))
+    c = rear2 + left2 * offset[:, None]
+    zc2 = np.tile(zc, 2)
+    q = _upright_quads(c - left2 * hw, c + left2 * hw, zc2 - hh, zc2 + hh)[np.tile(show, 2)]
     k = np.tile(key - 2e-3, 2)[np.tile(show, 2)]
     return q, np.tile(np.array(BRAKE_RGB, float), (len(q), 1)), k
 
