@@ -78,13 +78,15 @@ class Shipped:
 def run_ordered(
     fn: Callable[..., R], jobs: Sequence[J], *, workers: int, backend: str = "local",
     address: str | None = None, max_retries: int = 2, out: Path | None = None,
-    lost: Callable[[J], R] | None = None,
+    lost: Callable[[J], R] | None = None, isolate: bool = False,
 ) -> Iterator[R]:
     """Yield ``fn(job)`` (or ``fn(job, out=out_dir)``) for every job, in job order, running
     up to ``workers`` jobs at once on ``backend`` ("local" or "ray"; ``address`` = a Ray
     cluster, None = a local one of ``workers`` CPUs). A job whose worker keeps dying yields
     ``lost(job)`` (computed here, in the driver), or raises BackendError when ``lost`` is
-    None. Stopping the iteration early cancels the jobs not started."""
+    None. ``isolate`` runs jobs in worker processes even with one worker (a crash or the
+    simulator's one-per-process limit never touches the caller). Stopping the iteration
+    early cancels the jobs not started."""
     if backend not in BACKENDS:
         raise BackendError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if workers < 1 or max_retries < 0:
@@ -93,7 +95,7 @@ def run_ordered(
         return _run_ray(fn, jobs, workers, address, max_retries, out, lost)
     if address is not None:
         raise BackendError("--address is for --backend ray")
-    if workers == 1:
+    if workers == 1 and not isolate:
         return _run_inline(fn, jobs, out)
     return _run_pool(fn, jobs, workers, max_retries, out, lost)
 

@@ -10,13 +10,10 @@ the number of workers. OUT/summary.json and OUT/summary.csv hold the global scor
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import hashlib
 import json
 import logging
-import multiprocessing
-import os
 import re
 import time
 from collections.abc import Sequence
@@ -77,6 +74,8 @@ def evaluate_routes(
     export_sumo: bool = False,
     rollout_config: RolloutConfig | None = None,
     progress: bool = True,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``agent`` ("expert" or a checkpoint path) on every route of ``routes`` for
     every seed; returns the summary (also written to OUT/summary.json): driving_score,
@@ -103,7 +102,7 @@ def evaluate_routes(
     if len(todo) < len(tasks):
         log.info("resuming: %d of %d (route, seed) pairs already done", len(tasks) - len(todo),
                  len(tasks))
-    _run_all(todo, workers, progress)
+    _run_all(todo, workers, progress, backend, address)
     records = load_records(out / "records", [t.key for t in tasks])
     return write_summary(out, run, records)
 
@@ -150,49 +149,33 @@ def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
     write_json_atomic(path, run)
 
 
-def _run_all(todo: list[EvalTask], workers: int, progress: bool) -> None:
-    """Run every task in a spawn-context pool; a worker that dies takes only its own route."""
+def _run_all(todo: list[EvalTask], workers: int, progress: bool, backend: str = "local",
+             address: str | None = None) -> None:
+    """Run every task in worker processes (pipeline.backends: a local spawn pool or Ray);
+    a worker that keeps dying costs only its own route, recorded as failed."""
     from tqdm import tqdm
+
+    from pipeline.backends import run_ordered
 
     bar = tqdm(total=len(todo), desc="evaluate", unit="route", disable=not progress)
     if todo:
-        broken = _run_pool(todo, workers, bar)
-        # a worker died (e.g. a segfault) and took the pool: rerun the unfinished tasks alone,
-        # so only the culprit is recorded as failed
-        for task in broken:
-            if _run_pool([task], 1, bar):
-                _write_failure(task, "failed_worker_died", "worker process died", 0.0)
-                bar.update(1)
+        results = run_ordered(run_task_into, todo, workers=min(workers, len(todo)),
+                              backend=backend, address=address, out=Path(todo[0].out),
+                              lost=_record_lost, isolate=True)
+        for task, status in zip(todo, results, strict=True):
+            bar.set_postfix_str(f"{task.spec.route_id}: {status}", refresh=False)
+            bar.update(1)
     bar.close()
 
 
-def _run_pool(tasks: list[EvalTask], workers: int, bar: Any) -> list[EvalTask]:
-    """Run tasks; return those whose worker died before finishing them."""
-    context = multiprocessing.get_context("spawn")
-    broken: list[EvalTask] = []
-    with cf.ProcessPoolExecutor(min(workers, len(tasks)), mp_context=context,
-                                initializer=_init_worker) as pool:
-        futures = {pool.submit(run_task, task): task for task in tasks}
-        try:
-            for future in cf.as_completed(futures):
-                task = futures[future]
-                try:
-                    status = future.result()
-                except cf.process.BrokenProcessPool:
-                    broken.append(task)
-                    continue
-                bar.set_postfix_str(f"{task.spec.route_id}: {status}", refresh=False)
-                bar.update(1)
-        except BaseException:  # Ctrl-C or an unexpected error: do not start queued routes
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-    return broken
+def run_task_into(task: EvalTask, out: Path) -> str:
+    """:func:`run_task` writing under ``out`` (OUT locally, a scratch dir on a Ray node)."""
+    return run_task(dataclasses.replace(task, out=str(out)))
 
 
-def _init_worker() -> None:
-    """One thread per worker: workers are the parallelism, and results stay deterministic."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("MKL_NUM_THREADS", "1")
+def _record_lost(task: EvalTask) -> str:
+    _write_failure(task, "failed_worker_died", "worker process died", 0.0)
+    return "failed_worker_died"
 
 
 FAILURE_STATUS: tuple[tuple[type[BaseException], str], ...] = (

@@ -34,6 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="also write OUT/videos/*.mp4 of camera + top-down view")
     parser.add_argument("--export-sumo", action="store_true",
                         help="also write OUT/sumo/*/scene.sumocfg to open in sumo-gui")
+    parser.add_argument("--backend", choices=["local", "ray"], default="local",
+                        help="where the routes run: a local process pool (default) or Ray")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster address (with --backend ray; default: a local one)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(handler=_run)
 
@@ -50,7 +54,8 @@ def _run(args: argparse.Namespace) -> int:
     summary = evaluate_routes(
         args.agent, args.routes, out=args.out, seeds=tuple(args.seeds), workers=args.workers,
         town=args.town, video=args.video, export_sumo=args.export_sumo,
-        rollout_config=rollout, progress=not args.no_progress)
+        rollout_config=rollout, progress=not args.no_progress, backend=args.backend,
+        address=args.address)
     print(summary["table"])
     failed = summary["routes_failed"]
     print(f"{summary['routes_ok']} of {summary['routes_total']} route runs scored, "
