@@ -364,7 +364,7 @@ def actor_boxes(actors: Actors, detailed: bool, near_xy: FloatArray | None = Non
                 radius_m: float = np.inf) -> Boxes:
     """Boxes of the actors within ``radius_m`` of ``near_xy`` (vectorised). ``detailed``
     (camera): vehicles get a body and a glass cabin, pedestrians a body and a head;
-    otherwise (LiDAR) one box each."""
+    otherwise (LiDAR, top-down) one box each, uncoloured (rgb zeros)."""
     keep = np.arange(len(actors))
     if near_xy is not None and len(actors):
         d = np.hypot(*(np.asarray(actors.position, float) - near_xy).T)
@@ -374,17 +374,18 @@ def actor_boxes(actors: Actors, detailed: bool, near_xy: FloatArray | None = Non
         return Boxes.concat([])
     size = np.asarray(actors.size, dtype=np.float64)[keep].copy()
     ped = np.asarray(actors.kind)[keep] == ActorKind.PEDESTRIAN
-    ids = [actors.ids[i] for i in keep]
     bad = np.any(size <= 0.0, axis=1)
     size[bad & ped] = PEDESTRIAN_SIZE_M
     size[bad & ~ped] = (4.5, 1.8, 1.5)
-    rgb = np.array([id_colour(i, CLOTHES_PALETTE if p else VEHICLE_PALETTE)
-                    for i, p in zip(ids, ped, strict=True)]).reshape(n, 3)
     centre = np.asarray(actors.position, float)[keep]
     yaw = np.asarray(actors.yaw_rad, float)[keep]
     group = np.arange(n, dtype=np.int64)
-    if not detailed:
-        return Boxes(centre, yaw, size, np.zeros(n), rgb, group, np.zeros(n, np.int64))
+    if not detailed:  # geometry only: nothing draws these colours
+        return Boxes(centre, yaw, size, np.zeros(n), np.zeros((n, 3)), group,
+                     np.zeros(n, np.int64))
+    ids = [actors.ids[i] for i in keep]
+    rgb = np.array([id_colour(i, CLOTHES_PALETTE if p else VEHICLE_PALETTE)
+                    for i, p in zip(ids, ped, strict=True)]).reshape(n, 3)
     body_h = np.where(ped, 0.85, 0.55) * size[:, 2]
     body = Boxes(centre, yaw, np.stack([size[:, 0], size[:, 1], body_h], 1), np.zeros(n), rgb,
                  group, np.zeros(n, np.int64))
@@ -398,8 +399,25 @@ def actor_boxes(actors: Actors, detailed: bool, near_xy: FloatArray | None = Non
                    for f in ("centre", "yaw", "size", "z0", "rgb", "group", "order")))
 
 
+_HEAD_BOXES: dict[int, tuple[SignalHeads, Boxes]] = {}  # id(heads) -> (heads, boxes)
+
+
 def head_boxes(heads: SignalHeads) -> Boxes:
-    """Signal heads as dark boxes (lamps are drawn by the camera on their front face)."""
+    """Signal heads as dark boxes (lamps are drawn by the camera on their front face);
+    static, so built once per SignalHeads object (read-only arrays)."""
+    hit = _HEAD_BOXES.get(id(heads))
+    if hit is not None and hit[0] is heads:
+        return hit[1]
+    boxes = _build_head_boxes(heads)
+    for f in Boxes.__slots__:
+        getattr(boxes, f).setflags(write=False)
+    if len(_HEAD_BOXES) >= 8:  # towns rendered in one process: a handful
+        _HEAD_BOXES.clear()
+    _HEAD_BOXES[id(heads)] = (heads, boxes)
+    return boxes
+
+
+def _build_head_boxes(heads: SignalHeads) -> Boxes:
     n = len(heads.yaw)
     d, w, h = HEAD_SIZE_M
     return Boxes(heads.position[:, :2].copy(), heads.yaw.copy(), np.tile([d, w, h], (n, 1)),
