@@ -13,10 +13,10 @@ Stages, each resumable (finished outputs are kept and skipped):
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,6 +69,8 @@ class StudyConfig:
     pedestrians: int = 40
     workers: int = 2
     seed: int = 0
+    backend: str = "local"
+    address: str | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -194,7 +196,7 @@ def make_datasets(config: StudyConfig, out: Path, progress: Progress) -> dict[st
         towns=config.train_towns, kinds=config.route_kinds, count=config.routes_per_town,
         seed=config.seed, workers=config.workers, image_px=_preset_px(config)[0],
         bev_px=_preset_px(config)[1], target_frames=max(config.train_sets.values()),
-        rollout=rollout), pool, resume=True)
+        rollout=rollout, backend=config.backend, address=config.address), pool, resume=True)
     sets = {name: cut_dataset(pool, out / "data" / name, frames)
             for name, frames in config.train_sets.items()}
     short = next((s for s in config.val_sets if s.kind == "short" and s.subset_of is None),
@@ -203,7 +205,8 @@ def make_datasets(config: StudyConfig, out: Path, progress: Progress) -> dict[st
     collect(CollectConfig(
         towns=config.val_towns, routes_file=str(out / "routes" / f"{short.name}.xml"),
         seed=config.seed + 1, workers=config.workers, image_px=_preset_px(config)[0],
-        bev_px=_preset_px(config)[1], rollout=rollout), out / "data" / "val", resume=True)
+        bev_px=_preset_px(config)[1], rollout=rollout, backend=config.backend,
+        address=config.address), out / "data" / "val", resume=True)
     sets["val"] = out / "data" / "val"
     return sets
 
@@ -258,47 +261,108 @@ def train_runs(config: StudyConfig, data: Mapping[str, Path], out: Path,
     return runs
 
 
+@dataclass(frozen=True, slots=True)
+class EvalBatch:
+    """One evaluate call: routes of several sets in one file (ids "SET::id"), one seed set."""
+
+    name: str
+    sets: tuple[str, ...]
+    seeds: tuple[int, ...]
+
+
+TEST_SET = "Test"
+
+
+def eval_batches(config: StudyConfig) -> list[EvalBatch]:
+    """Group the (set, simulation seed) pairs into as few evaluate calls as possible.
+    Subset sets (80T of 160T, ...) are not driven again: their routes are their parent's
+    first routes, and the same (route, seed) gives the same record."""
+    by_seed: dict[int, list[str]] = {}
+    for s in config.val_sets:
+        if s.subset_of is None:
+            for seed in s.sim_seeds:
+                by_seed.setdefault(seed, []).append(s.name)
+    batches = [EvalBatch(f"val_seed{seed}", tuple(names), (seed,))
+               for seed, names in sorted(by_seed.items())]
+    return [*batches, EvalBatch("test", (TEST_SET,), tuple(range(config.test_runs)))]
+
+
+def combined_routes(routes: Mapping[str, Path], batch: EvalBatch, out: Path) -> Path:
+    """The batch's routes in one file, ids prefixed with their set's name."""
+    from pipeline.route_xml import load_routes, write_routes
+
+    path = out / "routes" / f"batch_{batch.name}.xml"
+    if not path.is_file():
+        specs = [dataclasses.replace(spec, route_id=f"{name}::{spec.route_id}")
+                 for name in batch.sets for spec in load_routes(routes[name])]
+        write_routes(path, specs)
+    return path
+
+
 def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[str, Path],
                  out: Path, progress: Progress) -> tuple[list[dict], list[dict], dict[str, float]]:
     """Every validated checkpoint of every run on every set, and the expert on the test
     set; returns (eval rows, per-route rows, CPU-minutes per checkpoint per set)."""
     from model.select import CHECKPOINT_DIR
 
+    agents = [(run, train_set, seed, epoch,
+               str(runs[run] / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt"))
+              for run, train_set, seed in config.runs for epoch in config.validated_epochs]
+    agents.append(("expert", "expert", 0, -1, "expert"))
+    routes = {**routes, TEST_SET: routes[config.test.name]}
     evals: list[dict] = []
     per_route: list[dict] = []
     cost: dict[str, list[float]] = {}
-    jobs: list[tuple[str, str, int, str, Path]] = []
-    for run, train_set, seed in config.runs:
-        for epoch in config.validated_epochs:
-            ckpt = str(runs[run] / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt")
-            jobs += [(run, train_set, seed, ckpt, Path(str(epoch)))]
-    sets = [(s, name) for s in config.val_sets
-            for name in _seeded_names(s)] + [(config.test, "Test")]
-    for run, train_set, seed, agent, epoch_dir in [*jobs, ("expert", "expert", 0, "expert",
-                                                          Path("-1"))]:
-        epoch = int(str(epoch_dir))
-        for spec, name in sets:
-            if run == "expert" and spec is not config.test:
+    for run, train_set, train_seed, epoch, agent in agents:
+        for batch in eval_batches(config):
+            if run == "expert" and batch.name != "test":
                 continue
-            sim_seeds = _sim_seeds(config, spec, name)
-            where = out / "evals" / run / f"epoch{epoch:03d}" / name.replace(" ", "_")
-            progress(f"evaluating {run} epoch {epoch} on {name}")
-            started = time.process_time()
-            wall = time.perf_counter()
-            summary = _evaluate(agent, routes[spec.name], where, sim_seeds, config)
-            if run != "expert" and spec is not config.test:
-                spent = max(time.perf_counter() - wall, time.process_time() - started)
-                cost.setdefault(name, []).append(spent * config.workers / 60.0)
-            for sim_seed in sim_seeds:
-                evals.append({"run": run, "train_set": train_set, "train_seed": seed,
+            progress(f"evaluating {run} epoch {epoch} on {', '.join(batch.sets)}")
+            where = out / "evals" / run / f"epoch{epoch:03d}" / batch.name
+            _evaluate(agent, combined_routes(routes, batch, out), where, batch.seeds, config)
+            records = _records(where)
+            for name, spec, sim_seed in _set_seeds(config, batch):
+                parent = TEST_SET if spec is config.test else (spec.subset_of or spec.name)
+                rows = [r for r in records if r["seed"] == sim_seed
+                        and r["route_id"].split("::", 1)[0] == parent][: spec.count]
+                evals.append({"run": run, "train_set": train_set, "train_seed": train_seed,
                               "epoch": epoch, "eval_set": name, "sim_seed": sim_seed,
-                              **_scores(summary["per_seed"][str(sim_seed)])})
+                              **_scores(rows)})
                 per_route += [{"run": run, "epoch": epoch, "eval_set": name,
                                "sim_seed": sim_seed, "route_id": r["route_id"],
-                               "driving_score": r["driving_score"]}
-                              for r in summary["routes"]
-                              if r["seed"] == sim_seed and r.get("status") == "ok"]
+                               "driving_score": _route_ds(r)} for r in rows]
+                if run != "expert" and name != TEST_SET:
+                    cost.setdefault(name, []).append(sum(r["wall_s"] for r in rows) / 60.0)
     return evals, per_route, {k: sum(v) / len(v) for k, v in cost.items()}
+
+
+def _set_seeds(config: StudyConfig, batch: EvalBatch) -> list[tuple[str, EvalSetSpec, int]]:
+    """(report name, set, simulation seed) of every result a batch yields, subsets included."""
+    if batch.name == "test":
+        return [(TEST_SET, config.test, seed) for seed in batch.seeds]
+    out = []
+    for s in config.val_sets:
+        parent = next(p for p in config.val_sets if p.name == (s.subset_of or s.name))
+        if parent.name not in batch.sets:
+            continue
+        for seed in batch.seeds:
+            if seed in parent.sim_seeds:
+                name = _seeded_names(parent)[parent.sim_seeds.index(seed)]
+                out.append((name.replace(parent.name, s.name, 1), s, seed))
+    return out
+
+
+def _records(where: Path) -> list[dict[str, Any]]:
+    """The evaluation's successful records, in route order."""
+    records = [json.loads(p.read_text()) for p in sorted((where / "records").glob("*.json"))]
+    return [r for r in records if r.get("status") == "ok"]
+
+
+def _route_ds(record: Mapping[str, Any]) -> float:
+    from pipeline.evaluate_io import record_tally
+    from pipeline.scoring import score_route
+
+    return score_route(record_tally(record)).driving_score
 
 
 def _evaluate(agent: str, routes: Path, where: Path, sim_seeds: tuple[int, ...],
@@ -308,13 +372,21 @@ def _evaluate(agent: str, routes: Path, where: Path, sim_seeds: tuple[int, ...],
 
     rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians)
     return evaluate_routes(agent, routes, out=where, seeds=sim_seeds, workers=config.workers,
-                           rollout_config=rollout, progress=False)
+                           rollout_config=rollout, progress=False, backend=config.backend,
+                           address=config.address)
 
 
-def _scores(per_seed: Mapping[str, float]) -> dict[str, float]:
-    """An evaluation's figures for one simulation seed, named as the report expects."""
-    row = {k: per_seed[k] for k in ("driving_score", "route_completion", "infraction_score")}
-    row |= {f"per_km.{k.removesuffix('_per_km')}": v for k, v in per_seed.items()
+def _scores(records: list[dict[str, Any]]) -> dict[str, float]:
+    """DS, RC, IS [%] and per-km rates of one set under one simulation seed."""
+    from pipeline.evaluate_io import record_tally
+    from pipeline.scoring import summarize
+
+    if not records:
+        nan = float("nan")
+        return {"driving_score": nan, "route_completion": nan, "infraction_score": nan}
+    figures = summarize([record_tally(r) for r in records])
+    row = {k: figures[k] for k in ("driving_score", "route_completion", "infraction_score")}
+    row |= {f"per_km.{k.removesuffix('_per_km')}": v for k, v in figures.items()
             if k.endswith("_per_km")}
     return row
 
@@ -325,24 +397,18 @@ def _seeded_names(spec: EvalSetSpec) -> list[str]:
     return [spec.name]
 
 
-def _sim_seeds(config: StudyConfig, spec: EvalSetSpec, name: str) -> tuple[int, ...]:
-    if spec is config.test:
-        return tuple(range(config.test_runs))
-    if len(spec.sim_seeds) > 1:
-        return (spec.sim_seeds[_seeded_names(spec).index(name)],)
-    return spec.sim_seeds
-
-
 def run_study(config: StudyConfig, out: Path, progress: Progress = log.info) -> Path:
     """Run (or resume) the whole study into ``out``; returns the report's path."""
+    from pipeline.backends import cluster
     from pipeline.study_report import StudyTables, write_report
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "study.yaml").write_text(yaml.safe_dump(_to_raw(config), sort_keys=False))
-    routes = make_route_sets(config, out)
-    data = make_datasets(config, out, progress)
-    runs = train_runs(config, data, out, progress)
-    evals, per_route, cost = evaluate_all(config, routes, runs, out, progress)
+    with cluster(config.backend, config.address, config.workers):
+        routes = make_route_sets(config, out)
+        data = make_datasets(config, out, progress)
+        runs = train_runs(config, data, out, progress)
+        evals, per_route, cost = evaluate_all(config, routes, runs, out, progress)
     losses = pd.concat([_losses(run, path) for run, path in runs.items()], ignore_index=True)
     tables = StudyTables(
         evals=pd.DataFrame(evals), routes=pd.DataFrame(per_route), losses=losses,

@@ -19,13 +19,22 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="smoke: minutes (CI); cpu: ~2 h on 2 cores; paper: the paper's sizes")
     p.add_argument("--config", type=Path, help="YAML overriding fields of the scale preset")
     p.add_argument("--out", type=Path, default=Path("runs/study"), help="output directory")
+    p.add_argument("--workers", type=int, default=None,
+                   help="parallel simulations (default: the scale's)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="where collection and evaluation run (default: local processes)")
+    p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
     p.set_defaults(handler=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from pipeline.study import load_study_config, run_study
 
     config = load_study_config(args.scale, args.config)
+    config = replace(config, backend=args.backend, address=args.address,
+                     workers=args.workers or config.workers)
     report = run_study(config, args.out, progress=lambda msg: print(f"[study] {msg}", flush=True))
     print(f"wrote {report}")
     return 0
