@@ -186,13 +186,13 @@ def _box_faces(boxes: Boxes, view: _View):
     normals[:, 4, 2], normals[:, 5, 2] = 1.0, -1.0
     quads = corners[:, BOX_FACES]  # (N, 6, 4, 3)
     centres = quads.mean(axis=2)
-    visible = np.einsum("nfk,nfk->nf", normals, cam - centres) > 1e-9
-    rgb = _shade(np.repeat(b.rgb[:, None, :], 6, axis=1), normals)
+    box, face = np.nonzero(np.einsum("nfk,nfk->nf", normals, cam - centres) > 1e-9)
+    rgb = _shade(b.rgb[box], normals[box, face])  # visible faces only
     dist = np.hypot(*(b.centre - cam[:2]).T)
     group_dist = np.full(int(b.group.max()) + 1, np.inf)
     np.minimum.at(group_dist, b.group, dist)  # one depth per object: its parts stay together
-    key = np.repeat((group_dist[b.group] - 1e-3 * b.order)[:, None], 6, axis=1)
-    return quads[visible], rgb[visible], key[visible]
+    key = (group_dist[b.group] - 1e-3 * b.order)[box]
+    return quads[box, face], rgb, key
 
 
 def _upright_quads(a: FloatArray, b: FloatArray, lo: FloatArray | float,
@@ -301,10 +301,11 @@ def _clip_near(poly: FloatArray, near: float) -> FloatArray:
     return np.array(out).reshape(-1, 3)
 
 
-def _project(quads: FloatArray, cam: FloatArray, yaw: float,
-             config: CameraConfig) -> list[tuple[int, npt.NDArray[np.int32]]]:
-    """Quads (F, 4, 3) world -> (face index, int32 fixed-point pixel polygon) of the faces
-    that reach the image; faces crossing the near plane are clipped."""
+def _project(quads: FloatArray, cam: FloatArray, yaw: float, config: CameraConfig
+             ) -> tuple[npt.NDArray[np.int64], list[npt.NDArray[np.int32]]]:
+    """Quads (F, 4, 3) world -> face indices (P,) and their int32 fixed-point pixel
+    polygons (P entries, (K, 2) each) of the faces that reach the image; faces crossing
+    the near plane are clipped."""
     pc = (quads - cam) @ world_to_camera_matrix(yaw).T
     f = config.focal_px
     cu, cv = config.principal_px
@@ -317,14 +318,17 @@ def _project(quads: FloatArray, cam: FloatArray, yaw: float,
     lo, hi = uv.min(axis=1), uv.max(axis=1)
     inside = front & np.all(hi >= -1.0, axis=1) & np.all(lo <= n, axis=1)
     fixed = np.rint(np.clip(uv, -4 * n, 5 * n) * SUB).astype(np.int32)
-    polys = [(int(i), fixed[i]) for i in np.flatnonzero(inside)]
+    index = np.flatnonzero(inside)
+    polys = list(fixed[index])  # (4, 2) views
+    extra = []
     for i in np.flatnonzero(partly):
         clipped = _clip_near(pc[i], near)
         if len(clipped) >= 3:
             p = np.stack([cu + f * clipped[:, 0] / clipped[:, 2],
                           cv + f * clipped[:, 1] / clipped[:, 2]], axis=1)
-            polys.append((int(i), np.rint(np.clip(p, -4 * n, 5 * n) * SUB).astype(np.int32)))
-    return polys
+            polys.append(np.rint(np.clip(p, -4 * n, 5 * n) * SUB).astype(np.int32))
+            extra.append(int(i))
+    return np.concatenate([index, np.array(extra, dtype=np.int64)]), polys
 
 
 def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfig) -> UInt8Array:
@@ -346,12 +350,11 @@ def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfi
     quads = np.concatenate([p[0] for p in parts])
     rgb = np.concatenate([p[1] for p in parts])
     key = np.concatenate([p[2] for p in parts])
-    polys = _project(quads, cam, yaw, config)
+    index, polys = _project(quads, cam, yaw, config)
     if not polys:
         return img
-    index = np.array([i for i, _ in polys])
     order = np.argsort(-key[index], kind="stable")
     colours = np.clip(np.rint(rgb[index]), 0, 255).astype(np.int64).tolist()
     for k in order.tolist():
-        cv2.fillConvexPoly(img, polys[k][1], colours[k], cv2.LINE_8, SHIFT)
+        cv2.fillConvexPoly(img, polys[k], colours[k], cv2.LINE_8, SHIFT)
     return img
