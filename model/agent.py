@@ -2,11 +2,14 @@
 
 The network runs every second tick (10 Hz at the 20 Hz simulation, as TransFuser's
 agent); the PID controllers of :mod:`model.controller` run every tick on the latest
-predicted waypoints. ``sensor_resolution`` tells the rollout at which size to render.
+predicted waypoints. A creep controller (TransFuser's 2022 agent) breaks the standstill
+that imitation learns: after 55 s standing it applies throttle for 1 s if nothing is
+right in front. ``sensor_resolution`` tells the rollout at which size to render.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +27,44 @@ from sumo_bridge.snapshot import Control
 
 NETWORK_EVERY_TICKS = 2  # TransFuser agent: inference every 2nd tick, PID every tick
 INFERENCE_THREADS = 1  # evaluation runs one agent per process, one process per core
+# Creep controller of TransFuser's 2022 agent: imitation learns "standing -> keep standing"
+# (a third of the expert's frames stand still), so after standing this long the agent
+# pushes forward briefly unless the LiDAR sees something right in front.
+STUCK_SPEED_MPS = 0.1  # "standing", as the Leaderboard's agent-blocked test
+CREEP_AFTER_TICKS = 1100  # TransFuser 2022 stuck_threshold: 55 s, longer than a red light
+CREEP_TICKS = 20  # TransFuser 2022 creep_duration
+CREEP_THROTTLE = 0.4  # TransFuser 2022 creep_throttle
+BEV_AHEAD_M, BEV_SIDE_M = 32.0, 16.0  # BEV extent in front of the LiDAR and to each side
+SAFETY_BOX_M = (1.5, 6.0, 1.2)  # ours: x from, x to (ahead of the LiDAR), half width [m]
+SAFETY_BOX_MIN_POINTS = 0.4  # BEV above-ground channel sum (counts / 5) that blocks creeping
+
+
+@dataclass(frozen=True, slots=True)
+class CreepConfig:
+    """When the agent creeps: after ``after_ticks`` ticks below ``stuck_speed_mps`` it
+    applies ``throttle`` for ``ticks`` ticks, unless obstacles fill the safety box."""
+
+    enabled: bool = True
+    after_ticks: int = CREEP_AFTER_TICKS
+    ticks: int = CREEP_TICKS
+    throttle: float = CREEP_THROTTLE
+    stuck_speed_mps: float = STUCK_SPEED_MPS
+
+    def __post_init__(self) -> None:
+        if self.after_ticks < 1 or self.ticks < 1 or not 0.0 < self.throttle <= 1.0:
+            raise ValueError("creep after_ticks and ticks must be >= 1, throttle in (0, 1]")
+
+
+def obstacle_ahead(lidar_bev: npt.NDArray[np.float32]) -> bool:
+    """Whether above-ground LiDAR returns (channel 1 of the (2, H, W) BEV, row 0 = 32 m
+    ahead, column 0 = 16 m left) fill the safety box right in front of the ego."""
+    rows_per_m = lidar_bev.shape[-2] / BEV_AHEAD_M
+    cols_per_m = lidar_bev.shape[-1] / (2.0 * BEV_SIDE_M)
+    near, far, half = SAFETY_BOX_M
+    r0, r1 = int((BEV_AHEAD_M - far) * rows_per_m), int(np.ceil((BEV_AHEAD_M - near) * rows_per_m))
+    c0 = int((BEV_SIDE_M - half) * cols_per_m)
+    c1 = int(np.ceil((BEV_SIDE_M + half) * cols_per_m))
+    return float(lidar_bev[1, r0:r1, c0:c1].sum()) >= SAFETY_BOX_MIN_POINTS
 
 
 class TransFuserAgent:
@@ -32,17 +73,21 @@ class TransFuserAgent:
     privileged = False
     needs_sensors = True
 
-    def __init__(self, model: TransFuser, controller: ControllerConfig | None = None) -> None:
+    def __init__(self, model: TransFuser, controller: ControllerConfig | None = None,
+                 creep: CreepConfig | None = None) -> None:
         self.model = model.eval()
         self.sensor_resolution: SensorResolution = model.config.sensors
         self.controller = WaypointController(controller)
+        self.creep = creep or CreepConfig()
         self.waypoints: npt.NDArray[np.float64] | None = None  # (4, 2) [m] ego frame
         self._ticks = 0
+        self._stuck_ticks = 0
+        self._creep_left = 0
 
     def reset(self, route: DenseRoute, rng: np.random.Generator) -> None:
         self.controller.reset()
         self.waypoints = None
-        self._ticks = 0
+        self._ticks = self._stuck_ticks = self._creep_left = 0
 
     def act(self, observation: AgentInput) -> Control:
         frame = observation.sensors
@@ -52,7 +97,23 @@ class TransFuserAgent:
             self.waypoints = self.predict(frame.camera, frame.lidar_bev, frame.target_point,
                                           frame.speed_mps)
         self._ticks += 1
-        return self.controller.from_waypoints(self.waypoints, frame.speed_mps)
+        control = self.controller.from_waypoints(self.waypoints, frame.speed_mps)
+        return self._creep(control, frame.speed_mps, frame.lidar_bev)
+
+    def _creep(self, control: Control, speed_mps: float,
+               lidar_bev: npt.NDArray[np.float32]) -> Control:
+        cfg = self.creep
+        if not cfg.enabled:
+            return control
+        self._stuck_ticks = self._stuck_ticks + 1 if speed_mps < cfg.stuck_speed_mps else 0
+        if self._stuck_ticks > cfg.after_ticks:
+            self._creep_left, self._stuck_ticks = cfg.ticks, 0
+        if self._creep_left <= 0:
+            return control
+        self._creep_left -= 1
+        if obstacle_ahead(lidar_bev):
+            return control
+        return Control(steer=control.steer, throttle=cfg.throttle, brake=0.0)
 
     @torch.no_grad()
     def predict(

@@ -98,3 +98,37 @@ def test_constant_throttle_baseline() -> None:
     assert (control.steer, control.throttle, control.brake) == (0.0, 0.3, 0.0)
     with pytest.raises(ValueError):
         make_baseline("random")
+
+
+def _standing_model() -> torch.nn.Module:
+    """A net whose waypoints are all zero: the PID brakes (desired 0 m/s < 0.4)."""
+    torch.manual_seed(0)
+    net = build_model(ModelConfig.from_dict(TINY))
+    torch.nn.init.zeros_(net.output.weight)
+    torch.nn.init.zeros_(net.output.bias)
+    return net
+
+
+def _standing_frame(obstacle: bool) -> AgentInput:
+    base = _frame(np.random.default_rng(0), speed=0.0)
+    bev = np.zeros((2, 64, 64), np.float32)
+    if obstacle:  # a wall 3-4 m ahead of the LiDAR: rows (32 - 4) * 2 .. (32 - 3) * 2
+        bev[1, 56:58, 28:36] = 1.0
+    frame = SensorFrame(base.sensors.camera, bev, 0.0, 0.0, base.sensors.target_point,
+                        RoadOption.LANEFOLLOW)
+    return AgentInput(0, 0.0, frame, None, None, None)
+
+
+def test_creep_after_standing_unless_blocked() -> None:
+    from model.agent import CreepConfig
+
+    agent = TransFuserAgent(_standing_model(), creep=CreepConfig(after_ticks=6, ticks=3))
+    free = _standing_frame(obstacle=False)
+    controls = [agent.act(free) for _ in range(11)]
+    assert [c.brake for c in controls[:6]] == [1.0] * 6  # the net wants to stand
+    assert [c.throttle for c in controls[6:9]] == [0.4] * 3  # ticks 7-9 creep at 0.4
+    assert controls[9].brake == 1.0 and controls[10].brake == 1.0  # creep over
+    blocked = TransFuserAgent(_standing_model(), creep=CreepConfig(after_ticks=6, ticks=3))
+    assert all(blocked.act(_standing_frame(obstacle=True)).brake == 1.0 for _ in range(11))
+    off = TransFuserAgent(_standing_model(), creep=CreepConfig(enabled=False))
+    assert all(off.act(free).brake == 1.0 for _ in range(8))
