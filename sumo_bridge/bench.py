@@ -124,6 +124,9 @@ def run(args: argparse.Namespace) -> None:
         print(f"{name}: {sps:8.1f} steps/s (real-time factor {sps * config.step_s:.1f})")
     print(f"overhead: {result.overhead:.2f}x (target <= 1.5x); CPU time of the simulating "
           f"process, fastest of {CHUNKS} parts")
+    print("bound: the snapshot reads every actor with direct libsumo getters (5 per "
+          "vehicle, 4 per walker, ~0.15-0.4 us each: ~0.3 ms per tick at 180 actors); "
+          "per-object and context subscriptions measured slower (sumo_bridge/extract.py)")
 
 
 def main() -> None:
