@@ -5,6 +5,14 @@ object per step inside ``simulationStep`` plus ~1.7 us per object to convert its
 while a direct getter costs ~0.5 us (no TraCI serialisation in libsumo). So the reader
 calls getters per variable with ``map``. Positions are turned from SUMO's front bumper
 into the footprint centre here (sumo_bridge/frames.py).
+
+Re-measured (Town05, 181 actors, shared 2-core box): the read costs ~0.2-0.3 ms per tick
+right after ``simulationStep`` (about twice the warm-cache cost of the same getters);
+per-object subscriptions (+~0.3 ms per step) and one context subscription on the ego
+covering the net (+~1.4 ms) are slower; reading row-wise (all variables per actor) saves
+~10 % of the getter time but the transposition back into columns eats it. Actors whose
+speed is 0 (~20 %) could skip position/angle, but SUMO may change a standing vehicle's
+lane, so that is not exact. This read is what bounds the bridge's overhead.
 """
 
 from __future__ import annotations
