@@ -24,6 +24,7 @@ FloatArray = npt.NDArray[np.float64]
 VEHICLE_MIN_M = 10.0  # auto_pilot.py: vehicles within max(10, 3 v) m
 VEHICLE_SPEED_FACTOR_S = 3.0  # auto_pilot.py: the 3 v of max(10, 3 v)
 MIN_GAP_M = 4.0  # ours: bumper-to-bumper gap kept to a leader
+STATIC_EXTRA_GAP_M = 5.0  # ours: wait farther back behind a parked obstacle (room to nudge)
 CORRIDOR_MARGIN_M = 0.4  # ours: lateral slack of the route corridor
 PREDICT_S = 1.0  # ours: actors are also checked where they will be in 1 s
 ONCOMING_REACTION_S = 1.0  # ours: extra time an oncoming car keeps closing in
@@ -210,6 +211,8 @@ class Hazards:
             s_hit = np.where(hit, s.reshape(len(cars), -1), np.inf).min(axis=1)
             for k in np.flatnonzero(np.isfinite(s_hit)):
                 gap = s_hit[k] - front - MIN_GAP_M
+                if actors.kind[cars[k]] == ActorKind.STATIC:
+                    gap -= STATIC_EXTRA_GAP_M
                 along = self._along_speed(actors, int(cars[k]), float(s_hit[k])) \
                     if moving_away else 0.0
                 if along < 0.0:  # oncoming: it closes the gap while we stop

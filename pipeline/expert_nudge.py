@@ -22,6 +22,7 @@ NUDGE_MARGIN_M = 0.5  # ours: lateral clearance kept to the obstacle
 MAX_NUDGE_M = 2.5  # ours: larger shifts would leave the road; the expert waits instead
 RAMP_IN_M = 12.0  # ours: length of the sideways move before the obstacle
 RAMP_OUT_M = 10.0  # ours: and back after it
+MIN_RAMP_M = 4.0  # ours: shortest sideways move (when the nudge starts close behind)
 BEHIND_M = 30.0  # ours: the shifted band must be free of moving cars this far back
 CLEAR_BEFORE_M = 4.0  # ours: fully shifted this far before the obstacle's rear
 
@@ -68,7 +69,7 @@ class Nudger:
             if self._traffic_beside(snap, s_ego, shift):
                 continue  # wait behind the obstacle and try again next tick
             self.handled.add(actors.ids[k])
-            self._add(float(s[0]), 0.5 * float(actors.size[k, 0]), shift)
+            self._add(float(s[0]), 0.5 * float(actors.size[k, 0]), shift, s_ego)
             changed = True
         if changed:
             self.index.points[:] = self.base + self._normal * self._shift[:, None]
@@ -87,11 +88,12 @@ class Nudger:
         d = np.linalg.norm(actors.position[cars][:, None, :] - band[None], axis=2).min(axis=1)
         return bool(np.any(d < 0.5 * snap.ego.width_m + 0.5 * actors.size[cars, 1] + 0.4))
 
-    def _add(self, s_obs: float, half_len: float, shift: float) -> None:
+    def _add(self, s_obs: float, half_len: float, shift: float, s_ego: float) -> None:
         s = self.index.s_m
         start = s_obs - half_len - CLEAR_BEFORE_M
         end = s_obs + half_len + 2.0
-        w = np.minimum(_smoothstep((s - (start - RAMP_IN_M)) / RAMP_IN_M),
+        ramp_in = max(min(RAMP_IN_M, start - s_ego - 1.0), MIN_RAMP_M)  # late: move sooner
+        w = np.minimum(_smoothstep((s - (start - ramp_in)) / ramp_in),
                        _smoothstep(((end + RAMP_OUT_M) - s) / RAMP_OUT_M))
         profile = shift * w
         self._shift = np.where(np.abs(profile) > np.abs(self._shift), profile, self._shift)
