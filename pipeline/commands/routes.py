@@ -1,7 +1,7 @@
 """``python -m pipeline routes``: generate, inspect, validate and draw route files.
 
 Route files are CARLA Leaderboard XML in CARLA coordinates. ``--town`` takes a town
-name (built-in or imported, see ``python -m pipeline towns``) or a path to a SUMO
+name (built-in or imported, see ``python -m networks list``) or a path to a SUMO
 ``.net.xml`` file, whose town name is the file name without ``.net.xml``.
 """
 
