@@ -128,8 +128,7 @@ def _run_pool(fn: Callable[..., R], jobs: Sequence[J], workers: int, max_retries
     i = 0
     while i < len(jobs):
         broken = False
-        with cf.ProcessPoolExecutor(min(workers, len(jobs) - i), mp_context=_SPAWN,
-                                    initializer=_init_pool_worker) as pool:
+        with _pool(min(workers, len(jobs) - i)) as pool:
             futures = {j: pool.submit(_call, fn, jobs[j], out)
                        for j in range(i, len(jobs)) if j not in results}
             try:
@@ -149,6 +148,32 @@ def _run_pool(fn: Callable[..., R], jobs: Sequence[J], workers: int, max_retries
         if broken:
             log.warning("job %d: a worker died; running it alone", i)
             results[i] = _run_alone(fn, jobs[i], i, max_retries, out, lost)
+
+
+_shared_pool: cf.ProcessPoolExecutor | None = None  # kept open by cluster("local", ...)
+_shared_workers = 0
+
+
+@contextmanager
+def _pool(workers: int) -> Iterator[cf.ProcessPoolExecutor]:
+    """The pool ``cluster("local")`` keeps open (its workers keep their warm caches: imports,
+    town geometry, sensor scenes), or a fresh one for this call. A shared pool that breaks
+    is dropped, so the next call starts a new one."""
+    global _shared_pool
+    if _shared_pool is not None and workers <= _shared_workers:
+        try:
+            yield _shared_pool
+        except cf.process.BrokenProcessPool:
+            _shared_pool.shutdown(wait=False, cancel_futures=True)
+            _shared_pool = None
+            raise
+        if getattr(_shared_pool, "_broken", False):
+            _shared_pool.shutdown(wait=False, cancel_futures=True)
+            _shared_pool = None
+        return
+    with cf.ProcessPoolExecutor(workers, mp_context=_SPAWN,
+                                initializer=_init_pool_worker) as pool:
+        yield pool
 
 
 def _keep_finished(futures: dict[int, cf.Future], results: dict[int, Any]) -> None:
@@ -262,9 +287,22 @@ def _ray_connect(ray: Any, address: str | None, workers: int) -> bool:
 def cluster(backend: str, address: str | None = None, workers: int = 1) -> Iterator[None]:
     """Keep one Ray connection (or local cluster of ``workers`` CPUs) open for several
     ``run_ordered`` calls, e.g. a study's collect + evaluate steps, instead of starting one
-    per call (~10 s each). A no-op for the local backend."""
+    per call (~10 s each). For the local backend, one process pool of ``workers`` stays
+    open instead, so workers keep their warm caches from call to call."""
+    global _shared_pool, _shared_workers
     if backend != "ray":
-        yield
+        if _shared_pool is not None or workers < 2:
+            yield
+            return
+        _shared_pool = cf.ProcessPoolExecutor(workers, mp_context=_SPAWN,
+                                              initializer=_init_pool_worker)
+        _shared_workers = workers
+        try:
+            yield
+        finally:
+            if _shared_pool is not None:
+                _shared_pool.shutdown(cancel_futures=True)
+            _shared_pool, _shared_workers = None, 0
         return
     ray = import_ray()
     started = _ray_connect(ray, address, workers)

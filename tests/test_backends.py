@@ -139,3 +139,20 @@ def test_scale_figures_and_efficiency() -> None:
     assert (one.samples_per_s, one.routes_per_min) == (10.0, 24.0)
     assert two.samples_per_s == 16.0
     assert scaling_efficiency(one, two) == pytest.approx(0.8)  # 16 / (2 x 10)
+
+
+def _pid(_: int) -> int:
+    import os
+
+    return os.getpid()
+
+
+def test_local_cluster_keeps_one_warm_pool_across_calls() -> None:
+    from pipeline.backends import cluster, run_ordered
+
+    with cluster("local", workers=2):
+        first = set(run_ordered(_pid, list(range(6)), workers=2))
+        second = set(run_ordered(_pid, list(range(6)), workers=2, isolate=True))
+    assert second <= first and len(first) <= 2  # the same worker processes served both
+    third = set(run_ordered(_pid, list(range(4)), workers=2))
+    assert not third & first  # outside the context every call has its own pool
