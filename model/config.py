@@ -16,6 +16,11 @@ from typing import Any
 
 import yaml
 
+LEARNING_RATE = 1e-4  # TransFuser paper
+WEIGHT_DECAY = 0.01  # TransFuser paper
+CHECKPOINT_DIR = "checkpoints"  # RUN/checkpoints/epoch_NNN.pt
+SELECTION_CRITERIA = ("val-ds", "val-loss", "last")
+
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 RESNET_DEPTHS = {18: (2, 2, 2, 2), 34: (3, 4, 6, 3)}  # BasicBlock ResNets (He et al. 2016)
 NUM_WAYPOINTS = 4  # TransFuser predicts 4 waypoints, 0.5 s apart

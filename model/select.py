@@ -6,11 +6,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from model.config import CHECKPOINT_DIR, SELECTION_CRITERIA
 from model.run_files import read_metrics_csv
-from model.train import CHECKPOINT_DIR
 from pipeline.errors import CheckpointError, PipelineError
 
-CRITERIA = ("val-ds", "val-loss", "last")
+CRITERIA = SELECTION_CRITERIA
 
 
 def select_checkpoint(run: Path | str, by: str) -> Path:

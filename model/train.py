@@ -28,7 +28,13 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from model.checkpoint import load_checkpoint, load_weights, save_checkpoint
-from model.config import ModelConfig, load_preset
+from model.config import (  # noqa: F401  (CHECKPOINT_DIR re-exported)
+    CHECKPOINT_DIR,
+    LEARNING_RATE,
+    WEIGHT_DECAY,
+    ModelConfig,
+    load_preset,
+)
 from model.dataset import DrivingDataset
 from model.run_files import write_loss_plot, write_metrics_csv
 from model.transfuser import TransFuser, build_model
@@ -36,10 +42,7 @@ from pipeline.errors import CheckpointError, PipelineError
 
 log = logging.getLogger(__name__)
 
-LEARNING_RATE = 1e-4  # TransFuser paper
-WEIGHT_DECAY = 0.01  # TransFuser paper
 LAST_NAME = "last.pt"
-CHECKPOINT_DIR = "checkpoints"
 # settings that must agree between a run and its --resume
 RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from model.select import CRITERIA, select_checkpoint
+from model.config import SELECTION_CRITERIA as CRITERIA
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,5 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _handle(args: argparse.Namespace) -> int:
+    from model.select import select_checkpoint
+
     print(select_checkpoint(args.run, args.by))
     return 0

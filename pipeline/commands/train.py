@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from model.train import LEARNING_RATE, WEIGHT_DECAY, TrainConfig, train
+from model.config import LEARNING_RATE, WEIGHT_DECAY
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,6 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _handle(args: argparse.Namespace) -> int:
+    from model.train import TrainConfig, train
+
     cfg = TrainConfig(
         data=args.data, out=args.out, preset=args.config, val_data=args.val_data,
         epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, workers=args.workers,
