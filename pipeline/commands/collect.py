@@ -40,8 +40,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pedestrians", type=int, default=40)
     p.add_argument("--scenario-rate", type=float, default=1.0,
                    help="scenario actors per km of route (default 1)")
-    p.add_argument("--image-px", type=int, default=256, help="camera crop size (model preset)")
-    p.add_argument("--bev-px", type=int, default=256, help="LiDAR BEV size (model preset)")
+    p.add_argument("--config", default=None, metavar="PRESET",
+                   help="model preset (small, paper or a YAML path) whose sensor resolution "
+                   "to record at; default 256 px camera and BEV (the paper's)")
+    p.add_argument("--image-px", type=int, default=None, help="camera crop size [px]")
+    p.add_argument("--bev-px", type=int, default=None, help="LiDAR BEV size [px]")
     p.add_argument("--resume", action="store_true", help="continue a killed collection in --out")
     p.set_defaults(handler=_run)
 
@@ -50,10 +53,17 @@ def _run(args: argparse.Namespace) -> int:
     from pipeline.collect import CollectConfig, collect
     from pipeline.dataset import dataset_stats
 
+    image_px, bev_px = 256, 256
+    if args.config:
+        from model.config import load_preset
+
+        sensors = load_preset(args.config).sensors
+        image_px, bev_px = sensors.camera_px, sensors.bev_px
     config = CollectConfig(
         towns=tuple(args.town), kinds=tuple(args.kind), count=args.count,
         routes_file=args.routes, seed=args.seed, workers=args.workers,
-        target_frames=args.frames, image_px=args.image_px, bev_px=args.bev_px,
+        target_frames=args.frames, image_px=args.image_px or image_px,
+        bev_px=args.bev_px or bev_px,
         backend=args.backend, address=args.address,
         rollout=RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
                               scenario_rate_per_km=args.scenario_rate),
