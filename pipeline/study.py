@@ -69,6 +69,7 @@ class StudyConfig:
     pedestrians: int = 40
     workers: int = 2
     seed: int = 0
+    max_route_s: float | None = None  # cap on simulated seconds per route (smoke scale only)
     backend: str = "local"
     address: str | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
@@ -82,6 +83,9 @@ class StudyConfig:
         for s in self.val_sets:
             if s.subset_of is not None and s.subset_of not in names:
                 raise ValueError(f"validation set {s.name}: subset_of {s.subset_of!r} unknown")
+            parent = next((p for p in self.val_sets if p.name == s.subset_of), None)
+            if parent is not None and not set(s.sim_seeds) <= set(parent.sim_seeds):
+                raise ValueError(f"validation set {s.name}: its seeds must be its parent's")
 
     @property
     def runs(self) -> list[tuple[str, str, int]]:
@@ -114,11 +118,13 @@ def load_study_config(scale: str, override: Path | None = None) -> StudyConfig:
 
 def _from_raw(raw: dict[str, Any]) -> StudyConfig:
     try:
+        sets = raw["val_sets"]
         val = tuple(
-            EvalSetSpec(name=name, count=int(v["count"]), kind=v.get("kind", "short"),
+            EvalSetSpec(name=name, count=int(v["count"]),
+                        kind=v.get("kind", sets.get(v.get("subset_of"), {}).get("kind", "short")),
                         subset_of=v.get("subset_of"),
                         sim_seeds=tuple(v.get("sim_seeds", (0,))))
-            for name, v in raw["val_sets"].items()
+            for name, v in sets.items()
         )
         test = raw["test"]
         return StudyConfig(
@@ -132,7 +138,7 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
             test=EvalSetSpec("Test", int(test["count"]), test.get("kind", "long")),
             test_runs=int(test.get("runs", 3)), vehicles=raw.get("vehicles"),
             pedestrians=int(raw.get("pedestrians", 40)), workers=int(raw.get("workers", 2)),
-            seed=int(raw.get("seed", 0)),
+            seed=int(raw.get("seed", 0)), max_route_s=raw.get("max_route_s"),
         )
     except (KeyError, TypeError) as exc:
         raise PipelineError(f"study config is missing or mistypes {exc}") from None
@@ -346,9 +352,8 @@ def _set_seeds(config: StudyConfig, batch: EvalBatch) -> list[tuple[str, EvalSet
         if parent.name not in batch.sets:
             continue
         for seed in batch.seeds:
-            if seed in parent.sim_seeds:
-                name = _seeded_names(parent)[parent.sim_seeds.index(seed)]
-                out.append((name.replace(parent.name, s.name, 1), s, seed))
+            if seed in s.sim_seeds:
+                out.append((_seeded_names(s)[s.sim_seeds.index(seed)], s, seed))
     return out
 
 
@@ -370,7 +375,8 @@ def _evaluate(agent: str, routes: Path, where: Path, sim_seeds: tuple[int, ...],
     from pipeline.evaluate import evaluate_routes
     from pipeline.rollout import RolloutConfig
 
-    rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians)
+    rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians,
+                            max_time_s=config.max_route_s)
     return evaluate_routes(agent, routes, out=where, seeds=sim_seeds, workers=config.workers,
                            rollout_config=rollout, progress=False, backend=config.backend,
                            address=config.address)
@@ -433,7 +439,7 @@ def _to_raw(config: StudyConfig) -> dict[str, Any]:
                               "sim_seeds": s.sim_seeds} for s in config.val_sets},
         "test": {"kind": config.test.kind, "count": config.test.count, "runs": config.test_runs},
         "vehicles": config.vehicles, "pedestrians": config.pedestrians,
-        "workers": config.workers, "seed": config.seed,
+        "workers": config.workers, "seed": config.seed, "max_route_s": config.max_route_s,
     }))
 
 
@@ -450,7 +456,7 @@ def _train_set_table(data: Mapping[str, Path], config: StudyConfig) -> pd.DataFr
         s = dataset_stats(data[name])
         rows[name] = {"# images": s["images"], "# routes": s["routes"],
                       **{k: round(v, 1) for k, v in s["shares_pct"].items()}}
-    return pd.DataFrame(rows).T
+    return pd.DataFrame(rows).T.astype({"# images": int, "# routes": int})
 
 
 def _eval_set_table(routes: Mapping[str, Path], config: StudyConfig) -> pd.DataFrame:
@@ -462,4 +468,4 @@ def _eval_set_table(routes: Mapping[str, Path], config: StudyConfig) -> pd.DataF
         rows[s.name] = {"# routes": stats.count, "type": s.kind,
                         "mean length [m]": round(float(stats.lengths_m.mean()), 1),
                         **{k: round(v, 1) for k, v in stats.shares_pct.items()}}
-    return pd.DataFrame(rows).T
+    return pd.DataFrame(rows).T.astype({"# routes": int})

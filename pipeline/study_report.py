@@ -118,8 +118,16 @@ def tab5(evals: pd.DataFrame, losses: pd.DataFrame, runs: Sequence[str]) -> pd.D
         else:
             epoch = selected_epoch(evals, losses, run, SELECTION_SET)
             rows = evals[(evals.run == run) & (evals.eval_set == TEST) & (evals.epoch == epoch)]
-        table[run] = {m: f"{rows[m].mean():.1f} ± {rows[m].std(ddof=0):.1f}" for m in metrics}
+        table[run] = {m: _mean_std(rows[m]) for m in metrics}
     return pd.DataFrame(table).T
+
+
+def _mean_std(values: pd.Series) -> str:
+    """'mean ± std' over test runs; n/a where nothing was measured (no km driven)."""
+    values = values.dropna()
+    if values.empty:
+        return "n/a"
+    return f"{values.mean():.1f} ± {values.std(ddof=0):.1f}"
 
 
 def plot_curves(evals: pd.DataFrame, run: str, sets: Sequence[str], path: Path) -> None:
@@ -209,6 +217,7 @@ def beyond_the_paper(t: StudyTables, runs: Sequence[str], middle: Sequence[str],
 
 def _md(frame: pd.DataFrame, floatfmt: str = ".1f") -> str:
     shown = frame.map(lambda v: format(v, floatfmt) if isinstance(v, float) else str(v))
+    shown = shown.replace("nan", "n/a")
     header = "| | " + " | ".join(str(c) for c in shown.columns) + " |"
     rule = "| --- |" + " ---: |" * len(shown.columns)
     body = ["| " + str(i) + " | " + " | ".join(row) + " |" for i, row in
