@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from networks.geometry import JunctionKind
 from networks.geometry_build import _RawNet, read_net
+from networks.graph import component_labels
 from networks.registry import load_geometry, town_files
 
 
@@ -54,37 +55,11 @@ def largest_scc_fraction(net: _RawNet) -> float:
     """Fraction of car edges in the largest strongly connected component (Kosaraju)."""
     edges = sorted(_car_edges(net))
     succ: dict[str, set[str]] = {e: set() for e in edges}
-    pred: dict[str, set[str]] = {e: set() for e in edges}
     for c in net.connections:
         a, b = c["from"], c["to"]
         if a in succ and b in succ:
             succ[a].add(b)
-            pred[b].add(a)
-    order, seen = [], set()
-    for start in edges:
-        if start in seen:
-            continue
-        seen.add(start)
-        stack = [(start, iter(sorted(succ[start])))]
-        while stack:
-            node, it = stack[-1]
-            nxt = next((n for n in it if n not in seen), None)
-            if nxt is None:
-                order.append(node)
-                stack.pop()
-            else:
-                seen.add(nxt)
-                stack.append((nxt, iter(sorted(succ[nxt]))))
-    comp: dict[str, int] = {}
-    for label, root in enumerate(reversed(order)):
-        if root in comp:
-            continue
-        comp[root], todo = label, [root]
-        while todo:
-            for p in pred[todo.pop()]:
-                if p not in comp:
-                    comp[p] = label
-                    todo.append(p)
+    comp = component_labels(succ)
     sizes = Counter(comp.values())
     return max(sizes.values()) / len(edges) if edges else 0.0
 

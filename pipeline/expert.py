@@ -25,7 +25,7 @@ from networks.geometry import MapGeometry
 from pipeline.agents import AgentInput
 from pipeline.expert_hazards import Hazards, RouteIndex
 from pipeline.expert_nudge import Nudger
-from pipeline.plan import DenseRoute, RoadOption
+from pipeline.plan import DenseRoute, RoadOption, downsample_indices
 from sumo_bridge.frames import world_to_ego
 from sumo_bridge.snapshot import Control, EgoState, Snapshot
 
@@ -83,20 +83,6 @@ class RoutePlanner:
             best = window[inside[np.argmax(d[inside])]]
             self.index = int(min(best, n - 2))
         return min(self.index + 1, n - 1)
-
-
-def downsample_indices(route: DenseRoute, spacing_m: float) -> npt.NDArray[np.int64]:
-    """Dense-route indices kept for the far planner: the first and last point, every
-    command change, every lane change, and one every ``spacing_m`` metres."""
-    cmds = route.commands
-    keep = {0, len(cmds) - 1}
-    keep.update((np.flatnonzero(np.diff(cmds) != 0) + 1).tolist())
-    last = 0.0
-    for i, s in enumerate(route.s_m):
-        if s - last >= spacing_m:
-            keep.add(i)
-            last = s
-    return np.array(sorted(keep), dtype=np.int64)
 
 
 class ExpertAgent:

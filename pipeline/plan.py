@@ -57,3 +57,18 @@ class DenseRoute:
     @property
     def length_m(self) -> float:
         return float(self.s_m[-1]) if len(self.s_m) else 0.0
+
+
+def downsample_indices(route: DenseRoute, spacing_m: float) -> IntArray:
+    """Dense-route indices of the sparse plan target points come from (the expert's far
+    node and the learned agent's target point share it): the first and last point, every
+    command change (lane changes are commands too) and one every ``spacing_m`` metres."""
+    cmds = route.commands
+    keep = {0, len(cmds) - 1}
+    keep.update((np.flatnonzero(np.diff(cmds) != 0) + 1).tolist())
+    last = 0.0
+    for i, s in enumerate(route.s_m):
+        if s - last >= spacing_m:
+            keep.add(i)
+            last = s
+    return np.array(sorted(keep), dtype=np.int64)

@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from networks.geometry import MapGeometry
 from pipeline.agents import SensorFrame
-from pipeline.plan import DenseRoute, RoadOption
+from pipeline.plan import DenseRoute, RoadOption, downsample_indices
 from sensors.bev import lidar_bev_counts
 from sensors.camera import render_camera
 from sensors.config import BevConfig, CameraConfig, LidarConfig
@@ -70,21 +70,6 @@ class SensorRig:
                                 self.bev_config)
 
 
-def _downsample(route: DenseRoute, spacing_m: float) -> npt.NDArray[np.int64]:
-    """Route indices of the agent's plan: ends, command and lane changes, every spacing_m."""
-    keep = {0, len(route.points) - 1}
-    keep.update((np.flatnonzero(np.diff(route.commands) != 0) + 1).tolist())
-    lanes = route.lane_ids
-    keep.update(i for i in range(1, len(lanes)) if lanes[i].rsplit("_", 1)[0]
-                == lanes[i - 1].rsplit("_", 1)[0] and lanes[i] != lanes[i - 1])
-    last = 0.0
-    for i, s in enumerate(route.s_m):
-        if s - last >= spacing_m:
-            keep.add(i)
-            last = s
-    return np.array(sorted(keep), dtype=np.int64)
-
-
 class RouteSensorSource:
     """Per-route SensorSource: call it every tick with the new snapshot."""
 
@@ -93,7 +78,7 @@ class RouteSensorSource:
         from pipeline.expert import RoutePlanner  # the route planner TransFuser's agent uses
 
         self.route, self.geometry, self.rig = route, geometry, rig
-        self._plan = _downsample(route, PLAN_SPACING_M)
+        self._plan = downsample_indices(route, PLAN_SPACING_M)
         self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
                                      AGENT_PLANNER_MAX_M)
         self._lidar = Lidar(rig.lidar_config, rng)

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import libsumo
 import numpy as np
 
+from networks.graph import component_labels
+
 MAX_VEHICLES_PER_LANE_KM = 20.0  # cap for tiny nets: one car per 50 m of lane
 MAX_WALKERS_PER_SIDEWALK_KM = 20.0
 MIN_TRIP_EDGES = 3  # a trip drives at least this many edges (no one-block hops)
@@ -69,49 +71,16 @@ def _lane_graph(vclass: str) -> dict[str, set[str]]:
     return succ
 
 
-def _postorder(succ: dict[str, set[str]]) -> list[str]:
-    """Nodes of ``succ`` in depth-first finishing order (iterative, sorted for determinism)."""
-    order, seen = [], set()
-    for root in sorted(succ):
-        if root in seen:
-            continue
-        seen.add(root)
-        stack = [(root, iter(sorted(succ[root])))]
-        while stack:
-            node, children = stack[-1]
-            nxt = next((c for c in children if c not in seen and c in succ), None)
-            if nxt is None:
-                order.append(node)
-                stack.pop()
-            else:
-                seen.add(nxt)
-                stack.append((nxt, iter(sorted(succ[nxt]))))
-    return order
-
-
 def reachability_groups(vclass: str, directed: bool) -> dict[str, int]:
     """Edge id -> label of its strongly connected component in the ``vclass`` lane graph
     (Kosaraju); undirected (walkers walk sidewalks both ways) gives connected components.
     Two edges with one label reach each other, so a trip between them has a route."""
     succ = _lane_graph(vclass)
-    pred: dict[str, set[str]] = {e: set() for e in succ}
-    for a, targets in succ.items():
-        for b in targets & pred.keys():
-            pred[b].add(a)
-            if not directed:
+    if not directed:
+        for a, targets in list(succ.items()):
+            for b in targets & succ.keys():
                 succ[b].add(a)
-                pred[a].add(b)
-    label: dict[str, int] = {}
-    for n, root in enumerate(reversed(_postorder(succ))):
-        if root in label:
-            continue
-        label[root], todo = n, [root]
-        while todo:
-            for p in pred[todo.pop()]:
-                if p not in label:
-                    label[p] = n
-                    todo.append(p)
-    return label
+    return component_labels(succ)
 
 
 @dataclass(frozen=True, slots=True)

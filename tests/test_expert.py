@@ -17,8 +17,8 @@ from networks.geometry import (
     StopZone,
 )
 from pipeline.agents import AgentInput
-from pipeline.expert import ExpertAgent, RoutePlanner, downsample_indices
-from pipeline.plan import DenseRoute, RoadOption, RouteSpec
+from pipeline.expert import ExpertAgent, RoutePlanner
+from pipeline.plan import DenseRoute, RoadOption, RouteSpec, downsample_indices
 from sumo_bridge.snapshot import ActorKind, Actors, Control, EgoState, LightState, Snapshot
 
 EGO_LENGTH, EGO_WIDTH = 4.5, 2.0
