@@ -261,9 +261,9 @@ def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
 
 def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardInfo:
     """Plan, drive and record one route; write its shard. Runs in a worker process."""
-    from pipeline.criteria import RouteMonitor
     from pipeline.expert import ExpertAgent
     from pipeline.planner import plan_route
+    from pipeline.route_monitor import RouteMonitor
     from sensors.rig import SensorRig
 
     route = plan_route(job.spec)

@@ -468,13 +468,3 @@ ALL_CRITERIA: tuple[type[Criterion], ...] = (
     PedestrianCollision, VehicleCollision, StaticCollision, RedLight, StopSign, OutsideLanes,
     RouteDeviation, AgentBlocked, RouteTimeout,
 )
-
-
-def __getattr__(name: str) -> object:
-    """``from pipeline.criteria import RouteMonitor`` works too (it lives in route_monitor,
-    which imports this module)."""
-    if name in ("RouteMonitor", "RouteOutcome", "RouteProgress"):
-        from pipeline import route_monitor
-
-        return getattr(route_monitor, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -59,7 +59,8 @@ def write_shard(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     missing = set(SHARD_KEYS) - set(arrays)
     if missing:
         raise ValueError(f"shard is missing {sorted(missing)}")
-    atomic_write_bytes(path, lambda f: np.savez(f, **{k: arrays[k] for k in SHARD_KEYS}))
+    ordered = {k: arrays[k] for k in SHARD_KEYS}
+    atomic_write_bytes(path, lambda f: np.savez(f, **ordered))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True, slots=True)

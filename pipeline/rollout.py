@@ -9,14 +9,14 @@ the new snapshot. Observers (the recorder, the route monitor) decide when the ro
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from networks.geometry import MapGeometry
-from pipeline.agents import Agent, AgentInput
+from pipeline.agents import Agent, AgentInput, SensorFrame
 from pipeline.plan import DenseRoute
 from sumo_bridge.snapshot import SIM_STEP_S, Control, Snapshot
 
@@ -67,7 +67,7 @@ class RolloutResult:
 class SensorSource(Protocol):
     """Turns a snapshot into the SensorFrame a learned agent sees (see sensors/)."""
 
-    def __call__(self, snapshot: Snapshot, tick: int) -> object: ...
+    def __call__(self, snapshot: Snapshot, tick: int) -> SensorFrame: ...
 
 
 def run_route(
@@ -76,7 +76,7 @@ def run_route(
     seed: int,
     config: RolloutConfig,
     observers: Sequence[TickObserver] = (),
-    sensor_source_factory: object | None = None,
+    sensor_source_factory: Callable[[DenseRoute, MapGeometry], SensorSource] | None = None,
 ) -> RolloutResult:
     """Drive ``agent`` along ``route`` in a new session seeded with ``seed``."""
     from sumo_bridge.session import Session, SessionConfig
