@@ -36,6 +36,17 @@ from model.config import (  # noqa: F401  (CHECKPOINT_DIR re-exported)
     load_preset,
 )
 from model.dataset import DrivingDataset
+from model.distributed import (
+    DistContext,
+    GlobalBatchSampler,
+    backward_global_mean,
+    barrier,
+    init_from_env,
+    loader_order,
+    shutdown,
+    unwrap,
+    wrap_model,
+)
 from model.run_files import write_loss_plot, write_metrics_csv
 from model.transfuser import TransFuser, build_model
 from pipeline.errors import CheckpointError, PipelineError
@@ -123,57 +134,91 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
 
 
 def train(cfg: TrainConfig) -> list[dict[str, Any]]:
-    """Run training; returns the per-epoch metrics (also in RUN/metrics.csv)."""
+    """Run training; returns the per-epoch metrics (also in RUN/metrics.csv). Under
+    ``torchrun`` each process trains on its share of every global batch of
+    ``cfg.batch_size`` (DistributedDataParallel, model.distributed) and rank 0 alone writes
+    the run's files and runs closed-loop validation."""
     torch.use_deterministic_algorithms(True)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    evaluate = _closed_loop_evaluator(cfg) if cfg.validate_every else None
+    ctx = init_from_env()
+    try:
+        return _train(cfg, ctx)
+    finally:
+        shutdown(ctx)
+
+
+def _train(cfg: TrainConfig, ctx: DistContext) -> list[dict[str, Any]]:
+    evaluate = _closed_loop_evaluator(cfg) if cfg.validate_every and ctx.is_main else None
     trainer = make_trainer(cfg)
     run = Path(cfg.out)
     history = _resume(trainer, run) if cfg.resume else []
     if not cfg.resume and (run / LAST_NAME).exists():
         raise PipelineError(f"{run} already holds a run; pass --resume or choose another --out")
-    run.mkdir(parents=True, exist_ok=True)
-    (run / "config.yaml").write_text(yaml.safe_dump(
-        {**cfg.to_dict(), "model": trainer.model_cfg.to_dict()}, sort_keys=False))
+    trainer = dataclasses.replace(trainer, model=wrap_model(trainer.model, ctx))
+    if ctx.is_main:
+        run.mkdir(parents=True, exist_ok=True)
+        (run / "config.yaml").write_text(yaml.safe_dump(
+            {**cfg.to_dict(), "model": trainer.model_cfg.to_dict(),
+             "processes": ctx.world_size}, sort_keys=False))
     for epoch in range(len(history) + 1, cfg.epochs + 1):
         started = time.perf_counter()
-        row: dict[str, Any] = {"epoch": epoch, "train_loss": train_epoch(trainer, epoch)}
+        row: dict[str, Any] = {"epoch": epoch, "train_loss": train_epoch(trainer, epoch, ctx)}
         row["val_loss"] = validation_loss(trainer) if trainer.val_set else math.nan
         row["seconds"] = round(time.perf_counter() - started, 3)
-        checkpoint = run / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt"
-        save_checkpoint(checkpoint, _model_payload(trainer, epoch, [*history, row]))
-        if evaluate is not None and (epoch % cfg.validate_every == 0 or epoch == cfg.epochs):
-            row.update(evaluate(checkpoint, run / "closed_loop" / f"epoch_{epoch:03d}"))
         history.append(row)
-        save_checkpoint(run / LAST_NAME, {
-            **_model_payload(trainer, epoch, history),
-            "optimizer": trainer.optimizer.state_dict(), "train_config": cfg.to_dict()})
-        write_metrics_csv(run / "metrics.csv", history)
-        write_loss_plot(run / "loss.png", history)
-        log.info("epoch %d: %s", epoch, row)
+        if ctx.is_main:
+            _write_epoch(trainer, run, history, evaluate)
+        barrier(ctx)
     return history
 
 
-def train_epoch(trainer: Trainer, epoch: int) -> float:
+def _write_epoch(trainer: Trainer, run: Path, history: list[dict[str, Any]],
+                 evaluate: Callable[[Path, Path], dict[str, float]] | None) -> None:
+    """Checkpoint, optional closed-loop validation, last.pt, metrics.csv and loss.png."""
+    cfg, row = trainer.cfg, history[-1]
+    epoch = row["epoch"]
+    checkpoint = run / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt"
+    save_checkpoint(checkpoint, _model_payload(trainer, epoch, history))
+    if evaluate is not None and (epoch % cfg.validate_every == 0 or epoch == cfg.epochs):
+        row.update(evaluate(checkpoint, run / "closed_loop" / f"epoch_{epoch:03d}"))
+    save_checkpoint(run / LAST_NAME, {
+        **_model_payload(trainer, epoch, history),
+        "optimizer": trainer.optimizer.state_dict(), "train_config": cfg.to_dict()})
+    write_metrics_csv(run / "metrics.csv", history)
+    write_loss_plot(run / "loss.png", history)
+    log.info("epoch %d: %s", epoch, row)
+
+
+def train_epoch(trainer: Trainer, epoch: int, ctx: DistContext | None = None) -> float:
     """One pass over the training set; returns the sample-weighted mean L1 loss [m]."""
     cfg, model = trainer.cfg, trainer.model
+    ctx = ctx or DistContext()
     seed = epoch_seed(cfg.seed, epoch)
     torch.manual_seed(seed)  # dropout
-    loader = DataLoader(
-        trainer.train_set, batch_size=cfg.batch_size, shuffle=True, num_workers=cfg.workers,
-        generator=torch.Generator().manual_seed(seed), drop_last=False,
-    )
+    if ctx.distributed:  # this rank's share of each global batch, in one global order
+        sampler = GlobalBatchSampler(loader_order(len(trainer.train_set), seed),
+                                     cfg.batch_size, ctx)
+        loader = DataLoader(trainer.train_set, batch_sampler=sampler, num_workers=cfg.workers)
+        global_sizes = sampler.global_sizes()
+    else:
+        loader = DataLoader(
+            trainer.train_set, batch_size=cfg.batch_size, shuffle=True,
+            num_workers=cfg.workers, generator=torch.Generator().manual_seed(seed),
+            drop_last=False)
+        global_sizes = None
     model.train()
     total, count = 0.0, 0
-    bar = tqdm(loader, desc=f"epoch {epoch}/{cfg.epochs}", disable=not cfg.progress, leave=False)
-    for batch in bar:
+    bar = tqdm(loader, desc=f"epoch {epoch}/{cfg.epochs}",
+               disable=not cfg.progress or not ctx.is_main, leave=False)
+    for step, batch in enumerate(bar):
         loss = l1_waypoint_loss(_forward(model, batch), batch["waypoints"])
         trainer.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        local_n = len(batch["waypoints"])
+        global_n = global_sizes[step] if global_sizes else local_n
+        step_loss = backward_global_mean(loss, local_n, global_n, ctx)
         trainer.optimizer.step()
-        size = len(batch["waypoints"])
-        total, count = total + loss.item() * size, count + size
+        total, count = total + step_loss * global_n, count + global_n
         bar.set_postfix(loss=f"{total / count:.3f}")
     return total / max(count, 1)
 
@@ -198,7 +243,8 @@ def _forward(model: TransFuser, batch: dict[str, torch.Tensor]) -> torch.Tensor:
 
 
 def _model_payload(trainer: Trainer, epoch: int, history: Sequence[dict]) -> dict[str, Any]:
-    return {"model_config": trainer.model_cfg.to_dict(), "model": trainer.model.state_dict(),
+    return {"model_config": trainer.model_cfg.to_dict(),
+            "model": unwrap(trainer.model).state_dict(),
             "epoch": epoch, "metrics": [dict(r) for r in history]}
 
 
