@@ -9,7 +9,18 @@ import numpy as np
 
 from pipeline.errors import DatasetError
 
-BEV_AHEAD_M, BEV_SIDE_M = 32.0, 16.0  # sensors' BEV covers 32 m ahead, 16 m to each side
+
+def bev_pixels(points_ego: np.ndarray, pixels: int) -> tuple[np.ndarray, np.ndarray]:
+    """(row, col) of ego-frame points (N, 2) [m] in a BEV of ``pixels``, by the sensors'
+    own cell convention (sensors.bev: row 0 = far edge, col 0 = left edge)."""
+    from dataclasses import replace
+
+    from sensors.config import BevConfig
+
+    cfg = replace(BevConfig(), pixels=pixels)
+    rows = (cfg.origin_x_m + cfg.ahead_m - points_ego[:, 0]) * cfg.rows_per_m
+    cols = (cfg.side_m - points_ego[:, 1]) * cfg.cols_per_m
+    return rows, cols
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,13 +75,10 @@ def _show(args: argparse.Namespace) -> int:
         h, w = bev.shape[1:]
         rgb = np.stack([bev[1], bev[0], np.zeros_like(bev[0])], axis=-1)
         axes[1, col].imshow(np.clip(rgb * 1.5, 0, 1))
-        wp = shard["waypoints"][i]
-        rows = (BEV_AHEAD_M - wp[:, 0]) * h / BEV_AHEAD_M
-        cols = (BEV_SIDE_M - wp[:, 1]) * w / (2 * BEV_SIDE_M)
+        rows, cols = bev_pixels(shard["waypoints"][i], h)
         axes[1, col].plot(cols, rows, "o-", color="cyan", ms=3)
-        tp = shard["target_point"][i]
-        axes[1, col].plot((BEV_SIDE_M - tp[1]) * w / (2 * BEV_SIDE_M),
-                          (BEV_AHEAD_M - tp[0]) * h / BEV_AHEAD_M, "x", color="magenta")
+        rows, cols = bev_pixels(shard["target_point"][i][None], h)
+        axes[1, col].plot(cols, rows, "x", color="magenta")
         axes[1, col].set_xlim(-0.5, w - 0.5)
         axes[1, col].set_ylim(h - 0.5, -0.5)
         for ax in axes[:, col]:
