@@ -25,3 +25,4 @@ test: {kind: tiny, count: 1, runs: 3}
 vehicles: 10
 pedestrians: 5
 workers: 2
+max_route_s: 10  # evaluations stop after 10 simulated seconds: untrained agents idle
