@@ -166,7 +166,9 @@ def plot_correlations(matrix: pd.DataFrame, run: str, path: Path) -> None:
     for i in range(len(matrix)):
         for j in range(len(matrix)):
             text = "n/a" if np.isnan(values[i, j]) else f"{values[i, j]:.2f}"
-            ax.text(j, i, text, ha="center", va="center", fontsize=7)
+            dark = not np.isnan(values[i, j]) and abs(values[i, j]) > 0.6
+            ax.text(j, i, text, ha="center", va="center", fontsize=7,
+                    color="white" if dark else "black")
     ax.set_title(f"Fig. 5: Pearson (upper) / Spearman (lower), {run}")
     fig.colorbar(image, ax=ax, shrink=0.8)
     fig.tight_layout()
