@@ -18,9 +18,10 @@ def run(args: argparse.Namespace) -> None:
     )
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench"
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         manifest = collect(config, out)
         wall_s = time.perf_counter() - started
+        cpu_s = time.process_time() - cpu_started
     frames = sum(s["frames"] for s in manifest["shards"])
     # Each recorded frame stands for 10 ticks of 0.05 s; the tail frames without 4 future
     # frames are driven but not kept, so count them as simulated time too.
@@ -28,4 +29,7 @@ def run(args: argparse.Namespace) -> None:
     print(f"bench collect: {args.town}, {args.vehicles} background vehicles, "
           f"{len(manifest['shards'])} short routes, 1 worker process")
     print(f"  recorded samples: {frames} in {wall_s:.1f} s wall = {frames / wall_s:.1f} samples/s")
-    print(f"  real-time factor: {sim_s / wall_s:.1f}x (target >= 25x, 50 samples/s)")
+    print(f"  real-time factor: {sim_s / wall_s:.1f}x wall (target >= 25x, 50 samples/s)")
+    print(f"  per core (CPU time, what a loaded machine does not distort): "
+          f"{frames / cpu_s:.1f} samples/s, {sim_s / cpu_s:.1f}x real time")
+    print("  (includes the one-off start: town geometry, sensor scene, first imports)")
