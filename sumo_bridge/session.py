@@ -44,6 +44,7 @@ EGO_SUMO_DECEL_MPS2 = 1000.0  # moveToXY jumps read as decelerations to SUMO
 _FREE_PLACEMENT = 2  # fallback when the ego has left its route
 _OPEN: list[Session] = []
 NO_CONTROL = Control()  # coast: no steer, throttle or brake
+SPAWN_CLEAR_M = 8.0  # background vehicles whose front is this close to the ego start move
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,9 +210,21 @@ class Session:
             raise EgoPlacementError(f"SUMO rejects the ego route {route_edges}: {exc}") from None
         self._ego = VehicleState(position=position, yaw_rad=yaw, speed_mps=float(speed_mps))
         self._ego_route = tuple(route_edges)
+        self._clear_spawn(position)
         self._push_ego()
         self._snapshot = None
         return self.snapshot()
+
+    def _clear_spawn(self, position: np.ndarray) -> None:
+        """Move background vehicles standing where the ego appears elsewhere (same count),
+        so no route starts with a collision nobody drove into."""
+        for vid in libsumo.vehicle.getIDList():
+            if vid == EGO_ID or not vid.startswith("bg."):
+                continue
+            x, y = libsumo.vehicle.getPosition(vid)  # front bumper
+            if math.hypot(x - float(position[0]), y - float(position[1])) < SPAWN_CLEAR_M:
+                libsumo.vehicle.remove(vid)
+                self.traffic.add_vehicle()
 
     def _push_ego(self) -> None:
         """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
