@@ -204,9 +204,10 @@ def test_town_runs_traffic_and_pedestrians_in_sumo(name: str, tmp_path: Path) ->
     common = [sys.executable, str(_sumo_tool("randomTrips.py")), "-n", str(files.net_path),
               "-e", "120", "-p", "2"]
     subprocess.run([*common, "-o", str(trips), "--seed", "1", "--validate"], check=True,
-                   capture_output=True, timeout=120)
+                   capture_output=True, timeout=120, cwd=tmp_path)  # --validate writes here
     subprocess.run([*common, "-o", str(walks), "--seed", "2", "--pedestrians",
-                    "--prefix", "walker"], check=True, capture_output=True, timeout=120)
+                    "--prefix", "walker"], check=True, capture_output=True, timeout=120,
+                   cwd=tmp_path)
     proc = subprocess.run(
         ["sumo", "-n", str(files.net_path), "-a", str(files.poly_path),
          "-r", f"{trips},{walks}", "--end", "300", "--no-step-log", "--time-to-teleport",
