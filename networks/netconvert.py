@@ -8,6 +8,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 from networks.errors import NetFileError
@@ -19,8 +20,23 @@ PEDESTRIAN_OPTIONS = ("--crossings.guess", "true", "--walkingareas", "true")
 COMMON_OPTIONS = ("--no-turnarounds.except-deadend", "true", "--no-warnings", "true")
 
 
+def sumo_bin_dirs() -> list[str]:
+    """Where SUMO's executables live besides PATH: the eclipse-sumo package's bin folder
+    and this interpreter's (a venv used without activating it has them there)."""
+    dirs = [os.path.dirname(os.path.abspath(sys.executable))]
+    try:
+        import sumo  # the eclipse-sumo package
+
+        dirs.insert(0, os.path.join(sumo.SUMO_HOME, "bin"))
+    except ImportError:
+        pass
+    return dirs
+
+
 def _tool(name: str) -> str:
-    path = shutil.which(name)
+    """Path of a SUMO executable: PATH first, then :func:`sumo_bin_dirs`."""
+    path = shutil.which(name) or next(
+        (p for d in sumo_bin_dirs() if (p := shutil.which(name, path=d))), None)
     if path is None:
         raise NetFileError(f"{name} not found on PATH (install eclipse-sumo)")
     return path

@@ -17,6 +17,11 @@ CARLA_ROUTES = SHARED / "carla" / "routes"
 def _isolated_user_dirs(tmp_path_factory: pytest.TempPathFactory) -> None:
     """User towns go to a per-session temporary home; built towns keep a shared cache."""
     os.environ["SUMODRIVE_HOME"] = str(tmp_path_factory.mktemp("sumodrive_home"))
+    # Tests call SUMO's executables (sumo, netgenerate, netconvert) directly: find them
+    # like the library does even when the venv is not activated (as in .ci/run).
+    from networks.netconvert import sumo_bin_dirs
+
+    os.environ["PATH"] = os.pathsep.join([*sumo_bin_dirs(), os.environ.get("PATH", "")])
     os.environ.setdefault("SUMODRIVE_CACHE", str(REPO / ".cache"))
 
 
