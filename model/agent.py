@@ -72,6 +72,7 @@ class TransFuserAgent:
 
     privileged = False
     needs_sensors = True
+    camera_every_ticks = NETWORK_EVERY_TICKS  # the network, the only camera reader, runs then
 
     def __init__(self, model: TransFuser, controller: ControllerConfig | None = None,
                  creep: CreepConfig | None = None) -> None:

@@ -48,7 +48,7 @@ from model.distributed import (
     wrap_model,
 )
 from model.run_files import write_loss_plot, write_metrics_csv
-from model.transfuser import TransFuser, build_model
+from model.transfuser import build_model
 from pipeline.errors import CheckpointError, PipelineError
 
 log = logging.getLogger(__name__)
@@ -107,7 +107,7 @@ class Trainer:
 
     cfg: TrainConfig
     model_cfg: ModelConfig
-    model: TransFuser
+    model: torch.nn.Module  # TransFuser, or DistributedDataParallel around it
     optimizer: torch.optim.Optimizer
     train_set: DrivingDataset
     val_set: DrivingDataset | None
@@ -238,7 +238,7 @@ def validation_loss(trainer: Trainer) -> float:
     return total / max(count, 1)
 
 
-def _forward(model: TransFuser, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+def _forward(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
     return model(batch["image"], batch["lidar"], batch["target_point"], batch["speed"])
 
 

@@ -38,10 +38,10 @@ def _plain(value: Any) -> Any:
 
 def write_json_atomic(path: Path, data: Any) -> None:
     """Write JSON via a temporary file and os.replace, so readers never see half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(_plain(data), indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    from pipeline.dataset import atomic_write_bytes
+
+    text = json.dumps(_plain(data), indent=1, sort_keys=True).encode()
+    atomic_write_bytes(path, lambda handle: handle.write(text))
 
 
 def load_records(records_dir: Path, keys: Sequence[str]) -> list[dict[str, Any]]:

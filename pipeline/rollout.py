@@ -20,14 +20,6 @@ from pipeline.agents import Agent, AgentInput, SensorFrame
 from pipeline.plan import DenseRoute
 from sumo_bridge.snapshot import SIM_STEP_S, Control, Snapshot
 
-TIMEOUT_S_PER_M = 0.8  # Leaderboard 1.0 route timeout
-TIMEOUT_BASE_S = 5.0  # Leaderboard 1.0 route timeout
-
-
-def route_timeout_s(route: DenseRoute) -> float:
-    """Leaderboard 1.0: 0.8 s per metre of route plus 5 s."""
-    return TIMEOUT_S_PER_M * route.length_m + TIMEOUT_BASE_S
-
 
 @dataclass(frozen=True, slots=True)
 class RolloutConfig:
@@ -84,7 +76,10 @@ def run_route(
     session_config = SessionConfig(
         town=route.spec.town, seed=seed, vehicles=config.vehicles, pedestrians=config.pedestrians
     )
-    max_time_s = config.max_time_s if config.max_time_s is not None else route_timeout_s(route)
+    from pipeline.criteria import route_time_limit_s  # the Leaderboard timeout, owned there
+
+    max_time_s = (config.max_time_s if config.max_time_s is not None
+                  else route_time_limit_s(route.length_m))
     started = time.perf_counter()
     rng = np.random.default_rng([seed, _stable_hash(route.spec.route_id)])
     with Session(session_config) as session:
@@ -149,5 +144,4 @@ def _stable_hash(text: str) -> int:
     return value
 
 
-__all__ = ["RolloutConfig", "RolloutResult", "TickObserver", "run_route", "route_timeout_s",
-           "SIM_STEP_S"]
+__all__ = ["RolloutConfig", "RolloutResult", "TickObserver", "run_route", "SIM_STEP_S"]

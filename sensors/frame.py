@@ -17,13 +17,17 @@ from sumo_bridge.snapshot import Snapshot
 
 def make_sensor_frame(snapshot: Snapshot, geometry: MapGeometry, *, camera: CameraConfig,
                       bev: BevConfig, lidar_points: npt.NDArray, target_point: npt.NDArray,
-                      command: RoadOption) -> SensorFrame:
+                      command: RoadOption,
+                      camera_image: npt.NDArray[np.uint8] | None = None) -> SensorFrame:
     """Camera crop, LiDAR BEV, speed, compass, target point (2,) [m] ego frame, command.
 
     ``lidar_points`` (N, 4) ego frame: the combined last revolution, e.g.
-    :meth:`sensors.lidar.Lidar.points` after :meth:`sensors.lidar.Lidar.step` this tick."""
+    :meth:`sensors.lidar.Lidar.points` after :meth:`sensors.lidar.Lidar.step` this tick.
+    ``camera_image`` reuses an image rendered earlier instead of rendering one."""
     m = measure(snapshot)
-    return SensorFrame(camera=render_camera(snapshot, geometry, camera),
+    image = camera_image if camera_image is not None else render_camera(snapshot, geometry,
+                                                                        camera)
+    return SensorFrame(camera=image,
                        lidar_bev=lidar_bev(lidar_points, bev), speed_mps=m.speed_mps,
                        compass_rad=m.compass_rad,
                        target_point=np.asarray(target_point, dtype=np.float64).reshape(2),

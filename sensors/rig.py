@@ -74,7 +74,7 @@ class RouteSensorSource:
     """Per-route SensorSource: call it every tick with the new snapshot."""
 
     def __init__(self, route: DenseRoute, geometry: MapGeometry, rig: SensorRig,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, camera_every: int = 1) -> None:
         from pipeline.expert import RoutePlanner  # the route planner TransFuser's agent uses
 
         self.route, self.geometry, self.rig = route, geometry, rig
@@ -82,6 +82,10 @@ class RouteSensorSource:
         self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
                                      AGENT_PLANNER_MAX_M)
         self._lidar = Lidar(rig.lidar_config, rng)
+        # An agent that looks at the camera only every n-th call (TransFuser runs its
+        # network every 2nd tick) gets the last image in between instead of a new render.
+        self._camera_every, self._calls = camera_every, 0
+        self._camera: npt.NDArray[np.uint8] | None = None
 
     def __call__(self, snapshot: Snapshot, tick: int) -> SensorFrame:
         ego = snapshot.ego
@@ -90,10 +94,14 @@ class RouteSensorSource:
         self._lidar.step(snapshot, self.geometry)
         k = int(self._plan[self._planner.step(np.asarray(ego.position, float))])
         target = world_to_ego(self.route.points[k][None], ego.position, ego.yaw_rad)[0]
+        if self._calls % self._camera_every == 0:
+            self._camera = self.rig.camera(snapshot, self.geometry)
+        self._calls += 1
         return make_sensor_frame(snapshot, self.geometry, camera=self.rig.camera_config,
                                  bev=self.rig.bev_config, lidar_points=self._lidar.points(),
                                  target_point=target,
-                                 command=RoadOption(int(self.route.commands[k])))
+                                 command=RoadOption(int(self.route.commands[k])),
+                                 camera_image=self._camera)
 
 
 def sensor_source_factory(agent: Any) -> Callable[[DenseRoute, MapGeometry], RouteSensorSource]:
@@ -101,9 +109,11 @@ def sensor_source_factory(agent: Any) -> Callable[[DenseRoute, MapGeometry], Rou
     bev_px) when it has one, else 256/256. LiDAR noise is seeded per route id."""
     res = getattr(agent, "sensor_resolution", None)
     rig = SensorRig(getattr(res, "camera_px", 256), getattr(res, "bev_px", 256))
+    camera_every = int(getattr(agent, "camera_every_ticks", 1))
 
     def factory(route: DenseRoute, geometry: MapGeometry) -> RouteSensorSource:
         seed = zlib.crc32(route.spec.route_id.encode())
-        return RouteSensorSource(route, geometry, rig, np.random.default_rng([seed, 3]))
+        return RouteSensorSource(route, geometry, rig, np.random.default_rng([seed, 3]),
+                                 camera_every)
 
     return factory

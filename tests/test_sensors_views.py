@@ -96,6 +96,22 @@ def test_sensor_source_gives_the_next_plan_node_as_target() -> None:
     assert late.command == RoadOption.LEFT
 
 
+def test_sensor_source_renders_the_camera_only_on_the_ticks_the_agent_reads_it() -> None:
+    from sensors.camera import render_camera
+
+    rig = SensorRig()
+    source = RouteSensorSource(_straight_route(), _road(), rig, np.random.default_rng(0),
+                               camera_every=2)
+    snaps = [_snap((x, -1.75), 0.0, tick=t) for t, x in enumerate((0.0, 3.0, 6.0))]
+    frames = [source(snap, t) for t, snap in enumerate(snaps)]
+    assert frames[1].camera is frames[0].camera  # tick 1: the network does not look
+    for frame, snap in ((frames[0], snaps[0]), (frames[2], snaps[2])):
+        np.testing.assert_array_equal(frame.camera,
+                                      render_camera(snap, _road(), rig.camera_config))
+    assert not np.array_equal(frames[2].camera, frames[0].camera)  # the car moved 6 m
+    assert frames[1].lidar_bev is not frames[0].lidar_bev  # the LiDAR still runs each tick
+
+
 def test_bev_counts_of_a_single_half_leave_the_right_side_empty() -> None:
     from sensors.config import BevConfig, LidarConfig
     from sensors.lidar import lidar_sweep
