@@ -52,7 +52,8 @@ class SessionConfig:
     """town: registry name (or a label when net_path is given); seed for SUMO and our rng;
     vehicles / pedestrians: background counts (None = the town's Leaderboard density, and
     half as many walkers); step_s [s]; net_path: explicit SUMO net instead of the registry;
-    ego: the ego's limits; error_log: file for SUMO's warnings and errors."""
+    ego: the ego's limits; error_log: file for SUMO's warnings and errors (without one,
+    warnings are off and errors go to stderr)."""
 
     town: str
     seed: int = 0
@@ -104,6 +105,8 @@ def sumo_args(net: Path, config: SessionConfig) -> list[str]:
             "--duration-log.disable", "true", "--pedestrian.model", "striping"]
     if config.error_log:
         args += ["--error-log", config.error_log]
+    else:  # SUMO's warnings (emergency braking, walkers jammed) would bury progress bars
+        args += ["--no-warnings", "true"]
     return args
 
 
