@@ -18,6 +18,9 @@ import yaml
 
 LEARNING_RATE = 1e-4  # TransFuser paper
 WEIGHT_DECAY = 0.01  # TransFuser paper
+# ours: share of standing expert frames trained on (model.dataset.STANDING_SPEED_MPS);
+# the paper keeps them all (1.0), which teaches the student to stay standing
+STANDING_KEEP = 0.2
 CHECKPOINT_DIR = "checkpoints"  # RUN/checkpoints/epoch_NNN.pt
 SELECTION_CRITERIA = ("val-ds", "val-loss", "last")
 
@@ -54,7 +57,9 @@ class ModelConfig:
     width: channel multiplier on the ResNet widths 64/128/256/512; anchors: side of the
     pooled token grid per stream (8 -> 64 tokens each); n_layer, n_head, mlp_ratio,
     dropout: the GPT fusion blocks; head_dims: the MLP after the summed feature (its last
-    entry is the GRU hidden size); lidar_channels: BEV channels.
+    entry is the GRU hidden size); lidar_channels: BEV channels; speed_input: whether the
+    ego speed enters the fusion as TransFuser's velocity embedding (the paper: yes; off,
+    the network must read how fast to go from the scene, not from how fast it goes).
     """
 
     name: str
@@ -72,6 +77,7 @@ class ModelConfig:
     head_dims: tuple[int, ...] = (256, 128, 64)
     lidar_channels: int = 2
     num_waypoints: int = NUM_WAYPOINTS
+    speed_input: bool = True
 
     def __post_init__(self) -> None:
         for depth in (self.image_depth, self.lidar_depth):

@@ -27,6 +27,12 @@ from pipeline.dataset import read_manifest
 from pipeline.errors import DatasetError
 
 TRAIN_KEYS = ("camera", "lidar_bev", "waypoints", "target_point", "speed", "command")
+# A frame "stands" when the expert is still and stays within this of its place for the
+# 2 s its waypoints span (waiting at a light, behind a leader). A third of the expert's
+# frames do, and imitating them teaches "standing -> keep standing" (the inertia the
+# creep controller of TransFuser's 2022 agent works around). Training thins them.
+STANDING_SPEED_MPS = 0.1
+STANDING_REACH_M = 0.5
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # zip local file header (PKWARE APPNOTE 4.3.7)
 _LOCAL_MAGIC = b"PK\x03\x04"
 
@@ -87,9 +93,16 @@ class DrivingDataset(Dataset):
     Each item is a dict of tensors: image (3, H, W) float32 ImageNet-normalised; lidar
     (2, H, W) float32 counts / 5; target_point (2,) [m] ego frame; speed () [m/s];
     waypoints (4, 2) [m] ego frame; command () int64 RoadOption value.
+
+    ``standing_keep`` in [0, 1] is the share of standing frames (see STANDING_SPEED_MPS)
+    kept: every k-th of them in dataset order, k = round(1 / standing_keep), so the subset
+    is fixed by the data alone; 0 drops them all, 1 (default) keeps every frame.
     """
 
-    def __init__(self, root: Path | str, sensors: SensorResolution) -> None:
+    def __init__(self, root: Path | str, sensors: SensorResolution,
+                 standing_keep: float = 1.0) -> None:
+        if not 0.0 <= standing_keep <= 1.0:
+            raise ValueError(f"standing_keep must be in [0, 1], got {standing_keep}")
         self.root = Path(root)
         self.sensors = sensors
         manifest = read_manifest(self.root)
@@ -100,6 +113,19 @@ class DrivingDataset(Dataset):
         counts = np.array([s.frames for s in self.shards], np.int64)
         self._starts = np.concatenate([[0], np.cumsum(counts)])
         self._maps: dict[int, dict[str, np.ndarray]] = {}
+        standing = self.standing_mask()
+        self.standing_frames = int(standing.sum())
+        self._kept = _thin(standing, standing_keep)  # global frame index of each sample
+
+    def standing_mask(self) -> npt.NDArray[np.bool_]:
+        """Per frame of the whole dataset, whether it stands (STANDING_SPEED_MPS)."""
+        parts = []
+        for shard in range(len(self.shards)):
+            a = self._arrays(shard)
+            reach = np.linalg.norm(np.asarray(a["waypoints"][:, -1], np.float64), axis=-1)
+            speed = np.asarray(a["speed"], np.float64)
+            parts.append((speed < STANDING_SPEED_MPS) & (reach < STANDING_REACH_M))
+        return np.concatenate(parts) if parts else np.zeros(0, bool)
 
     def _check_shard(self, entry: Any) -> ShardRef:
         try:
@@ -113,12 +139,13 @@ class DrivingDataset(Dataset):
         return ShardRef(path, frames)
 
     def __len__(self) -> int:
-        return int(self._starts[-1])
+        return len(self._kept)
 
     def locate(self, index: int) -> tuple[int, int]:
-        """Global sample index -> (shard index, frame index)."""
+        """Sample index -> (shard index, frame index)."""
         if not 0 <= index < len(self):
             raise IndexError(index)
+        index = int(self._kept[index])
         shard = int(np.searchsorted(self._starts, index, side="right") - 1)
         return shard, index - int(self._starts[shard])
 
@@ -143,6 +170,16 @@ class DrivingDataset(Dataset):
             "waypoints": torch.from_numpy(_f32(a["waypoints"][frame])),
             "command": torch.tensor(int(a["command"][frame]), dtype=torch.int64),
         }
+
+
+def _thin(standing: npt.NDArray[np.bool_], keep: float) -> npt.NDArray[np.int64]:
+    """Indices of the frames kept: all moving ones, every k-th standing one."""
+    moving = ~standing
+    if keep > 0.0:
+        every = max(1, round(1.0 / keep))
+        rank = np.cumsum(standing) - 1  # running count of standing frames
+        moving |= standing & (rank % every == 0)
+    return np.flatnonzero(moving).astype(np.int64)
 
 
 def _f32(array: npt.ArrayLike) -> npt.NDArray[np.float32]:

@@ -17,10 +17,13 @@ WAYPOINT_DT_S = 0.5  # recorded frames are 0.5 s apart (2 Hz)
 
 
 def synthetic_shard(
-    frames: int, camera_px: int, bev_px: int, rng: np.random.Generator
+    frames: int, camera_px: int, bev_px: int, rng: np.random.Generator,
+    standing_share: float = 0.0,
 ) -> dict[str, np.ndarray]:
-    """Arrays for one shard of ``frames`` samples, shapes as in :mod:`pipeline.dataset`."""
+    """Arrays for one shard of ``frames`` samples, shapes as in :mod:`pipeline.dataset`;
+    about ``standing_share`` of them stand still (speed 0, all waypoints at the ego)."""
     speed = rng.uniform(0.0, 8.0, frames).astype(np.float32)
+    speed[rng.random(frames) < standing_share] = 0.0
     side = rng.uniform(-1.0, 1.0, frames)  # -1 right .. +1 left
     target = np.stack([np.full(frames, 20.0), 10.0 * side], axis=1).astype(np.float32)
     steps = np.arange(1, 5) * WAYPOINT_DT_S
@@ -46,13 +49,14 @@ def synthetic_shard(
 
 
 def write_synthetic_dataset(
-    root: Path, *, shards: int, frames: int, camera_px: int, bev_px: int, seed: int = 0
+    root: Path, *, shards: int, frames: int, camera_px: int, bev_px: int, seed: int = 0,
+    standing_share: float = 0.0,
 ) -> Path:
     """Write DIR/manifest.json and DIR/shards/*.npz; returns ``root``."""
     rng = np.random.default_rng(seed)
     entries = []
     for index in range(shards):
-        arrays = synthetic_shard(frames, camera_px, bev_px, rng)
+        arrays = synthetic_shard(frames, camera_px, bev_px, rng, standing_share)
         name = f"{index:05d}_Synthetic_{index}.npz"
         write_shard(root / "shards" / name, arrays)
         entries.append({"route_id": str(index), "town": "Synthetic", "file": name,

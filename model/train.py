@@ -31,6 +31,7 @@ from model.checkpoint import load_checkpoint, load_weights, save_checkpoint
 from model.config import (  # noqa: F401  (CHECKPOINT_DIR re-exported)
     CHECKPOINT_DIR,
     LEARNING_RATE,
+    STANDING_KEEP,
     WEIGHT_DECAY,
     ModelConfig,
     load_preset,
@@ -55,7 +56,8 @@ log = logging.getLogger(__name__)
 
 LAST_NAME = "last.pt"
 # settings that must agree between a run and its --resume
-RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay")
+RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay", "standing_keep")
+RESUME_DEFAULTS = {"standing_keep": 1.0}  # what runs written before a setting existed used
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,7 +66,9 @@ class TrainConfig:
     threads (0 = torch's default, all cores; 1 by default because on a busy shared CPU
     extra threads wait for each other: measured 20-30 samples/s with 1 thread vs 2 with 2
     threads on this 2-core machine at load 8; runs are bit-identical for one thread count);
-    ``validate_every``: epochs between closed-loop validations on ``val_routes`` (0 = never)."""
+    ``validate_every``: epochs between closed-loop validations on ``val_routes`` (0 = never);
+    ``standing_keep``: share of standing training frames kept (the validation set keeps
+    all, so its loss measures the real frame mix)."""
 
     data: str
     out: str
@@ -77,6 +81,7 @@ class TrainConfig:
     threads: int = 1
     lr: float = LEARNING_RATE
     weight_decay: float = WEIGHT_DECAY
+    standing_keep: float = STANDING_KEEP
     resume: bool = False
     validate_every: int = 0
     val_routes: str | None = None
@@ -90,6 +95,8 @@ class TrainConfig:
             raise ValueError("epochs and batch size must be >= 1, workers and threads >= 0")
         if self.lr <= 0 or self.weight_decay < 0:
             raise ValueError("lr must be > 0 and weight decay >= 0")
+        if not 0.0 <= self.standing_keep <= 1.0:
+            raise ValueError("standing-keep must be in [0, 1]")
         if self.validate_every < 0:
             raise ValueError("validate-every must be >= 0")
         if self.validate_every and not self.val_routes:
@@ -125,7 +132,7 @@ def l1_waypoint_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 def make_trainer(cfg: TrainConfig) -> Trainer:
     model_cfg = load_preset(cfg.preset)
-    train_set = DrivingDataset(cfg.data, model_cfg.sensors)
+    train_set = DrivingDataset(cfg.data, model_cfg.sensors, standing_keep=cfg.standing_keep)
     val_set = DrivingDataset(cfg.val_data, model_cfg.sensors) if cfg.val_data else None
     torch.manual_seed(cfg.seed)
     model = build_model(model_cfg)
@@ -253,7 +260,7 @@ def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:
     data = load_checkpoint(run / LAST_NAME)
     stored = data.get("train_config", {})
     for key in RESUME_KEYS:
-        before, now = stored.get(key), getattr(trainer.cfg, key)
+        before, now = stored.get(key, RESUME_DEFAULTS.get(key)), getattr(trainer.cfg, key)
         if key == "data":
             before, now = str(Path(str(before)).resolve()), str(Path(now).resolve())
         if before != now:

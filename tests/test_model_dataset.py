@@ -41,6 +41,27 @@ def test_items_match_the_files(root: Path) -> None:
     assert int(item["command"]) == int(raw["command"][2])
 
 
+def test_standing_frames_are_thinned_to_every_kth(tmp_path: Path) -> None:
+    root = write_synthetic_dataset(tmp_path / "d", shards=2, frames=20, camera_px=64,
+                                   bev_px=48, seed=5, standing_share=0.4)
+    raw = [load_shard(root, f"0000{i}_Synthetic_{i}.npz") for i in range(2)]
+    speed = np.concatenate([r["speed"] for r in raw])
+    standing = np.flatnonzero(speed == 0.0)
+    assert 8 <= len(standing) <= 24
+    full = DrivingDataset(root, RES)
+    assert len(full) == 40 and full.standing_frames == len(standing)
+    none = DrivingDataset(root, RES, standing_keep=0.0)
+    assert len(none) == 40 - len(standing)
+    assert all(float(none[i]["speed"]) > 0.0 for i in range(len(none)))
+    half = DrivingDataset(root, RES, standing_keep=0.5)
+    assert len(half) == 40 - len(standing) + len(standing[::2])
+    kept = [half.locate(i) for i in range(len(half))]
+    kept_global = [shard * 20 + frame for shard, frame in kept]
+    assert set(standing[::2]) <= set(kept_global) and not set(standing[1::2]) & set(kept_global)
+    with pytest.raises(ValueError, match="standing_keep"):
+        DrivingDataset(root, RES, standing_keep=1.5)
+
+
 def test_shards_are_memory_mapped(root: Path) -> None:
     arrays = map_npz(root / "shards" / "00000_Synthetic_0.npz")
     assert isinstance(arrays["camera"], np.memmap)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from model.config import LEARNING_RATE, WEIGHT_DECAY
+from model.config import LEARNING_RATE, STANDING_KEEP, WEIGHT_DECAY
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,6 +27,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--weight-decay", type=float, default=WEIGHT_DECAY,
                         help="AdamW weight decay (default 0.01, paper)")
     parser.add_argument("--seed", type=int, default=0, help="weights, shuffling and dropout")
+    parser.add_argument("--standing-keep", type=float, default=STANDING_KEEP, metavar="P",
+                        help="share of the frames where the expert stands still (and stays "
+                             f"for 2 s) that are trained on (default {STANDING_KEEP}; "
+                             "1 = all, as the paper)")
     parser.add_argument("--workers", type=int, default=0, help="data loader processes")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (default 1: on a busy shared CPU more threads "
@@ -53,7 +57,8 @@ def _handle(args: argparse.Namespace) -> int:
         data=args.data, out=args.out, preset=args.config, val_data=args.val_data,
         epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, workers=args.workers,
         threads=args.threads,
-        lr=args.lr, weight_decay=args.weight_decay, resume=args.resume,
+        lr=args.lr, weight_decay=args.weight_decay, standing_keep=args.standing_keep,
+        resume=args.resume,
         validate_every=args.validate_every, val_routes=args.val_routes,
         val_seeds=tuple(args.val_seeds), val_workers=args.val_workers, val_town=args.val_town,
         progress=not args.no_progress,
