@@ -67,13 +67,14 @@ class GPTFusion(nn.Module):
     """Fuses pooled image and LiDAR maps (B, C, A, A) each into maps of the same shape.
 
     128 tokens at A = 8 (64 per stream), learned positional embedding, velocity embedding
-    Linear(1, C) added to every token, n_layer blocks, final LayerNorm.
+    Linear(1, C) added to every token (unless the preset turns speed_input off), n_layer
+    blocks, final LayerNorm.
     """
 
     def __init__(self, channels: int, anchors: int, cfg: ModelConfig) -> None:
         super().__init__()
         self.pos_emb = nn.Parameter(torch.zeros(1, 2 * anchors * anchors, channels))
-        self.vel_emb = nn.Linear(1, channels)
+        self.vel_emb = nn.Linear(1, channels) if cfg.speed_input else None
         self.drop = nn.Dropout(cfg.dropout)
         self.blocks = nn.Sequential(
             *(Block(channels, cfg.n_head, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.n_layer))
@@ -86,8 +87,10 @@ class GPTFusion(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         batch, channels, height, width = image.shape
         tokens = torch.cat([image.flatten(2), lidar.flatten(2)], dim=2).transpose(1, 2)
-        velocity = self.vel_emb(speed.view(batch, 1)).unsqueeze(1)  # (B, 1, C)
-        x = self.drop(self.pos_emb + tokens + velocity)
+        x = self.pos_emb + tokens
+        if self.vel_emb is not None:
+            x = x + self.vel_emb(speed.view(batch, 1)).unsqueeze(1)  # (B, 1, C) to all
+        x = self.drop(x)
         x = self.ln_f(self.blocks(x))
         x = x.transpose(1, 2)  # (B, C, 2 * A * A)
         per_stream = height * width

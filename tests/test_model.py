@@ -34,6 +34,21 @@ def test_preset_forward_backward(name: str) -> None:
     assert model.encoder.lidar_encoder.conv1.weight.grad.abs().sum() > 0
 
 
+@pytest.mark.parametrize("speed_input", [True, False])
+def test_speed_reaches_the_waypoints_only_with_speed_input(speed_input: bool) -> None:
+    cfg = dataclasses.replace(load_preset("small"), speed_input=speed_input)
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    px = cfg.sensors.camera_px
+    image, lidar = torch.randn(2, 3, px, px), torch.rand(2, 2, px, px)
+    target = torch.tensor([[12.0, -3.0]] * 2)
+    with torch.no_grad():
+        slow = model(image, lidar, target, torch.zeros(2))
+        fast = model(image, lidar, target, torch.full((2,), 8.0))
+    assert torch.equal(slow, fast) != speed_input
+    assert not load_preset("small").speed_input and load_preset("paper").speed_input
+
+
 def test_presets_shipped() -> None:
     assert {"paper", "small"} <= set(preset_names())
     paper = load_preset("paper")
