@@ -15,7 +15,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "OUT/summary.json, OUT/summary.csv, OUT/routes.csv, and prints the paper's Tab. 5 row "
         "(DS, RC, IS in %, failures and infractions per km; mean +- std over seeds).")
     parser.add_argument("--agent", required=True,
-                        help="'expert' or the path of a training checkpoint (.pt)")
+                        help="'expert', 'baseline:constant-throttle' (straight ahead at a "
+                             "fixed throttle, a floor for learned agents) or the path of a "
+                             "training checkpoint (.pt)")
     parser.add_argument("--routes", required=True, type=Path, help="route file (CARLA XML)")
     parser.add_argument("--town", default=None,
                         help="run every route on this town instead of the one the file names "
