@@ -112,6 +112,8 @@ def test_resume_refuses_other_settings(data: dict[str, Path], run) -> None:
     out, _ = run
     with pytest.raises(CheckpointError, match="seed"):
         train(_config(data, out, epochs=7, resume=True, seed=5))
+    with pytest.raises(CheckpointError, match="standing_keep"):
+        train(_config(data, out, epochs=7, resume=True, standing_keep=0.5))
     with pytest.raises(PipelineError, match="already holds a run"):
         train(_config(data, out, epochs=7))
 

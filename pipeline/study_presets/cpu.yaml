@@ -1,15 +1,19 @@
-# About two hours on a 2-core CPU: the paper's grid with every set scaled down ~100x.
+# About two hours on a 2-core CPU: the paper's grid with every set scaled down ~50x.
+# Budget (measured): the small learned agent drives at ~5.5x real time per core, so one
+# checkpoint's validation + test (~5200 simulated seconds, mostly the long routes) costs
+# ~16 CPU-minutes; 12 checkpoints (4 runs x epochs 5, 10, 15) take ~190 CPU-minutes,
+# training ~25 and collection ~5: ~110 minutes on 2 workers.
 name: cpu
 train_towns: [Town01, Town02, Town03, Town04, Town06, Town07, Town10]
 val_towns: [Town01, Town02, Town03, Town04, Town06, Town07]
 test_town: Town05
 model: small
-epochs: 20
+epochs: 15
 validate_every: 5
 batch_size: 32
-train_sets: {D100K: 1000, D160K: 1670, D220K: 2280}  # frames, Tab. 1's proportions / 100
+train_sets: {D100K: 2000, D160K: 3340, D220K: 4560}  # frames, Tab. 1's proportions / 50
 route_kinds: [tiny, short]
-routes_per_town: 12
+routes_per_town: 24
 middle: D160K
 middle_seeds: [0, 1]
 val_sets:
@@ -20,7 +24,7 @@ val_sets:
   11S: {subset_of: 22S1, count: 3}
   12L: {kind: long, count: 4}
   6L: {subset_of: 12L, count: 2}
-test: {kind: long, count: 4, runs: 3}
+test: {kind: long, count: 2, runs: 3}
 vehicles: 60
 pedestrians: 30
 workers: 2
