@@ -69,7 +69,7 @@ class StudyConfig:
     pedestrians: int = 40
     workers: int = 2
     seed: int = 0
-    max_route_s: float | None = None  # cap on simulated seconds per route (smoke scale only)
+    max_route_s: float | None = None  # cap on simulated seconds per route (smoke, cpu)
     backend: str = "local"
     address: str | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
@@ -423,8 +423,12 @@ def run_study(config: StudyConfig, out: Path, progress: Progress = log.info) -> 
     )
     runs_in_order = [run for run, _, _ in config.runs]
     middle = [run for run, name, _ in config.runs if name == config.middle]
+    preamble = [] if config.max_route_s is None else [
+        f"Every evaluation stopped after {config.max_route_s:g} simulated seconds "
+        "(`max_route_s`): routes longer than that are scored on their first part, the "
+        "expert's included."]
     return write_report(tables, out, runs_in_order, middle, eval_set_names(config),
-                        config.seed, f"sumodrive study, scale '{config.name}'")
+                        config.seed, f"sumodrive study, scale '{config.name}'", preamble)
 
 
 def _to_raw(config: StudyConfig) -> dict[str, Any]:

@@ -228,8 +228,10 @@ def _md(frame: pd.DataFrame, floatfmt: str = ".1f") -> str:
 
 
 def write_report(t: StudyTables, out: Path, runs: Sequence[str], middle: Sequence[str],
-                 val_sets: Sequence[str], seed: int, title: str) -> Path:
-    """Write report.md with CSVs and PNGs beside it; returns the report's path."""
+                 val_sets: Sequence[str], seed: int, title: str,
+                 preamble: Sequence[str] = ()) -> Path:
+    """Write report.md with CSVs and PNGs beside it; returns the report's path.
+    ``preamble``: lines printed under the title (how the study was run)."""
     rng = np.random.default_rng(seed)
     out.mkdir(parents=True, exist_ok=True)
     for name, frame in (("evals", t.evals), ("routes", t.routes), ("losses", t.losses),
@@ -249,7 +251,7 @@ def write_report(t: StudyTables, out: Path, runs: Sequence[str], middle: Sequenc
                         ("tab1", t.train_sets), ("tab2", t.eval_sets)):
         frame.to_csv(out / f"{name}.csv")
     lines = [
-        f"# {title}", "",
+        f"# {title}", "", *preamble, *([""] if preamble else []),
         "## Tab. 1: training sets", "", _md(t.train_sets), "",
         "## Tab. 2: validation and test routes", "", _md(t.eval_sets), "",
         f"## Fig. 4: DS per epoch ({figure_run})", "", "![Fig. 4](fig4_ds_per_epoch.png)", "",

@@ -34,6 +34,7 @@ def test_report_has_every_table_and_figure(study: Path) -> None:
         assert (study / name).stat().st_size > 10_000
     for name in ("tab1", "tab2", "tab3", "tab4", "tab5"):
         assert len(pd.read_csv(study / f"{name}.csv")) >= 1
+    assert "stopped after 10 simulated seconds" in text  # the smoke scale's cap is stated
 
 
 def test_report_numbers_agree_with_the_evaluations(study: Path) -> None:

@@ -1,8 +1,11 @@
 # About two hours on a 2-core CPU: the paper's grid with every set scaled down ~50x.
-# Budget (measured): the small learned agent drives at ~5.5x real time per core, so one
-# checkpoint's validation + test (~5200 simulated seconds, mostly the long routes) costs
-# ~16 CPU-minutes; 12 checkpoints (4 runs x epochs 5, 10, 15) take ~190 CPU-minutes,
-# training ~25 and collection ~5: ~110 minutes on 2 workers.
+# Budget (measured): the small learned agent drives at ~5.5x real time per core, and a
+# student that stalls or crashes runs each route to its Leaderboard timeout (5-13 minutes
+# simulated), so every evaluation stops after 120 simulated seconds: one checkpoint's
+# validation + test then costs ~4600 simulated seconds, ~14 CPU-minutes at most (measured
+# ~10 for the cpu10 run in results/study-cpu10); 12 checkpoints (4 runs x epochs 5, 10,
+# 15) take ~170 CPU-minutes, training ~25 and collection ~5: ~100 minutes on 2 workers.
+# Long routes are scored on their first part; drop max_route_s for the full routes.
 name: cpu
 train_towns: [Town01, Town02, Town03, Town04, Town06, Town07, Town10]
 val_towns: [Town01, Town02, Town03, Town04, Town06, Town07]
@@ -28,3 +31,4 @@ test: {kind: long, count: 2, runs: 3}
 vehicles: 60
 pedestrians: 30
 workers: 2
+max_route_s: 120
