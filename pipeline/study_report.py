@@ -61,13 +61,17 @@ def test_ds(evals: pd.DataFrame, run: str, epoch: int) -> float:
     return float(rows.driving_score.mean())
 
 
-def correlation_matrix(evals: pd.DataFrame, losses: pd.DataFrame, run: str,
+def correlation_matrix(evals: pd.DataFrame, losses: pd.DataFrame, run: str | Sequence[str],
                        sets: Sequence[str]) -> pd.DataFrame:
-    """Fig. 5: Pearson above the diagonal, Spearman below, over validated epochs."""
-    columns = {name: curve(evals, run, name) for name in [*sets, TEST]}
-    frame = pd.DataFrame(columns)
-    loss = losses[losses.run == run].set_index("epoch").val_loss
-    frame["Loss"] = loss.reindex(frame.index)
+    """Fig. 5: Pearson above the diagonal, Spearman below, over the validated epochs of one
+    run, or of several runs pooled (one point per checkpoint)."""
+    frames = []
+    for one in [run] if isinstance(run, str) else run:
+        frame = pd.DataFrame({name: curve(evals, one, name) for name in [*sets, TEST]})
+        loss = losses[losses.run == one].set_index("epoch").val_loss
+        frame["Loss"] = loss.reindex(frame.index)
+        frames.append(frame.reset_index(drop=True))
+    frame = pd.concat(frames, ignore_index=True)
     names = list(frame.columns)
     out = pd.DataFrame(np.eye(len(names)), index=names, columns=names)
     for i, a in enumerate(names):
@@ -81,15 +85,21 @@ def correlation_matrix(evals: pd.DataFrame, losses: pd.DataFrame, run: str,
 
 def tab3(evals: pd.DataFrame, runs: Sequence[str], sets: Sequence[str],
          rng: np.random.Generator) -> pd.DataFrame:
-    """Pearson of each validation set's DS curve with the test curve, per run, with CI."""
-    table = {}
+    """Pearson of each validation set's DS curve with the test curve, per run, with CI,
+    and over the checkpoints of all runs pooled (the only column with power when each run
+    has few validated epochs)."""
+    table: dict[str, dict[str, str]] = {}
+    pairs: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in sets}
     for run in runs:
         test = curve(evals, run, TEST)
-        table[run] = {
-            s: str(st.bootstrap_correlation(curve(evals, run, s).reindex(test.index).to_numpy(),
-                                            test.to_numpy(), rng))
-            for s in sets
-        }
+        for s in sets:
+            pairs[s].append((curve(evals, run, s).reindex(test.index).to_numpy(),
+                             test.to_numpy()))
+        table[run] = {s: str(st.bootstrap_correlation(*pairs[s][-1], rng)) for s in sets}
+    table["all runs pooled"] = {
+        s: str(st.bootstrap_correlation(np.concatenate([a for a, _ in pairs[s]]),
+                                        np.concatenate([b for _, b in pairs[s]]), rng))
+        for s in sets}
     return pd.DataFrame(table)
 
 
@@ -239,9 +249,14 @@ def write_report(t: StudyTables, out: Path, runs: Sequence[str], middle: Sequenc
         frame.to_csv(out / f"{name}.csv", index=False)
     figure_run = middle[0]
     plot_curves(t.evals, figure_run, val_sets, out / "fig4_ds_per_epoch.png")
-    corr = correlation_matrix(t.evals, t.losses, figure_run, val_sets)
+    # Fig. 5 is over one run's epochs, as the paper's; with fewer than 3 validated epochs
+    # every correlation would be undefined, so the checkpoints of all runs are pooled.
+    pooled = len(curve(t.evals, figure_run, TEST)) < 3
+    fig5_label = "all runs pooled" if pooled else figure_run
+    corr = correlation_matrix(t.evals, t.losses, list(runs) if pooled else figure_run,
+                              val_sets)
     corr.to_csv(out / "fig5_correlations.csv")
-    plot_correlations(corr, figure_run, out / "fig5_correlations.png")
+    plot_correlations(corr, fig5_label, out / "fig5_correlations.png")
     table3 = tab3(t.evals, runs, val_sets, rng)
     table3.insert(0, "CPU-min / checkpoint",
                   [f"{t.cost.set_index('eval_set').cpu_minutes.get(s, float('nan')):.1f}"
@@ -255,7 +270,7 @@ def write_report(t: StudyTables, out: Path, runs: Sequence[str], middle: Sequenc
         "## Tab. 1: training sets", "", _md(t.train_sets), "",
         "## Tab. 2: validation and test routes", "", _md(t.eval_sets), "",
         f"## Fig. 4: DS per epoch ({figure_run})", "", "![Fig. 4](fig4_ds_per_epoch.png)", "",
-        f"## Fig. 5: correlations ({figure_run})", "", "![Fig. 5](fig5_correlations.png)", "",
+        f"## Fig. 5: correlations ({fig5_label})", "", "![Fig. 5](fig5_correlations.png)", "",
         "## Tab. 3: Pearson correlation of validation DS with test DS (95% bootstrap CI)", "",
         _md(table3), "",
         "## Tab. 4: test DS of the checkpoint each criterion selects", "", _md(table4), "",

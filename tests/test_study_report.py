@@ -77,3 +77,19 @@ def test_report_is_complete(tmp_path) -> None:
     tab4 = pd.read_csv(tmp_path / "tab4.csv", index_col=0)
     assert tab4.loc["expert", "D100K-s0"] == pytest.approx(71.0)
     assert tab4.loc["22S1 (R1)", "D100K-s0"] == pytest.approx(41.0)
+
+
+def test_tab3_pools_the_checkpoints_of_all_runs() -> None:
+    t = _tables()
+    table = sr.tab3(t.evals, RUNS, SETS, np.random.default_rng(0))
+    a = np.concatenate([sr.curve(t.evals, run, "12L").to_numpy() for run in RUNS])
+    b = np.concatenate([sr.curve(t.evals, run, sr.TEST).to_numpy() for run in RUNS])
+    assert table.loc["12L", "all runs pooled"].startswith(f"{np.corrcoef(a, b)[0, 1]:.2f} [")
+
+
+def test_correlation_matrix_pools_runs_one_point_per_checkpoint() -> None:
+    t = _tables()
+    m = sr.correlation_matrix(t.evals, t.losses, RUNS, SETS)
+    a = np.concatenate([sr.curve(t.evals, run, "160T").to_numpy() for run in RUNS])
+    b = np.concatenate([sr.curve(t.evals, run, sr.TEST).to_numpy() for run in RUNS])
+    assert m.loc["160T", sr.TEST] == pytest.approx(np.corrcoef(a, b)[0, 1])

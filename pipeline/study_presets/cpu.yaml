@@ -2,9 +2,10 @@
 # Budget (measured): the small learned agent drives at ~5.5x real time per core, and a
 # student that stalls or crashes runs each route to its Leaderboard timeout (5-13 minutes
 # simulated), so every evaluation stops after 120 simulated seconds: one checkpoint's
-# validation + test then costs ~4600 simulated seconds, ~14 CPU-minutes at most (measured
-# ~10 for the cpu10 run in results/study-cpu10); 12 checkpoints (4 runs x epochs 5, 10,
-# 15) take ~170 CPU-minutes, training ~25 and collection ~5: ~100 minutes on 2 workers.
+# validation + test then costs ~4600 simulated seconds, ~14 CPU-minutes (the cpu10 run in
+# results/study-cpu10, with 4-route short sets, measured 14 for validation and ~3 for the
+# test on a shared box); 12 checkpoints (4 runs x epochs 5, 10, 15) take ~170-200
+# CPU-minutes, training ~25 and collection ~5: about two hours on 2 workers.
 # Long routes are scored on their first part; drop max_route_s for the full routes.
 name: cpu
 train_towns: [Town01, Town02, Town03, Town04, Town06, Town07, Town10]
