@@ -61,17 +61,28 @@ def test_ds(evals: pd.DataFrame, run: str, epoch: int) -> float:
     return float(rows.driving_score.mean())
 
 
-def correlation_matrix(evals: pd.DataFrame, losses: pd.DataFrame, run: str | Sequence[str],
-                       sets: Sequence[str]) -> pd.DataFrame:
-    """Fig. 5: Pearson above the diagonal, Spearman below, over the validated epochs of one
-    run, or of several runs pooled (one point per checkpoint)."""
+def checkpoint_table(evals: pd.DataFrame, runs: Sequence[str],
+                     sets: Sequence[str]) -> pd.DataFrame:
+    """One row per tested checkpoint of ``runs``: run, epoch, and its DS on every set in
+    ``sets`` and on the test set (the test's simulation seeds averaged)."""
     frames = []
-    for one in [run] if isinstance(run, str) else run:
-        frame = pd.DataFrame({name: curve(evals, one, name) for name in [*sets, TEST]})
-        loss = losses[losses.run == one].set_index("epoch").val_loss
-        frame["Loss"] = loss.reindex(frame.index)
-        frames.append(frame.reset_index(drop=True))
-    frame = pd.concat(frames, ignore_index=True)
+    for run in runs:
+        test = curve(evals, run, TEST)
+        frame = pd.DataFrame({name: curve(evals, run, name).reindex(test.index)
+                              for name in sets})
+        frame[TEST] = test
+        frame.insert(0, "run", run)
+        frames.append(frame.rename_axis("epoch").reset_index())
+    return pd.concat(frames, ignore_index=True)
+
+
+def correlation_matrix(evals: pd.DataFrame, losses: pd.DataFrame, runs: Sequence[str],
+                       sets: Sequence[str]) -> pd.DataFrame:
+    """Fig. 5: Pearson above the diagonal, Spearman below, one point per checkpoint of
+    ``runs`` (the paper's figure takes one run's epochs)."""
+    points = checkpoint_table(evals, runs, sets)
+    frame = points[[*sets, TEST]].assign(
+        Loss=points.merge(losses, on=["run", "epoch"], how="left").val_loss.to_numpy())
     names = list(frame.columns)
     out = pd.DataFrame(np.eye(len(names)), index=names, columns=names)
     for i, a in enumerate(names):
@@ -85,22 +96,15 @@ def correlation_matrix(evals: pd.DataFrame, losses: pd.DataFrame, run: str | Seq
 
 def tab3(evals: pd.DataFrame, runs: Sequence[str], sets: Sequence[str],
          rng: np.random.Generator) -> pd.DataFrame:
-    """Pearson of each validation set's DS curve with the test curve, per run, with CI,
-    and over the checkpoints of all runs pooled (the only column with power when each run
-    has few validated epochs)."""
-    table: dict[str, dict[str, str]] = {}
-    pairs: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in sets}
-    for run in runs:
-        test = curve(evals, run, TEST)
-        for s in sets:
-            pairs[s].append((curve(evals, run, s).reindex(test.index).to_numpy(),
-                             test.to_numpy()))
-        table[run] = {s: str(st.bootstrap_correlation(*pairs[s][-1], rng)) for s in sets}
-    table["all runs pooled"] = {
-        s: str(st.bootstrap_correlation(np.concatenate([a for a, _ in pairs[s]]),
-                                        np.concatenate([b for _, b in pairs[s]]), rng))
-        for s in sets}
-    return pd.DataFrame(table)
+    """Pearson of each validation set's DS with the test DS over the checkpoints of each
+    run, and of all runs pooled (the only column with power when each run has few
+    validated epochs), with bootstrap CIs."""
+    points = checkpoint_table(evals, runs, sets)
+    groups = {**{run: points[points.run == run] for run in runs}, "all runs pooled": points}
+    return pd.DataFrame({
+        label: {s: str(st.bootstrap_correlation(g[s].to_numpy(), g[TEST].to_numpy(), rng))
+                for s in sets}
+        for label, g in groups.items()})
 
 
 def tab4(evals: pd.DataFrame, losses: pd.DataFrame, runs: Sequence[str],
@@ -253,7 +257,7 @@ def write_report(t: StudyTables, out: Path, runs: Sequence[str], middle: Sequenc
     # every correlation would be undefined, so the checkpoints of all runs are pooled.
     pooled = len(curve(t.evals, figure_run, TEST)) < 3
     fig5_label = "all runs pooled" if pooled else figure_run
-    corr = correlation_matrix(t.evals, t.losses, list(runs) if pooled else figure_run,
+    corr = correlation_matrix(t.evals, t.losses, list(runs) if pooled else [figure_run],
                               val_sets)
     corr.to_csv(out / "fig5_correlations.csv")
     plot_correlations(corr, fig5_label, out / "fig5_correlations.png")

@@ -59,7 +59,7 @@ def test_selection_picks_the_best_validation_epoch_and_the_lowest_loss() -> None
 
 def test_correlation_matrix_has_pearson_above_and_spearman_below() -> None:
     t = _tables()
-    m = sr.correlation_matrix(t.evals, t.losses, "D100K-s0", SETS)
+    m = sr.correlation_matrix(t.evals, t.losses, ["D100K-s0"], SETS)
     assert m.loc["22S1 (R1)", sr.TEST] == pytest.approx(1.0)  # same curve shape
     assert m.loc[sr.TEST, "22S1 (R1)"] == pytest.approx(1.0)
     assert m.loc["160T", "Loss"] == pytest.approx(-0.9608, abs=1e-3)  # 4*epoch vs 1/epoch, by hand
@@ -82,14 +82,17 @@ def test_report_is_complete(tmp_path) -> None:
 def test_tab3_pools_the_checkpoints_of_all_runs() -> None:
     t = _tables()
     table = sr.tab3(t.evals, RUNS, SETS, np.random.default_rng(0))
-    a = np.concatenate([sr.curve(t.evals, run, "12L").to_numpy() for run in RUNS])
-    b = np.concatenate([sr.curve(t.evals, run, sr.TEST).to_numpy() for run in RUNS])
-    assert table.loc["12L", "all runs pooled"].startswith(f"{np.corrcoef(a, b)[0, 1]:.2f} [")
+    # 12L is the test curve minus 1 DS in every run: pooled, they correlate perfectly.
+    assert table.loc["12L", "all runs pooled"].startswith("1.00 [")
+    # 160T vs test within a run: (20, 40, 60) vs (21, 41, 31) -> 0.5, by hand.
+    assert table.loc["160T", "D100K-s0"].startswith("0.50 [")
 
 
 def test_correlation_matrix_pools_runs_one_point_per_checkpoint() -> None:
     t = _tables()
     m = sr.correlation_matrix(t.evals, t.losses, RUNS, SETS)
-    a = np.concatenate([sr.curve(t.evals, run, "160T").to_numpy() for run in RUNS])
-    b = np.concatenate([sr.curve(t.evals, run, sr.TEST).to_numpy() for run in RUNS])
-    assert m.loc["160T", sr.TEST] == pytest.approx(np.corrcoef(a, b)[0, 1])
+    # Pooling adds run r to both sides: cov 200/3 + 2/3 over var 800/3 + 2/3 and
+    # 200/3 + 2/3, i.e. sqrt(202 / 802), by hand; one run alone gives 0.5.
+    assert m.loc["160T", sr.TEST] == pytest.approx(np.sqrt(202 / 802))
+    assert sr.correlation_matrix(t.evals, t.losses, ["D100K-s0"], SETS).loc[
+        "160T", sr.TEST] == pytest.approx(0.5)
