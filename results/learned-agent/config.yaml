@@ -48,4 +48,4 @@ model:
   lidar_channels: 2
   num_waypoints: 4
   speed_input: false
-
+processes: 1
