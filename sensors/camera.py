@@ -58,6 +58,11 @@ LAMP_OFFSETS_M = {LightState.RED: 0.32, LightState.YELLOW: 0.0, LightState.GREEN
 LAMP_LIT = {LightState.RED: (255, 40, 30), LightState.YELLOW: (255, 200, 20),
             LightState.GREEN: (40, 255, 90)}
 LAMP_DARK = (55, 50, 45)
+# A lit lamp is a light source: a lens spreads a bright point over a few pixels, so a lit
+# lamp never images smaller than this many output pixels across (it grows with distance,
+# centred on the lens). Without it a signal 25 m ahead is under one pixel at 128 px and a
+# student cannot tell red from green at the stop line.
+MIN_LIT_LAMP_PX = 3.0
 _LAMP_STATES = np.array(list(LAMP_OFFSETS_M), dtype=np.int64)  # (3,) drawing order
 _LAMP_DZ = np.array(list(LAMP_OFFSETS_M.values()))  # (3,) [m] above the head centre
 _LAMP_LIT_RGB = np.array([LAMP_LIT[s] for s in LAMP_OFFSETS_M], dtype=np.float64)  # (3, 3)
@@ -140,18 +145,19 @@ def _ground(img: UInt8Array, scene: StaticScene, cam: FloatArray, yaw: float,
 @dataclass(frozen=True, slots=True)
 class _View:
     """The camera for culling: position cam (3,) [m], yaw [rad], tan of the half
-    horizontal field of view of the output, draw distance [m]."""
+    horizontal field of view of the output, draw distance [m], focal length [output px]."""
 
     cam: FloatArray
     yaw: float
     tan_half: float
     draw_m: float
+    focal_px: float
 
     @staticmethod
     def of(cam: FloatArray, yaw: float, config: CameraConfig) -> _View:
         cu = config.principal_px[0]
         half = max(cu + 0.5, config.output_px - 0.5 - cu) / config.focal_px
-        return _View(cam, yaw, half, config.draw_distance_m)
+        return _View(cam, yaw, half, config.draw_distance_m, config.focal_px)
 
     def sees(self, centre: FloatArray, radius: FloatArray) -> npt.NDArray[np.bool_]:
         """Which objects (centres (N, 2), bounding radii (N,) [m]) may be in view."""
@@ -239,16 +245,19 @@ def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View):
         return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
     states = head_states(heads, snapshot.signal_state)[keep]
     pos, fwd, dist = heads.position[keep], facing[keep], dist[keep]
-    side = np.stack([-fwd[:, 1], fwd[:, 0]], 1) * (LAMP_SIDE_M / 2.0)
-    front = pos[:, :2] + fwd * (HEAD_SIZE_M[0] / 2.0 + 0.01)
     k = len(dist)
-    z = (pos[:, 2][None, :] + _LAMP_DZ[:, None]).reshape(-1)  # lamp-major (3 * K,)
-    quads = _upright_quads(np.tile(front - side, (3, 1)), np.tile(front + side, (3, 1)),
-                           z - LAMP_SIDE_M / 2.0, z + LAMP_SIDE_M / 2.0)
-    lit = (states[None, :] == _LAMP_STATES[:, None]).reshape(-1)
+    lit = (states[None, :] == _LAMP_STATES[:, None]).reshape(-1)  # lamp-major (3 * K,)
+    glow = np.maximum(LAMP_SIDE_M, MIN_LIT_LAMP_PX * dist / view.focal_px)
+    half = np.where(lit, np.tile(glow, 3), LAMP_SIDE_M) / 2.0  # (3 * K,) [m]
+    dirs = np.tile(np.stack([-fwd[:, 1], fwd[:, 0]], 1), (3, 1)) * half[:, None]
+    front = np.tile(pos[:, :2] + fwd * (HEAD_SIZE_M[0] / 2.0 + 0.01), (3, 1))
+    z = (pos[:, 2][None, :] + _LAMP_DZ[:, None]).reshape(-1)
+    quads = _upright_quads(front - dirs, front + dirs, z - half, z + half)
     rgb = np.where(lit[:, None], np.repeat(_LAMP_LIT_RGB, k, axis=0),
                    np.array(LAMP_DARK, float))
-    key = np.tile(dist - 0.5, 3)  # after the head box (its key is the centre distance)
+    # After the head box (its key is the centre distance); a lit lamp after the dark ones,
+    # so its glow is not cut by its neighbours.
+    key = np.tile(dist, 3) - np.where(lit, 0.6, 0.5)
     return quads, rgb, key
 
 

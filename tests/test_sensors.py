@@ -181,6 +181,19 @@ def test_traffic_light_head_shows_the_signal_colour() -> None:
     assert green[red_row, col].max() < 80 and red[green_row, col].max() < 80  # others dark
 
 
+def test_a_distant_signal_stays_readable_at_the_small_resolution() -> None:
+    # 30 m ahead at 128 px a 0.24 m lamp would be 0.7 px; lit, it glows >= 3 px across.
+    road, cfg = _road(signal_head=(31.3, -3.0, 5.0)), CameraConfig(output_px=128)
+
+    def lit(state: LightState, channel: int) -> int:
+        img = render_camera(_snapshot([], [state]), road, cfg).astype(int)
+        others = np.delete(img, channel, axis=2).max(axis=2)
+        return int(((img[..., channel] > 200) & (others < 120)).sum())
+
+    assert lit(LightState.GREEN, 1) >= 6 and lit(LightState.GREEN, 0) == 0
+    assert lit(LightState.RED, 0) >= 6 and lit(LightState.RED, 1) == 0
+
+
 def test_no_ego_is_a_specific_error() -> None:
     snap = Snapshot(tick=0, time_s=0.0, ego=None, actors=Actors.empty(),
                     signal_state=np.zeros(0, np.int64))
