@@ -2,9 +2,10 @@
 
 The network runs every second tick (10 Hz at the 20 Hz simulation, as TransFuser's
 agent); the PID controllers of :mod:`model.controller` run every tick on the latest
-predicted waypoints. A creep controller (TransFuser's 2022 agent) breaks the standstill
-that imitation learns: after 55 s standing it applies throttle for 1 s if nothing is
-right in front. ``sensor_resolution`` tells the rollout at which size to render.
+predicted waypoints, braking below the cvpr2021 agent's 0.1 m/s. A creep controller
+(TransFuser's 2022 agent) breaks the standstill that imitation learns: after 55 s
+standing it applies throttle for 1 s if nothing is right in front.
+``sensor_resolution`` tells the rollout at which size to render.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ from pipeline.plan import DenseRoute
 from sumo_bridge.snapshot import Control
 
 NETWORK_EVERY_TICKS = 2  # TransFuser agent: inference every 2nd tick, PID every tick
+# The paper's TransFuser (cvpr2021) brakes when its waypoints ask for under 0.1 m/s. The
+# 2022 agent's 0.4 (model/controller.py's default, which the expert keeps) holds a student
+# standing at a green light: its start-up waypoints there ask for 0.1-0.4 m/s.
+STUDENT_BRAKE_SPEED_MPS = 0.1
 INFERENCE_THREADS = 1  # evaluation runs one agent per process, one process per core
 # Creep controller of TransFuser's 2022 agent: imitation learns "standing -> keep standing"
 # (a third of the expert's frames stand still), so after standing this long the agent
@@ -78,7 +83,8 @@ class TransFuserAgent:
                  creep: CreepConfig | None = None) -> None:
         self.model = model.eval()
         self.sensor_resolution: SensorResolution = model.config.sensors
-        self.controller = WaypointController(controller)
+        self.controller = WaypointController(
+            controller or ControllerConfig(brake_speed_mps=STUDENT_BRAKE_SPEED_MPS))
         self.creep = creep or CreepConfig()
         self.waypoints: npt.NDArray[np.float64] | None = None  # (4, 2) [m] ego frame
         self._ticks = 0

@@ -40,12 +40,22 @@ def model() -> torch.nn.Module:
     return build_model(ModelConfig.from_dict(TINY))
 
 
+def test_student_moves_off_on_cautious_start_up_waypoints(model: torch.nn.Module) -> None:
+    # Waypoints 0.1 m apart ask for 0.2 m/s: the expert's controller (0.4) would brake,
+    # the student's (cvpr2021, 0.1) pulls away from a standstill.
+    agent = TransFuserAgent(model)
+    cautious = np.array([[0.1, 0.0], [0.2, 0.0], [0.3, 0.0], [0.4, 0.0]])
+    standing = agent.controller.from_waypoints(cautious, 0.0)
+    assert standing.brake == 0.0 and standing.throttle > 0.0
+    assert WaypointController().from_waypoints(cautious, 0.0).brake == 1.0
+
+
 def test_network_every_second_tick_pid_every_tick(model: torch.nn.Module) -> None:
     agent = TransFuserAgent(model)
     calls: list[int] = []
     handle = model.register_forward_hook(lambda *_: calls.append(1))
     rng = np.random.default_rng(0)
-    reference = WaypointController()
+    reference = WaypointController(agent.controller.config)
     try:
         agent.reset(route=None, rng=rng)  # type: ignore[arg-type]
         for tick in range(5):
