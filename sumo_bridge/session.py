@@ -15,6 +15,7 @@ process: open one :class:`Session` at a time (closing and reopening works).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -213,21 +214,23 @@ class Session:
             raise EgoPlacementError(f"SUMO rejects the ego route {route_edges}: {exc}") from None
         self._ego = VehicleState(position=position, yaw_rad=yaw, speed_mps=float(speed_mps))
         self._ego_route = tuple(route_edges)
-        self._clear_spawn(position)
+        self._clear_spawn(position, libsumo.vehicle.getIDList())
         self._push_ego()
         self._snapshot = None
         return self.snapshot()
 
-    def _clear_spawn(self, position: np.ndarray) -> None:
-        """Move background vehicles standing where the ego appears elsewhere (same count),
-        so no route starts with a collision nobody drove into."""
-        for vid in libsumo.vehicle.getIDList():
+    def _clear_spawn(self, position: np.ndarray, ids: Sequence[str]) -> None:
+        """Move the background vehicles among ``ids`` whose front is within SPAWN_CLEAR_M
+        of the ego elsewhere (same count), so no route has a collision nobody drove into.
+        Checked for those standing where the ego appears and, every tick, for those SUMO
+        just inserted: before the ego's first move reaches SUMO it thinks the ego's spot
+        is free and may insert a waiting vehicle on top of it."""
+        for vid in ids:
             if vid == EGO_ID or not vid.startswith("bg."):
                 continue
             x, y = libsumo.vehicle.getPosition(vid)  # front bumper
             if math.hypot(x - float(position[0]), y - float(position[1])) < SPAWN_CLEAR_M:
-                libsumo.vehicle.remove(vid)
-                self.traffic.add_vehicle()
+                self.traffic.move_elsewhere(vid)
 
     def _push_ego(self) -> None:
         """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
@@ -285,6 +288,8 @@ class Session:
         except libsumo.TraCIException as exc:
             raise SimulationError(f"SUMO failed at tick {self._tick}: {exc}") from None
         self._tick += 1
+        if self._ego is not None:
+            self._clear_spawn(self._ego.position, libsumo.simulation.getDepartedIDList())
         self._reader.after_step()
         self.traffic.replace_arrived(self._reader.arrived_vehicles,
                                      self._reader.arrived_persons)

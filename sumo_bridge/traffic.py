@@ -194,6 +194,13 @@ class Traffic:
         self._own.add(pid)
         return pid
 
+    def move_elsewhere(self, vid: str) -> None:
+        """Take background vehicle ``vid`` out and spawn a fresh one in its stead (SUMO then
+        reports ``vid`` as arrived; it is no longer ours, so it is not replaced twice)."""
+        libsumo.vehicle.remove(vid)
+        self._own.discard(vid)
+        self.add_vehicle()
+
     def replace_arrived(self, vehicles: tuple[str, ...], walkers: tuple[str, ...]) -> None:
         """Replace every background actor that arrived this tick by a fresh one."""
         for vid in vehicles:

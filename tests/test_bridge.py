@@ -43,6 +43,25 @@ def run_ticks(sim: Session, ticks: int, control: Control = NO_CONTROL) -> list[S
     return [sim.step(control) for _ in range(ticks)]
 
 
+def test_no_background_vehicle_is_inserted_on_top_of_the_ego(grid_net: Path) -> None:
+    import libsumo
+
+    with Session(grid(grid_net, vehicles=3, pedestrians=0, seed=4)) as sim:
+        sim.add_ego(LANE, 20.0, ("A0A1", "A1A2"))
+        # a vehicle SUMO inserts right where the ego stands, before the ego's move lands
+        libsumo.route.add("r.onto_ego", ["A0A1", "A1A2"])
+        libsumo.vehicle.add("bg.onto_ego", "r.onto_ego", typeID="sumodrive_car",
+                            depart="now", departPos="22", departSpeed="0")
+        sim.traffic._own.add("bg.onto_ego")
+        for snap in run_ticks(sim, 40):
+            assert snap.ego is not None
+            gap = np.linalg.norm(snap.actors.position - snap.ego.position, axis=1)
+            assert "bg.onto_ego" not in snap.actors.ids
+            assert not np.any(gap < 4.0), "a background vehicle overlaps the ego"
+        vehicles = [a for a in snap.actors.ids if a.startswith("bg.")]
+    assert len(vehicles) == 4  # moved elsewhere, not lost and not duplicated
+
+
 def test_constant_throttle_moves_the_ego_as_the_model_predicts(grid_net: Path) -> None:
     # throttle 0.5 from rest: A = 1.75 - 0.12, c = 2.6e-4; after 4 s
     # d = ln(cosh(sqrt(A c) 4)) / c = 13.025 m (drag-free it would be A t^2 / 2 = 13.04 m).
