@@ -1,21 +1,21 @@
-data: runs/d6/train
-out: runs/d6/run-ns
+data: /work/main/runs/d8/train
+out: /work/main/runs/d8/run
 preset: small
-val_data: runs/d6/val
+val_data: /work/main/runs/d8/val
 epochs: 20
 batch_size: 16
 seed: 0
 workers: 0
-threads: 1
+threads: 2
 lr: 0.0001
 weight_decay: 0.01
 standing_keep: 0.2
 resume: false
 validate_every: 5
-val_routes: runs/d6/val_routes.xml
+val_routes: /work/main/runs/d8/val_routes.xml
 val_seeds:
 - 0
-val_workers: 1
+val_workers: 2
 val_town: null
 progress: true
 model:
