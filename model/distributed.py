@@ -91,8 +91,11 @@ def barrier(ctx: DistContext) -> None:
 
 
 def shutdown(ctx: DistContext) -> None:
-    """Leave the process group (after the last collective call)."""
+    """Leave the process group (after the last collective call). All ranks meet first: a
+    rank that tears gloo down while a peer still talks to it can abort ("terminate called
+    without an active exception", seen once in CI's two-process test)."""
     if ctx.distributed and dist.is_initialized():
+        dist.barrier()
         dist.destroy_process_group()
 
 
