@@ -91,11 +91,12 @@ def barrier(ctx: DistContext) -> None:
 
 
 def shutdown(ctx: DistContext) -> None:
-    """Leave the process group (after the last collective call). All ranks meet first: a
-    rank that tears gloo down while a peer still talks to it can abort ("terminate called
-    without an active exception", seen once in CI's two-process test)."""
+    """Leave the process group (after the last collective call). On success call
+    :func:`barrier` first: a rank that tears gloo down while a peer still talks to it can
+    abort ("terminate called without an active exception", seen once in CI's two-process
+    test). Not here, because a rank leaving on an error must not wait for peers that
+    never come."""
     if ctx.distributed and dist.is_initialized():
-        dist.barrier()
         dist.destroy_process_group()
 
 

@@ -150,7 +150,9 @@ def train(cfg: TrainConfig) -> list[dict[str, Any]]:
         torch.set_num_threads(cfg.threads)
     ctx = init_from_env()
     try:
-        return _train(cfg, ctx)
+        rows = _train(cfg, ctx)
+        barrier(ctx)  # every rank done before any leaves (see shutdown)
+        return rows
     finally:
         shutdown(ctx)
 

@@ -154,6 +154,7 @@ def _worker(out: Path) -> None:
         out.write_text(json.dumps({"world_size": ctx.world_size, "losses": losses,
                                    "weights_equal_across_ranks": same,
                                    "weights": flat.tolist()}))
+    barrier(ctx)
     shutdown(ctx)
 
 
