@@ -56,8 +56,10 @@ log = logging.getLogger(__name__)
 
 LAST_NAME = "last.pt"
 # settings that must agree between a run and its --resume
-RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay", "standing_keep")
-RESUME_DEFAULTS = {"standing_keep": 1.0}  # what runs written before a setting existed used
+RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay", "standing_keep",
+               "init")
+# what runs written before a setting existed used
+RESUME_DEFAULTS = {"standing_keep": 1.0, "init": None}
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,7 +70,9 @@ class TrainConfig:
     threads on this 2-core machine at load 8; runs are bit-identical for one thread count);
     ``validate_every``: epochs between closed-loop validations on ``val_routes`` (0 = never);
     ``standing_keep``: share of standing training frames kept (the validation set keeps
-    all, so its loss measures the real frame mix)."""
+    all, so its loss measures the real frame mix); ``init``: a checkpoint whose weights the
+    network starts from instead of random ones (fine-tuning, for example on a larger
+    dataset): the optimizer starts fresh and epochs count from 1."""
 
     data: str
     out: str
@@ -83,6 +87,7 @@ class TrainConfig:
     weight_decay: float = WEIGHT_DECAY
     standing_keep: float = STANDING_KEEP
     resume: bool = False
+    init: str | None = None
     validate_every: int = 0
     val_routes: str | None = None
     val_seeds: tuple[int, ...] = (0,)
@@ -164,6 +169,8 @@ def _train(cfg: TrainConfig, ctx: DistContext) -> list[dict[str, Any]]:
     history = _resume(trainer, run) if cfg.resume else []
     if not cfg.resume and (run / LAST_NAME).exists():
         raise PipelineError(f"{run} already holds a run; pass --resume or choose another --out")
+    if cfg.init and not cfg.resume:
+        _init_weights(trainer, Path(cfg.init))
     trainer = dataclasses.replace(trainer, model=wrap_model(trainer.model, ctx))
     if ctx.is_main:
         run.mkdir(parents=True, exist_ok=True)
@@ -255,6 +262,15 @@ def _model_payload(trainer: Trainer, epoch: int, history: Sequence[dict]) -> dic
     return {"model_config": trainer.model_cfg.to_dict(),
             "model": unwrap(trainer.model).state_dict(),
             "epoch": epoch, "metrics": [dict(r) for r in history]}
+
+
+def _init_weights(trainer: Trainer, checkpoint: Path) -> None:
+    """Start the network from ``checkpoint``'s weights; its model config must be the preset's."""
+    data = load_checkpoint(checkpoint)
+    if data["model_config"] != trainer.model_cfg.to_dict():
+        raise CheckpointError(f"cannot start from {checkpoint}: its model config differs from "
+                              f"preset {trainer.cfg.preset!r}")
+    load_weights(trainer.model, data["model"], checkpoint)
 
 
 def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:

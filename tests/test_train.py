@@ -48,8 +48,9 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def _config(data: dict[str, Path], out: Path, epochs: int, **kw: object) -> TrainConfig:
+    kw = {"preset": str(data["preset"]), **kw}
     return TrainConfig(data=str(data["train"]), val_data=str(data["val"]), out=str(out),
-                       preset=str(data["preset"]), epochs=epochs, batch_size=16, lr=2e-3,
+                       epochs=epochs, batch_size=16, lr=2e-3,
                        progress=False, **kw)  # type: ignore[arg-type]
 
 
@@ -116,6 +117,21 @@ def test_resume_refuses_other_settings(data: dict[str, Path], run) -> None:
         train(_config(data, out, epochs=7, resume=True, standing_keep=0.5))
     with pytest.raises(PipelineError, match="already holds a run"):
         train(_config(data, out, epochs=7))
+
+
+def test_init_starts_from_a_checkpoints_weights(data: dict[str, Path], run,
+                                                tmp_path: Path) -> None:
+    out, history = run
+    tuned = train(_config(data, tmp_path / "tuned", epochs=1,
+                          init=str(out / "checkpoints" / "epoch_006.pt")))
+    # the first epoch from the trained weights starts where the 6-epoch run ended, far
+    # below a first epoch from random weights
+    assert tuned[0]["train_loss"] < 0.5 * (history[0]["train_loss"] + history[5]["train_loss"])
+    other = tmp_path / "other.yaml"
+    other.write_text(TINY_PRESET.replace("n_layer: 1", "n_layer: 2"))
+    with pytest.raises(CheckpointError, match="model config differs"):
+        train(_config(data, tmp_path / "bad", epochs=1, preset=str(other),
+                      init=str(out / "checkpoints" / "epoch_006.pt")))
 
 
 def test_select(run) -> None:

@@ -38,6 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "bit-identical for the same thread count")
     parser.add_argument("--resume", action="store_true",
                         help="continue RUN from RUN/last.pt up to --epochs")
+    parser.add_argument("--init", metavar="CHECKPOINT",
+                        help="start from this checkpoint's weights instead of random ones "
+                        "(fine-tuning, e.g. on a larger dataset): fresh optimizer, epochs "
+                        "count from 1, the preset must match")
     parser.add_argument("--validate-every", type=int, default=0, metavar="N",
                         help="closed-loop validation every N epochs (0 = off)")
     parser.add_argument("--val-routes", help="route XML for closed-loop validation")
@@ -58,7 +62,7 @@ def _handle(args: argparse.Namespace) -> int:
         epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, workers=args.workers,
         threads=args.threads,
         lr=args.lr, weight_decay=args.weight_decay, standing_keep=args.standing_keep,
-        resume=args.resume,
+        resume=args.resume, init=args.init,
         validate_every=args.validate_every, val_routes=args.val_routes,
         val_seeds=tuple(args.val_seeds), val_workers=args.val_workers, val_town=args.val_town,
         progress=not args.no_progress,
