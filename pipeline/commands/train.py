@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from model.config import LEARNING_RATE, STANDING_KEEP, WEIGHT_DECAY
 
@@ -68,6 +69,8 @@ def _handle(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     history = train(cfg)
+    if os.environ.get("RANK", "0") != "0":
+        return 0  # under torchrun rank 0 alone reports, as it alone writes the run
     last = history[-1]
     print(f"trained {last['epoch']} epochs: train L1 {last['train_loss']:.4f} m, "
           f"val L1 {last['val_loss']:.4f} m -> {args.out}")
