@@ -40,6 +40,18 @@ def _cell(value: Any) -> str:
 
 def write_loss_plot(path: Path, history: Sequence[dict[str, Any]]) -> None:
     """Train and validation L1 loss per epoch; closed-loop DS on a second axis if any."""
+    import matplotlib.pyplot as plt
+
+    fig = loss_figure(history)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def loss_figure(history: Sequence[dict[str, Any]]) -> Any:
+    """The figure of :func:`write_loss_plot`. Both axes start at 0 and the DS axis spans its
+    whole 0-100 range, so a change of a point or two does not look like a leap."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -62,12 +74,11 @@ def write_loss_plot(path: Path, history: Sequence[dict[str, Any]]) -> None:
         ax2 = ax.twinx()
         ax2.plot(*zip(*ds, strict=True), "d--", color="tab:green", label="val DS")
         ax2.set_ylabel("closed-loop driving score")
+        ax2.set_ylim(0.0, 100.0)
         more = ax2.get_legend_handles_labels()
         handles, labels = handles + more[0], labels + more[1]
+    ax.set_ylim(bottom=0.0)
     ax.legend(handles, labels, loc="upper right")
     ax.set_title("TransFuser training")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
+    return fig

@@ -14,7 +14,7 @@ import torch
 
 from model.checkpoint import load_model
 from model.config import load_preset
-from model.run_files import read_metrics_csv
+from model.run_files import loss_figure, read_metrics_csv
 from model.select import select_checkpoint
 from model.synthetic import write_synthetic_dataset
 from model.train import TrainConfig, train
@@ -141,6 +141,15 @@ def test_select(run) -> None:
     assert select_checkpoint(out, "last").name == "epoch_006.pt"
     with pytest.raises(PipelineError, match="val_ds"):
         select_checkpoint(out, "val-ds")
+
+
+def test_loss_plot_driving_score_axis_spans_0_to_100() -> None:
+    rows = [{"epoch": e, "train_loss": 1.0 / e, "val_loss": 1.2 / e, "val_ds": ds}
+            for e, ds in ((1, math.nan), (2, 35.4), (3, 35.7))]
+    fig = loss_figure(rows)
+    loss_axis, ds_axis = fig.axes
+    assert ds_axis.get_ylim() == (0.0, 100.0)  # 35.4 -> 35.7 must not fill the plot
+    assert loss_axis.get_ylim()[0] == 0.0
 
 
 def test_select_by_driving_score(tmp_path: Path) -> None:
