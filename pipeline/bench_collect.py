@@ -1,4 +1,11 @@
-"""``python -m pipeline bench collect``: recorded samples/s and real-time factor per worker."""
+"""``python -m pipeline bench collect``: recorded samples/s and real-time factor per worker.
+
+A worker pays a one-off start (imports, the town's geometry, the sensors' static scene)
+before its first route and then collects route after route. The bench measures the two
+apart: the start is done first and timed on its own, the collection of two short routes
+after it, so the per-route rate is what a long collection sustains; the rate with the
+start included is printed too.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +14,24 @@ import tempfile
 import time
 from pathlib import Path
 
-from pipeline.collect import CollectConfig, collect
 from pipeline.rollout import RolloutConfig
 
 
+def _warm_up(town: str) -> None:
+    """What a collection worker does once: imports, town geometry, sensor scene."""
+    from networks.registry import load_geometry
+    from pipeline.collect import collect  # noqa: F401  (the collector's imports)
+    from sensors.scene import static_scene
+
+    static_scene(load_geometry(town))
+
+
 def run(args: argparse.Namespace) -> None:
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    _warm_up(args.town)
+    start_wall, start_cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    from pipeline.collect import CollectConfig, collect
+
     config = CollectConfig(
         towns=(args.town,), kinds=("short",), count=2, seed=args.seed, workers=1,
         rollout=RolloutConfig(vehicles=args.vehicles),
@@ -32,4 +52,6 @@ def run(args: argparse.Namespace) -> None:
     print(f"  real-time factor: {sim_s / wall_s:.1f}x wall (target >= 25x, 50 samples/s)")
     print(f"  per core (CPU time, what a loaded machine does not distort): "
           f"{frames / cpu_s:.1f} samples/s, {sim_s / cpu_s:.1f}x real time")
-    print("  (includes the one-off start: town geometry, sensor scene, first imports)")
+    print(f"  one-off worker start (imports, town geometry, sensor scene): {start_cpu:.1f} s "
+          f"CPU ({start_wall:.1f} s wall), not in the figures above; with it, "
+          f"{frames / (cpu_s + start_cpu):.1f} samples/s per core for these 2 routes")
