@@ -47,7 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="closed-loop validation every N epochs (0 = off)")
     parser.add_argument("--val-routes", help="route XML for closed-loop validation")
     parser.add_argument("--val-seeds", type=int, nargs="+", default=[0],
-                        help="simulation seeds of closed-loop validation (default 0)")
+                        help="simulation seeds of closed-loop validation (default 0; one "
+                        "seed's DS swings by several points, so use 3 to rank checkpoints "
+                        "that are close)")
     parser.add_argument("--val-workers", type=int, default=1,
                         help="evaluation processes for closed-loop validation")
     parser.add_argument("--val-town", help="override the town of the validation routes")
