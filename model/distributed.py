@@ -64,6 +64,12 @@ class DistContext:
         return torch.device(f"cuda:{self.local_rank}" if self.backend == "nccl" else "cpu")
 
 
+def env_rank() -> int:
+    """This process's rank as torchrun set it (0 without torchrun); equals
+    ``init_from_env().rank`` without joining anything."""
+    return int(os.environ.get("RANK", "0")) if int(os.environ.get("WORLD_SIZE", "1")) > 1 else 0
+
+
 def init_from_env(backend: str | None = None,
                   timeout_s: float = COLLECTIVE_TIMEOUT_S) -> DistContext:
     """Join the process group torchrun describes in the environment; one-process context

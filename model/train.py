@@ -264,13 +264,20 @@ def _model_payload(trainer: Trainer, epoch: int, history: Sequence[dict]) -> dic
             "epoch": epoch, "metrics": [dict(r) for r in history]}
 
 
-def _init_weights(trainer: Trainer, checkpoint: Path) -> None:
-    """Start the network from ``checkpoint``'s weights; its model config must be the preset's."""
-    data = load_checkpoint(checkpoint)
+def _load_preset_weights(trainer: Trainer, data: dict[str, Any], path: Path,
+                         what: str) -> None:
+    """Load a checkpoint's weights into the network; its model config must be the preset's
+    (``what`` opens the error: "cannot resume RUN", "cannot start from CHECKPOINT")."""
     if data["model_config"] != trainer.model_cfg.to_dict():
-        raise CheckpointError(f"cannot start from {checkpoint}: its model config differs from "
-                              f"preset {trainer.cfg.preset!r}")
-    load_weights(trainer.model, data["model"], checkpoint)
+        raise CheckpointError(f"{what}: its model config differs from preset "
+                              f"{trainer.cfg.preset!r}")
+    load_weights(trainer.model, data["model"], path)
+
+
+def _init_weights(trainer: Trainer, checkpoint: Path) -> None:
+    """Start the network from ``checkpoint``'s weights (``--init``)."""
+    _load_preset_weights(trainer, load_checkpoint(checkpoint), checkpoint,
+                         f"cannot start from {checkpoint}")
 
 
 def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:
@@ -283,9 +290,7 @@ def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:
             before, now = str(Path(str(before)).resolve()), str(Path(now).resolve())
         if before != now:
             raise CheckpointError(f"cannot resume {run}: {key} was {before!r}, now {now!r}")
-    if data["model_config"] != trainer.model_cfg.to_dict():
-        raise CheckpointError(f"cannot resume {run}: its model config differs from the preset")
-    load_weights(trainer.model, data["model"], run / LAST_NAME)
+    _load_preset_weights(trainer, data, run / LAST_NAME, f"cannot resume {run}")
     try:
         trainer.optimizer.load_state_dict(data["optimizer"])
     except (KeyError, ValueError) as exc:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 
 from model.config import LEARNING_RATE, STANDING_KEEP, WEIGHT_DECAY
 
@@ -58,6 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _handle(args: argparse.Namespace) -> int:
+    from model.distributed import env_rank
     from model.train import TrainConfig, train
 
     cfg = TrainConfig(
@@ -71,7 +71,7 @@ def _handle(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     history = train(cfg)
-    if os.environ.get("RANK", "0") != "0":
+    if env_rank() != 0:
         return 0  # under torchrun rank 0 alone reports, as it alone writes the run
     last = history[-1]
     print(f"trained {last['epoch']} epochs: train L1 {last['train_loss']:.4f} m, "
