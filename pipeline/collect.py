@@ -8,7 +8,9 @@ collection seed and the route's index, so the dataset is the same whatever ``wor
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import math
 import platform
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -29,6 +31,11 @@ log = logging.getLogger(__name__)
 
 RECORD_EVERY_TICKS = 10  # 20 Hz simulation recorded at 2 Hz (paper Sec. 4.1)
 FUTURE_WAYPOINTS = 4  # labels: the next 4 recorded ego positions, 0.5 s apart
+# Shifted views (--shift-views): the sensors look from the ego pose moved sideways by up
+# to this much and turned by up to this much, both uniform. The student we trained drove
+# 1.5-3.4 m left of its lane on validation routes, so the range covers a whole lane.
+VIEW_SHIFT_MAX_M = 3.0
+VIEW_SHIFT_MAX_YAW_DEG = 20.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +53,7 @@ class CollectConfig:
     image_px: int = 256
     bev_px: int = 256
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    shift_views: float = 0.0
     backend: str = "local"
     address: str | None = None
 
@@ -62,6 +70,8 @@ class CollectConfig:
             raise ValueError("count and workers must be >= 1")
         if self.target_frames is not None and self.target_frames < 1:
             raise ValueError("target_frames must be >= 1")
+        if not 0.0 <= self.shift_views <= 1.0:
+            raise ValueError(f"shift_views is a share of frames in [0, 1], got {self.shift_views}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,11 +91,23 @@ def route_seed(collection_seed: int, index: int) -> int:
 
 
 class Recorder:
-    """Tick observer that keeps every 10th tick: camera, LiDAR BEV counts, measurements."""
+    """Tick observer that keeps every 10th tick: camera, LiDAR BEV counts, measurements.
 
-    def __init__(self, expert: Any, rig: Any, rng: np.random.Generator) -> None:
+    With ``shift_views`` > 0 that share of frames is seen from a shifted viewpoint: the
+    ego pose moved sideways and turned (uniform within VIEW_SHIFT_MAX_M and
+    VIEW_SHIFT_MAX_YAW_DEG). Camera, LiDAR, target point and waypoint labels are all in
+    that viewpoint's frame, while the labels stay the expert's real path, so the frame
+    shows how to get back to the lane from off it: the recovery the expert's own driving
+    never shows. ``view_offset`` records the shift, (0, 0) for a real view."""
+
+    def __init__(self, expert: Any, rig: Any, rng: np.random.Generator,
+                 shift_views: float = 0.0, view_rng: np.random.Generator | None = None
+                 ) -> None:
         self.expert, self.rig, self.rng = expert, rig, rng
+        self.shift_views = shift_views
+        self.view_rng = view_rng or np.random.default_rng(0)
         self.frames: dict[str, list[Any]] = {k: [] for k in dataset.SHARD_KEYS if k != "waypoints"}
+        self.frames["view_offset"] = []
         self._geometry: MapGeometry | None = None
         self._previous: Snapshot | None = None
 
@@ -98,11 +120,16 @@ class Recorder:
             return None
         assert self._geometry is not None
         ego = snapshot.ego
+        offset = self._view_offset()
+        if offset[0] or offset[1]:
+            previous, snapshot = shift_view(previous, *offset), shift_view(snapshot, *offset)
+        view = snapshot.ego
+        assert view is not None
         f = self.frames
         f["camera"].append(self.rig.camera(snapshot, self._geometry))
         f["lidar_bev"].append(self.rig.lidar_counts(previous, snapshot, self._geometry, self.rng))
-        target = world_to_ego(np.asarray(self.expert.target_point_world)[None], ego.position,
-                              ego.yaw_rad)[0]
+        target = world_to_ego(np.asarray(self.expert.target_point_world)[None], view.position,
+                              view.yaw_rad)[0]
         f["target_point"].append(target.astype(np.float32))
         f["command"].append(np.int8(int(self.expert.command)))
         f["speed"].append(np.float32(ego.speed_mps))
@@ -111,7 +138,18 @@ class Recorder:
         f["brake"].append(np.float32(control.brake))
         f["position"].append(np.asarray(ego.position, dtype=np.float64))
         f["yaw"].append(np.float64(ego.yaw_rad))
+        f["view_offset"].append(np.asarray(offset, dtype=np.float32))
         return None
+
+    def _view_offset(self) -> tuple[float, float]:
+        """(sideways [m], left positive; turn [rad]) for the next frame; (0, 0) = real view.
+        Drawn from ``view_rng`` only when shifting is on, so it leaves other streams alone."""
+        if self.shift_views <= 0.0 or self.view_rng.random() >= self.shift_views:
+            return 0.0, 0.0
+        side = float(self.view_rng.uniform(-VIEW_SHIFT_MAX_M, VIEW_SHIFT_MAX_M))
+        turn = math.radians(float(self.view_rng.uniform(-VIEW_SHIFT_MAX_YAW_DEG,
+                                                        VIEW_SHIFT_MAX_YAW_DEG)))
+        return side, turn
 
     def arrays(self) -> dict[str, np.ndarray]:
         """All recorded frames that have 4 future frames, with their waypoint labels."""
@@ -121,18 +159,37 @@ class Recorder:
         positions = np.stack(self.frames["position"])
         yaws = np.asarray(self.frames["yaw"])
         out = {k: np.stack(v[:n]) for k, v in self.frames.items()}
-        out["waypoints"] = future_waypoints(positions, yaws)[:n]
+        offsets = out["view_offset"].astype(np.float64)
+        view_xy = positions[:n] + offsets[:, :1] * np.stack(
+            [-np.sin(yaws[:n]), np.cos(yaws[:n])], axis=1)
+        out["waypoints"] = future_waypoints(positions, yaws, view_xy, yaws[:n] + offsets[:, 1])[:n]
         return out
 
 
-def future_waypoints(positions: np.ndarray, yaws: np.ndarray) -> np.ndarray:
-    """(T, 4, 2) float32: for each frame, the next 4 positions in that frame's ego frame
+def shift_view(snapshot: Snapshot, side_m: float, turn_rad: float) -> Snapshot:
+    """The snapshot with its ego moved ``side_m`` to its left and turned by ``turn_rad``
+    (the sensors then look from there; the rest of the world is unchanged)."""
+    ego = snapshot.ego
+    assert ego is not None
+    normal = np.array([-math.sin(ego.yaw_rad), math.cos(ego.yaw_rad)])
+    moved = dataclasses.replace(ego, position=np.asarray(ego.position, float) + side_m * normal,
+                                yaw_rad=ego.yaw_rad + turn_rad)
+    return dataclasses.replace(snapshot, ego=moved)
+
+
+def future_waypoints(positions: np.ndarray, yaws: np.ndarray,
+                     view_xy: np.ndarray | None = None,
+                     view_yaw: np.ndarray | None = None) -> np.ndarray:
+    """(T, 4, 2) float32: for each frame, the next 4 positions in that frame's ego frame,
+    or in the frame of its viewpoint (``view_xy`` (T, 2), ``view_yaw`` (T,)) where given
     (rows without 4 successors are filled with the last position)."""
     t = len(positions)
+    origin = positions if view_xy is None else view_xy
+    heading = yaws if view_yaw is None else view_yaw
     idx = np.minimum(np.arange(t)[:, None] + np.arange(1, FUTURE_WAYPOINTS + 1)[None], t - 1)
-    out = np.empty((t, FUTURE_WAYPOINTS, 2), dtype=np.float32)
-    for i in range(t):
-        out[i] = world_to_ego(positions[idx[i]], positions[i], float(yaws[i]))
+    out = np.empty((len(origin), FUTURE_WAYPOINTS, 2), dtype=np.float32)
+    for i in range(len(origin)):
+        out[i] = world_to_ego(positions[idx[i]], origin[i], float(heading[i]))
     return out
 
 
@@ -269,7 +326,8 @@ def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardIn
     route = plan_route(job.spec)
     expert = ExpertAgent()
     rig = SensorRig(image_px=config.image_px, bev_px=config.bev_px)
-    recorder = Recorder(expert, rig, np.random.default_rng([job.seed, 2]))
+    recorder = Recorder(expert, rig, np.random.default_rng([job.seed, 2]),
+                        config.shift_views, np.random.default_rng([job.seed, 3]))
     result = run_route(route, expert, job.seed, config.rollout, [RouteMonitor(), recorder])
     arrays = recorder.arrays()
     frames = len(arrays.get("position", ()))

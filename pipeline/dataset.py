@@ -9,6 +9,9 @@ Layout (``sumodrive-dataset/1``)::
         waypoints (T, 4, 2) float32 ego frame target_point (T, 2) float32 ego frame
         command (T,) int8 RoadOption          speed, steer, throttle, brake (T,) float32
         position (T, 2) float64 world         yaw (T,) float64 [rad]
+        view_offset (T, 2) float32 (optional): the viewpoint's shift from the ego pose,
+            sideways [m] and turn [rad]; camera, LiDAR, target point and waypoints are in
+            the shifted frame (collect --shift-views); absent or (0, 0) = the real view
 
 Shards and the manifest are written atomically (temporary file + ``os.replace``), so a
 killed run leaves only whole shards behind.
@@ -36,6 +39,7 @@ SHARD_KEYS = (
     "camera", "lidar_bev", "waypoints", "target_point", "command", "speed", "steer",
     "throttle", "brake", "position", "yaw",
 )
+OPTIONAL_KEYS = ("view_offset",)  # older datasets lack them
 
 
 def atomic_write_bytes(path: Path, write: Any) -> None:
@@ -59,7 +63,7 @@ def write_shard(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     missing = set(SHARD_KEYS) - set(arrays)
     if missing:
         raise ValueError(f"shard is missing {sorted(missing)}")
-    ordered = {k: arrays[k] for k in SHARD_KEYS}
+    ordered = {k: arrays[k] for k in (*SHARD_KEYS, *OPTIONAL_KEYS) if k in arrays}
     atomic_write_bytes(path, lambda f: np.savez(f, **ordered))  # type: ignore[arg-type]
 
 
@@ -98,7 +102,8 @@ def load_shard(root: Path, file: str) -> dict[str, np.ndarray]:
     path = root / "shards" / file
     try:
         with np.load(path) as data:
-            return {k: data[k] for k in SHARD_KEYS}
+            return {k: data[k] for k in (*SHARD_KEYS, *OPTIONAL_KEYS)
+                    if k in data.files or k in SHARD_KEYS}
     except (OSError, ValueError, KeyError) as exc:
         raise DatasetError(f"shard {path} is unreadable: {exc}") from None
 

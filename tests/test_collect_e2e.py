@@ -98,6 +98,31 @@ def test_killed_collection_resumes_to_the_same_dataset(collected: Path, tmp_path
     assert not list(out.rglob("*.tmp"))
 
 
+def test_shifted_views_keep_the_drive_and_relabel_it(collected: Path, tmp_path: Path) -> None:
+    from pipeline.collect import VIEW_SHIFT_MAX_M
+    from sumo_bridge.frames import world_to_ego
+
+    out = tmp_path / "shifted"
+    _pipeline("collect", *SMALL, "--out", str(out), "--shift-views", "1")
+    reference, shifted = _shards(collected), _shards(out)
+    assert reference.keys() == shifted.keys()
+    for name, arrays in shifted.items():
+        real = reference[name]
+        # Shifting only moves the sensors: the expert drove exactly the same path.
+        np.testing.assert_array_equal(arrays["position"], real["position"])
+        side, turn = arrays["view_offset"][:, 0], arrays["view_offset"][:, 1]
+        assert (side != 0).all() and (np.abs(side) <= VIEW_SHIFT_MAX_M).all()
+        assert not np.array_equal(arrays["camera"], real["camera"])
+        # Labels are the real path seen from the shifted viewpoint.
+        i = len(arrays["position"]) // 2
+        yaw = float(real["yaw"][i])
+        view = real["position"][i] + side[i] * np.array([-np.sin(yaw), np.cos(yaw)])
+        future = real["position"][i + 1:i + 5]
+        np.testing.assert_allclose(arrays["waypoints"][i],
+                                   world_to_ego(future, view, yaw + float(turn[i])), atol=1e-4)
+    assert not any(a["view_offset"].any() for a in reference.values())
+
+
 def test_expert_evaluation_of_the_collected_routes(collected: Path, tmp_path: Path) -> None:
     out = tmp_path / "eval"
     _pipeline("evaluate", "--agent", "expert", "--routes", str(collected / "routes.xml"),

@@ -32,6 +32,21 @@ def test_future_waypoints_are_in_the_current_ego_frame() -> None:
     np.testing.assert_allclose(wp2[0, 0], [0.0, -1.0], atol=1e-6)
 
 
+def test_shifted_view_labels_lead_back_to_the_real_path() -> None:
+    # Driving east along y = 0, seen from 2 m to the left and turned 10 deg left: the
+    # real path lies 2 m to the view's right and bends further right as it goes.
+    positions = np.array([[float(i), 0.0] for i in range(6)])
+    yaws = np.zeros(6)
+    view_xy = positions + [0.0, 2.0]
+    wp = future_waypoints(positions, yaws, view_xy, yaws + math.radians(10.0))
+    assert (wp[0, :, 1] < -2.0).all()
+    assert (np.diff(wp[0, :, 1]) < 0).all()
+    np.testing.assert_allclose(np.linalg.norm(wp[0, 1] - wp[0, 0]), 1.0, atol=1e-6)
+    # No shift gives the real view's labels exactly.
+    np.testing.assert_array_equal(future_waypoints(positions, yaws, positions + 0.0, yaws + 0.0),
+                                  future_waypoints(positions, yaws))
+
+
 def test_route_seeds_depend_on_seed_and_index_only() -> None:
     assert route_seed(0, 3) == route_seed(0, 3)
     assert len({route_seed(0, i) for i in range(100)}) == 100

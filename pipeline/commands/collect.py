@@ -45,6 +45,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "to record at; default 256 px camera and BEV (the paper's)")
     p.add_argument("--image-px", type=int, default=None, help="camera crop size [px]")
     p.add_argument("--bev-px", type=int, default=None, help="LiDAR BEV size [px]")
+    p.add_argument("--shift-views", type=float, default=0.0, metavar="SHARE",
+                   help="share of frames (0-1) seen from a viewpoint shifted up to 3 m "
+                        "sideways and turned up to 20 deg, with labels in that frame: "
+                        "recovery examples for the student (default 0, the paper's data)")
     p.add_argument("--resume", action="store_true", help="continue a killed collection in --out")
     p.set_defaults(handler=_run)
 
@@ -63,7 +67,7 @@ def _run(args: argparse.Namespace) -> int:
         towns=tuple(args.town), kinds=tuple(args.kind), count=args.count,
         routes_file=args.routes, seed=args.seed, workers=args.workers,
         target_frames=args.frames, image_px=args.image_px or image_px,
-        bev_px=args.bev_px or bev_px,
+        bev_px=args.bev_px or bev_px, shift_views=args.shift_views,
         backend=args.backend, address=args.address,
         rollout=RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
                               scenario_rate_per_km=args.scenario_rate),

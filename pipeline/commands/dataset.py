@@ -70,7 +70,11 @@ def _show(args: argparse.Namespace) -> int:
     fig, axes = plt.subplots(2, len(picks), figsize=(2.6 * len(picks), 5.6), squeeze=False)
     for col, i in enumerate(picks):
         axes[0, col].imshow(shard["camera"][i])
-        axes[0, col].set_title(f"frame {i}  {shard['speed'][i]:.1f} m/s", fontsize=8)
+        title = f"frame {i}  {shard['speed'][i]:.1f} m/s"
+        if "view_offset" in shard and shard["view_offset"][i].any():
+            side, turn = shard["view_offset"][i]
+            title += f"\nview shifted {side:+.1f} m, {np.degrees(turn):+.0f} deg"
+        axes[0, col].set_title(title, fontsize=8)
         bev = shard["lidar_bev"][i].astype(np.float32) / 5.0
         h, w = bev.shape[1:]
         rgb = np.stack([bev[1], bev[0], np.zeros_like(bev[0])], axis=-1)
