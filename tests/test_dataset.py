@@ -97,6 +97,15 @@ def test_dataset_stats_cli_on_a_non_dataset_is_one_line(tmp_path) -> None:
     assert len(proc.stderr.strip().splitlines()) == 1 and "no manifest" in proc.stderr
 
 
+def test_collect_rejects_a_shift_share_outside_0_1_in_one_line(tmp_path) -> None:
+    out = tmp_path / "data"
+    proc = subprocess.run([sys.executable, "-m", "pipeline", "collect", "--shift-views", "1.5",
+                           "--out", str(out)], capture_output=True, text=True)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "shift_views" in proc.stderr
+    assert not out.exists()
+
+
 def test_interleave_keeps_every_prefix_mixed() -> None:
     from pipeline.collect import interleave
 
