@@ -23,7 +23,7 @@ from torch.utils.data import Dataset
 
 from model.config import NUM_WAYPOINTS, SensorResolution
 from model.inputs import bev_counts_to_input, camera_to_input
-from pipeline.dataset import read_manifest
+from pipeline.dataset import OPTIONAL_KEYS, ego_in_view, read_manifest
 from pipeline.errors import DatasetError
 
 TRAIN_KEYS = ("camera", "lidar_bev", "waypoints", "target_point", "speed", "command")
@@ -37,8 +37,10 @@ _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # zip local file header (PKWARE 
 _LOCAL_MAGIC = b"PK\x03\x04"
 
 
-def map_npz(path: Path, keys: tuple[str, ...] = TRAIN_KEYS) -> dict[str, np.ndarray]:
-    """Arrays of an uncompressed .npz as read-only memory maps (compressed members are read).
+def map_npz(path: Path, keys: tuple[str, ...] = TRAIN_KEYS,
+            optional: tuple[str, ...] = OPTIONAL_KEYS) -> dict[str, np.ndarray]:
+    """Arrays of an uncompressed .npz as read-only memory maps (compressed members are read):
+    ``keys`` and those of ``optional`` the file holds.
 
     Raises DatasetError naming the file when it is not a readable npz holding ``keys``.
     """
@@ -48,7 +50,8 @@ def map_npz(path: Path, keys: tuple[str, ...] = TRAIN_KEYS) -> dict[str, np.ndar
             missing = [k for k in keys if f"{k}.npy" not in names]
             if missing:
                 raise DatasetError(f"shard {path} lacks arrays {missing}")
-            return {k: _map_member(path, archive, handle, f"{k}.npy") for k in keys}
+            present = [*keys, *(k for k in optional if f"{k}.npy" in names)]
+            return {k: _map_member(path, archive, handle, f"{k}.npy") for k in present}
     except (OSError, zipfile.BadZipFile, ValueError, struct.error) as exc:
         raise DatasetError(f"shard {path} is corrupt: {exc}") from None
 
@@ -118,11 +121,16 @@ class DrivingDataset(Dataset):
         self._kept = _thin(standing, standing_keep)  # global frame index of each sample
 
     def standing_mask(self) -> npt.NDArray[np.bool_]:
-        """Per frame of the whole dataset, whether it stands (STANDING_SPEED_MPS)."""
+        """Per frame of the whole dataset, whether it stands (STANDING_SPEED_MPS). The reach
+        is measured from the ego, which a shifted view (collect --shift-views) sees off
+        its own origin."""
         parts = []
         for shard in range(len(self.shards)):
             a = self._arrays(shard)
-            reach = np.linalg.norm(np.asarray(a["waypoints"][:, -1], np.float64), axis=-1)
+            last = np.asarray(a["waypoints"][:, -1], np.float64)
+            if "view_offset" in a:
+                last = last - ego_in_view(a["view_offset"])
+            reach = np.linalg.norm(last, axis=-1)
             speed = np.asarray(a["speed"], np.float64)
             parts.append((speed < STANDING_SPEED_MPS) & (reach < STANDING_REACH_M))
         return np.concatenate(parts) if parts else np.zeros(0, bool)

@@ -42,6 +42,15 @@ SHARD_KEYS = (
 OPTIONAL_KEYS = ("view_offset",)  # older datasets lack them
 
 
+def ego_in_view(view_offset: np.ndarray) -> np.ndarray:
+    """(T, 2) [m]: where the ego itself is in the frame of each frame's viewpoint, from
+    ``view_offset`` (T, 2) (sideways [m], turn [rad]); (0, 0) for real views. A frame's
+    waypoints start from here, so this is the place "staying in place" is measured from."""
+    offset = np.asarray(view_offset, dtype=np.float64).reshape(-1, 2)
+    side, turn = offset[:, 0], offset[:, 1]
+    return -side[:, None] * np.stack([np.sin(turn), np.cos(turn)], axis=1)
+
+
 def atomic_write_bytes(path: Path, write: Any) -> None:
     """Call ``write(file)`` on a temporary file beside ``path``, then rename it into place."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -62,6 +62,26 @@ def test_standing_frames_are_thinned_to_every_kth(tmp_path: Path) -> None:
         DrivingDataset(root, RES, standing_keep=1.5)
 
 
+def test_a_standing_frame_seen_from_a_shifted_view_still_stands(tmp_path: Path) -> None:
+    from pipeline.collect import future_waypoints
+    from pipeline.dataset import write_shard
+
+    root = write_synthetic_dataset(tmp_path / "d", shards=1, frames=6, camera_px=64,
+                                   bev_px=48, seed=5, standing_share=1.0)
+    path = root / "shards" / "00000_Synthetic_0.npz"
+    arrays = load_shard(root, path.name)
+    # The ego stands all along; every frame is seen from 2.5 m to its right, turned 15 deg.
+    offset = np.tile(np.float32([-2.5, np.radians(15.0)]), (6, 1))
+    position, yaw = np.zeros((6, 2)), np.zeros(6)
+    view_xy = position + [0.0, -2.5]
+    arrays["waypoints"] = future_waypoints(position, yaw, view_xy, yaw + offset[:, 1])
+    arrays["view_offset"] = offset
+    write_shard(path, arrays)
+    assert np.linalg.norm(arrays["waypoints"][0, -1]) > 2.0  # the labels sit off the origin
+    assert DrivingDataset(root, RES).standing_frames == 6
+    assert len(DrivingDataset(root, RES, standing_keep=0.0)) == 0
+
+
 def test_shards_are_memory_mapped(root: Path) -> None:
     arrays = map_npz(root / "shards" / "00000_Synthetic_0.npz")
     assert isinstance(arrays["camera"], np.memmap)
