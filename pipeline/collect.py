@@ -36,6 +36,9 @@ FUTURE_WAYPOINTS = 4  # labels: the next 4 recorded ego positions, 0.5 s apart
 # 1.5-3.4 m left of its lane on validation routes, so the range covers a whole lane.
 VIEW_SHIFT_MAX_M = 3.0
 VIEW_SHIFT_MAX_YAW_DEG = 20.0
+# Only frames where the expert drives are shifted: a standing expert has no path to return
+# to, and a label that walks back to it would teach the student to creep off at red.
+VIEW_SHIFT_MIN_SPEED_MPS = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,9 +99,11 @@ class Recorder:
     With ``shift_views`` > 0 that share of frames is seen from a shifted viewpoint: the
     ego pose moved sideways and turned (uniform within VIEW_SHIFT_MAX_M and
     VIEW_SHIFT_MAX_YAW_DEG). Camera, LiDAR, target point and waypoint labels are all in
-    that viewpoint's frame, while the labels stay the expert's real path, so the frame
+    that viewpoint's frame. The labels lead from the viewpoint back onto the expert's real
+    path, merging with it at the last waypoint (``recovery_waypoints``), so the frame
     shows how to get back to the lane from off it: the recovery the expert's own driving
-    never shows. ``view_offset`` records the shift, (0, 0) for a real view."""
+    never shows. Only frames where the expert moves are shifted. ``view_offset`` records
+    the shift, (0, 0) for a real view."""
 
     def __init__(self, expert: Any, rig: Any, rng: np.random.Generator,
                  shift_views: float = 0.0, view_rng: np.random.Generator | None = None
@@ -120,7 +125,8 @@ class Recorder:
             return None
         assert self._geometry is not None
         ego = snapshot.ego
-        offset = self._view_offset()
+        moving = ego.speed_mps >= VIEW_SHIFT_MIN_SPEED_MPS
+        offset = self._view_offset() if moving else (0.0, 0.0)
         if offset[0] or offset[1]:
             previous, snapshot = shift_view(previous, *offset), shift_view(snapshot, *offset)
         view = snapshot.ego
@@ -162,8 +168,23 @@ class Recorder:
         offsets = out["view_offset"].astype(np.float64)
         view_xy = positions[:n] + offsets[:, :1] * np.stack(
             [-np.sin(yaws[:n]), np.cos(yaws[:n])], axis=1)
-        out["waypoints"] = future_waypoints(positions, yaws, view_xy, yaws[:n] + offsets[:, 1])[:n]
+        real_path = future_waypoints(positions, yaws, view_xy, yaws[:n] + offsets[:, 1])[:n]
+        out["waypoints"] = recovery_waypoints(real_path, offsets)
         return out
+
+
+def recovery_waypoints(real_path: np.ndarray, view_offset: np.ndarray) -> np.ndarray:
+    """(T, 4, 2) float32 labels for frames seen from shifted viewpoints: the real path
+    (T, 4, 2), in each viewpoint's frame, moved towards the viewpoint by a share that falls
+    from 3/4 at the first waypoint to 0 at the last. The path starts at the viewpoint and
+    closes the offset within the 2 s the waypoints span, a lane change's pace, instead of
+    jumping back at once, which no car can do. Real views (offset 0) keep the real path."""
+    from pipeline.dataset import ego_in_view
+
+    ego = ego_in_view(view_offset)  # where the real path starts, seen from the viewpoint
+    remaining = 1.0 - np.arange(1, FUTURE_WAYPOINTS + 1) / FUTURE_WAYPOINTS
+    moved = real_path.astype(np.float64) - remaining[None, :, None] * ego[:, None, :]
+    return moved.astype(np.float32)
 
 
 def shift_view(snapshot: Snapshot, side_m: float, turn_rad: float) -> Snapshot:

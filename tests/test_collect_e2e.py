@@ -99,7 +99,7 @@ def test_killed_collection_resumes_to_the_same_dataset(collected: Path, tmp_path
 
 
 def test_shifted_views_keep_the_drive_and_relabel_it(collected: Path, tmp_path: Path) -> None:
-    from pipeline.collect import VIEW_SHIFT_MAX_M
+    from pipeline.collect import VIEW_SHIFT_MAX_M, VIEW_SHIFT_MIN_SPEED_MPS
     from sumo_bridge.frames import world_to_ego
 
     out = tmp_path / "shifted"
@@ -111,15 +111,19 @@ def test_shifted_views_keep_the_drive_and_relabel_it(collected: Path, tmp_path: 
         # Shifting only moves the sensors: the expert drove exactly the same path.
         np.testing.assert_array_equal(arrays["position"], real["position"])
         side, turn = arrays["view_offset"][:, 0], arrays["view_offset"][:, 1]
-        assert (side != 0).all() and (np.abs(side) <= VIEW_SHIFT_MAX_M).all()
+        # Every frame where the expert drives is shifted, no standing one.
+        np.testing.assert_array_equal(side != 0, real["speed"] >= VIEW_SHIFT_MIN_SPEED_MPS)
+        assert (np.abs(side) <= VIEW_SHIFT_MAX_M).all()
+        still = side == 0
+        np.testing.assert_array_equal(arrays["waypoints"][still], real["waypoints"][still])
         assert not np.array_equal(arrays["camera"], real["camera"])
-        # Labels are the real path seen from the shifted viewpoint.
-        i = len(arrays["position"]) // 2
+        # The labels of a shifted frame end on the real path, seen from the viewpoint.
+        i = int(np.flatnonzero(side != 0)[0])
         yaw = float(real["yaw"][i])
         view = real["position"][i] + side[i] * np.array([-np.sin(yaw), np.cos(yaw)])
         future = real["position"][i + 1:i + 5]
-        np.testing.assert_allclose(arrays["waypoints"][i],
-                                   world_to_ego(future, view, yaw + float(turn[i])), atol=1e-4)
+        np.testing.assert_allclose(arrays["waypoints"][i, -1],
+                                   world_to_ego(future, view, yaw + float(turn[i]))[-1], atol=1e-4)
     assert not any(a["view_offset"].any() for a in reference.values())
 
 

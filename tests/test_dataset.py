@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pipeline import dataset
-from pipeline.collect import future_waypoints, route_seed
+from pipeline.collect import future_waypoints, recovery_waypoints, route_seed
 from pipeline.errors import DatasetError
 from pipeline.plan import RoadOption
 
@@ -45,6 +45,20 @@ def test_shifted_view_labels_lead_back_to_the_real_path() -> None:
     # No shift gives the real view's labels exactly.
     np.testing.assert_array_equal(future_waypoints(positions, yaws, positions + 0.0, yaws + 0.0),
                                   future_waypoints(positions, yaws))
+
+
+def test_recovery_labels_lead_from_the_view_back_onto_the_path() -> None:
+    # Straight east at 2 m/s (1 m per frame), seen from 2 m to the left, not turned.
+    positions = np.array([[float(i), 0.0] for i in range(6)])
+    yaws = np.zeros(6)
+    real = future_waypoints(positions, yaws, positions + [0.0, 2.0], yaws)
+    offset = np.tile([2.0, 0.0], (6, 1))
+    wp = recovery_waypoints(real, offset)
+    # Sideways: a quarter of the way back per waypoint, on the path at the last one.
+    np.testing.assert_allclose(wp[0, :, 1], [-0.5, -1.0, -1.5, -2.0], atol=1e-6)
+    np.testing.assert_allclose(wp[0, :, 0], [1.0, 2.0, 3.0, 4.0], atol=1e-6)
+    # Real views keep the real path bit for bit.
+    np.testing.assert_array_equal(recovery_waypoints(real, np.zeros((6, 2))), real)
 
 
 def test_route_seeds_depend_on_seed_and_index_only() -> None:
