@@ -46,9 +46,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--image-px", type=int, default=None, help="camera crop size [px]")
     p.add_argument("--bev-px", type=int, default=None, help="LiDAR BEV size [px]")
     p.add_argument("--shift-views", type=float, default=0.0, metavar="SHARE",
-                   help="share of frames (0-1) seen from a viewpoint shifted up to 3 m "
-                        "sideways and turned up to 20 deg, with labels in that frame: "
-                        "recovery examples for the student (default 0, the paper's data)")
+                   help="share of the frames where the expert drives (0-1) seen from a "
+                        "viewpoint shifted up to 3 m sideways and turned up to 20 deg, "
+                        "with labels leading back to the expert's path: recovery examples "
+                        "for the student (default 0, the paper's data)")
     p.add_argument("--resume", action="store_true", help="continue a killed collection in --out")
     p.set_defaults(handler=_run)
 
