@@ -96,14 +96,14 @@ def route_seed(collection_seed: int, index: int) -> int:
 class Recorder:
     """Tick observer that keeps every 10th tick: camera, LiDAR BEV counts, measurements.
 
-    With ``shift_views`` > 0 that share of frames is seen from a shifted viewpoint: the
+    With ``shift_views`` > 0 that share of the frames where the expert drives (at least
+    VIEW_SHIFT_MIN_SPEED_MPS) is seen from a shifted viewpoint: the
     ego pose moved sideways and turned (uniform within VIEW_SHIFT_MAX_M and
     VIEW_SHIFT_MAX_YAW_DEG). Camera, LiDAR, target point and waypoint labels are all in
     that viewpoint's frame. The labels lead from the viewpoint back onto the expert's real
     path, merging with it at the last waypoint (``recovery_waypoints``), so the frame
     shows how to get back to the lane from off it: the recovery the expert's own driving
-    never shows. Only frames where the expert moves are shifted. ``view_offset`` records
-    the shift, (0, 0) for a real view."""
+    never shows. ``view_offset`` records the shift, (0, 0) for a real view."""
 
     def __init__(self, expert: Any, rig: Any, rng: np.random.Generator,
                  shift_views: float = 0.0, view_rng: np.random.Generator | None = None
@@ -166,9 +166,8 @@ class Recorder:
         yaws = np.asarray(self.frames["yaw"])
         out = {k: np.stack(v[:n]) for k, v in self.frames.items()}
         offsets = out["view_offset"].astype(np.float64)
-        view_xy = positions[:n] + offsets[:, :1] * np.stack(
-            [-np.sin(yaws[:n]), np.cos(yaws[:n])], axis=1)
-        real_path = future_waypoints(positions, yaws, view_xy, yaws[:n] + offsets[:, 1])[:n]
+        view_xy, view_yaw = view_pose(positions[:n], yaws[:n], offsets[:, 0], offsets[:, 1])
+        real_path = future_waypoints(positions, yaws, view_xy, view_yaw)[:n]
         out["waypoints"] = recovery_waypoints(real_path, offsets)
         return out
 
@@ -187,15 +186,24 @@ def recovery_waypoints(real_path: np.ndarray, view_offset: np.ndarray) -> np.nda
     return moved.astype(np.float32)
 
 
+def view_pose(position: np.ndarray, yaw: Any, side_m: Any, turn_rad: Any
+              ) -> tuple[np.ndarray, Any]:
+    """The viewpoint of a shifted view: ``position`` ((2,) or (T, 2)) moved ``side_m`` to
+    the ego's left and ``yaw`` turned by ``turn_rad`` (scalars or (T,) arrays)."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    normal = np.stack([-np.sin(yaw), np.cos(yaw)], axis=-1)
+    xy = np.asarray(position, dtype=np.float64) + np.asarray(side_m)[..., None] * normal
+    return xy, yaw + turn_rad
+
+
 def shift_view(snapshot: Snapshot, side_m: float, turn_rad: float) -> Snapshot:
-    """The snapshot with its ego moved ``side_m`` to its left and turned by ``turn_rad``
-    (the sensors then look from there; the rest of the world is unchanged)."""
+    """The snapshot with its ego at the shifted viewpoint (:func:`view_pose`); the sensors
+    then look from there, and the rest of the world is unchanged."""
     ego = snapshot.ego
     assert ego is not None
-    normal = np.array([-math.sin(ego.yaw_rad), math.cos(ego.yaw_rad)])
-    moved = dataclasses.replace(ego, position=np.asarray(ego.position, float) + side_m * normal,
-                                yaw_rad=ego.yaw_rad + turn_rad)
-    return dataclasses.replace(snapshot, ego=moved)
+    xy, yaw = view_pose(ego.position, ego.yaw_rad, side_m, turn_rad)
+    return dataclasses.replace(snapshot, ego=dataclasses.replace(ego, position=xy,
+                                                                 yaw_rad=float(yaw)))
 
 
 def future_waypoints(positions: np.ndarray, yaws: np.ndarray,

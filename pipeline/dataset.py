@@ -111,8 +111,8 @@ def load_shard(root: Path, file: str) -> dict[str, np.ndarray]:
     path = root / "shards" / file
     try:
         with np.load(path) as data:
-            return {k: data[k] for k in (*SHARD_KEYS, *OPTIONAL_KEYS)
-                    if k in data.files or k in SHARD_KEYS}
+            present = [*SHARD_KEYS, *(k for k in OPTIONAL_KEYS if k in data.files)]
+            return {k: data[k] for k in present}
     except (OSError, ValueError, KeyError) as exc:
         raise DatasetError(f"shard {path} is unreadable: {exc}") from None
 

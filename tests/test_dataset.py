@@ -32,7 +32,7 @@ def test_future_waypoints_are_in_the_current_ego_frame() -> None:
     np.testing.assert_allclose(wp2[0, 0], [0.0, -1.0], atol=1e-6)
 
 
-def test_shifted_view_labels_lead_back_to_the_real_path() -> None:
+def test_future_waypoints_seen_from_a_shifted_view() -> None:
     # Driving east along y = 0, seen from 2 m to the left and turned 10 deg left: the
     # real path lies 2 m to the view's right and bends further right as it goes.
     positions = np.array([[float(i), 0.0] for i in range(6)])
