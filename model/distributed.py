@@ -65,8 +65,8 @@ class DistContext:
 
 
 def env_rank() -> int:
-    """This process's rank as torchrun set it (0 without torchrun); equals
-    ``init_from_env().rank`` without joining anything."""
+    """This process's rank as torchrun set it (0 without torchrun), without joining
+    anything; :func:`init_from_env` takes its rank from here."""
     return int(os.environ.get("RANK", "0")) if int(os.environ.get("WORLD_SIZE", "1")) > 1 else 0
 
 
@@ -81,7 +81,7 @@ def init_from_env(backend: str | None = None,
     if missing:
         raise ValueError(f"WORLD_SIZE={world} but {', '.join(missing)} unset: start with torchrun")
     backend = backend or ("nccl" if torch.cuda.is_available() else "gloo")
-    ctx = DistContext(int(os.environ["RANK"]), world, int(os.environ["LOCAL_RANK"]), backend)
+    ctx = DistContext(env_rank(), world, int(os.environ["LOCAL_RANK"]), backend)
     if backend == "nccl":
         torch.cuda.set_device(ctx.local_rank)
     if not dist.is_initialized():

@@ -178,9 +178,7 @@ def recovery_waypoints(real_path: np.ndarray, view_offset: np.ndarray) -> np.nda
     from 3/4 at the first waypoint to 0 at the last. The path starts at the viewpoint and
     closes the offset within the 2 s the waypoints span, a lane change's pace, instead of
     jumping back at once, which no car can do. Real views (offset 0) keep the real path."""
-    from pipeline.dataset import ego_in_view
-
-    ego = ego_in_view(view_offset)  # where the real path starts, seen from the viewpoint
+    ego = dataset.ego_in_view(view_offset)  # where the real path starts, from the viewpoint
     remaining = 1.0 - np.arange(1, FUTURE_WAYPOINTS + 1) / FUTURE_WAYPOINTS
     moved = real_path.astype(np.float64) - remaining[None, :, None] * ego[:, None, :]
     return moved.astype(np.float32)
