@@ -116,24 +116,39 @@ class DrivingDataset(Dataset):
         counts = np.array([s.frames for s in self.shards], np.int64)
         self._starts = np.concatenate([[0], np.cumsum(counts)])
         self._maps: dict[int, dict[str, np.ndarray]] = {}
-        standing = self.standing_mask()
+        standing, startup = self.still_masks()
+        self.frames = len(standing)
         self.standing_frames = int(standing.sum())
+        self.startup_frames = int(startup.sum())
         self._kept = _thin(standing, standing_keep)  # global frame index of each sample
+        self.standing_kept = int(standing[self._kept].sum())
 
-    def standing_mask(self) -> npt.NDArray[np.bool_]:
-        """Per frame of the whole dataset, whether it stands (STANDING_SPEED_MPS). The reach
-        is measured from the ego, which a shifted view (collect --shift-views) sees off
-        its own origin."""
-        parts = []
+    def still_masks(self) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """Per frame of the whole dataset, whether the expert is still (under
+        STANDING_SPEED_MPS) and stays within STANDING_REACH_M for the 2 s of its waypoints
+        (standing), or is still and moves off within them (a start-up). The reach is
+        measured from the ego, which a shifted view (collect --shift-views) sees off its
+        own origin."""
+        standing, startup = [], []
         for shard in range(len(self.shards)):
             a = self._arrays(shard)
             last = np.asarray(a["waypoints"][:, -1], np.float64)
             if "view_offset" in a:
                 last = last - ego_in_view(a["view_offset"])
-            reach = np.linalg.norm(last, axis=-1)
-            speed = np.asarray(a["speed"], np.float64)
-            parts.append((speed < STANDING_SPEED_MPS) & (reach < STANDING_REACH_M))
-        return np.concatenate(parts) if parts else np.zeros(0, bool)
+            stays = np.linalg.norm(last, axis=-1) < STANDING_REACH_M
+            still = np.asarray(a["speed"], np.float64) < STANDING_SPEED_MPS
+            standing.append(still & stays)
+            startup.append(still & ~stays)
+        if not standing:
+            return np.zeros(0, bool), np.zeros(0, bool)
+        return np.concatenate(standing), np.concatenate(startup)
+
+    def describe(self) -> str:
+        """One line on what is trained on: samples, frames, standing frames kept, start-ups.
+        Imitation of a standstill follows whichever of the last two outnumbers the other."""
+        return (f"{len(self)} samples from {self.frames} frames: {self.standing_kept} of "
+                f"{self.standing_frames} standing frames kept, {self.startup_frames} start-ups "
+                "(still, then moving off within 2 s)")
 
     def _check_shard(self, entry: Any) -> ShardRef:
         try:

@@ -173,6 +173,7 @@ def _train(cfg: TrainConfig, ctx: DistContext) -> list[dict[str, Any]]:
         _init_weights(trainer, Path(cfg.init))
     trainer = dataclasses.replace(trainer, model=wrap_model(trainer.model, ctx))
     if ctx.is_main:
+        print(f"training set {cfg.data}: {trainer.train_set.describe()}", flush=True)
         run.mkdir(parents=True, exist_ok=True)
         (run / "config.yaml").write_text(yaml.safe_dump(
             {**cfg.to_dict(), "model": trainer.model_cfg.to_dict(),

@@ -62,6 +62,28 @@ def test_standing_frames_are_thinned_to_every_kth(tmp_path: Path) -> None:
         DrivingDataset(root, RES, standing_keep=1.5)
 
 
+def test_start_ups_are_counted_and_never_thinned(tmp_path: Path) -> None:
+    from pipeline.dataset import write_shard
+
+    root = write_synthetic_dataset(tmp_path / "d", shards=1, frames=30, camera_px=64,
+                                   bev_px=48, seed=5, standing_share=0.5)
+    path = root / "shards" / "00000_Synthetic_0.npz"
+    arrays = load_shard(root, path.name)
+    reach = np.linalg.norm(arrays["waypoints"][:, -1], axis=-1)
+    moving = np.flatnonzero(reach > 2.0)[:4]
+    arrays["speed"][moving] = 0.0  # still now, but their waypoints still move off
+    write_shard(path, arrays)
+    standing = int(((arrays["speed"] < 0.1) & (reach < 0.5)).sum())
+    none = DrivingDataset(root, RES, standing_keep=0.0)
+    assert (none.frames, none.standing_frames, none.startup_frames) == (30, standing, 4)
+    assert none.standing_kept == 0 and len(none) == 30 - standing
+    kept = {frame for _, frame in (none.locate(i) for i in range(len(none)))}
+    assert set(moving) <= kept
+    line = DrivingDataset(root, RES, standing_keep=1.0).describe()
+    assert line.startswith(f"30 samples from 30 frames: {standing} of {standing} standing")
+    assert "4 start-ups" in line
+
+
 def test_a_standing_frame_seen_from_a_shifted_view_still_stands(tmp_path: Path) -> None:
     from pipeline.collect import future_waypoints
     from pipeline.dataset import write_shard

@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from model.checkpoint import load_model
-from model.config import load_preset
+from model.config import STANDING_KEEP, load_preset
+from model.dataset import DrivingDataset
 from model.run_files import loss_figure, read_metrics_csv
 from model.select import select_checkpoint
 from model.synthetic import write_synthetic_dataset
@@ -166,6 +167,19 @@ def test_select_by_driving_score(tmp_path: Path) -> None:
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=REPO,
                           capture_output=True, text=True, timeout=120)
+
+
+def test_train_cli_says_what_it_trains_on(data: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "cli-run"
+    done = _cli("train", "--data", str(data["train"]), "--config", str(data["preset"]),
+                "--epochs", "1", "--batch-size", "32", "--out", str(out), "--no-progress")
+    assert done.returncode == 0, done.stderr
+    first, last = done.stdout.strip().splitlines()[0], done.stdout.strip().splitlines()[-1]
+    expected = DrivingDataset(data["train"], load_preset(str(data["preset"])).sensors,
+                              standing_keep=STANDING_KEEP).describe()
+    assert first == f"training set {data['train']}: {expected}"
+    assert expected.startswith("96 samples from 96 frames:") and "standing frames kept" in first
+    assert last.startswith("trained 1 epochs") and (out / "checkpoints").is_dir()
 
 
 def test_corrupt_checkpoint_cli_one_line(data: dict[str, Path], tmp_path: Path) -> None:

@@ -30,7 +30,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--standing-keep", type=float, default=STANDING_KEEP, metavar="P",
                         help="share of the frames where the expert stands still (and stays "
                              f"for 2 s) that are trained on (default {STANDING_KEEP}; "
-                             "1 = all, as the paper)")
+                             "1 = all, as the paper). Start-ups, still frames whose "
+                             "waypoints move off, are always kept; the first line printed "
+                             "counts both (in results/learned-agent a student stood at "
+                             "green lights until the start-ups outnumbered the kept "
+                             "standing frames)")
     parser.add_argument("--workers", type=int, default=0, help="data loader processes")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (default 1: on a busy shared CPU more threads "
