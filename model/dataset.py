@@ -145,7 +145,8 @@ class DrivingDataset(Dataset):
 
     def describe(self) -> str:
         """One line on what is trained on: samples, frames, standing frames kept, start-ups.
-        Imitation of a standstill follows whichever of the last two outnumbers the other."""
+        The balance of the last two decides whether a student restarts from a standstill
+        (results/learned-agent)."""
         return (f"{len(self)} samples from {self.frames} frames: {self.standing_kept} of "
                 f"{self.standing_frames} standing frames kept, {self.startup_frames} start-ups "
                 "(still, then moving off within 2 s)")

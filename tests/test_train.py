@@ -174,7 +174,8 @@ def test_train_cli_says_what_it_trains_on(data: dict[str, Path], tmp_path: Path)
     done = _cli("train", "--data", str(data["train"]), "--config", str(data["preset"]),
                 "--epochs", "1", "--batch-size", "32", "--out", str(out), "--no-progress")
     assert done.returncode == 0, done.stderr
-    first, last = done.stdout.strip().splitlines()[0], done.stdout.strip().splitlines()[-1]
+    lines = done.stdout.strip().splitlines()
+    first, last = lines[0], lines[-1]
     expected = DrivingDataset(data["train"], load_preset(str(data["preset"])).sensors,
                               standing_keep=STANDING_KEEP).describe()
     assert first == f"training set {data['train']}: {expected}"
