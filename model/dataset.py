@@ -23,16 +23,10 @@ from torch.utils.data import Dataset
 
 from model.config import NUM_WAYPOINTS, SensorResolution
 from model.inputs import bev_counts_to_input, camera_to_input
-from pipeline.dataset import OPTIONAL_KEYS, ego_in_view, read_manifest
+from pipeline.dataset import OPTIONAL_KEYS, read_manifest, still_frames
 from pipeline.errors import DatasetError
 
 TRAIN_KEYS = ("camera", "lidar_bev", "waypoints", "target_point", "speed", "command")
-# A frame "stands" when the expert is still and stays within this of its place for the
-# 2 s its waypoints span (waiting at a light, behind a leader). A third of the expert's
-# frames do, and imitating them teaches "standing -> keep standing" (the inertia the
-# creep controller of TransFuser's 2022 agent works around). Training thins them.
-STANDING_SPEED_MPS = 0.1
-STANDING_REACH_M = 0.5
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # zip local file header (PKWARE APPNOTE 4.3.7)
 _LOCAL_MAGIC = b"PK\x03\x04"
 
@@ -97,7 +91,7 @@ class DrivingDataset(Dataset):
     (2, H, W) float32 counts / 5; target_point (2,) [m] ego frame; speed () [m/s];
     waypoints (4, 2) [m] ego frame; command () int64 RoadOption value.
 
-    ``standing_keep`` in [0, 1] is the share of standing frames (see STANDING_SPEED_MPS)
+    ``standing_keep`` in [0, 1] is the share of standing frames (pipeline.dataset.still_frames)
     kept: every k-th of them in dataset order, k = round(1 / standing_keep), so the subset
     is fixed by the data alone; 0 drops them all, 1 (default) keeps every frame.
     """
@@ -124,21 +118,14 @@ class DrivingDataset(Dataset):
         self.standing_kept = int(standing[self._kept].sum())
 
     def still_masks(self) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
-        """Per frame of the whole dataset, whether the expert is still (under
-        STANDING_SPEED_MPS) and stays within STANDING_REACH_M for the 2 s of its waypoints
-        (standing), or is still and moves off within them (a start-up). The reach is
-        measured from the ego, which a shifted view (collect --shift-views) sees off its
-        own origin."""
+        """Per frame of the whole dataset, whether it stands and whether it is a start-up
+        (:func:`pipeline.dataset.still_frames`)."""
         standing, startup = [], []
         for shard in range(len(self.shards)):
             a = self._arrays(shard)
-            last = np.asarray(a["waypoints"][:, -1], np.float64)
-            if "view_offset" in a:
-                last = last - ego_in_view(a["view_offset"])
-            stays = np.linalg.norm(last, axis=-1) < STANDING_REACH_M
-            still = np.asarray(a["speed"], np.float64) < STANDING_SPEED_MPS
-            standing.append(still & stays)
-            startup.append(still & ~stays)
+            stands, starts = still_frames(a["speed"], a["waypoints"], a.get("view_offset"))
+            standing.append(stands)
+            startup.append(starts)
         if not standing:
             return np.zeros(0, bool), np.zeros(0, bool)
         return np.concatenate(standing), np.concatenate(startup)

@@ -40,6 +40,13 @@ SHARD_KEYS = (
     "throttle", "brake", "position", "yaw",
 )
 OPTIONAL_KEYS = ("view_offset",)  # older datasets lack them
+# A frame "stands" when the expert is still and stays within this of its place for the
+# 2 s its waypoints span (waiting at a light, behind a leader). A third of the expert's
+# frames do, and imitating them teaches "standing -> keep standing" (the inertia the
+# creep controller of TransFuser's 2022 agent works around). Training thins them. A still
+# frame whose waypoints move off is a start-up, which training always keeps.
+STANDING_SPEED_MPS = 0.1
+STANDING_REACH_M = 0.5
 
 
 def ego_in_view(view_offset: np.ndarray) -> np.ndarray:
@@ -49,6 +56,19 @@ def ego_in_view(view_offset: np.ndarray) -> np.ndarray:
     offset = np.asarray(view_offset, dtype=np.float64).reshape(-1, 2)
     side, turn = offset[:, 0], offset[:, 1]
     return -side[:, None] * np.stack([np.sin(turn), np.cos(turn)], axis=1)
+
+
+def still_frames(speed: np.ndarray, waypoints: np.ndarray,
+                 view_offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(T,) bool masks of one shard's frames: standing (still, and staying within
+    STANDING_REACH_M for the 2 s of the waypoints) and start-ups (still, then moving off).
+    The reach is measured from the ego, which a shifted view sees off its own origin."""
+    last = np.asarray(waypoints[:, -1], np.float64)
+    if view_offset is not None:
+        last = last - ego_in_view(view_offset)
+    stays = np.linalg.norm(last, axis=-1) < STANDING_REACH_M
+    still = np.asarray(speed, np.float64) < STANDING_SPEED_MPS
+    return still & stays, still & ~stays
 
 
 def atomic_write_bytes(path: Path, write: Any) -> None:
@@ -119,20 +139,37 @@ def load_shard(root: Path, file: str) -> dict[str, np.ndarray]:
 
 def dataset_stats(root: Path) -> dict[str, Any]:
     """#images, #routes and maneuver shares [% of frames] like the paper's Tab. 1 (lane
-    changes count as follow lane, as in ``routes stats``)."""
+    changes count as follow lane, as in ``routes stats``), and how many frames stand and
+    how many are start-ups (:func:`still_frames`; read from the shards)."""
     manifest = read_manifest(root)
     shards = manifest["shards"]
     totals: Counter[str] = Counter()
+    standing = startups = 0
     for shard in shards:
         totals.update(shard["commands"])
+        stands, starts = _still_counts(root / "shards" / shard["file"])
+        standing, startups = standing + stands, startups + starts
     frames = sum(s["frames"] for s in shards)
     denominator = frames or 1
     return {
         "images": frames,
         "routes": len(shards),
+        "standing": standing,
+        "startups": startups,
         "towns": sorted({s["town"] for s in shards}),
         "shares_pct": {
             group: 100.0 * sum(totals[o.name] for o in options) / denominator
             for group, options in SHARE_GROUPS.items()
         },
     }
+
+
+def _still_counts(path: Path) -> tuple[int, int]:
+    """Standing frames and start-ups of one shard, reading only the arrays they need."""
+    try:
+        with np.load(path) as data:
+            offset = data["view_offset"] if "view_offset" in data.files else None
+            standing, startup = still_frames(data["speed"], data["waypoints"], offset)
+    except (OSError, ValueError, KeyError) as exc:
+        raise DatasetError(f"shard {path} is unreadable: {exc}") from None
+    return int(standing.sum()), int(startup.sum())

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pipeline.dataset import dataset_stats
+
 pytestmark = pytest.mark.sumo
 
 SMALL = ["--town", "Town05", "--kind", "tiny", "--count", "2", "--vehicles", "15",
@@ -64,6 +66,11 @@ def test_collect_writes_shards_manifest_and_labels(collected: Path) -> None:
 def test_dataset_stats_and_show(collected: Path, tmp_path: Path) -> None:
     stats = _pipeline("dataset", "stats", str(collected)).stdout
     assert "Town05" in stats
+    header, row = stats.splitlines()[:2]
+    counts = dict(zip(header.split()[1:], row.split()[1:], strict=False))
+    s = dataset_stats(collected)
+    assert (int(counts["standing"]), int(counts["start-ups"])) == (s["standing"], s["startups"])
+    assert 0 < s["startups"] and s["standing"] + s["startups"] < s["images"]
     route = json.loads((collected / "manifest.json").read_text())["shards"][0]["route_id"]
     png = tmp_path / "strip.png"
     _pipeline("dataset", "show", str(collected), "--route", route, "-o", str(png))

@@ -81,6 +81,8 @@ def _fake_shard(t: int) -> dict[str, np.ndarray]:
 
 def test_shard_round_trip_and_stats(tmp_path) -> None:
     arrays = _fake_shard(4)
+    arrays["waypoints"][1] = [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]]  # moves off
+    arrays["speed"][3] = 5.0  # driving, its waypoints at the ego all the same
     dataset.write_shard(tmp_path / "shards" / "00000_T_r.npz", arrays)
     counts = dataset.command_counts(arrays["command"])
     info = dataset.ShardInfo("r", "T", "00000_T_r.npz", 4, counts)
@@ -92,6 +94,7 @@ def test_shard_round_trip_and_stats(tmp_path) -> None:
     assert stats["images"] == 4 and stats["routes"] == 1
     assert stats["shares_pct"]["follow lane"] == pytest.approx(75.0)
     assert stats["shares_pct"]["left"] == pytest.approx(25.0)
+    assert (stats["standing"], stats["startups"]) == (2, 1)
     assert not list(tmp_path.rglob("*.tmp"))
 
 

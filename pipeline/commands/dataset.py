@@ -41,13 +41,15 @@ def _stats(args: argparse.Namespace) -> int:
     from pipeline.dataset import dataset_stats
 
     print(f"{'dataset':<32} {'#images':>8} {'#routes':>8} {'follow':>7} {'straight':>8} "
-          f"{'left':>6} {'right':>6}  towns")
+          f"{'left':>6} {'right':>6} {'standing':>8} {'start-ups':>9}  towns")
     for root in args.dirs:
         s = dataset_stats(root)
         sh = s["shares_pct"]
         print(f"{str(root):<32} {s['images']:>8} {s['routes']:>8} {sh['follow lane']:>6.1f}% "
-              f"{sh['straight']:>7.1f}% {sh['left']:>5.1f}% {sh['right']:>5.1f}%  "
-              f"{','.join(s['towns'])}")
+              f"{sh['straight']:>7.1f}% {sh['left']:>5.1f}% {sh['right']:>5.1f}% "
+              f"{s['standing']:>8} {s['startups']:>9}  {','.join(s['towns'])}")
+    print("standing: the expert is still and stays for 2 s (train --standing-keep thins "
+          "them); start-ups: still, then moving off (always trained on)")
     return 0
 
 
