@@ -90,8 +90,6 @@ def test_checkpoint_round_trip_weights_only(data: dict[str, Path], run) -> None:
     model, _ = load_model(path)
     assert set(model.state_dict()) == set(raw["model"])
     # the restored net reproduces the recorded validation loss
-    from model.dataset import DrivingDataset
-
     batch = next(iter(torch.utils.data.DataLoader(
         DrivingDataset(data["val"], load_preset(data["preset"]).sensors), batch_size=48)))
     with torch.no_grad():
@@ -176,10 +174,15 @@ def test_train_cli_says_what_it_trains_on(data: dict[str, Path], tmp_path: Path)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
     first, last = lines[0], lines[-1]
-    expected = DrivingDataset(data["train"], load_preset(str(data["preset"])).sensors,
-                              standing_keep=STANDING_KEEP).describe()
-    assert first == f"training set {data['train']}: {expected}"
-    assert expected.startswith("96 samples from 96 frames:") and "standing frames kept" in first
+    shards = [load_shard(data["train"], f"0000{i}_Synthetic_{i}.npz") for i in range(3)]
+    speed = np.concatenate([s["speed"] for s in shards])
+    reach = np.concatenate([np.linalg.norm(s["waypoints"][:, -1], axis=-1) for s in shards])
+    standing, startups = int(((speed < 0.1) & (reach < 0.5)).sum()), int(
+        ((speed < 0.1) & (reach >= 0.5)).sum())
+    kept = len(range(0, standing, round(1 / STANDING_KEEP)))  # every 5th standing frame
+    assert first == (f"training set {data['train']}: {96 - standing + kept} samples from 96 "
+                     f"frames: {kept} of {standing} standing frames kept, {startups} "
+                     "start-ups (still, then moving off within 2 s)")
     assert last.startswith("trained 1 epochs") and (out / "checkpoints").is_dir()
 
 
