@@ -127,11 +127,13 @@ def read_manifest(root: Path) -> dict[str, Any]:
     return manifest
 
 
-def load_shard(root: Path, file: str) -> dict[str, np.ndarray]:
+def load_shard(root: Path, file: str,
+               keys: tuple[str, ...] = SHARD_KEYS) -> dict[str, np.ndarray]:
+    """``keys`` of one shard (all by default) and the optional arrays it holds."""
     path = root / "shards" / file
     try:
         with np.load(path) as data:
-            present = [*SHARD_KEYS, *(k for k in OPTIONAL_KEYS if k in data.files)]
+            present = [*keys, *(k for k in OPTIONAL_KEYS if k in data.files)]
             return {k: data[k] for k in present}
     except (OSError, ValueError, KeyError) as exc:
         raise DatasetError(f"shard {path} is unreadable: {exc}") from None
@@ -147,8 +149,9 @@ def dataset_stats(root: Path) -> dict[str, Any]:
     standing = startups = 0
     for shard in shards:
         totals.update(shard["commands"])
-        stands, starts = _still_counts(root / "shards" / shard["file"])
-        standing, startups = standing + stands, startups + starts
+        a = load_shard(root, shard["file"], ("speed", "waypoints"))
+        stands, starts = still_frames(a["speed"], a["waypoints"], a.get("view_offset"))
+        standing, startups = standing + int(stands.sum()), startups + int(starts.sum())
     frames = sum(s["frames"] for s in shards)
     denominator = frames or 1
     return {
@@ -163,13 +166,3 @@ def dataset_stats(root: Path) -> dict[str, Any]:
         },
     }
 
-
-def _still_counts(path: Path) -> tuple[int, int]:
-    """Standing frames and start-ups of one shard, reading only the arrays they need."""
-    try:
-        with np.load(path) as data:
-            offset = data["view_offset"] if "view_offset" in data.files else None
-            standing, startup = still_frames(data["speed"], data["waypoints"], offset)
-    except (OSError, ValueError, KeyError) as exc:
-        raise DatasetError(f"shard {path} is unreadable: {exc}") from None
-    return int(standing.sum()), int(startup.sum())

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.dataset import dataset_stats
+from pipeline.dataset import load_shard
 
 pytestmark = pytest.mark.sumo
 
@@ -68,9 +68,14 @@ def test_dataset_stats_and_show(collected: Path, tmp_path: Path) -> None:
     assert "Town05" in stats
     header, row = stats.splitlines()[:2]
     counts = dict(zip(header.split()[1:], row.split()[1:], strict=False))
-    s = dataset_stats(collected)
-    assert (int(counts["standing"]), int(counts["start-ups"])) == (s["standing"], s["startups"])
-    assert 0 < s["startups"] and s["standing"] + s["startups"] < s["images"]
+    shards = [load_shard(collected, s["file"]) for s in
+              json.loads((collected / "manifest.json").read_text())["shards"]]
+    speed = np.concatenate([a["speed"] for a in shards])
+    reach = np.concatenate([np.linalg.norm(a["waypoints"][:, -1], axis=-1) for a in shards])
+    standing = int(((speed < 0.1) & (reach < 0.5)).sum())  # still, and stays for 2 s
+    startups = int(((speed < 0.1) & (reach >= 0.5)).sum())  # still, then moving off
+    assert (int(counts["standing"]), int(counts["start-ups"])) == (standing, startups)
+    assert 0 < startups and standing + startups < len(speed)
     route = json.loads((collected / "manifest.json").read_text())["shards"][0]["route_id"]
     png = tmp_path / "strip.png"
     _pipeline("dataset", "show", str(collected), "--route", route, "-o", str(png))
