@@ -157,15 +157,17 @@ class Recorder:
                                                         VIEW_SHIFT_MAX_YAW_DEG)))
         return side, turn
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """All recorded frames that have 4 future frames, with their waypoint labels."""
+    def columns(self) -> dict[str, Any]:
+        """All recorded frames that have 4 future frames, with their waypoint labels: per
+        shard key the list of its frames (``dataset.write_shard`` writes them one by one)
+        and waypoints (T, 4, 2) float32; {} when no frame has 4 future frames."""
         n = len(self.frames["position"]) - FUTURE_WAYPOINTS
         if n <= 0:
             return {}
         positions = np.stack(self.frames["position"])
         yaws = np.asarray(self.frames["yaw"])
-        out = {k: np.stack(v[:n]) for k, v in self.frames.items()}
-        offsets = out["view_offset"].astype(np.float64)
+        out: dict[str, Any] = {k: v[:n] for k, v in self.frames.items()}
+        offsets = np.asarray(out["view_offset"], dtype=np.float64)
         view_xy, view_yaw = view_pose(positions[:n], yaws[:n], offsets[:, 0], offsets[:, 1])
         real_path = future_waypoints(positions, yaws, view_xy, view_yaw)[:n]
         out["waypoints"] = recovery_waypoints(real_path, offsets)
@@ -356,10 +358,10 @@ def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardIn
     recorder = Recorder(expert, rig, np.random.default_rng([job.seed, 2]),
                         config.shift_views, np.random.default_rng([job.seed, 3]))
     result = run_route(route, expert, job.seed, config.rollout, [RouteMonitor(), recorder])
-    arrays = recorder.arrays()
-    frames = len(arrays.get("position", ()))
+    columns = recorder.columns()
+    frames = len(columns.get("position", ()))
     if frames:
-        dataset.write_shard(out / "shards" / job.shard_name, arrays)
+        dataset.write_shard(out / "shards" / job.shard_name, columns)
     log.info("route %s: %d frames, %s", job.spec.route_id, frames, result.end_reason)
-    commands = dataset.command_counts(arrays["command"]) if frames else {}
+    commands = dataset.command_counts(np.asarray(columns["command"])) if frames else {}
     return dataset.ShardInfo(job.spec.route_id, job.spec.town, job.shard_name, frames, commands)

@@ -14,16 +14,20 @@ Layout (``sumodrive-dataset/1``)::
             the shifted frame (collect --shift-views); absent or (0, 0) = the real view
 
 Shards and the manifest are written atomically (temporary file + ``os.replace``), so a
-killed run leaves only whole shards behind.
+killed run leaves only whole shards behind. A shard is assembled frame by frame in one
+reusable in-memory image and written past the page cache (:class:`ShardImage`).
 """
 
 from __future__ import annotations
 
+import io
 import json
+import mmap
 import os
 import tempfile
+import zipfile
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -88,12 +92,134 @@ def atomic_write_json(path: Path, data: Mapping[str, Any]) -> None:
     atomic_write_bytes(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
 
 
-def write_shard(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
-    missing = set(SHARD_KEYS) - set(arrays)
+Column = np.ndarray | Sequence[np.ndarray]  # a (T, ...) array, or its T frames
+
+
+def write_shard(path: Path, columns: Mapping[str, Column]) -> None:
+    """Write one shard (an uncompressed .npz that ``np.load`` reads) atomically. A column is
+    an array or the list of its frames, which is written frame by frame, never stacked."""
+    missing = set(SHARD_KEYS) - set(columns)
     if missing:
         raise ValueError(f"shard is missing {sorted(missing)}")
-    ordered = {k: arrays[k] for k in (*SHARD_KEYS, *OPTIONAL_KEYS) if k in arrays}
-    atomic_write_bytes(path, lambda f: np.savez(f, **ordered))  # type: ignore[arg-type]
+    image = ShardImage.reusable()
+    with zipfile.ZipFile(image, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for key in (*SHARD_KEYS, *OPTIONAL_KEYS):
+            if key in columns:
+                _write_npy(archive, key, columns[key])
+    image.save(path)
+
+
+def _write_npy(archive: zipfile.ZipFile, key: str, column: Column) -> None:
+    """``key.npy`` in the archive: the .npy header of the stacked column, then its frames."""
+    frames = [column] if isinstance(column, np.ndarray) else list(column)
+    if not frames:
+        raise ValueError(f"shard column {key!r} has no frames")
+    first = np.asarray(frames[0])
+    shape = first.shape if isinstance(column, np.ndarray) else (len(frames), *first.shape)
+    header = {"descr": np.lib.format.dtype_to_descr(first.dtype), "fortran_order": False,
+              "shape": shape}
+    with archive.open(f"{key}.npy", "w", force_zip64=True) as handle:
+        np.lib.format.write_array_header_1_0(handle, header)
+        for frame in frames:
+            frame = np.asarray(frame)
+            if frame.shape != first.shape or frame.dtype != first.dtype:
+                raise ValueError(f"shard column {key!r} mixes frame shapes or dtypes")
+            handle.write(np.ascontiguousarray(frame).data.cast("B"))
+
+
+_BLOCK = 4096  # O_DIRECT wants block-aligned memory, offsets and lengths
+
+
+class ShardImage(io.RawIOBase):
+    """A growable in-memory file on page-aligned memory that outlives the shard it holds.
+
+    On VMs whose host takes back the guest's free memory (this project's Firecracker
+    machines), touching memory again after it sat free for a few seconds costs ~4-5 ms
+    per MB, and so does every page of page cache a buffered write fills. Stacking a
+    route's frames (~0.3 MB each) and writing them cost ~4.5 ms of CPU per frame that
+    way; kept memory and a write that bypasses the page cache (O_DIRECT) cost ~0.2 ms.
+    """
+
+    _kept: ShardImage | None = None
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._memory = mmap.mmap(-1, _BLOCK)
+        self._pos = self._size = 0
+
+    @classmethod
+    def reusable(cls) -> ShardImage:
+        """This process's image, emptied (one per process: shards are written in turn)."""
+        if cls._kept is None:
+            cls._kept = cls()
+        cls._kept._pos = cls._kept._size = 0
+        return cls._kept
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def tell(self) -> int:
+        return self._pos
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        base = {io.SEEK_SET: 0, io.SEEK_CUR: self._pos, io.SEEK_END: self._size}[whence]
+        self._pos = base + offset
+        return self._pos
+
+    def write(self, data: Any) -> int:
+        view = memoryview(data).cast("B")
+        end = self._pos + view.nbytes
+        if end > len(self._memory):
+            self._grow(end)
+        self._memory[self._pos:end] = view
+        self._pos, self._size = end, max(self._size, end)
+        return view.nbytes
+
+    def _grow(self, needed: int) -> None:
+        capacity = -(-max(needed, 2 * len(self._memory)) // _BLOCK) * _BLOCK
+        memory = mmap.mmap(-1, capacity)
+        memory[:self._size] = self._memory[:self._size]
+        self._memory.close()
+        self._memory = memory
+
+    def save(self, path: Path) -> None:
+        """Write the image to ``path`` atomically, past the page cache where the file
+        system allows it (not tmpfs, not every OS), else with a plain write."""
+        size = self._size
+        padded = -(-size // _BLOCK) * _BLOCK  # within the memory: it grows in whole blocks
+
+        def write(handle: Any) -> None:
+            if not _write_direct(handle.fileno(), self._memory, padded, size):
+                handle.write(memoryview(self._memory)[:size])
+
+        atomic_write_bytes(path, write)
+
+
+def _write_direct(fd: int, memory: mmap.mmap, padded: int, size: int) -> bool:
+    """Write ``memory[:padded]`` to the empty file ``fd`` with O_DIRECT and cut it to
+    ``size``; False, with the file still empty, where the OS or file system refuses."""
+    flag = getattr(os, "O_DIRECT", 0)
+    if not flag:
+        return False
+    import fcntl
+
+    flags = fcntl.fcntl(fd, fcntl.F_GETFL)
+    try:
+        fcntl.fcntl(fd, fcntl.F_SETFL, flags | flag)
+        view, done = memoryview(memory), 0
+        while done < padded:  # a short write ends on a block boundary
+            done += os.write(fd, view[done:padded])
+        os.ftruncate(fd, size)
+        return True
+    except OSError:
+        os.ftruncate(fd, 0)
+        os.lseek(fd, 0, os.SEEK_SET)
+        return False
+    finally:
+        fcntl.fcntl(fd, fcntl.F_SETFL, flags)
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import errno
+import io
 import math
+import os
 import subprocess
 import sys
 
@@ -77,6 +80,54 @@ def _fake_shard(t: int) -> dict[str, np.ndarray]:
         "throttle": np.zeros(t, np.float32), "brake": np.zeros(t, np.float32),
         "position": np.zeros((t, 2)), "yaw": np.zeros(t),
     }
+
+
+def _frames_shard(t: int, px: int, rng: np.random.Generator) -> dict[str, object]:
+    """A shard as the recorder hands it over: big columns as lists of frames."""
+    arrays = _fake_shard(t)
+    arrays["speed"] = rng.random(t).astype(np.float32)
+    columns: dict[str, object] = dict(arrays)
+    columns["camera"] = [rng.integers(0, 256, (px, px, 3), dtype=np.uint8) for _ in range(t)]
+    columns["lidar_bev"] = [rng.integers(0, 6, (2, px, px), dtype=np.uint8) for _ in range(t)]
+    columns["command"] = [np.int8(c) for c in arrays["command"]]
+    return columns
+
+
+@pytest.mark.parametrize("writer", ["direct", "no O_DIRECT", "O_DIRECT refused"])
+def test_shards_written_frame_by_frame_read_back_as_stacked_arrays(tmp_path, monkeypatch,
+                                                                   writer) -> None:
+    # The second, larger shard grows the reused in-memory image; both must read back
+    # exactly, written past the page cache, on an OS without O_DIRECT, and on a file
+    # system that refuses it.
+    if writer == "no O_DIRECT":
+        monkeypatch.delattr(os, "O_DIRECT", raising=False)
+    elif writer == "O_DIRECT refused":
+        def refuse(fd: int, data: object) -> int:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        monkeypatch.setattr(os, "write", refuse)
+    rng = np.random.default_rng(0)
+    for name, t, px in (("a.npz", 3, 16), ("b.npz", 40, 64)):
+        columns = _frames_shard(t, px, rng)
+        dataset.write_shard(tmp_path / "shards" / name, columns)
+        loaded = dataset.load_shard(tmp_path, name)
+        assert set(loaded) == set(dataset.SHARD_KEYS)
+        for key, column in columns.items():
+            np.testing.assert_array_equal(loaded[key], np.stack(column), err_msg=key)
+            assert loaded[key].dtype == np.asarray(column[0]).dtype
+        # Byte for byte the file np.savez writes from the stacked arrays (no padding left).
+        stacked = io.BytesIO()
+        np.savez(stacked, **{k: np.stack(columns[k]) for k in dataset.SHARD_KEYS})
+        assert (tmp_path / "shards" / name).read_bytes() == stacked.getvalue()
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_a_column_with_mixed_frames_is_refused(tmp_path) -> None:
+    columns = _frames_shard(3, 8, np.random.default_rng(0))
+    columns["camera"][2] = np.zeros((8, 9, 3), np.uint8)  # type: ignore[index]
+    with pytest.raises(ValueError, match="camera"):
+        dataset.write_shard(tmp_path / "shards" / "x.npz", columns)  # type: ignore[arg-type]
+    assert not (tmp_path / "shards" / "x.npz").exists()
+    assert not list(tmp_path.rglob("*.tmp"))
 
 
 def test_shard_round_trip_and_stats(tmp_path) -> None:
