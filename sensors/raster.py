@@ -225,19 +225,28 @@ def render_classes(prims: GroundPrimitives, origin: tuple[float, float], ppm: fl
 GRAIN_PERIOD = 64  # the grain pattern repeats every 64 cells
 _GRAIN = np.random.default_rng(0).integers(0, 2 * TEXTURE_AMPLITUDE + 1,
                                            size=(GRAIN_PERIOD, GRAIN_PERIOD), dtype=np.uint8)
-_GROUND_RGB_LIFTED = np.clip(GROUND_RGB.astype(np.int16) + TEXTURE_AMPLITUDE, 0,
-                             255).astype(np.uint8)
+_GRAIN_LEVELS = 2 * TEXTURE_AMPLITUDE + 1
+# Colour of class c under grain g at index c * _GRAIN_LEVELS + g, one table per channel:
+# the class colour lifted by the amplitude, minus the grain, saturated at 0 and 255.
+_TEXTURE_LUT = np.clip(GROUND_RGB.astype(np.int16)[:, None, :] + TEXTURE_AMPLITUDE
+                       - np.arange(_GRAIN_LEVELS, dtype=np.int16)[None, :, None], 0, 255
+                       ).astype(np.uint8).reshape(-1, 3)
+assert len(_TEXTURE_LUT) <= 256  # the combined index is one uint8
+_TEXTURE_LUT = np.concatenate([_TEXTURE_LUT, np.zeros((256 - len(_TEXTURE_LUT), 3), np.uint8)])
 
 
 def textured(classes: UInt8Array, origin: tuple[float, float], ppm: float) -> UInt8Array:
     """RGB (H, W, 3) of a class raster with a fixed +-TEXTURE_AMPLITUDE grain indexed by
     the world cell, so overlapping tiles at one resolution agree pixel for pixel."""
     h, w = classes.shape
-    iu = (round(origin[0] * ppm) + np.arange(w)) % GRAIN_PERIOD
-    iv = (-round(origin[1] * ppm) + np.arange(h)) % GRAIN_PERIOD
-    grain = _GRAIN[np.ix_(iv, iu)]
-    rgb = _GROUND_RGB_LIFTED[classes]
-    return np.asarray(cv2.subtract(rgb, cv2.merge([grain, grain, grain])), dtype=np.uint8)
+    # grain[v, u] = _GRAIN[(v0 + v) % period, (u0 + u) % period]: the pattern rolled, tiled
+    u0, v0 = round(origin[0] * ppm), -round(origin[1] * ppm)
+    rolled = np.roll(_GRAIN, (-v0 % GRAIN_PERIOD, -u0 % GRAIN_PERIOD), axis=(0, 1))
+    grain = np.tile(rolled, (-(-h // GRAIN_PERIOD), -(-w // GRAIN_PERIOD)))[:h, :w]
+    index = classes * np.uint8(_GRAIN_LEVELS)
+    index += grain
+    return np.asarray(cv2.merge([cv2.LUT(index, _TEXTURE_LUT[:, c].copy()) for c in range(3)]),
+                      dtype=np.uint8)
 
 
 def build_ground_raster(geometry: MapGeometry, max_pixels: int = MAX_RASTER_PIXELS,

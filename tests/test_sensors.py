@@ -270,3 +270,21 @@ def test_signal_head_also_hangs_across_the_junction() -> None:
     depth = 23.0 - 0.175 - 0.01 - CAM_X
     px = img[round(128.0 - F_PX * (5.0 - 0.32 - CAM_Z) / depth), round(128.0 + F_PX * 3.0 / depth)]
     assert px[1] > 200 and px[0] < 80
+
+
+def test_ground_texture_is_fixed_to_the_world_so_tiles_meet_without_seams() -> None:
+    # Two windows of one class raster, the second starting 37 px right and 70 px down:
+    # where they overlap their colours agree; each colour lies within the grain amplitude
+    # of its class colour (saturated at 0 and 255), and the grain is not flat.
+    from sensors.raster import GROUND_RGB, TEXTURE_AMPLITUDE, textured
+
+    ppm = 10.0
+    classes = np.random.default_rng(0).integers(0, len(GROUND_RGB), (300, 400)).astype(np.uint8)
+    whole = textured(classes, (-12.3, 45.6), ppm)
+    part = textured(classes[70:, 37:], (-12.3 + 3.7, 45.6 - 7.0), ppm)
+    np.testing.assert_array_equal(part, whole[70:, 37:])
+    base = GROUND_RGB[classes].astype(np.int16)
+    low, high = np.clip(base - TEXTURE_AMPLITUDE, 0, 255), np.clip(base + TEXTURE_AMPLITUDE, 0, 255)
+    assert ((whole >= low) & (whole <= high)).all()
+    road = classes == 1
+    assert whole[road].std() > 2.0
