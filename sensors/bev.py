@@ -7,10 +7,16 @@ row 0 is the far edge, column 0 the left edge; points outside are dropped.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
-from sensors.config import BevConfig
+from sensors.config import BevConfig, LidarConfig
+
+# The ego turns less than this between two ticks: at most 28 deg with the default limits
+# (40 m/s, 35 deg wheel lock, 2.87 m wheelbase, 0.05 s), a few degrees in practice.
+TICK_TURN_MAX_RAD = math.radians(30.0)
 
 
 def lidar_bev_counts(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.uint8]:
@@ -27,6 +33,22 @@ def lidar_bev_counts(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.u
     flat = (above * n + row[inside].astype(np.int64)) * n + col[inside].astype(np.int64)
     counts = np.bincount(flat, minlength=2 * n * n)
     return np.minimum(counts, config.clip_count).astype(np.uint8).reshape(2, n, n)
+
+
+def bev_window_rad(config: BevConfig, lidar: LidarConfig) -> float | None:
+    """Half-width [rad] of the azimuth window around straight ahead whose LiDAR rays hold
+    every point that can land in the BEV, also the previous tick's half-revolution once
+    moved into this tick's frame (``lidar_sweep(window_rad=...)``); None when the BEV
+    starts behind the sensor or the sensor sits off the centreline.
+
+    The BEV lies ahead of the sensor (x >= its mount). The ego never reverses, so the
+    sensor a tick ago was not ahead of where it is now; seen from there, the BEV lies
+    within 90 deg of this tick's heading, so within 90 deg plus the turn of that tick's
+    heading."""
+    mount_x, mount_y, _ = lidar.mount_m
+    if config.origin_x_m < mount_x or mount_y != 0.0:
+        return None
+    return math.pi / 2.0 + TICK_TURN_MAX_RAD
 
 
 def lidar_bev(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.float32]:

@@ -64,8 +64,10 @@ def _expand(counts: IntArray) -> tuple[IntArray, IntArray]:
 
 @dataclass(frozen=True, slots=True)
 class _Rays:
-    """The ray fan of one tick: sensor origin (3,) world; column azimuths (C,) in the ego
-    frame and world; elevations (E,); the column range [k0, k1) of the revolution."""
+    """The rays cast this tick: sensor origin (3,) world; world azimuths (C,) of the
+    columns [k0, k1) of the revolution; elevations (E,); unit directions (C * E,) x, y, z
+    in the ego frame (row-major over column, channel); the phase's first ray ``skip``
+    rays before these (a window casts part of the phase)."""
 
     origin: FloatArray
     yaw: float
@@ -75,7 +77,8 @@ class _Rays:
     k1: int
     cols: int
     config: LidarConfig
-    phase: int
+    directions: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
+    skip: int
 
     def column_span(self, a_lo: FloatArray, a_hi: FloatArray) -> tuple[IntArray, IntArray]:
         """Columns of this tick inside world-azimuth arcs [a_lo, a_hi] (shorter than pi):
@@ -125,7 +128,11 @@ def _fan(config: LidarConfig, phase: int) -> _Fan:
     return _Fan(az, elev, k0, k1, (dx, dy, dz.reshape(-1)))
 
 
-def _rays(snapshot: Snapshot, config: LidarConfig, phase: int) -> _Rays:
+def _rays(snapshot: Snapshot, config: LidarConfig, phase: int,
+          window_rad: float | None = None) -> _Rays:
+    """The phase's rays; with ``window_rad`` only its columns within that azimuth of
+    straight ahead (the hull of them, a contiguous run), which gives those rays exactly
+    the ranges the whole phase gives them."""
     ego = snapshot.ego
     if ego is None:
         raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
@@ -133,8 +140,16 @@ def _rays(snapshot: Snapshot, config: LidarConfig, phase: int) -> _Rays:
     mx, my, mz = config.mount_m
     origin = np.array([ego.position[0] + mx * c - my * s, ego.position[1] + mx * s + my * c, mz])
     fan = _fan(config, phase % config.ticks_per_revolution)
-    return _Rays(origin, float(ego.yaw_rad), fan.az + ego.yaw_rad, fan.elev, fan.k0, fan.k1,
-                 config.columns_per_revolution, config, phase % config.ticks_per_revolution)
+    first, last = 0, len(fan.az)
+    if window_rad is not None:
+        inside = np.flatnonzero(np.abs((fan.az + math.pi) % (2.0 * math.pi) - math.pi)
+                                <= window_rad)
+        first, last = (int(inside[0]), int(inside[-1]) + 1) if len(inside) else (0, 0)
+    n = len(fan.elev)
+    directions = tuple(d[first * n:last * n] for d in fan.directions)
+    return _Rays(origin, float(ego.yaw_rad), fan.az[first:last] + ego.yaw_rad, fan.elev,
+                 fan.k0 + first, fan.k0 + last, config.columns_per_revolution, config,
+                 directions, first * n)  # type: ignore[arg-type]
 
 
 def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
@@ -244,7 +259,7 @@ def _slab(rays: _Rays, ray: IntArray, b: Boxes, box: IntArray) -> FloatArray:
 
     Per box: its yaw relative to the ego and the sensor origin in the box frame; per
     entry: the ray's ego-frame direction (cached) rotated into the box frame."""
-    dx, dy, dz = _fan(rays.config, rays.phase).directions
+    dx, dy, dz = rays.directions
     rel = b.yaw - rays.yaw
     c, s = np.cos(rel), np.sin(rel)
     cw, sw = np.cos(b.yaw), np.sin(b.yaw)
@@ -282,26 +297,34 @@ def range_image(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
 
 
 def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
-                rng: np.random.Generator, *, phase: int) -> npt.NDArray[np.float32]:
+                rng: np.random.Generator, *, phase: int,
+                window_rad: float | None = None) -> npt.NDArray[np.float32]:
     """Points (N, 4) float32 (x, y, z [m] ego frame, z above ground; intensity) of the part
     ``phase`` (0 .. ticks_per_revolution - 1) of a revolution, with CARLA's dropout and
-    optional Gaussian range noise drawn from ``rng``."""
-    rays = _rays(snapshot, config, phase)
-    image = _range_image(rays, snapshot, geometry)
-    kept = rng.random(image.size) >= config.dropoff_general
-    idx = np.flatnonzero(kept & (image.reshape(-1) <= config.range_m))
-    t = image.reshape(-1)[idx]
+    optional Gaussian range noise drawn from ``rng``.
+
+    Every ray of the phase draws its own dropout (and noise) numbers, in ray order, cast
+    or not: so ``window_rad`` (cast only the columns within that azimuth of straight
+    ahead) gives exactly the points the whole phase gives there, and leaves ``rng`` where
+    the whole phase leaves it. Consumers that keep only what lies ahead use it."""
+    rays = _rays(snapshot, config, phase, window_rad)
+    total = len(_fan(config, phase % config.ticks_per_revolution).directions[0])
+    general, intensity_draw = rng.random(total), rng.random(total)
+    noise = rng.normal(0.0, config.noise_std_m, total) if config.noise_std_m > 0.0 else None
+    image = _range_image(rays, snapshot, geometry).reshape(-1)
+    cast = slice(rays.skip, rays.skip + len(image))
+    idx = np.flatnonzero((general[cast] >= config.dropoff_general) & (image <= config.range_m))
+    t = image[idx]
     intensity = np.exp(-config.atmosphere_attenuation * t)
     limit = config.dropoff_intensity_limit
     p_drop = np.maximum(config.dropoff_zero_intensity * (1.0 - intensity / limit), 0.0)
-    stay = rng.random(len(t)) >= p_drop
+    stay = intensity_draw[cast].take(idx) >= p_drop
     idx, t, intensity = idx[stay], t[stay], intensity[stay]
-    if config.noise_std_m > 0.0:
-        t = t + rng.normal(0.0, config.noise_std_m, len(t))
+    if noise is not None:
+        t = t + noise[cast].take(idx)
     t32 = t.astype(np.float32)
     pts = np.empty((len(t), 4), dtype=np.float32)
-    for k, (d, m) in enumerate(zip(_fan(config, rays.phase).directions, config.mount_m,
-                                   strict=True)):
+    for k, (d, m) in enumerate(zip(rays.directions, config.mount_m, strict=True)):
         pts[:, k] = d.take(idx) * t32 + np.float32(m)
     pts[:, 3] = intensity
     return pts
@@ -333,9 +356,11 @@ class Lidar:
     """Stateful helper for a rollout: one :func:`lidar_sweep` per tick (phase = tick mod
     ticks_per_revolution) and :meth:`points` = the last full revolution, combined."""
 
-    def __init__(self, config: LidarConfig, rng: np.random.Generator) -> None:
+    def __init__(self, config: LidarConfig, rng: np.random.Generator,
+                 window_rad: float | None = None) -> None:
         self.config = config
         self._rng = rng
+        self._window_rad = window_rad  # cast only this far either side of ahead
         self._sweeps: collections.deque[LidarSweep] = collections.deque(
             maxlen=config.ticks_per_revolution)
 
@@ -344,7 +369,8 @@ class Lidar:
         if ego is None:
             raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
         phase = snapshot.tick % self.config.ticks_per_revolution
-        pts = lidar_sweep(snapshot, geometry, self.config, self._rng, phase=phase)
+        pts = lidar_sweep(snapshot, geometry, self.config, self._rng, phase=phase,
+                          window_rad=self._window_rad)
         sweep = LidarSweep(pts, np.asarray(ego.position, float).copy(), float(ego.yaw_rad),
                            snapshot.tick)
         self._sweeps.append(sweep)

@@ -23,7 +23,7 @@ import numpy.typing as npt
 from networks.geometry import MapGeometry
 from pipeline.agents import SensorFrame
 from pipeline.plan import DenseRoute, RoadOption, downsample_indices
-from sensors.bev import lidar_bev_counts
+from sensors.bev import bev_window_rad, lidar_bev_counts
 from sensors.camera import render_camera
 from sensors.config import BevConfig, CameraConfig, LidarConfig
 from sensors.errors import NoEgoError
@@ -50,15 +50,23 @@ class SensorRig:
         """(image_px, image_px, 3) uint8 RGB."""
         return render_camera(snapshot, geometry, self.camera_config)
 
+    @property
+    def bev_window_rad(self) -> float | None:
+        """The azimuth window that holds every point the BEV can use (sensors.bev)."""
+        return bev_window_rad(self.bev_config, self.lidar_config)
+
     def lidar_points(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
-                     rng: np.random.Generator) -> npt.NDArray[np.float32]:
+                     rng: np.random.Generator, window_rad: float | None = None
+                     ) -> npt.NDArray[np.float32]:
         """The revolution ending at ``snapshot`` (N, 4): the previous tick's half, moved into
-        this tick's ego frame, and this tick's half."""
+        this tick's ego frame, and this tick's half; with ``window_rad``, only the rays
+        that far either side of ahead (see ``lidar_sweep``)."""
         sweeps = []
         for snap in (previous, snapshot):
             if snap.ego is None:
                 raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
-            pts = lidar_sweep(snap, geometry, self.lidar_config, rng, phase=snap.tick)
+            pts = lidar_sweep(snap, geometry, self.lidar_config, rng, phase=snap.tick,
+                              window_rad=window_rad)
             sweeps.append(LidarSweep(pts, np.asarray(snap.ego.position, float),
                                      float(snap.ego.yaw_rad), snap.tick))
         return combine_sweeps(sweeps)
@@ -66,8 +74,8 @@ class SensorRig:
     def lidar_counts(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
                      rng: np.random.Generator) -> npt.NDArray[np.uint8]:
         """BEV counts (2, bev_px, bev_px) uint8 clipped at 5 (the dataset's ``lidar_bev``)."""
-        return lidar_bev_counts(self.lidar_points(previous, snapshot, geometry, rng),
-                                self.bev_config)
+        points = self.lidar_points(previous, snapshot, geometry, rng, self.bev_window_rad)
+        return lidar_bev_counts(points, self.bev_config)
 
 
 class RouteSensorSource:
@@ -81,7 +89,7 @@ class RouteSensorSource:
         self._plan = downsample_indices(route, PLAN_SPACING_M)
         self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
                                      AGENT_PLANNER_MAX_M)
-        self._lidar = Lidar(rig.lidar_config, rng)
+        self._lidar = Lidar(rig.lidar_config, rng, rig.bev_window_rad)  # feeds the BEV only
         # An agent that looks at the camera only every n-th call (TransFuser runs its
         # network every 2nd tick) gets the last image in between instead of a new render.
         self._camera_every, self._calls = camera_every, 0

@@ -288,3 +288,52 @@ def test_ground_texture_is_fixed_to_the_world_so_tiles_meet_without_seams() -> N
     assert ((whole >= low) & (whole <= high)).all()
     road = classes == 1
     assert whole[road].std() > 2.0
+
+
+def _boxes_all_around(ego_xy: np.ndarray) -> list[tuple[float, float, float, float, float]]:
+    """Vehicles every 30 deg at 6-20 m around a point, some right by the +-90 deg line."""
+    out = []
+    for k, az in enumerate(np.radians(np.arange(0.0, 360.0, 30.0) + 1.0)):
+        r = 6.0 + (k % 4) * 4.5
+        out.append((ego_xy[0] + r * math.cos(az), ego_xy[1] + r * math.sin(az), 4.0, 2.0, 1.5))
+    return out
+
+
+def _turning_snapshot(tick: int, xy: tuple[float, float], yaw: float) -> Snapshot:
+    snap = _snapshot(_boxes_all_around(np.array([3.0, 0.0])))
+    return Snapshot(tick=tick, time_s=0.05 * tick, ego=ego_state(np.array(xy), yaw),
+                    actors=snap.actors, signal_state=snap.signal_state)
+
+
+@pytest.mark.parametrize("phase", [0, 1])
+def test_a_window_casts_the_points_of_the_whole_phase_there_and_draws_the_same_numbers(
+        phase) -> None:
+    snap, road, cfg = _turning_snapshot(phase, (3.0, 0.0), 0.4), _road(), LidarConfig()
+    rng_full, rng_win = np.random.default_rng(5), np.random.default_rng(5)
+    full = lidar_sweep(snap, road, cfg, rng_full, phase=phase)
+    window = math.radians(100.0)
+    part = lidar_sweep(snap, road, cfg, rng_win, phase=phase, window_rad=window)
+    az = np.arctan2(full[:, 1], full[:, 0] - cfg.mount_m[0])
+    inside = np.abs(az) <= window + 1e-5
+    assert 0 < len(part) < len(full)
+    np.testing.assert_array_equal(part, full[inside])
+    assert rng_full.random() == rng_win.random()  # later sweeps are unchanged
+
+
+@pytest.mark.parametrize("turn_deg", [25.0, -25.0])
+def test_the_bev_window_loses_no_point_while_the_ego_turns_hard(turn_deg) -> None:
+    # One tick apart the ego moved 1.5 m and turned 25 deg: the BEV of the windowed
+    # revolution (previous half moved into this tick's frame) equals the whole one's.
+    # Turning left, the previous (left) half feeds the BEV from up to 115 deg.
+    from sensors.rig import SensorRig
+
+    rig, road = SensorRig(), _road()
+    assert rig.bev_window_rad is not None
+    first = 2 if turn_deg > 0 else 1  # phase 0 (left half) before a left turn
+    previous = _turning_snapshot(first, (3.0, 0.0), 0.2)
+    current = _turning_snapshot(first + 1, (4.45, 0.4), 0.2 + math.radians(turn_deg))
+    windowed = rig.lidar_counts(previous, current, road, np.random.default_rng(1))
+    whole = lidar_bev_counts(rig.lidar_points(previous, current, road, np.random.default_rng(1)),
+                             rig.bev_config)
+    assert whole.sum() > 1000
+    np.testing.assert_array_equal(windowed, whole)
