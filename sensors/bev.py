@@ -13,6 +13,8 @@ import numpy as np
 import numpy.typing as npt
 
 from sensors.config import BevConfig, LidarConfig
+from sumo_bridge.frames import world_to_ego, wrap_angle
+from sumo_bridge.snapshot import EgoState
 
 # The ego turns less than this between two ticks: at most 28 deg with the default limits
 # (40 m/s, 35 deg wheel lock, 2.87 m wheelbase, 0.05 s), a few degrees in practice.
@@ -35,20 +37,43 @@ def lidar_bev_counts(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.u
     return np.minimum(counts, config.clip_count).astype(np.uint8).reshape(2, n, n)
 
 
-def bev_window_rad(config: BevConfig, lidar: LidarConfig) -> float | None:
+WINDOW_SLACK_RAD = 0.01  # rays within this of a window's edge are cast too (rounding)
+
+
+def bev_window_rad(config: BevConfig, lidar: LidarConfig,
+                   turn_rad: float = TICK_TURN_MAX_RAD) -> float | None:
     """Half-width [rad] of the azimuth window around straight ahead whose LiDAR rays hold
-    every point that can land in the BEV, also the previous tick's half-revolution once
-    moved into this tick's frame (``lidar_sweep(window_rad=...)``); None when the BEV
-    starts behind the sensor or the sensor sits off the centreline.
+    every point that can land in the BEV, also those of the previous tick's half once
+    moved into this tick's frame (``lidar_sweep(window_rad=...)``), for a tick in which
+    the ego turned at most ``turn_rad``; None when the BEV starts behind the sensor or
+    the sensor sits off the centreline.
 
     The BEV lies ahead of the sensor (x >= its mount). The ego never reverses, so the
-    sensor a tick ago was not ahead of where it is now; seen from there, the BEV lies
+    sensor a tick ago was not ahead of where it is now: seen from there, the BEV lies
     within 90 deg of this tick's heading, so within 90 deg plus the turn of that tick's
-    heading."""
+    heading (:func:`revolution_windows` checks both for a given pair of poses)."""
     mount_x, mount_y, _ = lidar.mount_m
     if config.origin_x_m < mount_x or mount_y != 0.0:
         return None
-    return math.pi / 2.0 + TICK_TURN_MAX_RAD
+    return math.pi / 2.0 + abs(turn_rad) + WINDOW_SLACK_RAD
+
+
+def revolution_windows(config: BevConfig, lidar: LidarConfig, previous: EgoState,
+                       current: EgoState) -> tuple[float | None, float | None]:
+    """The windows (:func:`bev_window_rad`) of the previous and the current tick's half of
+    a revolution, from the two ego poses: the current half needs 90 deg, the previous 90
+    deg plus the turn between them, as long as the sensor then was not ahead of the
+    sensor now (else it casts everything, None)."""
+    here = bev_window_rad(config, lidar, 0.0)
+    if here is None:
+        return None, None
+    mount_x = lidar.mount_m[0]
+    before = world_to_ego((previous.position + mount_x * np.array(
+        [math.cos(previous.yaw_rad), math.sin(previous.yaw_rad)]))[None],
+        current.position, current.yaw_rad)[0]
+    if before[0] > mount_x:
+        return None, here
+    return bev_window_rad(config, lidar, wrap_angle(current.yaw_rad - previous.yaw_rad)), here
 
 
 def lidar_bev(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.float32]:

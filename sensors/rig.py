@@ -23,7 +23,7 @@ import numpy.typing as npt
 from networks.geometry import MapGeometry
 from pipeline.agents import SensorFrame
 from pipeline.plan import DenseRoute, RoadOption, downsample_indices
-from sensors.bev import bev_window_rad, lidar_bev_counts
+from sensors.bev import bev_window_rad, lidar_bev_counts, revolution_windows
 from sensors.camera import render_camera
 from sensors.config import BevConfig, CameraConfig, LidarConfig
 from sensors.errors import NoEgoError
@@ -52,21 +52,23 @@ class SensorRig:
 
     @property
     def bev_window_rad(self) -> float | None:
-        """The azimuth window that holds every point the BEV can use (sensors.bev)."""
+        """The azimuth window that holds every point the BEV can use whatever the ego did
+        in the last tick (sensors.bev), for sweeps made before the next pose is known."""
         return bev_window_rad(self.bev_config, self.lidar_config)
 
     def lidar_points(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
-                     rng: np.random.Generator, window_rad: float | None = None
+                     rng: np.random.Generator,
+                     windows: tuple[float | None, float | None] = (None, None)
                      ) -> npt.NDArray[np.float32]:
         """The revolution ending at ``snapshot`` (N, 4): the previous tick's half, moved into
-        this tick's ego frame, and this tick's half; with ``window_rad``, only the rays
-        that far either side of ahead (see ``lidar_sweep``)."""
+        this tick's ego frame, and this tick's half; ``windows`` (previous, this) cast only
+        the rays that far either side of ahead (see ``lidar_sweep``; None: all)."""
         sweeps = []
-        for snap in (previous, snapshot):
+        for snap, window in zip((previous, snapshot), windows, strict=True):
             if snap.ego is None:
                 raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
             pts = lidar_sweep(snap, geometry, self.lidar_config, rng, phase=snap.tick,
-                              window_rad=window_rad)
+                              window_rad=window)
             sweeps.append(LidarSweep(pts, np.asarray(snap.ego.position, float),
                                      float(snap.ego.yaw_rad), snap.tick))
         return combine_sweeps(sweeps)
@@ -74,7 +76,11 @@ class SensorRig:
     def lidar_counts(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
                      rng: np.random.Generator) -> npt.NDArray[np.uint8]:
         """BEV counts (2, bev_px, bev_px) uint8 clipped at 5 (the dataset's ``lidar_bev``)."""
-        points = self.lidar_points(previous, snapshot, geometry, rng, self.bev_window_rad)
+        if previous.ego is None or snapshot.ego is None:
+            raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
+        windows = revolution_windows(self.bev_config, self.lidar_config, previous.ego,
+                                     snapshot.ego)
+        points = self.lidar_points(previous, snapshot, geometry, rng, windows)
         return lidar_bev_counts(points, self.bev_config)
 
 

@@ -337,3 +337,27 @@ def test_the_bev_window_loses_no_point_while_the_ego_turns_hard(turn_deg) -> Non
                              rig.bev_config)
     assert whole.sum() > 1000
     np.testing.assert_array_equal(windowed, whole)
+
+
+def test_revolution_windows_widen_with_the_turn_and_open_fully_when_the_sensor_went_back(
+        ) -> None:
+    from sensors.bev import WINDOW_SLACK_RAD, revolution_windows
+    from sensors.rig import SensorRig
+
+    bev, lidar = BevConfig(), LidarConfig()
+    here = math.pi / 2 + WINDOW_SLACK_RAD
+    still = ego_state(np.zeros(2), 0.3)
+    assert revolution_windows(bev, lidar, still, still) == (here, here)
+    turned = ego_state(np.array([-0.5, -0.2]), 0.3 - math.radians(10.0))  # 0.5 m back
+    before, now = revolution_windows(bev, lidar, turned, still)
+    assert now == here and before == pytest.approx(here + math.radians(10.0))
+    ahead = ego_state(np.array([math.cos(0.3), math.sin(0.3)]), 0.3)  # 1 m ahead of now
+    assert revolution_windows(bev, lidar, ahead, still) == (None, here)
+    # The rig's BEV of such a pair is still the whole revolution's.
+    rig, road = SensorRig(), _road()
+    previous = _turning_snapshot(2, (4.0, 0.0), 0.0)
+    current = _turning_snapshot(3, (3.0, 0.0), 0.0)
+    whole = rig.lidar_points(previous, current, road, np.random.default_rng(4))
+    np.testing.assert_array_equal(rig.lidar_counts(previous, current, road,
+                                                   np.random.default_rng(4)),
+                                  lidar_bev_counts(whole, rig.bev_config))
