@@ -26,6 +26,12 @@ MAX_DELTA_MPS = 0.25  # speed error clip for the speed PID
 MAX_THROTTLE = 0.75
 
 
+def clamp(value: float, low: float, high: float) -> float:
+    """``value`` limited to [low, high]: np.clip's result for a float, without its ~5 us
+    of array machinery per call (the controllers run every tick)."""
+    return min(max(float(value), low), high)
+
+
 class PID:
     """PID over a sliding window: integral = mean of the window, derivative = last - previous."""
 
@@ -79,12 +85,12 @@ class WaypointController:
         """Steer towards an aim point (2,) [m] in the ego frame at a desired speed [m/s]."""
         cfg = self.config
         heading_error_deg = math.degrees(math.atan2(float(aim[1]), float(aim[0])))
-        steer = float(np.clip(self.turn.step(heading_error_deg / 90.0), -1.0, 1.0))
+        steer = clamp(self.turn.step(heading_error_deg / 90.0), -1.0, 1.0)
         brake = desired_mps < cfg.brake_speed_mps or (
             desired_mps > 0.0 and speed_mps / desired_mps > cfg.brake_ratio
         )
-        delta = float(np.clip(desired_mps - speed_mps, 0.0, cfg.max_delta_mps))
-        throttle = float(np.clip(self.speed.step(delta), 0.0, cfg.max_throttle))
+        delta = clamp(desired_mps - speed_mps, 0.0, cfg.max_delta_mps)
+        throttle = clamp(self.speed.step(delta), 0.0, cfg.max_throttle)
         if brake:
             throttle = 0.0
         return Control(steer=steer, throttle=throttle, brake=1.0 if brake else 0.0)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from model.controller import WaypointController
+from model.controller import WaypointController, clamp
 from networks.geometry import MapGeometry
 from pipeline.agents import AgentInput
 from pipeline.expert_hazards import Hazards, RouteIndex
@@ -131,7 +131,7 @@ class ExpertAgent:
         aim = world_to_ego(near[None], ego.position, ego.yaw_rad)[0]
         control = self.controller.from_target(aim, desired, ego.speed_mps)
         steer = control.steer + float(self._rng.normal(0.0, self.config.steer_noise))
-        return Control(float(np.clip(steer, -1.0, 1.0)), control.throttle, control.brake)
+        return Control(clamp(steer, -1.0, 1.0), control.throttle, control.brake)
 
     def _command(self, ego_xy: FloatArray, far_i: int) -> RoadOption:
         """The far node's command (TransFuser), except inside a junction manoeuvre (its
@@ -175,6 +175,6 @@ class ExpertAgent:
 
 def _bearing_deg(ego: EgoState, point: FloatArray) -> float:
     local = world_to_ego(np.asarray(point)[None], ego.position, ego.yaw_rad)[0]
-    if np.linalg.norm(local) < 1e-6:
+    if math.hypot(local[0], local[1]) < 1e-6:
         return 0.0
     return math.degrees(math.atan2(local[1], local[0]))

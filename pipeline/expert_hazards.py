@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from model.controller import clamp
 from networks.geometry import MapGeometry
 from pipeline.plan import DenseRoute
 from sumo_bridge.snapshot import ActorKind, Actors, LightState, Snapshot
@@ -85,7 +86,7 @@ class RouteIndex:
         i = self._i
         if i + 1 < len(self.points):
             seg = self.points[i + 1] - self.points[i]
-            t = float(np.clip(np.dot(xy - self.points[i], seg) / max(seg @ seg, 1e-9), 0, 1))
+            t = clamp(np.dot(xy - self.points[i], seg) / max(seg @ seg, 1e-9), 0.0, 1.0)
             return float(self.s_m[i] + t * (self.s_m[i + 1] - self.s_m[i]))
         return float(self.s_m[i])
 
