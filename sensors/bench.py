@@ -12,6 +12,7 @@ the minimum exclude other processes); the figures are medians over snapshots, on
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import time
 from collections.abc import Callable
@@ -22,7 +23,7 @@ from tqdm import tqdm
 from networks.geometry import MapGeometry
 from sensors import camera as cam_mod
 from sensors import lidar as lidar_mod
-from sensors.bev import lidar_bev
+from sensors.bev import bev_window_rad, lidar_bev
 from sensors.config import BevConfig, CameraConfig, LidarConfig
 from sensors.raster import GroundClass
 from sensors.scene import build_static_scene, static_scene
@@ -133,18 +134,28 @@ def run(args: argparse.Namespace) -> None:
     snaps = [_add_walkers(s, geometry, rng) for s in snaps]
     cc, lc, bc = CameraConfig(), LidarConfig(), BevConfig()
     static_scene(geometry)
-    cam_ms, lid_ms = [], []
+    cam_ms, lid_ms, window_ms = [], [], []
+    window = bev_window_rad(bc, lc)
     for i, s in enumerate(tqdm(snaps, desc="sensors", unit="snapshot")):
         def camera(s: Snapshot = s) -> object:
             return cam_mod.render_camera(s, geometry, cc)
 
-        def lidar(s: Snapshot = s, i: int = i) -> object:
-            return lidar_bev(lidar_mod.lidar_sweep(s, geometry, lc, rng, phase=i), bc)
+        def lidar(s: Snapshot = s, i: int = i, w: float | None = None) -> object:
+            return lidar_bev(lidar_mod.lidar_sweep(s, geometry, lc, rng, phase=i,
+                                                   window_rad=w), bc)
+
+        def lidar_ahead(s: Snapshot = s, i: int = i) -> object:
+            return lidar(s, i, window)
 
         cam_ms.append(_best_ms(camera))
         lid_ms.append(_best_ms(lidar))
+        window_ms.append(_best_ms(lidar_ahead))
     _report(where, snaps, geometry, build_s, np.array(cam_ms), np.array(lid_ms),
             _stages(snaps[len(snaps) // 2], geometry, cc, lc))
+    if window is not None:
+        print(f"LiDAR half sweep cast only within {math.degrees(window):.0f} deg of ahead "
+              f"(all the BEV can use; what evaluation casts): median "
+              f"{np.median(window_ms):.2f} ms")
 
 
 def _report(where: str, snaps: list[Snapshot], geometry: MapGeometry, build_s: float,
