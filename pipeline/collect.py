@@ -347,6 +347,7 @@ def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
 
 def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardInfo:
     """Plan, drive and record one route; write its shard. Runs in a worker process."""
+    from pipeline.criteria import TERMINAL_CRITERIA
     from pipeline.expert import ExpertAgent
     from pipeline.planner import plan_route
     from pipeline.route_monitor import RouteMonitor
@@ -357,7 +358,9 @@ def collect_route(job: Job, config: CollectConfig, out: Path) -> dataset.ShardIn
     rig = SensorRig(image_px=config.image_px, bev_px=config.bev_px)
     recorder = Recorder(expert, rig, np.random.default_rng([job.seed, 2]),
                         config.shift_views, np.random.default_rng([job.seed, 3]))
-    result = run_route(route, expert, job.seed, config.rollout, [RouteMonitor(), recorder])
+    # A dataset keeps no infractions: only the criteria that end a route run (same end).
+    monitor = RouteMonitor(TERMINAL_CRITERIA)
+    result = run_route(route, expert, job.seed, config.rollout, [monitor, recorder])
     columns = recorder.columns()
     frames = len(columns.get("position", ()))
     if frames:

@@ -177,7 +177,10 @@ def touching_of_kind(tick: EgoTick, kinds: tuple[ActorKind, ...]) -> list[str]:
 
 
 class Criterion:
-    """Base: one infraction test. Subclasses override ``update`` and optionally ``finish``."""
+    """Base: one infraction test. Subclasses override ``update`` and optionally ``finish``;
+    those that read ``EgoTick.touching`` say so with ``needs_contacts``."""
+
+    needs_contacts = False
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         self.geometry = geometry
@@ -197,6 +200,7 @@ class _ContactCriterion(Criterion):
     time, so pushing against a wall for 10 s is one collision)."""
 
     kind: InfractionKind
+    needs_contacts = True
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         super().__init__(geometry, route)
@@ -468,3 +472,6 @@ ALL_CRITERIA: tuple[type[Criterion], ...] = (
     PedestrianCollision, VehicleCollision, StaticCollision, RedLight, StopSign, OutsideLanes,
     RouteDeviation, AgentBlocked, RouteTimeout,
 )
+# The criteria whose events end a route (TERMINAL_KINDS): a monitor with only these ends
+# every route on the tick the full one does, for runs that keep no infractions.
+TERMINAL_CRITERIA: tuple[type[Criterion], ...] = (RouteDeviation, AgentBlocked, RouteTimeout)

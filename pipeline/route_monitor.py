@@ -37,6 +37,7 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 END_COMPLETED = "completed"
+_NO_CONTACTS = np.zeros(0, np.int64)  # touching, for monitors without contact criteria
 
 
 class RouteProgress:
@@ -126,6 +127,7 @@ class RouteMonitor:
         self._route = route
         self._criteria = [cls(geometry, route) for cls in self._criteria_types]
         self._outside = [c for c in self._criteria if isinstance(c, OutsideLanes)]
+        self._contacts = any(c.needs_contacts for c in self._criteria)
         self._progress = RouteProgress(route)
         self._start_s = first.time_s
         self._prev_pos: FloatArray | None = None
@@ -149,9 +151,10 @@ class RouteMonitor:
         step = 0.0 if self._prev_pos is None else float(np.hypot(*(pos - self._prev_pos)))
         distance = self._progress.update(pos)
         footprint = ego_footprint(ego)
+        touching = touching_actors(snapshot, footprint) if self._contacts else _NO_CONTACTS
         tick = EgoTick(snapshot, ego, pos, front, self._prev_front, step,
                        snapshot.time_s - self._start_s, self._progress.index, distance,
-                       footprint, touching_actors(snapshot, footprint))
+                       footprint, touching)
         for criterion in self._criteria:
             self._events.extend(criterion.update(tick))
         self._remember(pos, front)

@@ -24,7 +24,12 @@ from networks.geometry import (
     SignalLink,
     StopZone,
 )
-from pipeline.criteria import InfractionKind, route_time_limit_s
+from pipeline.criteria import (
+    ALL_CRITERIA,
+    TERMINAL_CRITERIA,
+    InfractionKind,
+    route_time_limit_s,
+)
 from pipeline.plan import DenseRoute, RoadOption, RouteSpec
 from pipeline.route_monitor import RouteMonitor
 from sumo_bridge.snapshot import SIM_STEP_S, ActorKind, Actors, Control, EgoState, Snapshot
@@ -100,9 +105,10 @@ def actors(*rows: tuple[str, ActorKind, float, float, float, float, float]) -> A
         lane_ids=tuple("" for _ in rows), signals=np.zeros(len(rows), np.int64))
 
 
-def run(geometry: MapGeometry, route: DenseRoute, egos, actor_fn=None, signal_fn=None):
+def run(geometry: MapGeometry, route: DenseRoute, egos, actor_fn=None, signal_fn=None,
+        criteria=ALL_CRITERIA):
     """Feed the monitor one snapshot per ego state (tick i at t = i * SIM_STEP_S)."""
-    monitor = RouteMonitor()
+    monitor = RouteMonitor(criteria)
     reasons: list[str] = []
     n_links = len(geometry.signal_links)
     for i, state in enumerate(egos):
@@ -283,6 +289,26 @@ def test_standing_still_for_181_s_blocks_the_agent_and_ends_the_route():
     assert reasons[0] == "agent_blocked"
     outcome, reasons = run(geo, route, [ego(10.0, speed=0.0)] * int(179.0 / SIM_STEP_S))
     assert kinds(outcome) == [] and reasons == []
+
+
+def test_the_terminal_criteria_alone_end_a_route_on_the_same_tick():
+    # Pushing against a parked car until blocked: the full monitor records the collision
+    # and the block; the collector's monitor (terminal criteria only) the block alone, on
+    # the same tick. Driving the route to its end completes both on one tick too.
+    geo, route = make_geometry(), make_route(x_end=300.0)
+    car = ("scenario.parked", ActorKind.STATIC, 50.0, LANE_Y, 0.0, 4.5, 1.8)
+    states = drive(30.0, 45.6) + [ego(45.6, speed=0.0)] * int(181.0 / SIM_STEP_S)
+    full, full_reasons = run(geo, route, states, actor_fn=lambda t: actors(car))
+    ends, end_reasons = run(geo, route, states, actor_fn=lambda t: actors(car),
+                            criteria=TERMINAL_CRITERIA)
+    assert kinds(full) == [InfractionKind.COLLISION_STATIC, InfractionKind.AGENT_BLOCKED]
+    assert kinds(ends) == [InfractionKind.AGENT_BLOCKED]
+    assert full_reasons == end_reasons == ["agent_blocked"]
+    assert (full.ticks, full.events[-1].time_s) == (ends.ticks, ends.events[-1].time_s)
+    done = [run(geo, route, drive(0.0, 310.0), criteria=c)[0] for c in (ALL_CRITERIA,
+                                                                         TERMINAL_CRITERIA)]
+    assert done[0].end_reason == done[1].end_reason == "completed"
+    assert done[0].ticks == done[1].ticks
 
 
 def test_driving_30_m_away_from_the_route_is_a_route_deviation():
