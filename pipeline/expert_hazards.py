@@ -199,6 +199,13 @@ class Hazards:
         look = max(VEHICLE_MIN_M, VEHICLE_SPEED_FACTOR_S * v) + v * v / (2 * decel) + MIN_GAP_M
         cars = _near(snap, actors.kind != ActorKind.PEDESTRIAN, look + ego.length_m + PREDICT_S
                      * MAX_ACTOR_SPEED_MPS)
+        corridor = 0.5 * ego.width_m + CORRIDOR_MARGIN_M
+        # Every point tested below lies within half a diagonal plus a second's travel of
+        # the actor's centre: cars whose centre is farther than that beyond the corridor
+        # cannot hit it, and are dropped before their 14 points are projected.
+        reach = 0.5 * np.hypot(actors.size[cars, 0], actors.size[cars, 1]) \
+            + np.abs(actors.speed_mps[cars]) * PREDICT_S
+        cars = cars[self._within(actors.position[cars], reach, corridor, s_ego, look)]
         if not len(cars):
             return math.inf, math.inf
         heading = np.stack([np.cos(actors.yaw_rad[cars]), np.sin(actors.yaw_rad[cars])], axis=1)
@@ -207,7 +214,7 @@ class Hazards:
         best = math.inf
         for pts, moving_away in ((outline, True), (outline + ahead[:, None, :], False)):
             lat, s = self.index.project(pts.reshape(-1, 2), s_ego, s_ego + look)
-            hit = ((lat < 0.5 * ego.width_m + CORRIDOR_MARGIN_M) & (s > s_ego)).reshape(
+            hit = ((lat < corridor) & (s > s_ego)).reshape(
                 len(cars), -1)
             s_hit = np.where(hit, s.reshape(len(cars), -1), np.inf).min(axis=1)
             for k in np.flatnonzero(np.isfinite(s_hit)):
@@ -221,6 +228,14 @@ class Hazards:
                 best = min(best, stop_speed(gap, decel, max(along, 0.0)) if gap > 0 else 0.0)
         return best, math.inf
 
+    def _within(self, centre: FloatArray, reach: FloatArray, corridor: float | FloatArray,
+                s_ego: float, look: float) -> npt.NDArray[np.bool_]:
+        """Which objects (centres (N, 2), reach (N,) [m]) may have a point within
+        ``corridor`` of the route ahead: their centre is within corridor + reach of it
+        (the triangle inequality; 1 um of slack for rounding)."""
+        lat, _ = self.index.project(centre, s_ego, s_ego + look)
+        return lat - reach < corridor + 1e-6
+
     def _along_speed(self, actors: Actors, k: int, s: float) -> float:
         """An actor's speed along the route [m/s] (negative when it comes towards us)."""
         yaw = self.index.route.yaw_rad[self.index.index_at(s)]
@@ -231,12 +246,16 @@ class Hazards:
         assert ego is not None
         look = max(VEHICLE_MIN_M, 2.0 * ego.speed_mps) + ego.speed_mps ** 2 / (2 * decel)
         walkers = _near(snap, actors.kind == ActorKind.PEDESTRIAN, look + ego.length_m + 10.0)
+        # a walker standing still (waiting at the kerb) only counts where it stands
+        speed = actors.speed_mps[walkers]
+        reach = np.where(speed > WALKER_STILL_MPS, np.maximum(speed * WALKER_HORIZON_S, 1.5), 0.0)
+        corridor = 0.5 * ego.width_m + np.where(speed > WALKER_STILL_MPS, WALKER_CLEAR_M,
+                                                WALKER_STILL_CLEAR_M)
+        keep = self._within(actors.position[walkers], reach, corridor, s_ego, look)
+        walkers, speed, reach = walkers[keep], speed[keep], reach[keep]
         if not len(walkers):
             return math.inf
         heading = np.stack([np.cos(actors.yaw_rad[walkers]), np.sin(actors.yaw_rad[walkers])], 1)
-        speed = actors.speed_mps[walkers]
-        # a walker standing still (waiting at the kerb) only counts where it stands
-        reach = np.where(speed > WALKER_STILL_MPS, np.maximum(speed * WALKER_HORIZON_S, 1.5), 0.0)
         frac = np.linspace(0.0, 1.0, 5)
         # (W, 5, 2) samples along each walker's path segment, projected at once
         pos = actors.position[walkers][:, None, :] + heading[:, None, :] * (
