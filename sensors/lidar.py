@@ -341,15 +341,20 @@ def combine_sweeps(sweeps: list[LidarSweep]) -> npt.NDArray[np.float32]:
     last = sweeps[-1]
     out = []
     for sw in sweeps:
+        if sw is last:  # already in its own frame
+            out.append(sw.points)
+            continue
         dyaw = sw.ego_yaw_rad - last.ego_yaw_rad
         cl, sl = math.cos(last.ego_yaw_rad), math.sin(last.ego_yaw_rad)
         dx, dy = sw.ego_xy[0] - last.ego_xy[0], sw.ego_xy[1] - last.ego_xy[1]
         off = np.array([dx * cl + dy * sl, -dx * sl + dy * cl])
         c, s = math.cos(dyaw), math.sin(dyaw)
-        p = sw.points.astype(np.float64)
-        xy = np.stack([p[:, 0] * c - p[:, 1] * s + off[0], p[:, 0] * s + p[:, 1] * c + off[1]], 1)
-        out.append(np.column_stack([xy, p[:, 2:]]))
-    return np.concatenate(out).astype(np.float32)
+        x, y = sw.points[:, 0].astype(np.float64), sw.points[:, 1].astype(np.float64)
+        moved = sw.points.copy()  # z and intensity stay; x, y rotate and shift (in float64)
+        moved[:, 0] = x * c - y * s + off[0]
+        moved[:, 1] = x * s + y * c + off[1]
+        out.append(moved)
+    return np.concatenate(out)
 
 
 class Lidar:
