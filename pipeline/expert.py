@@ -26,7 +26,6 @@ from pipeline.agents import AgentInput
 from pipeline.expert_hazards import Hazards, RouteIndex
 from pipeline.expert_nudge import Nudger
 from pipeline.plan import DenseRoute, RoadOption, downsample_indices
-from sumo_bridge.frames import world_to_ego
 from sumo_bridge.snapshot import Control, EgoState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
@@ -128,8 +127,8 @@ class ExpertAgent:
         self.target_point_world = self._route.points[far_i]
         self.command = self._command(ego.position, far_i)
         desired = self.desired_speed(snapshot, geometry, near)
-        aim = world_to_ego(near[None], ego.position, ego.yaw_rad)[0]
-        control = self.controller.from_target(aim, desired, ego.speed_mps)
+        control = self.controller.from_target(np.array(_to_ego(near, ego)), desired,
+                                              ego.speed_mps)
         steer = control.steer + float(self._rng.normal(0.0, self.config.steer_noise))
         return Control(clamp(steer, -1.0, 1.0), control.throttle, control.brake)
 
@@ -173,8 +172,16 @@ class ExpertAgent:
         return speed
 
 
+def _to_ego(point: FloatArray, ego: EgoState) -> tuple[float, float]:
+    """One world point (2,) in the ego frame: ``world_to_ego``'s arithmetic on floats,
+    without its array overhead (the expert converts two or three points a tick)."""
+    c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+    dx, dy = float(point[0]) - float(ego.position[0]), float(point[1]) - float(ego.position[1])
+    return dx * c + dy * s, -dx * s + dy * c
+
+
 def _bearing_deg(ego: EgoState, point: FloatArray) -> float:
-    local = world_to_ego(np.asarray(point)[None], ego.position, ego.yaw_rad)[0]
-    if math.hypot(local[0], local[1]) < 1e-6:
+    x, y = _to_ego(point, ego)
+    if math.hypot(x, y) < 1e-6:
         return 0.0
-    return math.degrees(math.atan2(local[1], local[0]))
+    return math.degrees(math.atan2(y, x))
