@@ -110,6 +110,18 @@ def test_killed_collection_resumes_to_the_same_dataset(collected: Path, tmp_path
     assert not list(out.rglob("*.tmp"))
 
 
+def test_two_workers_write_the_same_shard_files_byte_for_byte(collected: Path,
+                                                              tmp_path: Path) -> None:
+    # Each worker process reuses one in-memory shard image from route to route; the
+    # files must not depend on which process wrote which route, nor on what it held before.
+    out = tmp_path / "two"
+    _pipeline("collect", *SMALL, "--workers", "2", "--out", str(out))
+    names = sorted(p.name for p in (collected / "shards").glob("*.npz"))
+    assert names == sorted(p.name for p in (out / "shards").glob("*.npz"))
+    for name in names:
+        assert (collected / "shards" / name).read_bytes() == (out / "shards" / name).read_bytes()
+
+
 def test_shifted_views_keep_the_drive_and_relabel_it(collected: Path, tmp_path: Path) -> None:
     from pipeline.collect import VIEW_SHIFT_MAX_M, VIEW_SHIFT_MIN_SPEED_MPS
     from sumo_bridge.frames import world_to_ego

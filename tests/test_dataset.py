@@ -96,9 +96,9 @@ def _frames_shard(t: int, px: int, rng: np.random.Generator) -> dict[str, object
 @pytest.mark.parametrize("writer", ["direct", "no O_DIRECT", "O_DIRECT refused"])
 def test_shards_written_frame_by_frame_read_back_as_stacked_arrays(tmp_path, monkeypatch,
                                                                    writer) -> None:
-    # The second, larger shard grows the reused in-memory image; both must read back
-    # exactly, written past the page cache, on an OS without O_DIRECT, and on a file
-    # system that refuses it.
+    # The second, larger shard grows the reused in-memory image, the third is written
+    # over what the second left there; all must read back exactly, written past the page
+    # cache, on an OS without O_DIRECT, and on a file system that refuses it.
     if writer == "no O_DIRECT":
         monkeypatch.delattr(os, "O_DIRECT", raising=False)
     elif writer == "O_DIRECT refused":
@@ -106,7 +106,7 @@ def test_shards_written_frame_by_frame_read_back_as_stacked_arrays(tmp_path, mon
             raise OSError(errno.EINVAL, "Invalid argument")
         monkeypatch.setattr(os, "write", refuse)
     rng = np.random.default_rng(0)
-    for name, t, px in (("a.npz", 3, 16), ("b.npz", 40, 64)):
+    for name, t, px in (("a.npz", 3, 16), ("b.npz", 40, 64), ("c.npz", 5, 8)):
         columns = _frames_shard(t, px, rng)
         dataset.write_shard(tmp_path / "shards" / name, columns)
         loaded = dataset.load_shard(tmp_path, name)
