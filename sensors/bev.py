@@ -30,11 +30,13 @@ def lidar_bev_counts(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.u
     n = config.pixels
     row = (np.float32(config.origin_x_m + config.ahead_m) - p[:, 0]) * np.float32(config.rows_per_m)
     col = (np.float32(config.side_m) - p[:, 1]) * np.float32(config.cols_per_m)
-    inside = (row >= 0) & (row < n) & (col >= 0) & (col < n)  # before truncation: exact floor
-    above = p[inside, 2] > np.float32(config.height_threshold_m)
-    flat = (above * n + row[inside].astype(np.int64)) * n + col[inside].astype(np.int64)
+    inside = np.flatnonzero((row >= 0) & (row < n) & (col >= 0) & (col < n))  # exact floor
+    above = p[:, 2].take(inside) > np.float32(config.height_threshold_m)
+    flat = (above * n + row.take(inside).astype(np.int64)) * n + \
+        col.take(inside).astype(np.int64)
     counts = np.bincount(flat, minlength=2 * n * n)
-    return np.minimum(counts, config.clip_count).astype(np.uint8).reshape(2, n, n)
+    np.minimum(counts, config.clip_count, out=counts)
+    return counts.astype(np.uint8).reshape(2, n, n)
 
 
 WINDOW_SLACK_RAD = 0.01  # rays within this of a window's edge are cast too (rounding)
