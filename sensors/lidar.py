@@ -196,8 +196,9 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     span = (np.arctan2(p1[:, 1] - o[1], p1[:, 0] - o[0]) - a0 + np.pi) % (2 * np.pi) - np.pi
     wall, col = rays.column_span(a0 + np.minimum(span, 0.0), a0 + np.maximum(span, 0.0))
     ca, sa = np.cos(rays.az_world).take(col), np.sin(rays.az_world).take(col)
-    w0x, w0y = p0[wall, 0] - o[0], p0[wall, 1] - o[1]
-    wex, wey = e[wall, 0], e[wall, 1]
+    # integer indices through take(): the same elements, about twice as fast
+    w0x, w0y = p0[:, 0].take(wall) - o[0], p0[:, 1].take(wall) - o[1]
+    wex, wey = e[:, 0].take(wall), e[:, 1].take(wall)
     denom = ca * wey - sa * wex
     safe = np.where(np.abs(denom) > EPS, denom, EPS)
     r = (w0x * wey - w0y * wex) / safe
@@ -207,12 +208,12 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     wall, col, r = wall[ok], col[ok], r[ok]
     z = rays.origin[2]
     # A wall whose top is above the highest beam at its distance hides all behind it.
-    covers = height[wall] - z >= r * math.tan(rays.elev[0])
+    covers = height.take(wall) - z >= r * math.tan(rays.elev[0])
     blocked = np.full(len(rays.az_world), np.inf)
     np.minimum.at(blocked, col[covers], r[covers])
-    seen = r <= blocked[col]
+    seen = r <= blocked.take(col)
     wall, col, r = wall[seen], col[seen], r[seen]
-    entry, ch = rays.channel_band(np.arctan2(-z, r), np.arctan2(height[wall] - z, r))
+    entry, ch = rays.channel_band(np.arctan2(-z, r), np.arctan2(height.take(wall) - z, r))
     t = r[entry] * (1.0 / np.cos(rays.elev)).take(ch)
     np.minimum.at(image.reshape(-1), col[entry] * image.shape[1] + ch, t)
     return blocked
@@ -231,14 +232,14 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) ->
     centre_az = np.arctan2(rel[:, 1], rel[:, 0])
     half = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
     box, col = rays.column_span(centre_az - half, centre_az + half)
-    front = (dist - radius)[box] < blocked[col]
+    front = (dist - radius).take(box) < blocked.take(col)
     box, col = box[front], col[front]
-    near, far = (dist - radius)[box], (dist + radius)[box]
-    z0, z1 = b.z0[box] - o[2], (b.z0 + b.size[:, 2])[box] - o[2]
+    near, far = (dist - radius).take(box), (dist + radius).take(box)
+    z0, z1 = b.z0.take(box) - o[2], (b.z0 + b.size[:, 2]).take(box) - o[2]
     e_hi = np.arctan2(z1, np.where(z1 >= 0.0, near, far))
     e_lo = np.arctan2(z0, np.where(z0 >= 0.0, far, near))
     entry, ch = rays.channel_band(e_lo, e_hi)
-    box, col = box[entry], col[entry]
+    box, col = box.take(entry), col.take(entry)
     ray = col * image.shape[1] + ch
     t = _slab(rays, ray, b, box)
     hit = np.isfinite(t)
@@ -266,12 +267,12 @@ def _slab(rays: _Rays, ray: IntArray, b: Boxes, box: IntArray) -> FloatArray:
     px, py = rays.origin[0] - b.centre[:, 0], rays.origin[1] - b.centre[:, 1]
     ox, oy, oz = cw * px + sw * py, -sw * px + cw * py, rays.origin[2] - b.z0
     ex, ey = dx.take(ray), dy.take(ray)
-    cb, sb = c[box], s[box]
-    hl, hw = b.size[box, 0] / 2.0, b.size[box, 1] / 2.0
+    cb, sb = c.take(box), s.take(box)
+    hl, hw = b.size[:, 0].take(box) / 2.0, b.size[:, 1].take(box) / 2.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        in_x, out_x = _slab_axis(ox[box], cb * ex + sb * ey, -hl, hl)
-        in_y, out_y = _slab_axis(oy[box], -sb * ex + cb * ey, -hw, hw)
-        in_z, out_z = _slab_axis(oz[box], dz.take(ray), 0.0, b.size[box, 2])
+        in_x, out_x = _slab_axis(ox.take(box), cb * ex + sb * ey, -hl, hl)
+        in_y, out_y = _slab_axis(oy.take(box), -sb * ex + cb * ey, -hw, hw)
+        in_z, out_z = _slab_axis(oz.take(box), dz.take(ray), 0.0, b.size[:, 2].take(box))
     t_in = np.maximum(np.maximum(in_x, in_y), in_z)
     t_out = np.minimum(np.minimum(out_x, out_y), out_z)
     return np.where((t_out >= t_in) & (t_in > 0.0), t_in, np.inf)
