@@ -16,6 +16,11 @@ Point frame: the ego frame (x forward, y left from the ego centre), z above the 
 under the ego; the fourth column is CARLA's intensity exp(-attenuation * range).
 Azimuth of column k is 2 pi k / columns_per_revolution, counter-clockwise from forward;
 tick phase p covers columns [p, p + 1) * columns / ticks_per_revolution.
+
+Each ray draws its own dropout numbers, so a sweep may cast only a window of azimuths
+(``window_rad``) and still give exactly the points the whole sweep gives there: the
+collector and the evaluation cast only the rays whose points can land in the BEV
+(``sensors.bev.bev_window_rad`` / ``revolution_windows``), about half of them.
 """
 
 from __future__ import annotations
