@@ -274,13 +274,16 @@ def collect(
     todo = [job for job in jobs if job.index not in done]
     if progress:
         progress(len(done), len(jobs))
-    for job, info in _run_jobs(todo, config, out):
-        done[job.index] = info
-        if _reached_target(done, config.target_frames, jobs):
-            break
-        _write_manifest(out, config, done, jobs)
-        if progress:
-            progress(len(done), len(jobs))
+    try:
+        for job, info in _run_jobs(todo, config, out):
+            done[job.index] = info
+            if _reached_target(done, config.target_frames, jobs):
+                break
+            _write_manifest(out, config, done, jobs)
+            if progress:
+                progress(len(done), len(jobs))
+    finally:
+        dataset.ShardImage.release()  # routes collected in this process kept it
     return _write_manifest(out, config, done, jobs)
 
 

@@ -155,6 +155,13 @@ class ShardImage(io.RawIOBase):
         cls._kept._pos = cls._kept._size = 0
         return cls._kept
 
+    @classmethod
+    def release(cls) -> None:
+        """Give this process's image back (when it will write no more shards)."""
+        if cls._kept is not None:
+            cls._kept._memory.close()
+            cls._kept = None
+
     def writable(self) -> bool:
         return True
 

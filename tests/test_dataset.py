@@ -119,6 +119,9 @@ def test_shards_written_frame_by_frame_read_back_as_stacked_arrays(tmp_path, mon
         np.savez(stacked, **{k: np.stack(columns[k]) for k in dataset.SHARD_KEYS})
         assert (tmp_path / "shards" / name).read_bytes() == stacked.getvalue()
     assert not list(tmp_path.rglob("*.tmp"))
+    dataset.ShardImage.release()  # what a finished collection does; the next one starts anew
+    dataset.write_shard(tmp_path / "shards" / "d.npz", _frames_shard(2, 8, rng))
+    assert len(dataset.load_shard(tmp_path, "d.npz")["camera"]) == 2
 
 
 def test_a_column_with_mixed_frames_is_refused(tmp_path) -> None:
