@@ -74,12 +74,12 @@ class RoutePlanner:
         if n == 1:
             return 0
         hi = int(np.searchsorted(self._cum, self._cum[self.index] + self.max_m, side="right"))
-        window = np.arange(self.index + 1, max(min(hi + 1, n), self.index + 2))
-        window = window[window < n]
-        d = np.linalg.norm(self.points[window] - ego_xy, axis=1)
+        first = self.index + 1  # the window: nodes first .. last - 1
+        last = min(max(min(hi + 1, n), self.index + 2), n)
+        d = np.linalg.norm(self.points[first:last] - ego_xy, axis=1)
         inside = np.flatnonzero(d <= self.min_m)
         if len(inside):
-            best = window[inside[np.argmax(d[inside])]]
+            best = first + int(inside[np.argmax(d[inside])])
             self.index = int(min(best, n - 2))
         return min(self.index + 1, n - 1)
 
