@@ -63,6 +63,13 @@ def id_colour(ident: str, palette: FloatArray) -> FloatArray:
     return palette[_palette_index(ident, len(palette))]
 
 
+def _row_index(which: npt.NDArray) -> IntArray:
+    """Row indices of a mask or an index array. Gathering rows with ``take`` gives what
+    fancy indexing gives at a tenth of its cost on the (N, 2) and (N, 3) fields."""
+    which = np.asarray(which)
+    return np.flatnonzero(which) if which.dtype == np.bool_ else which
+
+
 @dataclass(frozen=True, slots=True)
 class Boxes:
     """N oriented boxes. centre (N, 2) [m]; yaw (N,) [rad]; size (N, 3) [m] length (along
@@ -82,7 +89,8 @@ class Boxes:
 
     def take(self, which: npt.NDArray) -> Boxes:
         """The boxes selected by a mask or an index array."""
-        return Boxes(*(getattr(self, f)[which] for f in Boxes.__slots__))
+        index = _row_index(which)
+        return Boxes(*(getattr(self, f).take(index, axis=0) for f in Boxes.__slots__))
 
     @staticmethod
     def concat(parts: list[Boxes]) -> Boxes:
@@ -164,7 +172,8 @@ class Walls:
 
     def take(self, which: npt.NDArray) -> Walls:
         """The wall pieces selected by a mask or an index array."""
-        return Walls(*(getattr(self, f)[which] for f in Walls.__slots__))
+        index = _row_index(which)
+        return Walls(*(getattr(self, f).take(index, axis=0) for f in Walls.__slots__))
 
 
 @dataclass(frozen=True, slots=True)
