@@ -222,12 +222,13 @@ def _wall_faces(walls: Walls, view: _View):
     to_cam = cam[:2] - mid
     keep = view.sees(mid, walls.half_len) & \
         (to_cam[:, 0] * normal[:, 0] + to_cam[:, 1] * normal[:, 1] > 1e-9)
-    dist = np.hypot(to_cam[keep, 0], to_cam[keep, 1])
-    h = walls.height[keep]
-    quads = _upright_quads(walls.p0[keep], walls.p1[keep], 0.0, h)
-    n3 = np.zeros((len(h), 3))
-    n3[:, :2] = normal[keep]
-    return quads, _shade(walls.rgb[keep], n3), dist
+    seen = walls.take(keep)
+    rel = to_cam.take(np.flatnonzero(keep), axis=0)
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    quads = _upright_quads(seen.p0, seen.p1, 0.0, seen.height)
+    n3 = np.zeros((len(seen.height), 3))
+    n3[:, :2] = seen.normal
+    return quads, _shade(seen.rgb, n3), dist
 
 
 def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View):

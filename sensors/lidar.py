@@ -194,8 +194,9 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     to_o = o - walls.mid
     keep = (np.hypot(to_o[:, 0], to_o[:, 1]) < rays.config.range_m + walls.half_len) & \
         (to_o[:, 0] * walls.normal[:, 0] + to_o[:, 1] * walls.normal[:, 1] > EPS)
-    p0, height = walls.p0[keep], walls.height[keep]
-    e = walls.p1[keep] - p0
+    facing = walls.take(keep)
+    p0, height = facing.p0, facing.height
+    e = facing.p1 - p0
     a0 = np.arctan2(p0[:, 1] - o[1], p0[:, 0] - o[0])
     p1 = p0 + e
     span = (np.arctan2(p1[:, 1] - o[1], p1[:, 0] - o[0]) - a0 + np.pi) % (2 * np.pi) - np.pi
