@@ -233,8 +233,10 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) ->
     dist = np.hypot(rel[:, 0], rel[:, 1])
     radius = np.hypot(boxes.size[:, 0], boxes.size[:, 1]) / 2.0
     keep = (dist - radius < rays.config.range_m) & (dist > radius)  # sensor outside the box
-    b = boxes.take(keep)
-    rel, dist, radius = rel[keep], dist[keep], radius[keep]
+    near_boxes = np.flatnonzero(keep)
+    b = boxes.take(near_boxes)
+    rel = rel.take(near_boxes, axis=0)
+    dist, radius = dist.take(near_boxes), radius.take(near_boxes)
     centre_az = np.arctan2(rel[:, 1], rel[:, 0])
     half = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
     box, col = rays.column_span(centre_az - half, centre_az + half)
