@@ -10,7 +10,9 @@ from __future__ import annotations
 import functools
 import math
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -135,13 +137,22 @@ class GridIndex:
         starts = np.searchsorted(cell[order], np.arange(nx * ny + 1))
         return GridIndex(float(lo[0]), float(lo[1]), nx, ny, order, starts)
 
-    def near(self, xy: FloatArray, radius_m: float) -> IntArray:
-        """Indices of the items in cells within radius_m of xy (a superset of those
-        within radius_m; callers still test exactly)."""
+    def cells(self, xy: FloatArray, radius_m: float) -> tuple[int, int, int, int]:
+        """The cell range (i0, i1, j0, j1) within radius_m of xy (empty if i1 < i0)."""
         i0 = max(0, math.floor((xy[0] - radius_m - self.x0) / GRID_CELL_M))
         i1 = min(self.nx - 1, math.floor((xy[0] + radius_m - self.x0) / GRID_CELL_M))
         j0 = max(0, math.floor((xy[1] - radius_m - self.y0) / GRID_CELL_M))
         j1 = min(self.ny - 1, math.floor((xy[1] + radius_m - self.y0) / GRID_CELL_M))
+        return i0, i1, j0, j1
+
+    def near(self, xy: FloatArray, radius_m: float) -> IntArray:
+        """Indices of the items in cells within radius_m of xy (a superset of those
+        within radius_m; callers still test exactly)."""
+        return self.in_cells(self.cells(xy, radius_m))
+
+    def in_cells(self, cells: tuple[int, int, int, int]) -> IntArray:
+        """Indices of the items in a cell range, cell by cell."""
+        i0, i1, j0, j1 = cells
         if i1 < i0 or j1 < j0:
             return np.zeros(0, np.int64)
         rows = [self.order[self.starts[j * self.nx + i0]:self.starts[j * self.nx + i1 + 1]]
@@ -201,14 +212,36 @@ class StaticScene:
     tiles: dict[tuple[int, int], GroundTile]
     wall_index: GridIndex
     prop_index: GridIndex
+    walls_cache: dict[tuple[int, int, int, int], Walls]
+    props_cache: dict[tuple[int, int, int, int], Boxes]
 
     def walls_near(self, xy: FloatArray, radius_m: float) -> Walls:
         """Wall pieces in grid cells within radius_m (+ the longest half piece) of xy."""
-        return self.walls.take(self.wall_index.near(xy, radius_m + WALL_PIECE_M / 2.0))
+        cells = self.wall_index.cells(xy, radius_m + WALL_PIECE_M / 2.0)
+        return _kept(self.walls_cache, cells,
+                     lambda: self.walls.take(self.wall_index.in_cells(cells)))
 
     def props_near(self, xy: FloatArray, radius_m: float) -> Boxes:
         """Prop boxes in grid cells within radius_m (+ PROP_REACH_M) of xy."""
-        return self.props.take(self.prop_index.near(xy, radius_m + PROP_REACH_M))
+        cells = self.prop_index.cells(xy, radius_m + PROP_REACH_M)
+        return _kept(self.props_cache, cells,
+                     lambda: self.props.take(self.prop_index.in_cells(cells)))
+
+
+_Selection = TypeVar("_Selection")
+
+
+def _kept(cache: dict[tuple[int, int, int, int], _Selection], cells: tuple[int, int, int, int],
+          select: Callable[[], _Selection]) -> _Selection:
+    """The selection of a cell range, kept for the next query of the same range (the
+    LiDAR's two half sweeps ask for the same place; callers never write into it)."""
+    hit = cache.get(cells)
+    if hit is None:
+        hit = select()
+        if len(cache) >= NEARBY_CACHE:
+            cache.pop(next(iter(cache)))
+        cache[cells] = hit
+    return hit
 
 
 def _walls(geometry: MapGeometry) -> Walls:
@@ -308,10 +341,12 @@ def build_static_scene(geometry: MapGeometry) -> StaticScene:
     return StaticScene(ground=build_ground_raster(geometry, prims=prims),
                        walls=walls, props=props, heads=_heads(geometry),
                        prims=prims, tiles={}, wall_index=GridIndex.of(walls.mid),
+                       walls_cache={}, props_cache={},
                        prop_index=GridIndex.of(props.centre))
 
 
 TILE_CACHE = 9  # tiles kept per town (a 3 x 3 neighbourhood of cells)
+NEARBY_CACHE = 4  # wall / prop selections kept per town (a few places and radii)
 
 
 def near_tile(scene: StaticScene, xy: FloatArray) -> GroundTile:

@@ -361,3 +361,23 @@ def test_revolution_windows_widen_with_the_turn_and_open_fully_when_the_sensor_w
     np.testing.assert_array_equal(rig.lidar_counts(previous, current, road,
                                                    np.random.default_rng(4)),
                                   lidar_bev_counts(whole, rig.bev_config))
+
+
+def test_nearby_walls_and_props_match_a_fresh_selection_wherever_asked() -> None:
+    # The scene keeps its last few selections per cell range; asked at many places and
+    # radii, in an order that revisits ranges, it must answer as a fresh selection does.
+    from sensors.scene import PROP_REACH_M, WALL_PIECE_M, build_static_scene
+    from sensors.synthetic import grid_town
+
+    scene = build_static_scene(grid_town(blocks=4))
+    rng = np.random.default_rng(0)
+    places = rng.uniform(-50.0, 250.0, (30, 2))
+    for xy, radius in [(places[i % 12], (40.0, 85.0)[i % 2]) for i in range(60)]:
+        walls = scene.walls_near(xy, radius)
+        fresh = scene.walls.take(scene.wall_index.near(xy, radius + WALL_PIECE_M / 2.0))
+        np.testing.assert_array_equal(walls.p0, fresh.p0)
+        np.testing.assert_array_equal(walls.height, fresh.height)
+        props = scene.props_near(xy, radius)
+        fresh_props = scene.props.take(scene.prop_index.near(xy, radius + PROP_REACH_M))
+        np.testing.assert_array_equal(props.centre, fresh_props.centre)
+    assert len(scene.walls_cache) <= 4 and len(scene.props_cache) <= 4
