@@ -193,8 +193,8 @@ class ShardImage(io.RawIOBase):
         self._memory = memory
 
     def save(self, path: Path) -> None:
-        """Write the image to ``path`` atomically, past the page cache where the file
-        system allows it (not tmpfs, not every OS), else with a plain write."""
+        """Write the image to ``path`` atomically, past the page cache where the OS and
+        the file system allow it, else with a plain write."""
         size = self._size
         padded = -(-size // _BLOCK) * _BLOCK  # within the memory: it grows in whole blocks
 
