@@ -8,6 +8,7 @@ Vectorised over actors and route points with numpy.
 
 from __future__ import annotations
 
+import bisect
 import math
 import os
 from dataclasses import dataclass
@@ -66,6 +67,7 @@ class RouteIndex:
         self.route = route
         self.points = route.points.copy()  # the expert's path (the nudger may shift it)
         self.s_m = route.s_m
+        self._s_list = [float(v) for v in route.s_m]  # for bisect: ~10 lookups a tick
         self._i = 0
         dyaw = np.abs(np.diff(np.unwrap(route.yaw_rad)))
         ds = np.maximum(np.diff(route.s_m), 1e-6)
@@ -91,7 +93,7 @@ class RouteIndex:
         return float(self.s_m[i])
 
     def index_at(self, s: float) -> int:
-        return min(int(np.searchsorted(self.s_m, s)), len(self.s_m) - 1)
+        return min(bisect.bisect_left(self._s_list, s), len(self._s_list) - 1)  # searchsorted
 
     def max_curvature(self, s0: float, s1: float) -> float:
         return float(self.kappa[self.index_at(s0): self.index_at(s1) + 1].max(initial=0.0))
