@@ -71,8 +71,8 @@ def _expand(counts: IntArray) -> tuple[IntArray, IntArray]:
 class _Rays:
     """The rays cast this tick: sensor origin (3,) world; world azimuths (C,) of the
     columns [k0, k1) of the revolution; elevations (E,); unit directions (C * E,) x, y, z
-    in the ego frame (row-major over column, channel); the phase's first ray ``skip``
-    rays before these (a window casts part of the phase)."""
+    in the ego frame (row-major over column, channel); ``skip`` how many of the phase's
+    rays come before these (a window casts part of the phase)."""
 
     origin: FloatArray
     yaw: float
@@ -151,10 +151,10 @@ def _rays(snapshot: Snapshot, config: LidarConfig, phase: int,
                                 <= window_rad)
         first, last = (int(inside[0]), int(inside[-1]) + 1) if len(inside) else (0, 0)
     n = len(fan.elev)
-    directions = tuple(d[first * n:last * n] for d in fan.directions)
+    dx, dy, dz = (d[first * n:last * n] for d in fan.directions)
     return _Rays(origin, float(ego.yaw_rad), fan.az[first:last] + ego.yaw_rad, fan.elev,
                  fan.k0 + first, fan.k0 + last, config.columns_per_revolution, config,
-                 directions, first * n)  # type: ignore[arg-type]
+                 (dx, dy, dz), first * n)
 
 
 def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
