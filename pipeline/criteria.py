@@ -117,7 +117,8 @@ class EgoTick:
     elapsed_s since the route started; route_index the progress index into route.points;
     route_distance_m distance from the route near that index [m]; footprint (4, 2) [m] the
     ego's corners; touching (K,) indices into snapshot.actors of the actors whose boxes
-    overlap the footprint (computed once per tick for all collision criteria)."""
+    overlap the footprint (computed once per tick for all collision criteria; empty when
+    the monitor runs none)."""
 
     snapshot: Snapshot
     ego: EgoState
