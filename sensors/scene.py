@@ -202,7 +202,8 @@ class SignalHeads:
 @dataclass(frozen=True, slots=True)
 class StaticScene:
     """The per-town part: ground rasters, walls, props as boxes, signal heads; the ground
-    primitives and a small cache of high-resolution near-ground tiles (see near_tile)."""
+    primitives, and small caches of high-resolution near-ground tiles (see near_tile)
+    and of the last wall and prop selections (walls_near, props_near)."""
 
     ground: GroundRaster
     walls: Walls
@@ -218,29 +219,31 @@ class StaticScene:
     def walls_near(self, xy: FloatArray, radius_m: float) -> Walls:
         """Wall pieces in grid cells within radius_m (+ the longest half piece) of xy."""
         cells = self.wall_index.cells(xy, radius_m + WALL_PIECE_M / 2.0)
-        return _kept(self.walls_cache, cells,
+        return _kept(self.walls_cache, cells, NEARBY_CACHE,
                      lambda: self.walls.take(self.wall_index.in_cells(cells)))
 
     def props_near(self, xy: FloatArray, radius_m: float) -> Boxes:
         """Prop boxes in grid cells within radius_m (+ PROP_REACH_M) of xy."""
         cells = self.prop_index.cells(xy, radius_m + PROP_REACH_M)
-        return _kept(self.props_cache, cells,
+        return _kept(self.props_cache, cells, NEARBY_CACHE,
                      lambda: self.props.take(self.prop_index.in_cells(cells)))
 
 
-_Selection = TypeVar("_Selection")
+_Key = TypeVar("_Key")
+_Value = TypeVar("_Value")
 
 
-def _kept(cache: dict[tuple[int, int, int, int], _Selection], cells: tuple[int, int, int, int],
-          select: Callable[[], _Selection]) -> _Selection:
-    """The selection of a cell range, kept for the next query of the same range (the
-    LiDAR's two half sweeps ask for the same place; callers never write into it)."""
-    hit = cache.get(cells)
+def _kept(cache: dict[_Key, _Value], key: _Key, limit: int,
+          make: Callable[[], _Value]) -> _Value:
+    """``cache[key]``, made on first use; beyond ``limit`` entries the oldest goes. For
+    pure functions of the town and the key only (tiles, wall and prop selections: the
+    LiDAR's two half sweeps ask for the same place), whose values nobody writes into."""
+    hit = cache.get(key)
     if hit is None:
-        hit = select()
-        if len(cache) >= NEARBY_CACHE:
+        hit = make()
+        if len(cache) >= limit:
             cache.pop(next(iter(cache)))
-        cache[cells] = hit
+        cache[key] = hit
     return hit
 
 
@@ -353,13 +356,7 @@ def near_tile(scene: StaticScene, xy: FloatArray) -> GroundTile:
     """The high-resolution ground tile around a world point (rendered on first use; a tile
     is a pure function of the town and its cell, so caching changes no output)."""
     cell = tile_cell(xy)
-    tile = scene.tiles.get(cell)
-    if tile is None:
-        tile = render_tile(scene.prims, cell)
-        if len(scene.tiles) >= TILE_CACHE:
-            scene.tiles.pop(next(iter(scene.tiles)))
-        scene.tiles[cell] = tile
-    return tile
+    return _kept(scene.tiles, cell, TILE_CACHE, lambda: render_tile(scene.prims, cell))
 
 
 _CACHE: dict[int, tuple[MapGeometry, StaticScene]] = {}
