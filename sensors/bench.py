@@ -12,6 +12,7 @@ the minimum exclude other processes); the figures are medians over snapshots, on
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import time
@@ -144,12 +145,9 @@ def run(args: argparse.Namespace) -> None:
             return lidar_bev(lidar_mod.lidar_sweep(s, geometry, lc, rng, phase=i,
                                                    window_rad=w), bc)
 
-        def lidar_ahead(s: Snapshot = s, i: int = i) -> object:
-            return lidar(s, i, window)
-
         cam_ms.append(_best_ms(camera))
         lid_ms.append(_best_ms(lidar))
-        window_ms.append(_best_ms(lidar_ahead))
+        window_ms.append(_best_ms(functools.partial(lidar, w=window)))
     _report(where, snaps, geometry, build_s, np.array(cam_ms), np.array(lid_ms),
             _stages(snaps[len(snaps) // 2], geometry, cc, lc))
     if window is not None:

@@ -226,13 +226,14 @@ GRAIN_PERIOD = 64  # the grain pattern repeats every 64 cells
 _GRAIN = np.random.default_rng(0).integers(0, 2 * TEXTURE_AMPLITUDE + 1,
                                            size=(GRAIN_PERIOD, GRAIN_PERIOD), dtype=np.uint8)
 _GRAIN_LEVELS = 2 * TEXTURE_AMPLITUDE + 1
-# Colour of class c under grain g at index c * _GRAIN_LEVELS + g, one table per channel:
-# the class colour lifted by the amplitude, minus the grain, saturated at 0 and 255.
-_TEXTURE_LUT = np.clip(GROUND_RGB.astype(np.int16)[:, None, :] + TEXTURE_AMPLITUDE
-                       - np.arange(_GRAIN_LEVELS, dtype=np.int16)[None, :, None], 0, 255
-                       ).astype(np.uint8).reshape(-1, 3)
-assert len(_TEXTURE_LUT) <= 256  # the combined index is one uint8
-_TEXTURE_LUT = np.concatenate([_TEXTURE_LUT, np.zeros((256 - len(_TEXTURE_LUT), 3), np.uint8)])
+# Colour of class c under grain g at index c * _GRAIN_LEVELS + g (one uint8: at most 256
+# entries): the class colour lifted by the amplitude, minus the grain, saturated at 0 and
+# 255; one cv2.LUT table (256,) per channel.
+_texture = np.zeros((256, 3), np.uint8)
+_texture[:len(GROUND_RGB) * _GRAIN_LEVELS] = np.clip(
+    GROUND_RGB.astype(np.int16)[:, None, :] + TEXTURE_AMPLITUDE
+    - np.arange(_GRAIN_LEVELS, dtype=np.int16)[None, :, None], 0, 255).reshape(-1, 3)
+_TEXTURE_LUTS = tuple(np.ascontiguousarray(_texture[:, c]) for c in range(3))
 
 
 def textured(classes: UInt8Array, origin: tuple[float, float], ppm: float) -> UInt8Array:
@@ -245,8 +246,7 @@ def textured(classes: UInt8Array, origin: tuple[float, float], ppm: float) -> UI
     grain = np.tile(rolled, (-(-h // GRAIN_PERIOD), -(-w // GRAIN_PERIOD)))[:h, :w]
     index = classes * np.uint8(_GRAIN_LEVELS)
     index += grain
-    return np.asarray(cv2.merge([cv2.LUT(index, _TEXTURE_LUT[:, c].copy()) for c in range(3)]),
-                      dtype=np.uint8)
+    return np.asarray(cv2.merge([cv2.LUT(index, lut) for lut in _TEXTURE_LUTS]), dtype=np.uint8)
 
 
 def build_ground_raster(geometry: MapGeometry, max_pixels: int = MAX_RASTER_PIXELS,

@@ -364,16 +364,22 @@ def test_revolution_windows_widen_with_the_turn_and_open_fully_when_the_sensor_w
 
 
 def test_nearby_walls_and_props_match_a_fresh_selection_wherever_asked() -> None:
-    # The scene keeps its last few selections per cell range; asked at many places and
-    # radii, in an order that revisits ranges, it must answer as a fresh selection does.
+    # The scene keeps its last few selections per cell range; asked at many places, each
+    # at both radii, in an order that revisits ranges, it must answer as a fresh selection
+    # does and hold every piece and prop within the radius (what the sensors rely on).
     from sensors.scene import PROP_REACH_M, WALL_PIECE_M, build_static_scene
     from sensors.synthetic import grid_town
 
     scene = build_static_scene(grid_town(blocks=4))
     rng = np.random.default_rng(0)
     places = rng.uniform(-50.0, 250.0, (30, 2))
-    for xy, radius in [(places[i % 12], (40.0, 85.0)[i % 2]) for i in range(60)]:
+    for xy, radius in [(places[i % 12], (40.0, 85.0)[(i // 12) % 2]) for i in range(60)]:
         walls = scene.walls_near(xy, radius)
+        within = np.hypot(*(scene.walls.mid - xy).T) <= radius
+        assert {tuple(p) for p in scene.walls.p0[within]} <= {tuple(p) for p in walls.p0}
+        props_within = np.hypot(*(scene.props.centre - xy).T) <= radius
+        assert {tuple(c) for c in scene.props.centre[props_within]} <= \
+            {tuple(c) for c in scene.props_near(xy, radius).centre}
         fresh = scene.walls.take(scene.wall_index.near(xy, radius + WALL_PIECE_M / 2.0))
         np.testing.assert_array_equal(walls.p0, fresh.p0)
         np.testing.assert_array_equal(walls.height, fresh.height)
