@@ -25,7 +25,14 @@ from pipeline.errors import DatasetError, PipelineError
 from pipeline.plan import DenseRoute, RouteSpec
 from pipeline.rollout import RolloutConfig, run_route
 from sumo_bridge.frames import world_to_ego
-from sumo_bridge.snapshot import Control, Snapshot
+from sumo_bridge.snapshot import (
+    EGO_TICK_MOTION_M,
+    NOTHING,
+    ActorRegion,
+    Control,
+    EgoState,
+    Snapshot,
+)
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +125,18 @@ class Recorder:
 
     def on_start(self, route: DenseRoute, geometry: MapGeometry, first: Snapshot) -> None:
         self._geometry, self._previous = geometry, first
+
+    def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
+        """What the sensors see on a recorded tick and the LiDAR on the tick before it
+        (its half sweep, seen again from the next pose), from any shifted viewpoint;
+        nothing on the other ticks."""
+        phase = tick % RECORD_EVERY_TICKS
+        if phase == 0:
+            return (self.rig.camera_region(ego, VIEW_SHIFT_MAX_M)
+                    | self.rig.lidar_region(ego, VIEW_SHIFT_MAX_M))
+        if phase == RECORD_EVERY_TICKS - 1:
+            return self.rig.lidar_region(ego, VIEW_SHIFT_MAX_M + EGO_TICK_MOTION_M)
+        return NOTHING
 
     def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
         previous, self._previous = self._previous, snapshot

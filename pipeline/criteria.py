@@ -31,7 +31,14 @@ from pipeline.criteria_geometry import (
     polygon_bounds,
 )
 from pipeline.plan import DenseRoute
-from sumo_bridge.snapshot import ActorKind, EgoState, LightState, Snapshot
+from sumo_bridge.snapshot import (
+    ACTOR_REACH_M,
+    ActorKind,
+    ActorRegion,
+    EgoState,
+    LightState,
+    Snapshot,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -150,6 +157,13 @@ def ego_footprint(ego: EgoState) -> FloatArray:
                      [x - hl * c - hw * s, y - hl * s + hw * c],
                      [x - hl * c + hw * s, y - hl * s - hw * c],
                      [x + hl * c + hw * s, y + hl * s - hw * c]])
+
+
+def contact_region(ego: EgoState) -> ActorRegion:
+    """Every actor :func:`touching_actors` may find for the ego's footprint: centres within
+    its half diagonal plus ACTOR_REACH_M of the ego's."""
+    return ActorRegion.disc(ego.position,
+                            0.5 * math.hypot(ego.length_m, ego.width_m) + ACTOR_REACH_M)
 
 
 def touching_actors(snapshot: Snapshot, footprint: FloatArray) -> npt.NDArray[np.int64]:

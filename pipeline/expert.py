@@ -25,8 +25,9 @@ from networks.geometry import MapGeometry
 from pipeline.agents import AgentInput
 from pipeline.expert_hazards import Hazards, RouteIndex
 from pipeline.expert_nudge import Nudger
+from pipeline.expert_nudge import actor_radius_m as nudge_radius_m
 from pipeline.plan import DenseRoute, RoadOption, downsample_indices
-from sumo_bridge.snapshot import Control, EgoState, Snapshot
+from sumo_bridge.snapshot import ActorRegion, Control, EgoState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
 MANEUVERS = (RoadOption.LEFT, RoadOption.RIGHT, RoadOption.STRAIGHT)
@@ -131,6 +132,15 @@ class ExpertAgent:
                                               ego.speed_mps)
         steer = control.steer + float(self._rng.normal(0.0, self.config.steer_noise))
         return Control(clamp(steer, -1.0, 1.0), control.throttle, control.brake)
+
+    def actor_region(self, tick: int, ego: EgoState) -> ActorRegion | None:
+        """The actors the next :meth:`act` may look at with the ego at ``ego``: the hazard
+        checks' and the nudger's radii around it and the route's yield junctions (None,
+        every actor, before the first act)."""
+        if self._hazards is None:
+            return None
+        return self._hazards.actor_region(ego, self.config.decel_mps2,
+                                          nudge_radius_m(ego.length_m))
 
     def _command(self, ego_xy: FloatArray, far_i: int) -> RoadOption:
         """The far node's command (TransFuser), except inside a junction manoeuvre (its

@@ -19,7 +19,7 @@ import numpy.typing as npt
 from model.controller import clamp
 from networks.geometry import MapGeometry
 from pipeline.plan import DenseRoute
-from sumo_bridge.snapshot import ActorKind, Actors, LightState, Snapshot
+from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, EgoState, LightState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -36,6 +36,8 @@ WALKER_STILL_MPS = 0.3  # ours: slower walkers are taken as standing
 WALKER_CLEAR_M = 0.8  # ours: lateral room kept to a walking pedestrian's path
 WALKER_STILL_CLEAR_M = 0.5  # ours: and to a standing one
 WALKER_GAP_M = 3.0  # ours: stop this far before a crossing walker
+WALKER_NEAR_EXTRA_M = 10.0  # ours: pre-filter radius beyond the walker look-ahead
+REGION_SLACK_M = 1.0  # ours: the actor region reaches this much beyond every radius used
 LIGHT_LOOKAHEAD_M = 45.0  # ours: lights further ahead are ignored
 STOP_LINE_MARGIN_M = 1.0  # ours: halt with the bumper this far before the line
 HARD_DECEL_MPS2 = 6.0  # ours: a yellow that needs more than this to stop is run
@@ -125,11 +127,32 @@ def _outline(centre: FloatArray, heading: FloatArray, size: FloatArray) -> Float
     return centre[:, None, :] + offsets
 
 
-def _near(snap: Snapshot, mask: npt.NDArray[np.bool_], radius_m: float) -> npt.NDArray[np.int64]:
+def actors_near(snap: Snapshot, mask: npt.NDArray[np.bool_], radius_m: float
+                ) -> npt.NDArray[np.int64]:
     """Indices of actors selected by mask within radius_m of the ego (cheap pre-filter)."""
     assert snap.ego is not None
     d = snap.actors.position - snap.ego.position
     return np.flatnonzero(mask & (np.einsum("ij,ij->i", d, d) < radius_m * radius_m))
+
+
+def _leader_look(v: float, decel: float) -> float:
+    """How far along the route [m] the leader check looks at ego speed v [m/s]."""
+    return max(VEHICLE_MIN_M, VEHICLE_SPEED_FACTOR_S * v) + v * v / (2 * decel) + MIN_GAP_M
+
+
+def _walker_look(v: float, decel: float) -> float:
+    """How far along the route [m] the walker check looks at ego speed v [m/s]."""
+    return max(VEHICLE_MIN_M, 2.0 * v) + v ** 2 / (2 * decel)
+
+
+def _leader_radius(ego: EgoState, decel: float) -> float:
+    """Vehicles whose centre is farther than this [m] from the ego's are not leaders."""
+    return _leader_look(ego.speed_mps, decel) + ego.length_m + PREDICT_S * MAX_ACTOR_SPEED_MPS
+
+
+def _walker_radius(ego: EgoState, decel: float) -> float:
+    """Walkers whose centre is farther than this [m] from the ego's are not in its path."""
+    return _walker_look(ego.speed_mps, decel) + ego.length_m + WALKER_NEAR_EXTRA_M
 
 
 class Hazards:
@@ -146,6 +169,18 @@ class Hazards:
         self.cleared: set[str] = set()
         self._minor = self._minor_entries()
         self._line_s = {e.s_m: self._stop_line_s(e) for e in index.entries}
+        yield_at = sorted({e.junction_id for e in index.entries
+                           if e.s_m in self._minor and e.junction_id in self._centres})
+        self._yield_discs = ActorRegion(tuple(
+            (float(self._centres[j][0][0]), float(self._centres[j][0][1]),
+             YIELD_RADIUS_M + REGION_SLACK_M) for j in yield_at))
+
+    def actor_region(self, ego: EgoState, decel: float, other_m: float) -> ActorRegion:
+        """Every actor these checks may look at when the ego is ``ego``: those within the
+        leader and walker radii (or ``other_m``, the caller's own radius) of the ego, and
+        the vehicles near the junctions where the route yields."""
+        radius = max(_leader_radius(ego, decel), _walker_radius(ego, decel), other_m)
+        return ActorRegion.disc(ego.position, radius + REGION_SLACK_M) | self._yield_discs
 
     def _stop_line_s(self, entry: JunctionEntry) -> float:
         """Arc length [m] of the painted stop line of an entry (the dense route's first
@@ -198,9 +233,8 @@ class Hazards:
         ego, actors = snap.ego, snap.actors
         assert ego is not None
         v = ego.speed_mps
-        look = max(VEHICLE_MIN_M, VEHICLE_SPEED_FACTOR_S * v) + v * v / (2 * decel) + MIN_GAP_M
-        cars = _near(snap, actors.kind != ActorKind.PEDESTRIAN, look + ego.length_m + PREDICT_S
-                     * MAX_ACTOR_SPEED_MPS)
+        look = _leader_look(v, decel)
+        cars = actors_near(snap, actors.kind != ActorKind.PEDESTRIAN, _leader_radius(ego, decel))
         corridor = 0.5 * ego.width_m + CORRIDOR_MARGIN_M
         # Every point tested below lies within half a diagonal plus a second's travel of
         # the actor's centre: cars whose centre is farther than that beyond the corridor
@@ -246,8 +280,8 @@ class Hazards:
     def _walker(self, snap: Snapshot, s_ego: float, front: float, decel: float) -> float:
         ego, actors = snap.ego, snap.actors
         assert ego is not None
-        look = max(VEHICLE_MIN_M, 2.0 * ego.speed_mps) + ego.speed_mps ** 2 / (2 * decel)
-        walkers = _near(snap, actors.kind == ActorKind.PEDESTRIAN, look + ego.length_m + 10.0)
+        look = _walker_look(ego.speed_mps, decel)
+        walkers = actors_near(snap, actors.kind == ActorKind.PEDESTRIAN, _walker_radius(ego, decel))
         # a walker standing still (waiting at the kerb) only counts where it stands
         speed = actors.speed_mps[walkers]
         reach = np.where(speed > WALKER_STILL_MPS, np.maximum(speed * WALKER_HORIZON_S, 1.5), 0.0)

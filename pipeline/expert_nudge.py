@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from pipeline.expert_hazards import RouteIndex
+from pipeline.expert_hazards import RouteIndex, actors_near
 from sumo_bridge.snapshot import ActorKind, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
@@ -24,7 +24,20 @@ RAMP_IN_M = 12.0  # ours: length of the sideways move before the obstacle
 RAMP_OUT_M = 10.0  # ours: and back after it
 MIN_RAMP_M = 4.0  # ours: shortest sideways move (when the nudge starts close behind)
 BEHIND_M = 30.0  # ours: the shifted band must be free of moving cars this far back
+BESIDE_SLACK_M = 10.0  # ours: cars checked within BEHIND_M + the ego's length + this of it
 CLEAR_BEFORE_M = 4.0  # ours: fully shifted this far before the obstacle's rear
+
+
+def beside_radius_m(ego_length_m: float) -> float:
+    """Cars farther than this [m] from the ego are not beside it (the band reaches BEHIND_M
+    back along the path and the ego's length ahead; the slack covers the shift, the widths
+    and the ego's offset from its path)."""
+    return BEHIND_M + ego_length_m + BESIDE_SLACK_M
+
+
+def actor_radius_m(ego_length_m: float) -> float:
+    """Actors farther than this [m] from the ego are never looked at by the nudger."""
+    return max(NUDGE_LOOKAHEAD_M + ego_length_m, beside_radius_m(ego_length_m))
 
 
 def _smoothstep(t: FloatArray) -> FloatArray:
@@ -79,7 +92,8 @@ class Nudger:
         """Moving vehicles in the shifted lane band from BEHIND_M behind to beside the ego."""
         assert snap.ego is not None
         actors = snap.actors
-        cars = np.flatnonzero((actors.kind == ActorKind.VEHICLE) & (actors.speed_mps > 1.0))
+        cars = actors_near(snap, (actors.kind == ActorKind.VEHICLE) & (actors.speed_mps > 1.0),
+                     beside_radius_m(snap.ego.length_m))
         if not len(cars):
             return False
         lo = self.index.index_at(s_ego - BEHIND_M)

@@ -18,19 +18,22 @@ import numpy as np
 from networks.geometry import MapGeometry
 from pipeline.agents import Agent, AgentInput, SensorFrame
 from pipeline.plan import DenseRoute
-from sumo_bridge.snapshot import SIM_STEP_S, Control, Snapshot
+from sumo_bridge.snapshot import SIM_STEP_S, ActorRegion, Control, EgoState, Interest, Snapshot
 
 
 @dataclass(frozen=True, slots=True)
 class RolloutConfig:
     """How the world around the ego is populated. vehicles None = the town's Leaderboard
     density; scenario_rate_per_km scenario actors per km of route; max_time_s None = the
-    Leaderboard timeout (observers may end a route sooner)."""
+    Leaderboard timeout (observers may end a route sooner); actor_regions: each tick read
+    only the actors that the agent, observers and sensors say they look at (see
+    :func:`snapshot_interest`)."""
 
     vehicles: int | None = None
     pedestrians: int = 40
     scenario_rate_per_km: float = 1.0
     max_time_s: float | None = None
+    actor_regions: bool = True  # False: read every actor every tick (what regions must match)
 
     def __post_init__(self) -> None:
         if self.vehicles is not None and self.vehicles < 0:
@@ -97,6 +100,10 @@ def run_route(
             sensor_source_factory(route, geometry) if agent.needs_sensors and sensor_source_factory
             else None
         )
+        readers: list[object] = [*observers, *([sensors] if sensors else [])]
+        if agent.privileged:
+            readers.append(agent)
+        interest = snapshot_interest(readers) if config.actor_regions else None
         end_reason = "route_timeout"
         while snapshot.time_s < max_time_s:
             observation = AgentInput(
@@ -108,7 +115,7 @@ def run_route(
                 route=route if agent.privileged else None,
             )
             control = agent.act(observation)
-            snapshot = session.step(control)
+            snapshot = session.step(control, interest)
             reasons = [r for r in (o.on_tick(snapshot, control) for o in observers) if r]
             if reasons:
                 end_reason = reasons[0]
@@ -121,6 +128,23 @@ def run_route(
         end_reason=end_reason,
         wall_s=time.perf_counter() - started,
     )
+
+
+def snapshot_interest(readers: Sequence[object]) -> Interest | None:
+    """What the readers of the next snapshot look at: the union of the regions each gives
+    from an ``actor_region(tick, ego) -> ActorRegion | None`` method. One without that
+    method (or returning None) needs every actor, and so does the result."""
+    regions: list[Callable[[int, EgoState], ActorRegion | None]] = []
+    for reader in readers:
+        region = getattr(reader, "actor_region", None)
+        if region is None:
+            return None
+        regions.append(region)
+
+    def interest(tick: int, ego: EgoState) -> ActorRegion | None:
+        return ActorRegion.union(region(tick, ego) for region in regions)
+
+    return interest
 
 
 def _start_offset(route: DenseRoute, geometry: MapGeometry) -> float:

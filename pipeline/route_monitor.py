@@ -27,11 +27,12 @@ from pipeline.criteria import (
     EgoTick,
     InfractionEvent,
     OutsideLanes,
+    contact_region,
     ego_footprint,
     touching_actors,
 )
 from pipeline.plan import DenseRoute
-from sumo_bridge.snapshot import Control, EgoState, Snapshot
+from sumo_bridge.snapshot import NOTHING, ActorRegion, Control, EgoState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -141,6 +142,11 @@ class RouteMonitor:
     def _remember(self, position: FloatArray, front: FloatArray) -> None:
         self._prev_pos = np.asarray(position, np.float64).copy()
         self._prev_front = front
+
+    def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
+        """The actors the next :meth:`on_tick` looks at: those that may touch the ego, and
+        none when no criterion reads contacts."""
+        return contact_region(ego) if self._contacts else NOTHING
 
     def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
         ego = snapshot.ego

@@ -13,6 +13,7 @@ sensor source for learned agents.
 
 from __future__ import annotations
 
+import math
 import zlib
 from collections.abc import Callable
 from typing import Any
@@ -30,11 +31,18 @@ from sensors.errors import NoEgoError
 from sensors.frame import make_sensor_frame
 from sensors.lidar import Lidar, LidarSweep, combine_sweeps, lidar_sweep
 from sumo_bridge.frames import world_to_ego
-from sumo_bridge.snapshot import Snapshot
+from sumo_bridge.snapshot import (
+    ACTOR_REACH_M,
+    EGO_TICK_MOTION_M,
+    ActorRegion,
+    EgoState,
+    Snapshot,
+)
 
 AGENT_PLANNER_MIN_M = 4.0  # TransFuser cvpr2021 transfuser_agent: RoutePlanner(4.0, 50.0)
 AGENT_PLANNER_MAX_M = 50.0
 PLAN_SPACING_M = 50.0  # Leaderboard: the agent's global plan, downsampled to ~50 m
+REGION_SLACK_M = 1.0  # ours: actor regions reach this much beyond what a sensor uses
 
 
 class SensorRig:
@@ -49,6 +57,23 @@ class SensorRig:
     def camera(self, snapshot: Snapshot, geometry: MapGeometry) -> npt.NDArray[np.uint8]:
         """(image_px, image_px, 3) uint8 RGB."""
         return render_camera(snapshot, geometry, self.camera_config)
+
+    def camera_region(self, ego: EgoState, moved_m: float = 0.0) -> ActorRegion:
+        """Every actor the camera draws when mounted on ``ego`` or on a pose up to
+        ``moved_m`` [m] from it: centres within the draw distance of the camera."""
+        cfg = self.camera_config
+        return ActorRegion.disc(ego.position, cfg.draw_distance_m + abs(cfg.mount_x_m)
+                                + moved_m + REGION_SLACK_M)
+
+    def lidar_region(self, ego: EgoState, moved_m: float = 0.0) -> ActorRegion:
+        """Every actor that can put a point into the BEV (or hide one) when the LiDAR is on
+        ``ego`` or a pose up to ``moved_m`` [m] from it: the BEV rectangle and the sensor
+        lie in a disc around the ego, so the ray from the sensor to any BEV point does too,
+        and what it hits or passes touches that disc."""
+        bev, mount = self.bev_config, self.lidar_config.mount_m
+        far = max(math.hypot(bev.origin_x_m + bev.ahead_m, bev.side_m),
+                  math.hypot(bev.origin_x_m, bev.side_m), math.hypot(mount[0], mount[1]))
+        return ActorRegion.disc(ego.position, far + moved_m + ACTOR_REACH_M + REGION_SLACK_M)
 
     @property
     def bev_window_rad(self) -> float | None:
@@ -100,6 +125,14 @@ class RouteSensorSource:
         # network every 2nd tick) gets the last image in between instead of a new render.
         self._camera_every, self._calls = camera_every, 0
         self._camera: npt.NDArray[np.uint8] | None = None
+
+    def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
+        """The actors the next call looks at: the LiDAR's (its half sweep is used again at
+        the next tick's pose) and, when it renders the camera, the camera's."""
+        lidar = self.rig.lidar_region(ego, EGO_TICK_MOTION_M)
+        if self._calls % self._camera_every:
+            return lidar
+        return lidar | self.rig.camera_region(ego)
 
     def __call__(self, snapshot: Snapshot, tick: int) -> SensorFrame:
         ego = snapshot.ego

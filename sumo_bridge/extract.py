@@ -17,6 +17,7 @@ lane, so that is not exact. This read is what bounds the bridge's overhead.
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from itertools import chain
 from typing import Any
 
@@ -25,9 +26,10 @@ import numpy as np
 import numpy.typing as npt
 
 from sumo_bridge.frames import sumo_angles_to_yaw
-from sumo_bridge.snapshot import ActorKind, Actors, LightState
+from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, LightState
 
 DEFAULT_SIZE = (4.5, 1.8, 1.5)  # SUMO's default passenger car, for actors we did not spawn
+JUMP_SLACK_M = 2.0  # ours: room for a position jump where one lane's shape ends off the next's
 _LUT = np.full(256, LightState.OFF, dtype=np.int64)
 for _char in "rsyugGoO":
     _LUT[ord(_char)] = LightState.from_sumo(_char)
@@ -69,32 +71,55 @@ class ActorReader:
 
     ``sizes`` maps actor id -> (length, width, height) [m] and ``kinds`` id -> ActorKind
     for actors whose kind is not the default of their domain (vehicle / pedestrian).
+    ``driven_by_sumo`` holds the ids whose motion only SUMO makes (the background
+    traffic): read for a region, such an actor's position is read again only once it may
+    have come within reach of the region since it was last read (:meth:`read`).
     """
 
-    def __init__(self, ego_id: str) -> None:
+    def __init__(self, ego_id: str, driven_by_sumo: Collection[str] = frozenset()) -> None:
         self.ego_id = ego_id
+        self.driven_by_sumo = driven_by_sumo
         self.sizes: dict[str, tuple[float, float, float]] = {}
         self.kinds: dict[str, ActorKind] = {}
         self.speed_override: dict[str, float] = {}  # scripted actors: their true speed
         self.teleports = 0
         self.arrived_vehicles: tuple[str, ...] = ()
         self.arrived_persons: tuple[str, ...] = ()
-        self._static_for: tuple[str, ...] = ()  # ids the cached size/kind arrays belong to
+        self._static_for: tuple[str, ...] = ()  # ids the cached per-actor arrays belong to
         self._size = np.zeros((0, 3))
         self._kind = np.zeros(0, np.int64)
+        self._front_slack = np.zeros(0)  # footprint centre to SUMO's position [m]
         self._index: dict[str, int] = {}
+        self._seen_xy = np.zeros((0, 2))  # SUMO position when last read
+        self._seen_tick = np.zeros(0)  # ... and the tick (-inf: never, or not SUMO's)
+        self._pinned = np.zeros(0, dtype=bool)  # not driven by SUMO alone
+        self._tick_reach_m: float | None = None
 
     def after_step(self) -> None:
         """Remember what arrived this step, count teleports."""
         self.arrived_vehicles = tuple(libsumo.simulation.getArrivedIDList())
         self.arrived_persons = tuple(libsumo.simulation.getArrivedPersonIDList())
-        self.teleports += libsumo.simulation.getStartingTeleportNumber()
+        teleports = libsumo.simulation.getStartingTeleportNumber()
+        if teleports:  # a jump no speed bounds: forget where everybody was
+            self.teleports += teleports
+            self._seen_tick[:] = -np.inf
         for aid in self.arrived_vehicles + self.arrived_persons:
             self.sizes.pop(aid, None)
             self.kinds.pop(aid, None)
 
+    def tick_reach_m(self) -> float:
+        """How far [m] a SUMO-driven actor's position can move in one step: the fastest
+        type's top speed for a step, plus the widest lane (a lane change is one sideways
+        jump per step), plus JUMP_SLACK_M (where consecutive lane shapes do not meet)."""
+        if self._tick_reach_m is None:
+            top = max(map(libsumo.vehicletype.getMaxSpeed, libsumo.vehicletype.getIDList()))
+            wide = max(map(libsumo.lane.getWidth, libsumo.lane.getIDList()), default=0.0)
+            self._tick_reach_m = top * libsumo.simulation.getDeltaT() + wide + JUMP_SLACK_M
+        return self._tick_reach_m
+
     def _static(self, ids: tuple[str, ...], n_veh: int) -> tuple[np.ndarray, np.ndarray]:
-        """Size (N, 3) and kind (N,) arrays for ``ids``, rebuilt only when the ids change."""
+        """Size (N, 3) and kind (N,) arrays for ``ids`` (the cached arrays themselves: copy
+        before changing them); the per-actor arrays are rebuilt when the ids change."""
         if ids != self._static_for:
             self._size = np.array([self.sizes.get(a, DEFAULT_SIZE) for a in ids],
                                   dtype=np.float64).reshape(len(ids), 3)
@@ -103,39 +128,94 @@ class ActorReader:
             for i, a in enumerate(ids):
                 if a in self.kinds:
                     kind[i] = self.kinds[a]
+            self._front_slack = np.zeros(len(ids))
+            self._front_slack[:n_veh] = 0.5 * self._size[:n_veh, 0]
+            old = np.array([self._index.get(a, -1) for a in ids], dtype=np.int64)
+            self._pinned = ~np.array([a in self.driven_by_sumo for a in ids], dtype=bool)
+            known = (old >= 0) & ~self._pinned
+            seen_xy, seen_tick = np.zeros((len(ids), 2)), np.full(len(ids), -np.inf)
+            seen_xy[known] = self._seen_xy[old[known]]
+            seen_tick[known] = self._seen_tick[old[known]]
+            self._seen_xy, self._seen_tick = seen_xy, seen_tick
             self._kind, self._static_for = kind, ids
             self._index = {a: i for i, a in enumerate(ids)}
-        return self._size.copy(), self._kind.copy()
+        return self._size, self._kind
 
-    def read(self) -> tuple[Actors, str]:
-        """All vehicles but the ego and all persons as arrays (centre positions), and the
-        lane SUMO mapped the ego onto at the last step ("" before it departed)."""
+    def ids(self) -> tuple[list[str], list[str], str]:
+        """Vehicle ids but the ego's, person ids, and the lane SUMO mapped the ego onto at
+        the last step ("" before it departed)."""
         vehicles = list(_V.getIDList())
         ego_lane = ""
         if self.ego_id in vehicles:
             ego_lane = _V.getLaneID(self.ego_id)
             vehicles.remove(self.ego_id)
-        persons = list(_P.getIDList())
+        return vehicles, list(_P.getIDList()), ego_lane
+
+    def read(self, vehicles: list[str], persons: list[str], tick: int,
+             region: ActorRegion | None = None) -> Actors:
+        """The actors among ``vehicles`` and ``persons`` (from :meth:`ids`) at ``tick`` as
+        arrays with centre positions: all of them, or those whose centre lies in ``region``.
+
+        For a region, only the positions of actors that may be in it are read: those not
+        driven by SUMO, those never read, and those whose last read position lies within
+        reach of the region (half their length, plus :meth:`tick_reach_m` per tick since).
+        Only the actors within half their length of it get their angle read, and only
+        those inside it the rest."""
         ids = vehicles + persons
         if not ids:
-            return Actors.empty(), ego_lane
+            return Actors.empty()
         n_veh = len(vehicles)
-        pos = np.concatenate([_xy(_V.getPosition, vehicles), _xy(_P.getPosition, persons)])
+        size, kind = self._static(tuple(ids), n_veh)
+        sel: npt.NDArray[np.int64] | None = None
+        if region is None:
+            pos = np.concatenate([_xy(_V.getPosition, vehicles), _xy(_P.getPosition, persons)])
+            self._seen_xy[:] = pos
+            self._seen_tick[:] = tick
+        else:
+            slack = self._front_slack + (tick - self._seen_tick) * self.tick_reach_m()
+            maybe = np.flatnonzero(region.contains(self._seen_xy, slack))
+            vehicles, persons, n_veh = _narrow(vehicles, persons, maybe)
+            pos = np.concatenate([_xy(_V.getPosition, vehicles), _xy(_P.getPosition, persons)])
+            self._seen_xy[maybe] = pos
+            self._seen_tick[maybe] = tick
+            near = np.flatnonzero(region.contains(pos, self._front_slack[maybe]))
+            vehicles, persons, n_veh = _narrow(vehicles, persons, near)
+            pos, sel = pos[near], maybe[near]
+        self._seen_tick[self._pinned] = -np.inf  # always read again
         angle = np.concatenate([_column(_V.getAngle, vehicles), _column(_P.getAngle, persons)])
         yaw = sumo_angles_to_yaw(angle)
-        size, kind = self._static(tuple(ids), n_veh)
-        half = 0.5 * size[:n_veh, 0]
+        half = 0.5 * (size[:n_veh, 0] if sel is None else size[sel[:n_veh], 0])
         pos[:n_veh, 0] -= half * np.cos(yaw[:n_veh])  # front bumper -> centre
         pos[:n_veh, 1] -= half * np.sin(yaw[:n_veh])
-        signals = np.zeros(len(ids), dtype=np.int64)
+        if region is not None and sel is not None:
+            inside = np.flatnonzero(region.contains(pos))
+            vehicles, persons, n_veh = _narrow(vehicles, persons, inside)
+            pos, yaw, sel = pos[inside], yaw[inside], sel[inside]
+        signals = np.zeros(len(vehicles) + len(persons), dtype=np.int64)
         signals[:n_veh] = np.fromiter(map(_V.getSignals, vehicles), np.int64, count=n_veh)
         speed = np.concatenate([_column(_V.getSpeed, vehicles), _column(_P.getSpeed, persons)])
-        for aid, v in self.speed_override.items():
-            if aid in self._index:
-                speed[self._index[aid]] = v
         lanes = tuple(map(_V.getLaneID, vehicles)) + tuple(map(_P.getLaneID, persons))
-        return Actors(ids=self._static_for, kind=kind, position=pos, yaw_rad=yaw, speed_mps=speed,
-                      size=size, lane_ids=lanes, signals=signals), ego_lane
+        if sel is None:
+            out_ids, size, kind, index = self._static_for, size.copy(), kind.copy(), self._index
+        else:
+            out_ids = tuple(vehicles + persons)
+            size, kind = size[sel], kind[sel]
+            index = {a: i for i, a in enumerate(out_ids)} if self.speed_override else {}
+        for aid, v in self.speed_override.items():
+            if aid in index:
+                speed[index[aid]] = v
+        return Actors(ids=out_ids, kind=kind, position=pos, yaw_rad=yaw, speed_mps=speed,
+                      size=size, lane_ids=lanes, signals=signals)
+
+
+def _narrow(vehicles: list[str], persons: list[str], keep: npt.NDArray[np.int64]
+            ) -> tuple[list[str], list[str], int]:
+    """The vehicles and persons at positions ``keep`` (sorted) of vehicles + persons, and
+    how many of them are vehicles."""
+    n_veh = int(np.searchsorted(keep, len(vehicles)))
+    kept_v = [vehicles[i] for i in keep[:n_veh].tolist()]
+    kept_p = [persons[i - len(vehicles)] for i in keep[n_veh:].tolist()]
+    return kept_v, kept_p, n_veh
 
 
 class SignalReader:

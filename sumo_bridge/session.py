@@ -30,7 +30,7 @@ from sumo_bridge.extract import ActorReader, SignalReader
 from sumo_bridge.frames import yaw_to_sumo_angle
 from sumo_bridge.scenario_actors import ScenarioDirector
 from sumo_bridge.scenarios import ALL_KINDS, ScenarioKind, ScenarioSite, plan_scenarios
-from sumo_bridge.snapshot import SIM_STEP_S, Control, EgoState, Snapshot
+from sumo_bridge.snapshot import SIM_STEP_S, Control, EgoState, Interest, Snapshot
 from sumo_bridge.traffic import VEHICLE_TYPES, ActorType, Traffic, define_type
 
 # Background vehicles per town, CARLA Leaderboard 1.0 (REFERENCE.md).
@@ -151,6 +151,7 @@ class Session:
         libsumo.vehicletype.setEmergencyDecel(EGO_TYPE, EGO_SUMO_DECEL_MPS2)
         self.traffic = Traffic(self.rng, config.vehicle_count, config.walker_count)
         self._reader.sizes = self.traffic.sizes
+        self._reader.driven_by_sumo = self.traffic.own
         keys = None
         if config.net_path is None:
             keys = tuple((s.tls_id, s.link_index) for s in self.geometry.signal_links)
@@ -275,8 +276,10 @@ class Session:
                                         actor_type.height_m)
 
     # -- stepping --------------------------------------------------------------------------
-    def step(self, control: Control = NO_CONTROL) -> Snapshot:
-        """Advance one tick: ego dynamics, then SUMO, then replace arrived actors."""
+    def step(self, control: Control = NO_CONTROL, interest: Interest | None = None) -> Snapshot:
+        """Advance one tick: ego dynamics, then SUMO, then replace arrived actors. With
+        ``interest`` the new snapshot holds only the actors in the region it returns for
+        the new tick and ego state (None from it: every actor)."""
         if self._ego is not None:
             self._ego = step(self._ego, control, self.config.ego, self.config.step_s)
             self._control = control
@@ -296,7 +299,7 @@ class Session:
         if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:
             self._readd_ego()
         self._snapshot = None
-        return self.snapshot()
+        return self.snapshot(interest)
 
     def _readd_ego(self) -> None:
         """SUMO lets the ego arrive at its route's end; keep it in the network."""
@@ -304,14 +307,16 @@ class Session:
         libsumo.vehicle.setSpeedMode(EGO_ID, 0)
         self._push_ego()
 
-    def snapshot(self) -> Snapshot:
-        """The frozen world now (built once per tick)."""
+    def snapshot(self, interest: Interest | None = None) -> Snapshot:
+        """The frozen world now (built once per tick; ``interest`` as in :meth:`step`)."""
         if self._snapshot is None:
-            actors, ego_lane = self._reader.read()
+            vehicles, persons, ego_lane = self._reader.ids()
+            ego = self._ego_snapshot(ego_lane)
+            region = interest(self._tick, ego) if interest is not None and ego else None
             self._snapshot = Snapshot(
-                tick=self._tick, time_s=self._tick * self.config.step_s,
-                ego=self._ego_snapshot(ego_lane), actors=actors,
-                signal_state=self._signals.state())
+                tick=self._tick, time_s=self._tick * self.config.step_s, ego=ego,
+                actors=self._reader.read(vehicles, persons, self._tick, region),
+                signal_state=self._signals.state(), region=region)
         return self._snapshot
 
     def _ego_snapshot(self, lane_id: str) -> EgoState | None:

@@ -9,6 +9,7 @@ This module must not import libsumo.
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,13 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 SIM_STEP_S = 0.05  # 20 Hz, as the CARLA Leaderboard
+# No actor's footprint reaches farther than this from its centre [m] (the largest type's
+# half diagonal is 2.6 m; tests/test_region.py checks every type): regions add it where
+# a reader looks at what an actor's box touches rather than at its centre.
+ACTOR_REACH_M = 10.0
+# The ego moves less than this in one tick [m] (100 m/s): regions add it where a reader
+# looks at one tick's snapshot from the next tick's pose.
+EGO_TICK_MOTION_M = 5.0
 
 
 class ActorKind(enum.IntEnum):
@@ -114,11 +122,69 @@ _SUMO_LIGHT = {
 
 
 @dataclass(frozen=True, slots=True)
+class ActorRegion:
+    """Where the readers of a snapshot look for actors: a union of discs, each (x, y,
+    radius) [m] in the world frame. A snapshot read for a region holds exactly the actors
+    whose footprint centre is inside one of its discs (closer than the radius); the bridge
+    skips every other actor's getters. ``None`` in its place means every actor. Each
+    reader states its region as a bound on what it looks at, so that its results are the
+    same as with every actor (tests/test_region.py)."""
+
+    discs: tuple[tuple[float, float, float], ...] = ()
+
+    @staticmethod
+    def disc(centre: FloatArray, radius_m: float) -> ActorRegion:
+        return ActorRegion(((float(centre[0]), float(centre[1]), float(radius_m)),))
+
+    def __or__(self, other: ActorRegion) -> ActorRegion:
+        """Both regions' discs (discs with the same centre merged into the larger)."""
+        discs = list(self.discs)
+        for x, y, r in other.discs:
+            for k, (x0, y0, r0) in enumerate(discs):
+                if x0 == x and y0 == y:
+                    discs[k] = (x, y, max(r, r0))
+                    break
+            else:
+                discs.append((x, y, r))
+        return ActorRegion(tuple(discs))
+
+    @staticmethod
+    def union(regions: Iterable[ActorRegion | None]) -> ActorRegion | None:
+        """All the regions' discs; None (every actor) as soon as one of them is None."""
+        out = NOTHING
+        for region in regions:
+            if region is None:
+                return None
+            out = out | region
+        return out
+
+    def contains(self, points: FloatArray, slack_m: FloatArray | float = 0.0
+                 ) -> npt.NDArray[np.bool_]:
+        """(N,) whether each point (N, 2) is closer than radius + slack (scalar or (N,))
+        to some disc's centre."""
+        inside = np.zeros(len(points), dtype=bool)
+        x, y = points[:, 0], points[:, 1]
+        for cx, cy, radius in self.discs:
+            dx, dy = x - cx, y - cy
+            reach = radius + slack_m
+            inside |= dx * dx + dy * dy < reach * reach
+        return inside
+
+
+NOTHING = ActorRegion()  # no actor at all: for a reader that looks at none on a tick
+
+
+# What the readers of the next snapshot look at, given its tick and ego (None: every actor).
+Interest = Callable[[int, EgoState], ActorRegion | None]
+
+
+@dataclass(frozen=True, slots=True)
 class Snapshot:
     """The whole world at one tick.
 
     signal_state (L,) LightState values, one per entry of ``MapGeometry.signal_links``
     (same order). Stop-sign zones are static and live in ``MapGeometry.stop_zones``.
+    region: the :class:`ActorRegion` the actors were read for (None: every actor).
     """
 
     tick: int
@@ -126,3 +192,4 @@ class Snapshot:
     ego: EgoState | None
     actors: Actors
     signal_state: IntArray
+    region: ActorRegion | None = None

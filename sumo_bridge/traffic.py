@@ -153,6 +153,11 @@ class Traffic:
         for _ in range(self.n_walkers):
             self.add_walker()
 
+    @property
+    def own(self) -> set[str]:
+        """Ids of the live background actors (SUMO alone moves them; kept up to date)."""
+        return self._own
+
     def _new_id(self, prefix: str) -> str:
         self._next += 1
         return f"{prefix}.{self._next}"

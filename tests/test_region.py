@@ -1,0 +1,159 @@
+"""Actor regions: a snapshot read for what its readers look at gives them the same results
+as a snapshot of every actor, while the bridge skips the getters of the others."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.collect import CollectConfig, collect
+from pipeline.expert import ExpertAgent
+from pipeline.planner import plan_route
+from pipeline.rollout import RolloutConfig, run_route
+from pipeline.route_gen import generate_routes
+from pipeline.route_monitor import RouteMonitor
+from sumo_bridge.extract import DEFAULT_SIZE, ActorReader
+from sumo_bridge.session import EGO_ID, Session, SessionConfig
+from sumo_bridge.snapshot import ACTOR_REACH_M, NOTHING, ActorRegion, Actors, Control
+from sumo_bridge.traffic import VEHICLE_TYPES, WALKER_TYPE
+
+
+def test_region_contains_and_unions() -> None:
+    a = ActorRegion.disc(np.array([0.0, 0.0]), 10.0)
+    b = ActorRegion.disc(np.array([100.0, 0.0]), 5.0)
+    pts = np.array([[9.9, 0.0], [10.0, 0.0], [103.0, 0.0], [50.0, 0.0]])
+    assert (a | b).contains(pts).tolist() == [True, False, True, False]
+    assert a.contains(pts, slack_m=np.array([0.0, 0.5, 0.0, 41.0])).tolist() == \
+        [True, True, False, True]
+    assert (a | ActorRegion.disc(np.zeros(2), 20.0)).discs == ((0.0, 0.0, 20.0),)
+    assert ActorRegion.union([a, NOTHING, b]) == a | b
+    assert ActorRegion.union([a, None]) is None
+    assert not NOTHING.contains(pts).any()
+
+
+def test_actor_reach_covers_every_actor_type() -> None:
+    sizes = [(t.length_m, t.width_m) for t in (*VEHICLE_TYPES, WALKER_TYPE)]
+    sizes.append(DEFAULT_SIZE[:2])
+    assert max(0.5 * math.hypot(*s) for s in sizes) < ACTOR_REACH_M
+
+
+def _same_actors(got: Actors, want: Actors) -> None:
+    assert got.ids == want.ids
+    for field in ("kind", "position", "yaw_rad", "speed_mps", "size", "signals"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
+    assert got.lane_ids == want.lane_ids
+
+
+@pytest.mark.sumo
+def test_region_read_matches_the_full_read_filtered() -> None:
+    """Over 30 s of busy Town05 traffic, a reader that only ever reads for a region (and so
+    re-reads far actors' positions only now and then) returns exactly the actors of a full
+    read whose centre lies in the region, with the same values."""
+    with Session(SessionConfig(town="Town05", seed=2, vehicles=120, pedestrians=60)) as sim:
+        lane = max((ln for ln in sim.geometry.lanes if not ln.internal),
+                   key=lambda ln: ln.length_m)
+        sim.add_ego(lane.id, 1.0, (lane.edge_id,))
+        regional, full = ActorReader(EGO_ID, sim.traffic.own), ActorReader(EGO_ID)
+        regional.sizes = full.sizes = sim._reader.sizes
+        regional.kinds = full.kinds = sim._reader.kinds
+        fixed = ActorRegion.disc(sim.geometry.junctions[0].centre, 30.0)
+        skipped = 0
+        for tick in range(1, 601):
+            snap = sim.step(Control(throttle=0.3) if tick % 80 < 60 else Control(brake=0.5))
+            assert snap.ego is not None
+            region = ActorRegion.disc(snap.ego.position, 20.0 + tick % 50) | fixed
+            vehicles, persons, _ = regional.ids()
+            got = regional.read(vehicles, persons, tick, region)
+            every = full.read(vehicles, persons, tick)
+            inside = np.flatnonzero(region.contains(every.position))
+            want = Actors(tuple(every.ids[i] for i in inside), every.kind[inside],
+                          every.position[inside], every.yaw_rad[inside],
+                          every.speed_mps[inside], every.size[inside],
+                          tuple(every.lane_ids[i] for i in inside), every.signals[inside])
+            _same_actors(got, want)
+            skipped += int(np.sum(regional._seen_tick < tick))
+        assert skipped > 600 * 50, "far actors' positions should mostly go unread"
+
+
+def _shards(root: Path) -> dict[str, dict[str, np.ndarray]]:
+    out = {}
+    for path in sorted((root / "shards").glob("*.npz")):
+        with np.load(path) as data:
+            out[path.name] = {k: data[k] for k in data.files}
+    return out
+
+
+@pytest.mark.sumo
+def test_collection_is_the_same_with_and_without_regions(tmp_path: Path) -> None:
+    def run(regions: bool) -> dict[str, dict[str, np.ndarray]]:
+        rollout = RolloutConfig(vehicles=60, pedestrians=30, scenario_rate_per_km=6.0,
+                                actor_regions=regions)
+        config = CollectConfig(towns=("Town05",), kinds=("tiny",), count=3, seed=5,
+                               rollout=rollout, shift_views=0.5)
+        out = tmp_path / f"regions_{regions}"
+        collect(config, out)
+        return _shards(out)
+
+    reference, regional = run(False), run(True)
+    assert reference.keys() == regional.keys() and reference
+    for name, arrays in reference.items():
+        for key, value in arrays.items():
+            np.testing.assert_array_equal(regional[name][key], value, err_msg=f"{name}:{key}")
+
+
+@pytest.mark.sumo
+def test_expert_evaluation_is_the_same_with_and_without_regions() -> None:
+    route = plan_route(generate_routes("Town05", "short", 1, seed=3)[0])
+    outcomes = []
+    for regions in (False, True):
+        monitor = RouteMonitor()
+        config = RolloutConfig(vehicles=120, pedestrians=60, scenario_rate_per_km=4.0,
+                               max_time_s=60.0, actor_regions=regions)
+        run_route(route, ExpertAgent(), 11, config, [monitor])
+        outcomes.append(monitor.outcome())
+    reference, regional = outcomes
+    assert regional.events == reference.events
+    np.testing.assert_array_equal(regional.path, reference.path)
+    assert regional.path.shape[0] > 500
+
+
+class _Blind:
+    """A sensor-driven agent that drives a fixed pattern and keeps what it was shown."""
+
+    privileged, needs_sensors = False, True
+    camera_every_ticks = 2
+
+    def __init__(self) -> None:
+        self.seen: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def reset(self, route: object, rng: np.random.Generator) -> None:
+        self.seen.clear()
+
+    def act(self, observation: object) -> Control:
+        frame = observation.sensors  # type: ignore[attr-defined]
+        self.seen.append((frame.camera, frame.lidar_bev))
+        tick = len(self.seen)
+        return Control(steer=0.05 * math.sin(tick / 15.0), throttle=0.35 if tick % 90 < 70
+                       else 0.0, brake=0.0 if tick % 90 < 70 else 0.6)
+
+
+@pytest.mark.sumo
+def test_sensor_frames_are_the_same_with_and_without_regions() -> None:
+    from sensors.rig import sensor_source_factory
+
+    route = plan_route(generate_routes("Town05", "short", 1, seed=1)[0])
+    seen = []
+    for regions in (False, True):
+        agent = _Blind()
+        config = RolloutConfig(vehicles=120, pedestrians=60, scenario_rate_per_km=4.0,
+                               max_time_s=12.0, actor_regions=regions)
+        run_route(route, agent, 4, config, [RouteMonitor()], sensor_source_factory(agent))
+        seen.append(agent.seen)
+    reference, regional = seen
+    assert len(reference) == len(regional) > 200
+    for k, ((cam, bev), (cam_r, bev_r)) in enumerate(zip(reference, regional, strict=True)):
+        np.testing.assert_array_equal(cam_r, cam, err_msg=f"camera, tick {k}")
+        np.testing.assert_array_equal(bev_r, bev, err_msg=f"lidar, tick {k}")
