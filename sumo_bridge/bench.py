@@ -2,9 +2,11 @@
 
 Both runs use the same net, seed and demand (the same seeded background vehicles and
 walkers, respawned on arrival). The bridge run adds the co-simulated ego and builds a
-full snapshot every tick; the bare run only calls ``simulationStep`` and replaces
-arrivals. The bare run happens in a subprocess (libsumo allows one simulation per
-process). Overhead = bare steps/s / bridge steps/s (target <= 1.5).
+full snapshot every tick, and then again with a snapshot of the actors within REGION_M
+of the ego (what the collector's and evaluator's readers ask for); the bare run only
+calls ``simulationStep`` and replaces arrivals. The bare run happens in a subprocess
+(libsumo allows one simulation per process). Overhead = bare steps/s / bridge steps/s
+(target <= 1.5).
 """
 
 from __future__ import annotations
@@ -21,20 +23,24 @@ import numpy as np
 from tqdm import tqdm
 
 from sumo_bridge.session import Session, SessionConfig, resolve_net, sumo_args
-from sumo_bridge.snapshot import Control
+from sumo_bridge.snapshot import ActorRegion, Control, EgoState, Interest
 from sumo_bridge.traffic import Traffic
 
 WARMUP_S = 10.0  # simulated seconds before timing starts (initial insertions)
 EGO_CRUISE_MPS = 6.0
 CHUNKS = 6  # timed parts per run; the fastest counts
+REGION_M = 60.0  # the expert's reach at about the bench's cruise speed (pipeline.expert)
 
 
 def _ticks(seconds: float, step_s: float) -> int:
     return max(1, round(seconds / step_s))
 
 
-def bridge_steps_per_s(config: SessionConfig, seconds: float) -> tuple[float, int]:
-    """Steps/s of Session.step with the ego cruising and a snapshot each tick; actor count."""
+def bridge_steps_per_s(config: SessionConfig, seconds: float, region_m: float | None = None
+                       ) -> tuple[float, int]:
+    """Steps/s of Session.step with the ego cruising and a snapshot each tick, of every
+    actor or (``region_m``) of those within that many metres of the ego; actor count."""
+    interest = None if region_m is None else _around_ego(region_m)
     with Session(config) as sim:
         lane = max((ln for ln in sim.geometry.lanes if not ln.internal),
                    key=lambda ln: ln.length_m)
@@ -47,10 +53,17 @@ def bridge_steps_per_s(config: SessionConfig, seconds: float) -> tuple[float, in
             for n in _chunks(_ticks(seconds, config.step_s)):
                 start = time.process_time()
                 for _ in range(n):
-                    snap = sim.step(_cruise(snap.ego.speed_mps if snap.ego else 0.0))
+                    snap = sim.step(_cruise(snap.ego.speed_mps if snap.ego else 0.0), interest)
                 chunks.append(n / (time.process_time() - start))
                 bar.update(n)
         return max(chunks), len(snap.actors)
+
+
+def _around_ego(radius_m: float) -> Interest:
+    def interest(tick: int, ego: EgoState) -> ActorRegion:
+        return ActorRegion.disc(ego.position, radius_m)
+
+    return interest
 
 
 def _chunks(n: int) -> list[int]:
@@ -84,15 +97,21 @@ def bare_steps_per_s(config: SessionConfig, seconds: float) -> float:
 
 @dataclass(frozen=True, slots=True)
 class SimBench:
-    """bridge_sps / bare_sps [steps/s of CPU time]; actors in the bridge's last snapshot."""
+    """bridge_sps (every actor each tick), region_sps (the actors within REGION_M of the
+    ego), bare_sps [steps/s of CPU time]; actors in the bridge's last snapshot."""
 
     bridge_sps: float
+    region_sps: float
     bare_sps: float
     actors: int
 
     @property
     def overhead(self) -> float:
         return self.bare_sps / self.bridge_sps
+
+    @property
+    def region_overhead(self) -> float:
+        return self.bare_sps / self.region_sps
 
 
 def _bare_in_subprocess(config: SessionConfig, seconds: float) -> float:
@@ -108,8 +127,9 @@ def measure(config: SessionConfig, seconds: float) -> SimBench:
     must not pass for bridge overhead, nor hide it)."""
     before = _bare_in_subprocess(config, seconds)
     bridge_sps, actors = bridge_steps_per_s(config, seconds)
+    region_sps, _ = bridge_steps_per_s(config, seconds, REGION_M)
     after = _bare_in_subprocess(config, seconds)
-    return SimBench(bridge_sps, max(before, after), actors)
+    return SimBench(bridge_sps, region_sps, max(before, after), actors)
 
 
 def run(args: argparse.Namespace) -> None:
@@ -119,14 +139,18 @@ def run(args: argparse.Namespace) -> None:
     print(f"town {args.town}: {config.vehicle_count} vehicles, {config.walker_count} walkers "
           f"requested, {result.actors} actors in the last snapshot, {args.seconds:.0f} s "
           "simulated")
-    for name, sps in (("bridge (ego + snapshot every tick)", result.bridge_sps),
+    for name, sps in (("bridge (ego + snapshot of every actor every tick)", result.bridge_sps),
+                      (f"bridge (ego + snapshot of the actors within {REGION_M:.0f} m)",
+                       result.region_sps),
                       ("bare libsumo (same net and demand)", result.bare_sps)):
         print(f"{name}: {sps:8.1f} steps/s (real-time factor {sps * config.step_s:.1f})")
-    print(f"overhead: {result.overhead:.2f}x (target <= 1.5x); CPU time of the simulating "
-          f"process, fastest of {CHUNKS} parts")
-    print("bound: the snapshot reads every actor with direct libsumo getters (5 per "
-          "vehicle, 4 per walker, ~0.15-0.4 us each: ~0.3 ms per tick at 180 actors); "
-          "per-object and context subscriptions measured slower (sumo_bridge/extract.py)")
+    print(f"overhead: {result.overhead:.2f}x with every actor, {result.region_overhead:.2f}x "
+          f"with the actors within {REGION_M:.0f} m (target <= 1.5x); CPU time of the "
+          f"simulating process, fastest of {CHUNKS} parts")
+    print("every actor: direct libsumo getters, 5 per vehicle and 4 per walker at ~0.15-0.4 "
+          "us each, ~0.3 ms a tick at 180 actors; subscriptions measured slower "
+          "(sumo_bridge/extract.py). Collection and evaluation read regions: each reader "
+          "says which actors it looks at (sumo_bridge.snapshot.ActorRegion)")
 
 
 def main() -> None:
