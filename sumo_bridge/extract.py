@@ -17,6 +17,7 @@ lane, so that is not exact. This read is what bounds the bridge's overhead.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Collection
 from itertools import chain
 from typing import Any
@@ -54,13 +55,18 @@ class _Getters:
 
 
 _V, _P = _Getters("vehicle"), _Getters("person")
+_EMPTY, _EMPTY_XY = np.zeros(0), np.zeros((0, 2))  # np.concatenate copies: never written
 
 
 def _column(getter: object, ids: list[str]) -> npt.NDArray[np.float64]:
+    if not ids:
+        return _EMPTY
     return np.fromiter(map(getter, ids), dtype=np.float64, count=len(ids))  # type: ignore
 
 
 def _xy(getter: object, ids: list[str]) -> npt.NDArray[np.float64]:
+    if not ids:
+        return _EMPTY_XY
     flat = np.fromiter(chain.from_iterable(map(getter, ids)),  # type: ignore
                        dtype=np.float64, count=2 * len(ids))
     return flat.reshape(len(ids), 2)
@@ -93,6 +99,7 @@ class ActorReader:
         self._seen_xy = np.zeros((0, 2))  # SUMO position when last read
         self._seen_tick = np.zeros(0)  # ... and the tick (-inf: never, or not SUMO's)
         self._pinned = np.zeros(0, dtype=bool)  # not driven by SUMO alone
+        self._any_pinned = False
         self._tick_reach_m: float | None = None
 
     def after_step(self) -> None:
@@ -132,6 +139,7 @@ class ActorReader:
             self._front_slack[:n_veh] = 0.5 * self._size[:n_veh, 0]
             old = np.array([self._index.get(a, -1) for a in ids], dtype=np.int64)
             self._pinned = ~np.array([a in self.driven_by_sumo for a in ids], dtype=bool)
+            self._any_pinned = bool(self._pinned.any())
             known = (old >= 0) & ~self._pinned
             seen_xy, seen_tick = np.zeros((len(ids), 2)), np.full(len(ids), -np.inf)
             seen_xy[known] = self._seen_xy[old[known]]
@@ -159,8 +167,7 @@ class ActorReader:
         For a region, only the positions of actors that may be in it are read: those not
         driven by SUMO, those never read, and those whose last read position lies within
         reach of the region (half their length, plus :meth:`tick_reach_m` per tick since).
-        Only the actors within half their length of it get their angle read, and only
-        those inside it the rest."""
+        Those get their angle read too, and only those inside the region the rest."""
         ids = vehicles + persons
         if not ids:
             return Actors.empty()
@@ -178,10 +185,9 @@ class ActorReader:
             pos = np.concatenate([_xy(_V.getPosition, vehicles), _xy(_P.getPosition, persons)])
             self._seen_xy[maybe] = pos
             self._seen_tick[maybe] = tick
-            near = np.flatnonzero(region.contains(pos, self._front_slack[maybe]))
-            vehicles, persons, n_veh = _narrow(vehicles, persons, near)
-            pos, sel = pos[near], maybe[near]
-        self._seen_tick[self._pinned] = -np.inf  # always read again
+            sel = maybe
+        if self._any_pinned:
+            self._seen_tick[self._pinned] = -np.inf  # always read again
         angle = np.concatenate([_column(_V.getAngle, vehicles), _column(_P.getAngle, persons)])
         yaw = sumo_angles_to_yaw(angle)
         half = 0.5 * (size[:n_veh, 0] if sel is None else size[sel[:n_veh], 0])
@@ -212,9 +218,10 @@ def _narrow(vehicles: list[str], persons: list[str], keep: npt.NDArray[np.int64]
             ) -> tuple[list[str], list[str], int]:
     """The vehicles and persons at positions ``keep`` (sorted) of vehicles + persons, and
     how many of them are vehicles."""
-    n_veh = int(np.searchsorted(keep, len(vehicles)))
-    kept_v = [vehicles[i] for i in keep[:n_veh].tolist()]
-    kept_p = [persons[i - len(vehicles)] for i in keep[n_veh:].tolist()]
+    rows = keep.tolist()
+    n_veh = bisect.bisect_left(rows, len(vehicles))
+    kept_v = [vehicles[i] for i in rows[:n_veh]]
+    kept_p = [persons[i - len(vehicles)] for i in rows[n_veh:]]
     return kept_v, kept_p, n_veh
 
 
