@@ -18,7 +18,14 @@ import numpy as np
 from networks.geometry import MapGeometry
 from pipeline.agents import Agent, AgentInput, SensorFrame
 from pipeline.plan import DenseRoute
-from sumo_bridge.snapshot import SIM_STEP_S, ActorRegion, Control, EgoState, Interest, Snapshot
+from sumo_bridge.snapshot import (
+    SIM_STEP_S,
+    ActorRegion,
+    Control,
+    EgoState,
+    Interest,
+    Snapshot,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,7 +149,7 @@ def snapshot_interest(readers: Sequence[object]) -> Interest | None:
         regions.append(region)
 
     def interest(tick: int, ego: EgoState) -> ActorRegion | None:
-        return ActorRegion.union(region(tick, ego) for region in regions)
+        return ActorRegion.union([region(tick, ego) for region in regions])
 
     return interest
 

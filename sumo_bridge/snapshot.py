@@ -138,6 +138,8 @@ class ActorRegion:
 
     def __or__(self, other: ActorRegion) -> ActorRegion:
         """Both regions' discs (discs with the same centre merged into the larger)."""
+        if not other.discs or not self.discs:
+            return self if other.discs == () else other
         discs = list(self.discs)
         for x, y, r in other.discs:
             for k, (x0, y0, r0) in enumerate(discs):
