@@ -93,7 +93,7 @@ class Nudger:
         assert snap.ego is not None
         actors = snap.actors
         cars = actors_near(snap, (actors.kind == ActorKind.VEHICLE) & (actors.speed_mps > 1.0),
-                     beside_radius_m(snap.ego.length_m))
+                           beside_radius_m(snap.ego.length_m))
         if not len(cars):
             return False
         lo = self.index.index_at(s_ego - BEHIND_M)

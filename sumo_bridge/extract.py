@@ -12,7 +12,12 @@ per-object subscriptions (+~0.3 ms per step) and one context subscription on the
 covering the net (+~1.4 ms) are slower; reading row-wise (all variables per actor) saves
 ~10 % of the getter time but the transposition back into columns eats it. Actors whose
 speed is 0 (~20 %) could skip position/angle, but SUMO may change a standing vehicle's
-lane, so that is not exact. This read is what bounds the bridge's overhead.
+lane, so that is not exact. The full read is what bounds the bridge's overhead.
+
+So the readers of a snapshot say which actors they look at (an ActorRegion) and the read
+skips the rest: a warm region read of Town05 around the ego takes ~50 us against ~200 us
+for every actor, and a far background actor's position is read again only once its
+speed bound lets it reach the region.
 """
 
 from __future__ import annotations
