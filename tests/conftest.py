@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -26,3 +27,12 @@ def _isolated_user_dirs(tmp_path_factory: pytest.TempPathFactory) -> None:
 
 
 needs_shared = pytest.mark.skipif(not CARLA_MAPS.is_dir(), reason="../shared/carla is absent")
+
+
+def shard_arrays(root: Path) -> dict[str, dict[str, np.ndarray]]:
+    """Every shard of the dataset at ``root``: file name -> key -> array."""
+    out = {}
+    for path in sorted((root / "shards").glob("*.npz")):
+        with np.load(path) as data:
+            out[path.name] = {k: data[k] for k in data.files}
+    return out

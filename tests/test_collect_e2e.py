@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from pipeline.dataset import load_shard
+from tests.conftest import shard_arrays
 
 pytestmark = pytest.mark.sumo
 
@@ -28,14 +29,6 @@ def _pipeline(*args: str, check: bool = True) -> subprocess.CompletedProcess[str
     return proc
 
 
-def _shards(root: Path) -> dict[str, dict[str, np.ndarray]]:
-    out = {}
-    for path in sorted((root / "shards").glob("*.npz")):
-        with np.load(path) as data:
-            out[path.name] = {k: data[k] for k in data.files}
-    return out
-
-
 @pytest.fixture(scope="module")
 def collected(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("collect") / "data"
@@ -47,7 +40,7 @@ def test_collect_writes_shards_manifest_and_labels(collected: Path) -> None:
     manifest = json.loads((collected / "manifest.json").read_text())
     assert manifest["format"] == "sumodrive-dataset/1"
     assert (collected / "routes.xml").is_file()
-    shards = _shards(collected)
+    shards = shard_arrays(collected)
     assert len(shards) == len(manifest["shards"]) >= 1
     for arrays in shards.values():
         t = len(arrays["camera"])
@@ -102,7 +95,7 @@ def test_killed_collection_resumes_to_the_same_dataset(collected: Path, tmp_path
     proc.kill()
     proc.wait()
     _pipeline("collect", *SMALL, "--out", str(out), "--resume")
-    reference, resumed = _shards(collected), _shards(out)
+    reference, resumed = shard_arrays(collected), shard_arrays(out)
     assert reference.keys() == resumed.keys()
     for name, arrays in reference.items():
         for key, value in arrays.items():
@@ -128,7 +121,7 @@ def test_shifted_views_keep_the_drive_and_relabel_it(collected: Path, tmp_path: 
 
     out = tmp_path / "shifted"
     _pipeline("collect", *SMALL, "--out", str(out), "--shift-views", "1")
-    reference, shifted = _shards(collected), _shards(out)
+    reference, shifted = shard_arrays(collected), shard_arrays(out)
     assert reference.keys() == shifted.keys()
     for name, arrays in shifted.items():
         real = reference[name]

@@ -19,6 +19,7 @@ from sumo_bridge.extract import DEFAULT_SIZE, ActorReader
 from sumo_bridge.session import EGO_ID, Session, SessionConfig
 from sumo_bridge.snapshot import ACTOR_REACH_M, NOTHING, ActorRegion, Actors, Control
 from sumo_bridge.traffic import VEHICLE_TYPES, WALKER_TYPE
+from tests.conftest import shard_arrays
 
 
 def test_region_contains_and_unions() -> None:
@@ -78,14 +79,6 @@ def test_region_read_matches_the_full_read_filtered() -> None:
         assert skipped > 600 * 50, "far actors' positions should mostly go unread"
 
 
-def _shards(root: Path) -> dict[str, dict[str, np.ndarray]]:
-    out = {}
-    for path in sorted((root / "shards").glob("*.npz")):
-        with np.load(path) as data:
-            out[path.name] = {k: data[k] for k in data.files}
-    return out
-
-
 @pytest.mark.sumo
 def test_collection_is_the_same_with_and_without_regions(tmp_path: Path) -> None:
     def run(regions: bool) -> dict[str, dict[str, np.ndarray]]:
@@ -95,7 +88,7 @@ def test_collection_is_the_same_with_and_without_regions(tmp_path: Path) -> None
                                rollout=rollout, shift_views=0.5)
         out = tmp_path / f"regions_{regions}"
         collect(config, out)
-        return _shards(out)
+        return shard_arrays(out)
 
     reference, regional = run(False), run(True)
     assert reference.keys() == regional.keys() and reference
