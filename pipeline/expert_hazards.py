@@ -71,6 +71,7 @@ class RouteIndex:
         self.s_m = route.s_m
         self._s_list = [float(v) for v in route.s_m]  # for bisect: ~10 lookups a tick
         self._i = 0
+        self._memo: tuple[float, float, int, float] | None = None  # see progress()
         dyaw = np.abs(np.diff(np.unwrap(route.yaw_rad)))
         ds = np.maximum(np.diff(route.s_m), 1e-6)
         kappa = np.concatenate([dyaw / ds, [0.0]])
@@ -82,7 +83,25 @@ class RouteIndex:
                           route.lane_ids[i][1:].rsplit("_", 2)[0]) for i in starts)
 
     def progress(self, xy: FloatArray) -> float:
-        """Arc length [m] of the ego's projection; never moves backwards."""
+        """Arc length [m] of the ego's projection; never moves backwards.
+
+        The expert asks up to three times a tick for the same position: a call that left
+        the search window where it was is remembered, and the next call with the same
+        position and path gets its answer (the same the search would give again)."""
+        x, y = float(xy[0]), float(xy[1])
+        memo = self._memo
+        if memo is not None and memo[0] == x and memo[1] == y and memo[2] == self._i:
+            return memo[3]
+        before = self._i
+        s = self._search(xy)
+        self._memo = (x, y, before, s) if self._i == before else None
+        return s
+
+    def path_changed(self) -> None:
+        """Call after writing ``points`` (the nudger): forget the remembered progress."""
+        self._memo = None
+
+    def _search(self, xy: FloatArray) -> float:
         lo = max(self._i - self.SEARCH_BACK, 0)
         hi = min(self._i + self.SEARCH_AHEAD, len(self.points))
         d = np.linalg.norm(self.points[lo:hi] - xy, axis=1)

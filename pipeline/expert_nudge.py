@@ -86,6 +86,7 @@ class Nudger:
             changed = True
         if changed:
             self.index.points[:] = self.base + self._normal * self._shift[:, None]
+            self.index.path_changed()
         return changed
 
     def _traffic_beside(self, snap: Snapshot, s_ego: float, shift: float) -> bool:

@@ -240,3 +240,17 @@ def test_nudge_waits_for_traffic_coming_from_behind() -> None:
     assert expert._index.points[60, 1] == 0.0  # not shifted yet
     _drive(expert, geometry, [31.0], 5.0, actors=_actors([parked]))  # it has gone by
     assert expert._index.points[60, 1] == pytest.approx(1.7)
+
+
+def test_route_progress_is_remembered_only_while_position_and_path_stay() -> None:
+    from pipeline.expert_hazards import RouteIndex
+
+    index, fresh = RouteIndex(_route()), RouteIndex(_route())
+    for probe in (index, fresh):
+        probe.progress(np.array([30.2, 0.5]))
+    assert index.progress(np.array([30.2, 0.5])) == pytest.approx(30.2)  # remembered now
+    index.points[:, 0] -= 5.0  # the nudger's kind of write: the path moves under the ego
+    index.path_changed()
+    fresh.points[:, 0] -= 5.0
+    assert index.progress(np.array([30.2, 0.5])) == fresh.progress(np.array([30.2, 0.5]))
+    assert index.progress(np.array([30.2, 0.5])) == pytest.approx(35.2)
