@@ -305,6 +305,20 @@ def range_image(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     return _range_image(_rays(snapshot, config, phase), snapshot, geometry)
 
 
+def _draws(rng: np.random.Generator, total: int, part: slice) -> FloatArray:
+    """``rng.random(total)[part]``, leaving ``rng`` where ``rng.random(total)`` leaves it.
+    A PCG64 stream (``np.random.default_rng``) skips the draws outside the part instead of
+    making them: each double is one 64-bit step, and ``advance`` jumps steps."""
+    bits = rng.bit_generator
+    if type(bits) is not np.random.PCG64 or bits.state["has_uint32"]:
+        return rng.random(total)[part]  # other streams, or a buffered half draw to keep
+    start, stop, _ = part.indices(total)
+    bits.advance(start)
+    drawn = rng.random(stop - start)
+    bits.advance(total - stop)
+    return drawn
+
+
 def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
                 rng: np.random.Generator, *, phase: int,
                 window_rad: float | None = None) -> npt.NDArray[np.float32]:
@@ -318,19 +332,23 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     the whole phase leaves it. Consumers that keep only what lies ahead use it."""
     rays = _rays(snapshot, config, phase, window_rad)
     total = len(_fan(config, phase % config.ticks_per_revolution).directions[0])
-    general, intensity_draw = rng.random(total), rng.random(total)
-    noise = rng.normal(0.0, config.noise_std_m, total) if config.noise_std_m > 0.0 else None
+    cast = slice(rays.skip, rays.skip + len(rays.directions[0]))
+    noise = None
+    if config.noise_std_m > 0.0:
+        general, intensity_draw = rng.random(total)[cast], rng.random(total)[cast]
+        noise = rng.normal(0.0, config.noise_std_m, total)[cast]
+    else:
+        general, intensity_draw = _draws(rng, total, cast), _draws(rng, total, cast)
     image = _range_image(rays, snapshot, geometry).reshape(-1)
-    cast = slice(rays.skip, rays.skip + len(image))
-    idx = np.flatnonzero((general[cast] >= config.dropoff_general) & (image <= config.range_m))
+    idx = np.flatnonzero((general >= config.dropoff_general) & (image <= config.range_m))
     t = image[idx]
     intensity = np.exp(-config.atmosphere_attenuation * t)
     limit = config.dropoff_intensity_limit
     p_drop = np.maximum(config.dropoff_zero_intensity * (1.0 - intensity / limit), 0.0)
-    stay = intensity_draw[cast].take(idx) >= p_drop
+    stay = intensity_draw.take(idx) >= p_drop
     idx, t, intensity = idx[stay], t[stay], intensity[stay]
     if noise is not None:
-        t = t + noise[cast].take(idx)
+        t = t + noise.take(idx)
     t32 = t.astype(np.float32)
     pts = np.empty((len(t), 4), dtype=np.float32)
     for k, (d, m) in enumerate(zip(rays.directions, config.mount_m, strict=True)):

@@ -387,3 +387,17 @@ def test_nearby_walls_and_props_match_a_fresh_selection_wherever_asked() -> None
         fresh_props = scene.props.take(scene.prop_index.near(xy, radius + PROP_REACH_M))
         np.testing.assert_array_equal(props.centre, fresh_props.centre)
     assert len(scene.walls_cache) <= 4 and len(scene.props_cache) <= 4
+
+
+def test_lidar_draws_skip_exactly_what_a_full_draw_would_make() -> None:
+    from sensors.lidar import _draws
+
+    for total, lo, hi in [(100, 0, 100), (100, 10, 60), (1000, 999, 1000), (50, 20, 20)]:
+        skipping, drawing = np.random.default_rng(7), np.random.default_rng(7)
+        skipping.random(3), drawing.random(3)
+        np.testing.assert_array_equal(_draws(skipping, total, slice(lo, hi)),
+                                      drawing.random(total)[lo:hi])
+        assert skipping.bit_generator.state == drawing.bit_generator.state
+    other = np.random.Generator(np.random.MT19937(7))  # no advance(): drawn in full
+    np.testing.assert_array_equal(_draws(other, 10, slice(2, 5)),
+                                  np.random.Generator(np.random.MT19937(7)).random(10)[2:5])
