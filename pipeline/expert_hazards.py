@@ -254,6 +254,8 @@ class Hazards:
         v = ego.speed_mps
         look = _leader_look(v, decel)
         cars = actors_near(snap, actors.kind != ActorKind.PEDESTRIAN, _leader_radius(ego, decel))
+        if not len(cars):
+            return math.inf, math.inf
         corridor = 0.5 * ego.width_m + CORRIDOR_MARGIN_M
         # Every point tested below lies within half a diagonal plus a second's travel of
         # the actor's centre: cars whose centre is farther than that beyond the corridor
@@ -301,6 +303,8 @@ class Hazards:
         assert ego is not None
         look = _walker_look(ego.speed_mps, decel)
         walkers = actors_near(snap, actors.kind == ActorKind.PEDESTRIAN, _walker_radius(ego, decel))
+        if not len(walkers):
+            return math.inf
         # a walker standing still (waiting at the kerb) only counts where it stands
         speed = actors.speed_mps[walkers]
         reach = np.where(speed > WALKER_STILL_MPS, np.maximum(speed * WALKER_HORIZON_S, 1.5), 0.0)
