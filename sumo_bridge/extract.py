@@ -23,6 +23,7 @@ speed bound lets it reach the region.
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Collection
 from itertools import chain
 from typing import Any
@@ -35,6 +36,7 @@ from sumo_bridge.frames import sumo_angles_to_yaw
 from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, LightState
 
 DEFAULT_SIZE = (4.5, 1.8, 1.5)  # SUMO's default passenger car, for actors we did not spawn
+_STATIC_PROGRAM = 0  # libsumo TraCILogic.type of a fixed-time traffic-light program
 JUMP_SLACK_M = 2.0  # ours: room for a position jump where one lane's shape ends off the next's
 _LUT = np.full(256, LightState.OFF, dtype=np.int64)
 for _char in "rsyugGoO":
@@ -231,7 +233,11 @@ def _narrow(vehicles: list[str], persons: list[str], keep: npt.NDArray[np.int64]
 
 
 class SignalReader:
-    """Signal state per controlled link, in a fixed order of (tls_id, link_index) keys."""
+    """Signal state per controlled link, in a fixed order of (tls_id, link_index) keys.
+
+    When every traffic light runs a static program (netconvert's default; this project
+    never sets a light), the state cannot change before the earliest next switch SUMO
+    reports, and until then the last state is handed out again (read-only)."""
 
     def __init__(self, keys: tuple[tuple[str, int], ...] | None) -> None:
         tls_ids = tuple(sorted(libsumo.trafficlight.getIDList()))
@@ -245,9 +251,21 @@ class SignalReader:
         self.keys = keys
         self._tls_ids = tls_ids
         self._index = np.array([offsets[t] + i for t, i in keys], dtype=np.int64)
+        self._static = all(logic.type == _STATIC_PROGRAM for tls in tls_ids
+                           for logic in libsumo.trafficlight.getAllProgramLogics(tls))
+        self._last: npt.NDArray[np.int64] | None = None
+        self._valid_until = -math.inf  # simulation time [s] of the earliest next switch
 
     def state(self) -> npt.NDArray[np.int64]:
-        """(L,) LightState values in ``keys`` order."""
+        """(L,) LightState values in ``keys`` order (do not write to it)."""
+        if self._last is not None and libsumo.simulation.getTime() < self._valid_until:
+            return self._last
         joined = "".join(map(libsumo.trafficlight.getRedYellowGreenState, self._tls_ids))
         codes = np.frombuffer(joined.encode("ascii"), dtype=np.uint8)
-        return _LUT[codes[self._index]] if len(self._index) else np.zeros(0, np.int64)
+        state = _LUT[codes[self._index]] if len(self._index) else np.zeros(0, np.int64)
+        if self._static:
+            state.flags.writeable = False
+            self._last = state
+            self._valid_until = min(map(libsumo.trafficlight.getNextSwitch, self._tls_ids),
+                                    default=math.inf)
+        return state

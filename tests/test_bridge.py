@@ -270,3 +270,23 @@ def test_bench_sim_measures_bridge_and_bare(capsys: pytest.CaptureFixture[str]) 
     bench.run(argparse.Namespace(town="Town05", seconds=1.0, vehicles=10, seed=0))
     out = capsys.readouterr().out
     assert "bridge (ego" in out and "bare libsumo" in out and "overhead:" in out
+
+
+def test_signal_states_between_switches_match_fresh_reads() -> None:
+    """The reader hands out its last state until the next switch SUMO announces: over two
+    minutes of Town05's programs every tick's state equals a fresh read, and it changes."""
+    import libsumo
+
+    from sumo_bridge.extract import _LUT
+
+    with Session(SessionConfig(town="Town05", vehicles=0, pedestrians=0)) as sim:
+        reader, changes, last = sim._signals, 0, None
+        tls = reader._tls_ids
+        for _ in range(2400):
+            snap = sim.step()
+            joined = "".join(libsumo.trafficlight.getRedYellowGreenState(t) for t in tls)
+            fresh = _LUT[np.frombuffer(joined.encode(), np.uint8)[reader._index]]
+            np.testing.assert_array_equal(snap.signal_state, fresh)
+            changes += last is not None and not np.array_equal(last, fresh)
+            last = fresh
+        assert reader._static and changes > 20
