@@ -49,6 +49,7 @@ class _Getters:
 
     def __init__(self, domain: str) -> None:
         self.getIDList = self._pick(domain, "getIDList")
+        self.getIDCount = self._pick(domain, "getIDCount")
         self.getPosition = self._pick(domain, "getPosition")
         self.getAngle = self._pick(domain, "getAngle")
         self.getSpeed = self._pick(domain, "getSpeed")
@@ -98,6 +99,8 @@ class ActorReader:
         self.teleports = 0
         self.arrived_vehicles: tuple[str, ...] = ()
         self.arrived_persons: tuple[str, ...] = ()
+        self.departed_vehicles: tuple[str, ...] = ()
+        self._ids: tuple[list[str], list[str], bool, int] | None = None  # see ids()
         self._static_for: tuple[str, ...] = ()  # ids the cached per-actor arrays belong to
         self._size = np.zeros((0, 3))
         self._kind = np.zeros(0, np.int64)
@@ -110,10 +113,14 @@ class ActorReader:
         self._tick_reach_m: float | None = None
 
     def after_step(self) -> None:
-        """Remember what arrived this step, count teleports."""
+        """Remember what arrived and departed this step, count teleports."""
         self.arrived_vehicles = tuple(libsumo.simulation.getArrivedIDList())
         self.arrived_persons = tuple(libsumo.simulation.getArrivedPersonIDList())
+        self.departed_vehicles = tuple(libsumo.simulation.getDepartedIDList())
         teleports = libsumo.simulation.getStartingTeleportNumber()
+        if (self.arrived_vehicles or self.arrived_persons or self.departed_vehicles
+                or teleports or libsumo.simulation.getDepartedPersonIDList()):
+            self._ids = None
         if teleports:  # a jump no speed bounds: forget where everybody was
             self.teleports += teleports
             self._seen_tick[:] = -np.inf
@@ -157,14 +164,22 @@ class ActorReader:
         return self._size, self._kind
 
     def ids(self) -> tuple[list[str], list[str], str]:
-        """Vehicle ids but the ego's, person ids, and the lane SUMO mapped the ego onto at
-        the last step ("" before it departed)."""
-        vehicles = list(_V.getIDList())
-        ego_lane = ""
-        if self.ego_id in vehicles:
-            ego_lane = _V.getLaneID(self.ego_id)
-            vehicles.remove(self.ego_id)
-        return vehicles, list(_P.getIDList()), ego_lane
+        """Vehicle ids but the ego's, person ids (do not change these lists), and the lane
+        SUMO mapped the ego onto at the last step ("" before it departed).
+
+        The id lists are read again only when they may have changed: after a step in which
+        something departed, arrived or teleported, or when SUMO's counts differ from the
+        lists' (an actor removed outside a step). SUMO keeps its actors in a map, so the
+        same set comes back in the same order."""
+        cached = self._ids
+        n_veh, n_per = _V.getIDCount(), _P.getIDCount()
+        if cached is None or cached[3] != n_veh or len(cached[1]) != n_per:
+            vehicles = list(_V.getIDList())
+            ego_in = self.ego_id in vehicles
+            if ego_in:
+                vehicles.remove(self.ego_id)
+            cached = self._ids = (vehicles, list(_P.getIDList()), ego_in, n_veh)
+        return cached[0], cached[1], _V.getLaneID(self.ego_id) if cached[2] else ""
 
     def read(self, vehicles: list[str], persons: list[str], tick: int,
              region: ActorRegion | None = None) -> Actors:

@@ -291,9 +291,9 @@ class Session:
         except libsumo.TraCIException as exc:
             raise SimulationError(f"SUMO failed at tick {self._tick}: {exc}") from None
         self._tick += 1
-        if self._ego is not None:
-            self._clear_spawn(self._ego.position, libsumo.simulation.getDepartedIDList())
         self._reader.after_step()
+        if self._ego is not None:
+            self._clear_spawn(self._ego.position, self._reader.departed_vehicles)
         self.traffic.replace_arrived(self._reader.arrived_vehicles,
                                      self._reader.arrived_persons)
         if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:

@@ -66,7 +66,7 @@ def test_region_read_matches_the_full_read_filtered() -> None:
             snap = sim.step(Control(throttle=0.3) if tick % 80 < 60 else Control(brake=0.5))
             assert snap.ego is not None
             region = ActorRegion.disc(snap.ego.position, 20.0 + tick % 50) | fixed
-            vehicles, persons, _ = regional.ids()
+            vehicles, persons, _ = sim._reader.ids()  # the reader that sees every step
             got = regional.read(vehicles, persons, tick, region)
             every = full.read(vehicles, persons, tick)
             inside = np.flatnonzero(region.contains(every.position))
