@@ -60,10 +60,11 @@ class SensorRig:
 
     def camera_region(self, ego: EgoState, moved_m: float = 0.0) -> ActorRegion:
         """Every actor the camera draws when mounted on ``ego`` or on a pose up to
-        ``moved_m`` [m] from it: centres within the draw distance of the camera."""
+        ``moved_m`` [m] from it: boxes with their centre within the draw distance of the
+        camera, brake lamps with any of their footprint within it."""
         cfg = self.camera_config
         return ActorRegion.disc(ego.position, cfg.draw_distance_m + abs(cfg.mount_x_m)
-                                + moved_m + REGION_SLACK_M)
+                                + moved_m + ACTOR_REACH_M + REGION_SLACK_M)
 
     def lidar_region(self, ego: EgoState, moved_m: float = 0.0) -> ActorRegion:
         """Every actor that can put a point into the BEV (or hide one) when the LiDAR is on

@@ -138,8 +138,10 @@ class ActorRegion:
 
     def __or__(self, other: ActorRegion) -> ActorRegion:
         """Both regions' discs (discs with the same centre merged into the larger)."""
-        if not other.discs or not self.discs:
-            return self if other.discs == () else other
+        if not other.discs:
+            return self
+        if not self.discs:
+            return other
         discs = list(self.discs)
         for x, y, r in other.discs:
             for k, (x0, y0, r0) in enumerate(discs):

@@ -401,3 +401,23 @@ def test_lidar_draws_skip_exactly_what_a_full_draw_would_make() -> None:
     other = np.random.Generator(np.random.MT19937(7))  # no advance(): drawn in full
     np.testing.assert_array_equal(_draws(other, 10, slice(2, 5)),
                                   np.random.Generator(np.random.MT19937(7)).random(10)[2:5])
+
+
+def test_camera_region_holds_every_actor_the_camera_draws() -> None:
+    """A braking car whose centre lies just past the draw distance still shows its brake
+    lamps: the rig's camera region keeps it, so a snapshot read for it draws the same."""
+    import dataclasses
+
+    from sensors.rig import SensorRig
+
+    rig = SensorRig()
+    rig.camera_config = dataclasses.replace(rig.camera_config, draw_distance_m=20.0)
+    road = _road()
+    snap = _snapshot([(CAM_X + 21.5, -1.75, 4.0, 1.8, 1.5)])
+    braking = dataclasses.replace(snap, actors=dataclasses.replace(
+        snap.actors, signals=np.array([8], np.int64)))
+    assert braking.ego is not None
+    lit = render_camera(braking, road, rig.camera_config)
+    assert _changed(lit, render_camera(snap, road, rig.camera_config)).any()  # lamps drawn
+    region = rig.camera_region(braking.ego)
+    assert region.contains(braking.actors.position).all()
