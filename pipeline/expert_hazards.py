@@ -164,14 +164,16 @@ def _walker_look(v: float, decel: float) -> float:
     return max(VEHICLE_MIN_M, 2.0 * v) + v ** 2 / (2 * decel)
 
 
-def _leader_radius(ego: EgoState, decel: float) -> float:
-    """Vehicles whose centre is farther than this [m] from the ego's are not leaders."""
-    return _leader_look(ego.speed_mps, decel) + ego.length_m + PREDICT_S * MAX_ACTOR_SPEED_MPS
+def _leader_radius(look: float, ego: EgoState) -> float:
+    """Vehicles whose centre is farther than this [m] from the ego's are not leaders
+    (``look`` from :func:`_leader_look`)."""
+    return look + ego.length_m + PREDICT_S * MAX_ACTOR_SPEED_MPS
 
 
-def _walker_radius(ego: EgoState, decel: float) -> float:
-    """Walkers whose centre is farther than this [m] from the ego's are not in its path."""
-    return _walker_look(ego.speed_mps, decel) + ego.length_m + WALKER_NEAR_EXTRA_M
+def _walker_radius(look: float, ego: EgoState) -> float:
+    """Walkers whose centre is farther than this [m] from the ego's are not in its path
+    (``look`` from :func:`_walker_look`)."""
+    return look + ego.length_m + WALKER_NEAR_EXTRA_M
 
 
 class Hazards:
@@ -198,7 +200,9 @@ class Hazards:
         """Every actor these checks may look at when the ego is ``ego``: those within the
         leader and walker radii (or ``other_m``, the caller's own radius) of the ego, and
         the vehicles near the junctions where the route yields."""
-        radius = max(_leader_radius(ego, decel), _walker_radius(ego, decel), other_m)
+        v = ego.speed_mps
+        radius = max(_leader_radius(_leader_look(v, decel), ego),
+                     _walker_radius(_walker_look(v, decel), ego), other_m)
         return ActorRegion.disc(ego.position, radius + REGION_SLACK_M) | self._yield_discs
 
     def _stop_line_s(self, entry: JunctionEntry) -> float:
@@ -253,7 +257,7 @@ class Hazards:
         assert ego is not None
         v = ego.speed_mps
         look = _leader_look(v, decel)
-        cars = actors_near(snap, actors.kind != ActorKind.PEDESTRIAN, _leader_radius(ego, decel))
+        cars = actors_near(snap, actors.kind != ActorKind.PEDESTRIAN, _leader_radius(look, ego))
         if not len(cars):
             return math.inf, math.inf
         corridor = 0.5 * ego.width_m + CORRIDOR_MARGIN_M
@@ -302,7 +306,7 @@ class Hazards:
         ego, actors = snap.ego, snap.actors
         assert ego is not None
         look = _walker_look(ego.speed_mps, decel)
-        walkers = actors_near(snap, actors.kind == ActorKind.PEDESTRIAN, _walker_radius(ego, decel))
+        walkers = actors_near(snap, actors.kind == ActorKind.PEDESTRIAN, _walker_radius(look, ego))
         if not len(walkers):
             return math.inf
         # a walker standing still (waiting at the kerb) only counts where it stands

@@ -212,7 +212,7 @@ class ActorReader:
             self._seen_tick[self._pinned] = -np.inf  # always read again
         angle = np.concatenate([_column(_V.getAngle, vehicles), _column(_P.getAngle, persons)])
         yaw = sumo_angles_to_yaw(angle)
-        half = 0.5 * (size[:n_veh, 0] if sel is None else size[sel[:n_veh], 0])
+        half = self._front_slack[:n_veh] if sel is None else self._front_slack[sel[:n_veh]]
         pos[:n_veh, 0] -= half * np.cos(yaw[:n_veh])  # front bumper -> centre
         pos[:n_veh, 1] -= half * np.sin(yaw[:n_veh])
         if region is not None and sel is not None:

@@ -4,7 +4,9 @@ as a snapshot of every actor, while the bridge skips the getters of the others."
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import pytest
@@ -14,12 +16,14 @@ from pipeline.expert import ExpertAgent
 from pipeline.planner import plan_route
 from pipeline.rollout import RolloutConfig, run_route
 from pipeline.route_gen import generate_routes
-from pipeline.route_monitor import RouteMonitor
+from pipeline.route_monitor import RouteMonitor, RouteOutcome
 from sumo_bridge.extract import DEFAULT_SIZE, ActorReader
 from sumo_bridge.session import EGO_ID, Session, SessionConfig
 from sumo_bridge.snapshot import ACTOR_REACH_M, NOTHING, ActorRegion, Actors, Control
 from sumo_bridge.traffic import VEHICLE_TYPES, WALKER_TYPE
 from tests.conftest import shard_arrays
+
+T = TypeVar("T")
 
 
 def test_region_contains_and_unions() -> None:
@@ -46,6 +50,32 @@ def _same_actors(got: Actors, want: Actors) -> None:
     for field in ("kind", "position", "yaw_rad", "speed_mps", "size", "signals"):
         np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
     assert got.lane_ids == want.lane_ids
+
+
+def _off_and_on(monkeypatch: pytest.MonkeyPatch, run: Callable[[bool], T]) -> tuple[T, T]:
+    """``run(actor_regions)`` with regions off, then on. Checks that the second run really
+    read for regions (nearly every snapshot, under half the actors), so that equal
+    results mean something."""
+    full_read = ActorReader.read
+    results, stats = [], []
+    for regions in (False, True):
+        seen = {"reads": 0, "regional": 0, "actors": 0}
+
+        def read(self: ActorReader, vehicles: list[str], persons: list[str], tick: int,
+                 region: ActorRegion | None = None, seen: dict[str, int] = seen) -> Actors:
+            actors = full_read(self, vehicles, persons, tick, region)
+            seen["reads"] += 1
+            seen["regional"] += region is not None
+            seen["actors"] += len(actors)
+            return actors
+
+        monkeypatch.setattr(ActorReader, "read", read)
+        results.append(run(regions))
+        stats.append(seen)
+    off, on = stats
+    assert off["regional"] == 0 and on["regional"] > 0.9 * on["reads"]
+    assert on["actors"] < 0.5 * off["actors"]
+    return results[0], results[1]
 
 
 @pytest.mark.sumo
@@ -80,7 +110,8 @@ def test_region_read_matches_the_full_read_filtered() -> None:
 
 
 @pytest.mark.sumo
-def test_collection_is_the_same_with_and_without_regions(tmp_path: Path) -> None:
+def test_collection_is_the_same_with_and_without_regions(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     def run(regions: bool) -> dict[str, dict[str, np.ndarray]]:
         rollout = RolloutConfig(vehicles=60, pedestrians=30, scenario_rate_per_km=6.0,
                                 actor_regions=regions)
@@ -90,7 +121,7 @@ def test_collection_is_the_same_with_and_without_regions(tmp_path: Path) -> None
         collect(config, out)
         return shard_arrays(out)
 
-    reference, regional = run(False), run(True)
+    reference, regional = _off_and_on(monkeypatch, run)
     assert reference.keys() == regional.keys() and reference
     for name, arrays in reference.items():
         for key, value in arrays.items():
@@ -98,16 +129,18 @@ def test_collection_is_the_same_with_and_without_regions(tmp_path: Path) -> None
 
 
 @pytest.mark.sumo
-def test_expert_evaluation_is_the_same_with_and_without_regions() -> None:
+def test_expert_evaluation_is_the_same_with_and_without_regions(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     route = plan_route(generate_routes("Town05", "short", 1, seed=3)[0])
-    outcomes = []
-    for regions in (False, True):
+
+    def run(regions: bool) -> RouteOutcome:
         monitor = RouteMonitor()
         config = RolloutConfig(vehicles=120, pedestrians=60, scenario_rate_per_km=4.0,
                                max_time_s=60.0, actor_regions=regions)
         run_route(route, ExpertAgent(), 11, config, [monitor])
-        outcomes.append(monitor.outcome())
-    reference, regional = outcomes
+        return monitor.outcome()
+
+    reference, regional = _off_and_on(monkeypatch, run)
     assert regional.events == reference.events
     np.testing.assert_array_equal(regional.path, reference.path)
     assert regional.path.shape[0] > 500
@@ -134,18 +167,20 @@ class _Blind:
 
 
 @pytest.mark.sumo
-def test_sensor_frames_are_the_same_with_and_without_regions() -> None:
+def test_sensor_frames_are_the_same_with_and_without_regions(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     from sensors.rig import sensor_source_factory
 
     route = plan_route(generate_routes("Town05", "short", 1, seed=1)[0])
-    seen = []
-    for regions in (False, True):
+
+    def run(regions: bool) -> list[tuple[np.ndarray, np.ndarray]]:
         agent = _Blind()
         config = RolloutConfig(vehicles=120, pedestrians=60, scenario_rate_per_km=4.0,
                                max_time_s=12.0, actor_regions=regions)
         run_route(route, agent, 4, config, [RouteMonitor()], sensor_source_factory(agent))
-        seen.append(agent.seen)
-    reference, regional = seen
+        return agent.seen
+
+    reference, regional = _off_and_on(monkeypatch, run)
     assert len(reference) == len(regional) > 200
     for k, ((cam, bev), (cam_r, bev_r)) in enumerate(zip(reference, regional, strict=True)):
         np.testing.assert_array_equal(cam_r, cam, err_msg=f"camera, tick {k}")
