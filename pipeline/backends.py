@@ -101,7 +101,25 @@ def run_ordered(
 
 
 def _call(fn: Callable[..., R], job: Any, out: Path | None) -> R:
-    return fn(job) if out is None else fn(job, out=out)
+    with one_thread_per_job():
+        return fn(job) if out is None else fn(job, out=out)
+
+
+@contextmanager
+def one_thread_per_job() -> Iterator[None]:
+    """OpenCV's thread pool off while a job runs, and the caller's setting back afterwards.
+    Batch work is parallel over processes, one job per core, so cv2's extra threads only
+    add hand-offs between them: with one thread a 4-route Town05 collection spends half
+    the system time (0.5 -> 0.25 s) and runs a few per cent faster per core; the images
+    are the same."""
+    import cv2
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
 
 
 def _run_inline(fn: Callable[..., R], jobs: Sequence[J], out: Path | None) -> Iterator[R]:
@@ -361,7 +379,8 @@ def _unfinished(ray: Any, refs: list[Any]) -> list[Any]:
 
 
 def _ray_task(fn: Callable[..., Any], job: Any, ship: bool) -> Any:
-    return ship_outputs(fn, job) if ship else fn(job)
+    with one_thread_per_job():
+        return ship_outputs(fn, job) if ship else fn(job)
 
 
 def _ray_get(ray: Any, ref: Any) -> Any:

@@ -63,6 +63,25 @@ def test_pool_yields_in_job_order_same_as_one_worker() -> None:
     assert list(run_ordered(square_slowly, jobs, workers=2)) == expected
 
 
+def cv2_threads(x: int) -> int:
+    import cv2
+
+    return int(cv2.getNumThreads())
+
+
+def test_jobs_run_with_one_opencv_thread_and_the_caller_keeps_its_own() -> None:
+    import cv2
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)
+    try:
+        assert list(run_ordered(cv2_threads, [0, 1], workers=1)) == [1, 1]
+        assert list(run_ordered(cv2_threads, [0, 1], workers=2)) == [1, 1]
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)
+
+
 def test_pool_reruns_a_job_whose_worker_died(tmp_path: Path) -> None:
     results = list(run_ordered(partial(die_once, marker_dir=tmp_path), range(5), workers=2))
     assert results == [100, 101, 102, 103, 104]
