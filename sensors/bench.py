@@ -24,12 +24,12 @@ from tqdm import tqdm
 from networks.geometry import MapGeometry
 from sensors import camera as cam_mod
 from sensors import lidar as lidar_mod
-from sensors.bev import bev_window_rad, lidar_bev
+from sensors.bev import bev_window_rad, lidar_bev, moving_reach_m
 from sensors.config import BevConfig, CameraConfig, LidarConfig
 from sensors.raster import GroundClass
 from sensors.scene import build_static_scene, static_scene
 from sensors.synthetic import PED_SIZE, busy_snapshot, grid_town
-from sumo_bridge.snapshot import ActorKind, Actors, Snapshot
+from sumo_bridge.snapshot import EGO_TICK_MOTION_M, ActorKind, Actors, Snapshot
 
 BUSY_PEDESTRIANS = 20  # issue 3: 20+ pedestrians near the ego
 BUSY_RADIUS_M = 40.0
@@ -137,22 +137,25 @@ def run(args: argparse.Namespace) -> None:
     static_scene(geometry)
     cam_ms, lid_ms, window_ms = [], [], []
     window = bev_window_rad(bc, lc)
+    reach = moving_reach_m(bc, lc, EGO_TICK_MOTION_M)
     for i, s in enumerate(tqdm(snaps, desc="sensors", unit="snapshot")):
         def camera(s: Snapshot = s) -> object:
             return cam_mod.render_camera(s, geometry, cc)
 
-        def lidar(s: Snapshot = s, i: int = i, w: float | None = None) -> object:
+        def lidar(s: Snapshot = s, i: int = i, w: float | None = None,
+                  reach: float | None = None) -> object:
             return lidar_bev(lidar_mod.lidar_sweep(s, geometry, lc, rng, phase=i,
-                                                   window_rad=w), bc)
+                                                   window_rad=w, reach_m=reach), bc)
 
         cam_ms.append(_best_ms(camera))
         lid_ms.append(_best_ms(lidar))
-        window_ms.append(_best_ms(functools.partial(lidar, w=window)))
+        window_ms.append(_best_ms(functools.partial(lidar, w=window, reach=reach)))
     _report(where, snaps, geometry, build_s, np.array(cam_ms), np.array(lid_ms),
             _stages(snaps[len(snaps) // 2], geometry, cc, lc))
     if window is not None:
         print(f"LiDAR half sweep cast only within {math.degrees(window):.0f} deg of ahead "
-              f"(all the BEV can use; what evaluation casts): median "
+              f"and {reach:.0f} m of the sensor (all the BEV can use, at this pose or the "
+              f"next; what evaluation casts): median "
               f"{np.median(window_ms):.2f} ms")
 
 

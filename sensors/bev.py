@@ -40,6 +40,19 @@ def lidar_bev_counts(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.u
 
 
 WINDOW_SLACK_RAD = 0.01  # rays within this of a window's edge are cast too (rounding)
+REACH_SLACK_M = 0.1  # points this far beyond a reach are kept too (float32 rounding)
+
+
+def bev_reach_m(config: BevConfig, sensor_xy: npt.ArrayLike) -> float:
+    """Horizontal distance [m] from a sensor at ``sensor_xy`` (ego frame) within which lies
+    every point the BEV can count: its farthest corner (the BEV is a rectangle), plus
+    REACH_SLACK_M. A sweep cast with this reach (``lidar_sweep(reach_m=...)``) gives the
+    BEV exactly the counts of the whole sweep."""
+    x, y = (float(v) for v in np.asarray(sensor_xy, dtype=np.float64)[:2])
+    far = max(math.hypot(cx - x, cy - y)
+              for cx in (config.origin_x_m, config.origin_x_m + config.ahead_m)
+              for cy in (-config.side_m, config.side_m))
+    return far + REACH_SLACK_M
 
 
 def bev_window_rad(config: BevConfig, lidar: LidarConfig,
@@ -60,6 +73,15 @@ def bev_window_rad(config: BevConfig, lidar: LidarConfig,
     return math.pi / 2.0 + abs(turn_rad) + WINDOW_SLACK_RAD
 
 
+def moving_reach_m(config: BevConfig, lidar: LidarConfig, moved_m: float) -> float:
+    """A reach (:func:`bev_reach_m`) that serves the BEV at the sweep's own pose and at
+    any later pose whose centre is up to ``moved_m`` [m] away, turned any way (which
+    moves the sensor by at most twice its offset from the centre): for sweeps made before
+    the pose they are seen from is known."""
+    mount = lidar.mount_m
+    return bev_reach_m(config, mount[:2]) + moved_m + 2.0 * math.hypot(mount[0], mount[1])
+
+
 def revolution_windows(config: BevConfig, lidar: LidarConfig, previous: EgoState,
                        current: EgoState) -> tuple[float | None, float | None]:
     """The windows (:func:`bev_window_rad`) of the previous and the current tick's half of
@@ -70,12 +92,26 @@ def revolution_windows(config: BevConfig, lidar: LidarConfig, previous: EgoState
     if here is None:
         return None, None
     mount_x = lidar.mount_m[0]
-    before = world_to_ego((previous.position + mount_x * np.array(
-        [math.cos(previous.yaw_rad), math.sin(previous.yaw_rad)]))[None],
-        current.position, current.yaw_rad)[0]
-    if before[0] > mount_x:
+    if _sensor_before(lidar, previous, current)[0] > mount_x:
         return None, here
     return bev_window_rad(config, lidar, wrap_angle(current.yaw_rad - previous.yaw_rad)), here
+
+
+def revolution_reaches(config: BevConfig, lidar: LidarConfig, previous: EgoState,
+                       current: EgoState) -> tuple[float, float]:
+    """The reaches (:func:`bev_reach_m`) of the previous and the current tick's half of a
+    revolution, from where the sensor was at each in the current ego frame."""
+    return (bev_reach_m(config, _sensor_before(lidar, previous, current)),
+            bev_reach_m(config, lidar.mount_m[:2]))
+
+
+def _sensor_before(lidar: LidarConfig, previous: EgoState, current: EgoState
+                   ) -> npt.NDArray[np.float64]:
+    """Where the sensor was at ``previous``, in the ego frame of ``current`` (2,) [m]."""
+    mount_x, mount_y, _ = lidar.mount_m
+    c, s = math.cos(previous.yaw_rad), math.sin(previous.yaw_rad)
+    world = previous.position + np.array([mount_x * c - mount_y * s, mount_x * s + mount_y * c])
+    return world_to_ego(world[None], current.position, current.yaw_rad)[0]
 
 
 def lidar_bev(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.float32]:

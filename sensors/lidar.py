@@ -20,7 +20,10 @@ tick phase p covers columns [p, p + 1) * columns / ticks_per_revolution.
 Each ray draws its own dropout numbers, so a sweep may cast only a window of azimuths
 (``window_rad``) and still give exactly the points the whole sweep gives there: the
 collector and the evaluation cast only the rays whose points can land in the BEV
-(``sensors.bev.bev_window_rad`` / ``revolution_windows``), about half of them.
+(``sensors.bev.bev_window_rad`` / ``revolution_windows``), about half of them. Likewise a
+sweep may keep only the points within a horizontal ``reach_m`` of the sensor: objects
+wholly farther are not tested at all, as the nearest hit of a ray that stays within the
+reach cannot lie on them (``sensors.bev.bev_reach_m``: the BEV needs ~36 m of the 85).
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 EPS = 1e-9
+PRUNE_SLACK_M = 0.01  # ours: objects this close beyond the reach are tested too (rounding)
 _RAISED_LUT = np.zeros(256, dtype=bool)
 _RAISED_LUT[[GroundClass.SIDEWALK, GroundClass.KERB]] = True  # raised by KERB_HEIGHT_M
 
@@ -72,7 +76,8 @@ class _Rays:
     """The rays cast this tick: sensor origin (3,) world; world azimuths (C,) of the
     columns [k0, k1) of the revolution; elevations (E,); unit directions (C * E,) x, y, z
     in the ego frame (row-major over column, channel); ``skip`` how many of the phase's
-    rays come before these (a window casts part of the phase)."""
+    rays come before these (a window casts part of the phase); ``reach_m`` the horizontal
+    distance from the origin beyond which no hit is kept (inf: the LiDAR's range)."""
 
     origin: FloatArray
     yaw: float
@@ -84,6 +89,13 @@ class _Rays:
     config: LidarConfig
     directions: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
     skip: int
+    reach_m: float
+
+    @property
+    def far_m(self) -> float:
+        """Objects whose nearest point is farther than this [m] (horizontally) hold no hit
+        that is kept."""
+        return min(self.config.range_m, self.reach_m + PRUNE_SLACK_M)
 
     def column_span(self, a_lo: FloatArray, a_hi: FloatArray) -> tuple[IntArray, IntArray]:
         """Columns of this tick inside world-azimuth arcs [a_lo, a_hi] (shorter than pi):
@@ -134,10 +146,10 @@ def _fan(config: LidarConfig, phase: int) -> _Fan:
 
 
 def _rays(snapshot: Snapshot, config: LidarConfig, phase: int,
-          window_rad: float | None = None) -> _Rays:
+          window_rad: float | None = None, reach_m: float | None = None) -> _Rays:
     """The phase's rays; with ``window_rad`` only its columns within that azimuth of
     straight ahead (the hull of them, a contiguous run), which gives those rays exactly
-    the ranges the whole phase gives them."""
+    the ranges the whole phase gives them; ``reach_m`` as in :func:`lidar_sweep`."""
     ego = snapshot.ego
     if ego is None:
         raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
@@ -154,7 +166,7 @@ def _rays(snapshot: Snapshot, config: LidarConfig, phase: int,
     dx, dy, dz = (d[first * n:last * n] for d in fan.directions)
     return _Rays(origin, float(ego.yaw_rad), fan.az[first:last] + ego.yaw_rad, fan.elev,
                  fan.k0 + first, fan.k0 + last, config.columns_per_revolution, config,
-                 (dx, dy, dz), first * n)
+                 (dx, dy, dz), first * n, math.inf if reach_m is None else float(reach_m))
 
 
 def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
@@ -189,10 +201,10 @@ def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
 def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     """Min building-wall hits into the range image (C, E) in place. Returns per column the
     horizontal distance (C,) [m] beyond which a wall blocks every channel (inf: none)."""
-    walls = static_scene(geometry).walls_near(rays.origin[:2], rays.config.range_m)
+    walls = static_scene(geometry).walls_near(rays.origin[:2], rays.far_m)
     o = rays.origin[:2]
     to_o = o - walls.mid
-    keep = (np.hypot(to_o[:, 0], to_o[:, 1]) < rays.config.range_m + walls.half_len) & \
+    keep = (np.hypot(to_o[:, 0], to_o[:, 1]) < rays.far_m + walls.half_len) & \
         (to_o[:, 0] * walls.normal[:, 0] + to_o[:, 1] * walls.normal[:, 1] > EPS)
     facing = walls.take(keep)
     p0, height = facing.p0, facing.height
@@ -209,7 +221,7 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     safe = np.where(np.abs(denom) > EPS, denom, EPS)
     r = (w0x * wey - w0y * wex) / safe
     u = (w0x * sa - w0y * ca) / safe
-    ok = (np.abs(denom) > EPS) & (r > 0.05) & (r < rays.config.range_m) & \
+    ok = (np.abs(denom) > EPS) & (r > 0.05) & (r < rays.far_m) & \
         (u >= -1e-6) & (u <= 1.0 + 1e-6)
     wall, col, r = wall[ok], col[ok], r[ok]
     z = rays.origin[2]
@@ -232,7 +244,7 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) ->
     rel = boxes.centre - o[:2]
     dist = np.hypot(rel[:, 0], rel[:, 1])
     radius = np.hypot(boxes.size[:, 0], boxes.size[:, 1]) / 2.0
-    keep = (dist - radius < rays.config.range_m) & (dist > radius)  # sensor outside the box
+    keep = (dist - radius < rays.far_m) & (dist > radius)  # sensor outside the box
     near_boxes = np.flatnonzero(keep)
     b = boxes.take(near_boxes)
     rel = rel.take(near_boxes, axis=0)
@@ -290,12 +302,14 @@ def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> Floa
     image = _ground(rays, geometry)
     blocked = _walls(rays, geometry, image)
     scene = static_scene(geometry)
-    reach = rays.config.range_m + 10.0
+    reach = rays.far_m + 10.0
     props = scene.props_near(rays.origin[:2], reach)
     props = props.take(np.hypot(*(props.centre - rays.origin[:2]).T) < reach)
     boxes = Boxes.concat([actor_boxes(snapshot.actors, False, rays.origin[:2], reach), props,
                           head_boxes(scene.heads)])
     _boxes(rays, boxes, image, blocked)
+    if rays.reach_m < rays.config.range_m:  # nothing beyond the reach, whatever it hit
+        image[image * np.cos(rays.elev)[None, :] > rays.reach_m] = np.inf
     return image
 
 
@@ -320,8 +334,8 @@ def _draws(rng: np.random.Generator, total: int, part: slice) -> FloatArray:
 
 
 def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
-                rng: np.random.Generator, *, phase: int,
-                window_rad: float | None = None) -> npt.NDArray[np.float32]:
+                rng: np.random.Generator, *, phase: int, window_rad: float | None = None,
+                reach_m: float | None = None) -> npt.NDArray[np.float32]:
     """Points (N, 4) float32 (x, y, z [m] ego frame, z above ground; intensity) of the part
     ``phase`` (0 .. ticks_per_revolution - 1) of a revolution, with CARLA's dropout and
     optional Gaussian range noise drawn from ``rng``.
@@ -329,8 +343,10 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     Every ray of the phase draws its own dropout (and noise) numbers, in ray order, cast
     or not: so ``window_rad`` (cast only the columns within that azimuth of straight
     ahead) gives exactly the points the whole phase gives there, and leaves ``rng`` where
-    the whole phase leaves it. Consumers that keep only what lies ahead use it."""
-    rays = _rays(snapshot, config, phase, window_rad)
+    the whole phase leaves it. Consumers that keep only what lies ahead use it. With
+    ``reach_m``, the points farther than that [m] from the sensor horizontally are left
+    out and those within it are exactly the whole sweep's (the BEV's consumers use it)."""
+    rays = _rays(snapshot, config, phase, window_rad, reach_m)
     total = len(_fan(config, phase % config.ticks_per_revolution).directions[0])
     cast = slice(rays.skip, rays.skip + len(rays.directions[0]))
     noise = None
@@ -389,10 +405,11 @@ class Lidar:
     ticks_per_revolution) and :meth:`points` = the last full revolution, combined."""
 
     def __init__(self, config: LidarConfig, rng: np.random.Generator,
-                 window_rad: float | None = None) -> None:
+                 window_rad: float | None = None, reach_m: float | None = None) -> None:
         self.config = config
         self._rng = rng
         self._window_rad = window_rad  # cast only this far either side of ahead
+        self._reach_m = reach_m  # ... and keep only the points this near the sensor
         self._sweeps: collections.deque[LidarSweep] = collections.deque(
             maxlen=config.ticks_per_revolution)
 
@@ -402,7 +419,7 @@ class Lidar:
             raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
         phase = snapshot.tick % self.config.ticks_per_revolution
         pts = lidar_sweep(snapshot, geometry, self.config, self._rng, phase=phase,
-                          window_rad=self._window_rad)
+                          window_rad=self._window_rad, reach_m=self._reach_m)
         sweep = LidarSweep(pts, np.asarray(ego.position, float).copy(), float(ego.yaw_rad),
                            snapshot.tick)
         self._sweeps.append(sweep)

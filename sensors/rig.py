@@ -24,7 +24,13 @@ import numpy.typing as npt
 from networks.geometry import MapGeometry
 from pipeline.agents import SensorFrame
 from pipeline.plan import DenseRoute, RoadOption, downsample_indices
-from sensors.bev import bev_window_rad, lidar_bev_counts, revolution_windows
+from sensors.bev import (
+    bev_window_rad,
+    lidar_bev_counts,
+    moving_reach_m,
+    revolution_reaches,
+    revolution_windows,
+)
 from sensors.camera import render_camera
 from sensors.config import BevConfig, CameraConfig, LidarConfig
 from sensors.errors import NoEgoError
@@ -82,19 +88,28 @@ class SensorRig:
         in the last tick (sensors.bev), for sweeps made before the next pose is known."""
         return bev_window_rad(self.bev_config, self.lidar_config)
 
+    @property
+    def bev_reach_m(self) -> float:
+        """The reach (sensors.bev) that keeps every point the BEV can use, at this tick's
+        pose or the next one's (up to EGO_TICK_MOTION_M away, turned any way), for sweeps
+        made before the next pose is known."""
+        return moving_reach_m(self.bev_config, self.lidar_config, EGO_TICK_MOTION_M)
+
     def lidar_points(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
                      rng: np.random.Generator,
-                     windows: tuple[float | None, float | None] = (None, None)
+                     windows: tuple[float | None, float | None] = (None, None),
+                     reaches: tuple[float | None, float | None] = (None, None)
                      ) -> npt.NDArray[np.float32]:
         """The revolution ending at ``snapshot`` (N, 4): the previous tick's half, moved into
         this tick's ego frame, and this tick's half; ``windows`` (previous, this) cast only
-        the rays that far either side of ahead (see ``lidar_sweep``; None: all)."""
+        the rays that far either side of ahead and ``reaches`` keep only the points that
+        near the sensor (see ``lidar_sweep``; None: all)."""
         sweeps = []
-        for snap, window in zip((previous, snapshot), windows, strict=True):
+        for snap, window, reach in zip((previous, snapshot), windows, reaches, strict=True):
             if snap.ego is None:
                 raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
             pts = lidar_sweep(snap, geometry, self.lidar_config, rng, phase=snap.tick,
-                              window_rad=window)
+                              window_rad=window, reach_m=reach)
             sweeps.append(LidarSweep(pts, np.asarray(snap.ego.position, float),
                                      float(snap.ego.yaw_rad), snap.tick))
         return combine_sweeps(sweeps)
@@ -106,7 +121,9 @@ class SensorRig:
             raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
         windows = revolution_windows(self.bev_config, self.lidar_config, previous.ego,
                                      snapshot.ego)
-        points = self.lidar_points(previous, snapshot, geometry, rng, windows)
+        reaches = revolution_reaches(self.bev_config, self.lidar_config, previous.ego,
+                                     snapshot.ego)
+        points = self.lidar_points(previous, snapshot, geometry, rng, windows, reaches)
         return lidar_bev_counts(points, self.bev_config)
 
 
@@ -121,7 +138,8 @@ class RouteSensorSource:
         self._plan = downsample_indices(route, PLAN_SPACING_M)
         self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
                                      AGENT_PLANNER_MAX_M)
-        self._lidar = Lidar(rig.lidar_config, rng, rig.bev_window_rad)  # feeds the BEV only
+        self._lidar = Lidar(rig.lidar_config, rng, rig.bev_window_rad,
+                            rig.bev_reach_m)  # feeds the BEV only
         # An agent that looks at the camera only every n-th call (TransFuser runs its
         # network every 2nd tick) gets the last image in between instead of a new render.
         self._camera_every, self._calls = camera_every, 0

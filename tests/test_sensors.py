@@ -421,3 +421,79 @@ def test_camera_region_holds_every_actor_the_camera_draws() -> None:
     assert _changed(lit, render_camera(snap, road, rig.camera_config)).any()  # lamps drawn
     region = rig.camera_region(braking.ego)
     assert region.contains(braking.actors.position).all()
+
+
+def _busy_town_snapshot(seed: int, tick: int, forward_m: float = 0.0, turn_rad: float = 0.0
+                        ) -> tuple[Snapshot, MapGeometry]:
+    """A grid town with buildings, props and 300 cars, some straddling any reach; the ego
+    moved ``forward_m`` along its heading and turned ``turn_rad``."""
+    import dataclasses
+
+    from sensors.synthetic import busy_snapshot, grid_town
+
+    town = grid_town(blocks=4)
+    snap = busy_snapshot(town, seed=seed, vehicles=300, ego_lane=5 + seed)
+    assert snap.ego is not None
+    yaw = snap.ego.yaw_rad
+    xy = snap.ego.position + forward_m * np.array([math.cos(yaw), math.sin(yaw)])
+    return dataclasses.replace(snap, tick=tick, ego=ego_state(xy, yaw + turn_rad)), town
+
+
+def _rows_kept(full: np.ndarray, part: np.ndarray) -> np.ndarray:
+    """Which rows of ``full`` are in ``part`` (one point per ray: rows do not repeat)."""
+    rows = {row.tobytes() for row in part}
+    return np.array([row.tobytes() in rows for row in full], dtype=bool)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_reach_keeps_exactly_the_whole_sweeps_points_within_it(seed) -> None:
+    # Objects wholly beyond the reach are not tested: the rays that end within it must
+    # still end where the whole sweep ends them, and nothing beyond it comes back.
+    snap, town = _busy_town_snapshot(seed, tick=seed)
+    cfg, reach = LidarConfig(), 25.0
+    rng_full, rng_part = np.random.default_rng(seed), np.random.default_rng(seed)
+    full = lidar_sweep(snap, town, cfg, rng_full, phase=seed)
+    part = lidar_sweep(snap, town, cfg, rng_part, phase=seed, reach_m=reach)
+    d = np.hypot(full[:, 0] - cfg.mount_m[0], full[:, 1] - cfg.mount_m[1])
+    near, far = d < reach - 1e-3, d > reach + 1e-3
+    assert near.sum() > 1000 and far.sum() > 200
+    kept = _rows_kept(full, part)
+    np.testing.assert_array_equal(full[kept], part)
+    assert kept[near].all() and not kept[far].any()
+    high = full[:, 2] > 0.5  # boxes and walls, not only the ground, end within the reach
+    assert (near & high).sum() > 100
+    assert rng_full.random() == rng_part.random()
+
+
+def test_the_rigs_reaches_give_the_whole_revolutions_bev_in_a_busy_town() -> None:
+    # The collector's pair of half sweeps: the ego moved 4 m and turned 20 deg between
+    # them, so the previous half is seen from a sensor 4 m behind.
+    from sensors.rig import SensorRig
+
+    rig = SensorRig()
+    previous, town = _busy_town_snapshot(2, tick=5)
+    current, _ = _busy_town_snapshot(2, tick=6, forward_m=4.0, turn_rad=math.radians(20.0))
+    fast = rig.lidar_counts(previous, current, town, np.random.default_rng(7))
+    whole = lidar_bev_counts(rig.lidar_points(previous, current, town,
+                                              np.random.default_rng(7)), rig.bev_config)
+    assert whole.sum() > 5000 and whole[1].sum() > 500
+    np.testing.assert_array_equal(fast, whole)
+
+
+def test_the_evaluations_lidar_gives_the_whole_revolutions_bev_tick_after_tick() -> None:
+    # The sensor source sweeps before it knows the next pose: its reach must hold for any
+    # next pose within a tick's motion, here 4.9 m ahead with turns either way.
+    from sensors.lidar import Lidar
+    from sensors.rig import SensorRig
+
+    rig = SensorRig()
+    fast = Lidar(rig.lidar_config, np.random.default_rng(3), rig.bev_window_rad,
+                 rig.bev_reach_m)
+    whole = Lidar(rig.lidar_config, np.random.default_rng(3))
+    for tick, (ahead, turn) in enumerate([(0.0, 0.0), (4.9, 0.3), (9.8, -0.2), (14.0, 0.1)]):
+        snap, town = _busy_town_snapshot(4, tick=tick, forward_m=ahead, turn_rad=turn)
+        fast.step(snap, town)
+        whole.step(snap, town)
+        bev = lidar_bev_counts(whole.points(), rig.bev_config)
+        assert bev.sum() > 3000
+        np.testing.assert_array_equal(lidar_bev_counts(fast.points(), rig.bev_config), bev)
