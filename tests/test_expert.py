@@ -254,3 +254,24 @@ def test_route_progress_is_remembered_only_while_position_and_path_stay() -> Non
     fresh.points[:, 0] -= 5.0
     assert index.progress(np.array([30.2, 0.5])) == fresh.progress(np.array([30.2, 0.5]))
     assert index.progress(np.array([30.2, 0.5])) == pytest.approx(35.2)
+
+
+def test_projection_onto_the_route_finds_the_nearest_point_of_the_window() -> None:
+    # What every hazard check stands on: for each query point, the distance to the
+    # nearest route point between s0 and s1, and that point's arc length, as a plain
+    # search over the points finds them (first of equals).
+    from pipeline.expert_hazards import RouteIndex
+
+    route = _route()
+    bent = route.points.copy()
+    bent[:, 1] = 8.0 * np.sin(bent[:, 0] / 25.0)
+    index = RouteIndex(route)
+    index.points = bent
+    queries = np.random.default_rng(0).uniform([0.0, -15.0], [200.0, 15.0], (60, 2))
+    lat, s = index.project(queries, 40.0, 120.0)
+    window = [k for k in range(len(bent)) if 40.0 <= route.s_m[k] <= 120.0]
+    for q, d, s_q in zip(queries, lat, s, strict=True):
+        dists = [math.hypot(*(q - bent[k])) for k in window]
+        best = window[int(np.argmin(dists))]
+        assert s_q == route.s_m[best]
+        assert d == pytest.approx(min(dists), abs=1e-12)
