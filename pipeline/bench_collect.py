@@ -18,10 +18,15 @@ from pipeline.rollout import RolloutConfig
 
 
 def _warm_up(town: str) -> None:
-    """What a collection worker does once: imports, town geometry, sensor scene."""
+    """What a collection worker does once: imports (also those a route makes on first
+    use: libsumo with the session, the expert, the planner, the sensor rig), town
+    geometry, sensor scene."""
     from networks.registry import load_geometry
+    from pipeline import criteria, expert, planner, route_monitor  # noqa: F401
     from pipeline.collect import collect  # noqa: F401  (the collector's imports)
+    from sensors import rig  # noqa: F401
     from sensors.scene import static_scene
+    from sumo_bridge import session  # noqa: F401
 
     static_scene(load_geometry(town))
 
