@@ -275,12 +275,13 @@ class Hazards:
         heading = np.stack([np.cos(actors.yaw_rad[cars]), np.sin(actors.yaw_rad[cars])], axis=1)
         outline = _outline(actors.position[cars], heading, actors.size[cars])  # (C, P, 2)
         ahead = heading * (actors.speed_mps[cars] * PREDICT_S)[:, None]
+        # the outlines now and PREDICT_S ahead, projected in one call: (2, C, P)
+        both = np.concatenate([outline, outline + ahead[:, None, :]])
+        lat, s = self.index.project(both.reshape(-1, 2), s_ego, s_ego + look)
+        hit = ((lat < corridor) & (s > s_ego)).reshape(2, len(cars), -1)
+        first_hit = np.where(hit, s.reshape(2, len(cars), -1), np.inf).min(axis=2)
         best = math.inf
-        for pts, moving_away in ((outline, True), (outline + ahead[:, None, :], False)):
-            lat, s = self.index.project(pts.reshape(-1, 2), s_ego, s_ego + look)
-            hit = ((lat < corridor) & (s > s_ego)).reshape(
-                len(cars), -1)
-            s_hit = np.where(hit, s.reshape(len(cars), -1), np.inf).min(axis=1)
+        for s_hit, moving_away in ((first_hit[0], True), (first_hit[1], False)):
             for k in np.flatnonzero(np.isfinite(s_hit)):
                 gap = s_hit[k] - front - MIN_GAP_M
                 if actors.kind[cars[k]] == ActorKind.STATIC:
