@@ -91,9 +91,10 @@ class SensorRig:
     @property
     def bev_reach_m(self) -> float:
         """The reach (sensors.bev) that keeps every point the BEV can use, at this tick's
-        pose or the next one's (up to EGO_TICK_MOTION_M away, turned any way), for sweeps
-        made before the next pose is known."""
-        return moving_reach_m(self.bev_config, self.lidar_config, EGO_TICK_MOTION_M)
+        pose or at those of the later ticks of the revolution that reuse the sweep (each up
+        to EGO_TICK_MOTION_M on, turned any way), for sweeps made before those are known."""
+        later = self.lidar_config.ticks_per_revolution - 1
+        return moving_reach_m(self.bev_config, self.lidar_config, later * EGO_TICK_MOTION_M)
 
     def lidar_points(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
                      rng: np.random.Generator,
