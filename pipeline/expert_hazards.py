@@ -127,7 +127,7 @@ class RouteIndex:
         if not len(pts) or not len(xy):
             return np.full(len(xy), np.inf), np.zeros(len(xy))
         # (N, M) squared distances written out: the values an einsum over the coordinate
-        # axis gives, 4-8x faster at these sizes (numpy's einsum loops are generic)
+        # axis gives, 3-8x faster at these sizes (numpy's einsum loops are generic)
         dx = xy[:, 0:1] - pts[:, 0]
         dy = xy[:, 1:2] - pts[:, 1]
         d2 = dx * dx + dy * dy
