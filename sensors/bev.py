@@ -43,16 +43,21 @@ WINDOW_SLACK_RAD = 0.01  # rays within this of a window's edge are cast too (rou
 REACH_SLACK_M = 0.1  # points this far beyond a reach are kept too (float32 rounding)
 
 
+def bev_far_m(config: BevConfig, xy: npt.ArrayLike) -> float:
+    """Distance [m] from a point ``xy`` of the ego frame to the BEV's farthest point: one
+    of its corners (the BEV is a rectangle)."""
+    x, y = (float(v) for v in np.asarray(xy, dtype=np.float64)[:2])
+    return max(math.hypot(cx - x, cy - y)
+               for cx in (config.origin_x_m, config.origin_x_m + config.ahead_m)
+               for cy in (-config.side_m, config.side_m))
+
+
 def bev_reach_m(config: BevConfig, sensor_xy: npt.ArrayLike) -> float:
     """Horizontal distance [m] from a sensor at ``sensor_xy`` (ego frame) within which lies
-    every point the BEV can count: its farthest corner (the BEV is a rectangle), plus
-    REACH_SLACK_M. A sweep cast with this reach (``lidar_sweep(reach_m=...)``) gives the
-    BEV exactly the counts of the whole sweep."""
-    x, y = (float(v) for v in np.asarray(sensor_xy, dtype=np.float64)[:2])
-    far = max(math.hypot(cx - x, cy - y)
-              for cx in (config.origin_x_m, config.origin_x_m + config.ahead_m)
-              for cy in (-config.side_m, config.side_m))
-    return far + REACH_SLACK_M
+    every point the BEV can count: :func:`bev_far_m` plus REACH_SLACK_M. A sweep cast with
+    this reach (``lidar_sweep(reach_m=...)``) gives the BEV exactly the counts of the
+    whole sweep."""
+    return bev_far_m(config, sensor_xy) + REACH_SLACK_M
 
 
 def bev_window_rad(config: BevConfig, lidar: LidarConfig,

@@ -25,6 +25,7 @@ from networks.geometry import MapGeometry
 from pipeline.agents import SensorFrame
 from pipeline.plan import DenseRoute, RoadOption, downsample_indices
 from sensors.bev import (
+    bev_far_m,
     bev_window_rad,
     lidar_bev_counts,
     moving_reach_m,
@@ -77,9 +78,8 @@ class SensorRig:
         ``ego`` or a pose up to ``moved_m`` [m] from it: the BEV rectangle and the sensor
         lie in a disc around the ego, so the ray from the sensor to any BEV point does too,
         and what it hits or passes touches that disc."""
-        bev, mount = self.bev_config, self.lidar_config.mount_m
-        far = max(math.hypot(bev.origin_x_m + bev.ahead_m, bev.side_m),
-                  math.hypot(bev.origin_x_m, bev.side_m), math.hypot(mount[0], mount[1]))
+        mount = self.lidar_config.mount_m
+        far = max(bev_far_m(self.bev_config, (0.0, 0.0)), math.hypot(mount[0], mount[1]))
         return ActorRegion.disc(ego.position, far + moved_m + ACTOR_REACH_M + REGION_SLACK_M)
 
     @property
