@@ -15,17 +15,19 @@ speed is 0 (~20 %) could skip position/angle, but SUMO may change a standing veh
 lane, so that is not exact. The full read is what bounds the bridge's overhead.
 
 So the readers of a snapshot say which actors they look at (an ActorRegion) and the read
-skips the rest: a warm region read of Town05 around the ego takes ~50 us against ~200 us
+skips the rest: a warm region read of Town05 around the ego takes ~40 us against ~200 us
 for every actor, and a far background actor's position is read again only once its
-speed bound lets it reach the region.
+speed bound lets it reach the region. Right after ``simulationStep`` the same read takes
+~115 us (median, bench sim's drive): SUMO's step has pushed numpy's and the reader's data
+out of the cache, so it is the count of numpy calls more than their sizes that costs.
 """
 
 from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Collection
-from itertools import chain
+from collections.abc import Collection, Iterable
+from itertools import chain, repeat
 from typing import Any
 
 import libsumo
@@ -63,21 +65,20 @@ class _Getters:
 
 
 _V, _P = _Getters("vehicle"), _Getters("person")
-_EMPTY, _EMPTY_XY = np.zeros(0), np.zeros((0, 2))  # np.concatenate copies: never written
+_NONE = np.zeros(0, dtype=np.int64)  # no index (never written)
 
 
-def _column(getter: object, ids: list[str]) -> npt.NDArray[np.float64]:
-    if not ids:
-        return _EMPTY
-    return np.fromiter(map(getter, ids), dtype=np.float64, count=len(ids))  # type: ignore
+def _column(values: Iterable[float], n: int) -> npt.NDArray[np.float64]:
+    """(n,) float64 of n values (SUMO getter results, e.g. ``map(getSpeed, ids)``)."""
+    return np.fromiter(values, dtype=np.float64, count=n) if n else np.zeros(0)
 
 
-def _xy(getter: object, ids: list[str]) -> npt.NDArray[np.float64]:
-    if not ids:
-        return _EMPTY_XY
-    flat = np.fromiter(chain.from_iterable(map(getter, ids)),  # type: ignore
-                       dtype=np.float64, count=2 * len(ids))
-    return flat.reshape(len(ids), 2)
+def _xy(points: Iterable[tuple[float, float]], n: int) -> npt.NDArray[np.float64]:
+    """(n, 2) float64 of n (x, y) pairs (SUMO getter results)."""
+    if not n:
+        return np.zeros((0, 2))
+    return np.fromiter(chain.from_iterable(points), dtype=np.float64,
+                       count=2 * n).reshape(n, 2)
 
 
 class ActorReader:
@@ -106,7 +107,8 @@ class ActorReader:
         self._kind = np.zeros(0, np.int64)
         self._front_slack = np.zeros(0)  # footprint centre to SUMO's position [m]
         self._index: dict[str, int] = {}
-        self._seen_xy = np.zeros((0, 2))  # SUMO position when last read
+        self._seen_z = np.zeros(0, dtype=np.complex128)  # SUMO position when last read
+        self._seen_xy = self._seen_z.view(np.float64).reshape(0, 2)  # ... as (N, 2) x, y
         self._seen_tick = np.zeros(0)  # ... and the tick (-inf: never, or not SUMO's)
         self._pinned = np.zeros(0, dtype=bool)  # not driven by SUMO alone
         self._any_pinned = False
@@ -155,10 +157,11 @@ class ActorReader:
             self._pinned = ~np.array([a in self.driven_by_sumo for a in ids], dtype=bool)
             self._any_pinned = bool(self._pinned.any())
             known = (old >= 0) & ~self._pinned
-            seen_xy, seen_tick = np.zeros((len(ids), 2)), np.full(len(ids), -np.inf)
-            seen_xy[known] = self._seen_xy[old[known]]
+            seen_z, seen_tick = np.zeros(len(ids), np.complex128), np.full(len(ids), -np.inf)
+            seen_z[known] = self._seen_z[old[known]]
             seen_tick[known] = self._seen_tick[old[known]]
-            self._seen_xy, self._seen_tick = seen_xy, seen_tick
+            self._seen_z, self._seen_tick = seen_z, seen_tick
+            self._seen_xy = seen_z.view(np.float64).reshape(len(ids), 2)
             self._kind, self._static_for = kind, ids
             self._index = {a: i for i, a in enumerate(ids)}
         return self._size, self._kind
@@ -196,22 +199,21 @@ class ActorReader:
         n_veh = len(vehicles)
         size, kind = self._static(tuple(ids), n_veh)
         sel: npt.NDArray[np.int64] | None = None
-        if region is None:
-            pos = np.concatenate([_xy(_V.getPosition, vehicles), _xy(_P.getPosition, persons)])
+        if region is not None:
+            sel = self._maybe_in(region, tick)
+            vehicles, persons, n_veh = _narrow(vehicles, persons, sel)
+        pos = _xy(chain(map(_V.getPosition, vehicles), map(_P.getPosition, persons)),
+                  len(vehicles) + len(persons))
+        if sel is None:
             self._seen_xy[:] = pos
             self._seen_tick[:] = tick
         else:
-            slack = self._front_slack + (tick - self._seen_tick) * self.tick_reach_m()
-            maybe = np.flatnonzero(region.contains(self._seen_xy, slack))
-            vehicles, persons, n_veh = _narrow(vehicles, persons, maybe)
-            pos = np.concatenate([_xy(_V.getPosition, vehicles), _xy(_P.getPosition, persons)])
-            self._seen_xy[maybe] = pos
-            self._seen_tick[maybe] = tick
-            sel = maybe
+            self._seen_xy[sel] = pos
+            self._seen_tick[sel] = tick
         if self._any_pinned:
             self._seen_tick[self._pinned] = -np.inf  # always read again
-        angle = np.concatenate([_column(_V.getAngle, vehicles), _column(_P.getAngle, persons)])
-        yaw = sumo_angles_to_yaw(angle)
+        yaw = sumo_angles_to_yaw(_column(chain(map(_V.getAngle, vehicles),
+                                               map(_P.getAngle, persons)), len(pos)))
         half = self._front_slack[:n_veh] if sel is None else self._front_slack[sel[:n_veh]]
         pos[:n_veh, 0] -= half * np.cos(yaw[:n_veh])  # front bumper -> centre
         pos[:n_veh, 1] -= half * np.sin(yaw[:n_veh])
@@ -219,9 +221,10 @@ class ActorReader:
             inside = np.flatnonzero(region.contains(pos))
             vehicles, persons, n_veh = _narrow(vehicles, persons, inside)
             pos, yaw, sel = pos[inside], yaw[inside], sel[inside]
-        signals = np.zeros(len(vehicles) + len(persons), dtype=np.int64)
-        signals[:n_veh] = np.fromiter(map(_V.getSignals, vehicles), np.int64, count=n_veh)
-        speed = np.concatenate([_column(_V.getSpeed, vehicles), _column(_P.getSpeed, persons)])
+        n = len(vehicles) + len(persons)
+        signals = np.fromiter(chain(map(_V.getSignals, vehicles), repeat(0, len(persons))),
+                              np.int64, count=n)
+        speed = _column(chain(map(_V.getSpeed, vehicles), map(_P.getSpeed, persons)), n)
         lanes = tuple(map(_V.getLaneID, vehicles)) + tuple(map(_P.getLaneID, persons))
         if sel is None:
             out_ids, size, kind, index = self._static_for, size.copy(), kind.copy(), self._index
@@ -234,6 +237,19 @@ class ActorReader:
                 speed[index[aid]] = v
         return Actors(ids=out_ids, kind=kind, position=pos, yaw_rad=yaw, speed_mps=speed,
                       size=size, lane_ids=lanes, signals=signals)
+
+    def _maybe_in(self, region: ActorRegion, tick: int) -> npt.NDArray[np.int64]:
+        """Indices of the actors that may be in ``region`` at ``tick``: those whose last
+        read position is within their slack (half their length, plus tick_reach_m per tick
+        since the read; infinite for actors never read or not driven by SUMO alone) of a
+        disc. A prefilter, with metres to spare in the reach: the distance is a hypot
+        rather than the region's own sum of squares, and its rounding cannot matter."""
+        slack = self._front_slack + (tick - self._seen_tick) * self.tick_reach_m()
+        near: npt.NDArray[np.bool_] | None = None
+        for cx, cy, radius in region.discs:
+            hit = np.abs(self._seen_z - complex(cx, cy)) < slack + radius
+            near = hit if near is None else np.logical_or(near, hit, out=near)
+        return _NONE if near is None else np.flatnonzero(near)
 
 
 def _narrow(vehicles: list[str], persons: list[str], keep: npt.NDArray[np.int64]
