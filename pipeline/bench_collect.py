@@ -6,10 +6,11 @@ apart: the start is done first and timed on its own, the collection of two short
 after it, so the per-route rate is what a long collection sustains; the rate with the
 start included is printed too.
 
-The two routes are collected REPEATS times (the same samples each time: the bench checks
-it). On a shared machine a neighbour's load inflates CPU time by up to ~10 % from one run
-to the next; the fastest repetition is what the code itself costs (the least disturbed,
-as ``timeit`` and ``bench sim`` report), and the median and range are printed beside it.
+The two routes are collected REPEATS times (the bench checks that each repetition records
+the same routes and sample counts). On a shared machine a neighbour's load inflates CPU
+time by up to ~10 % from one run to the next; the fastest repetition is what the code
+itself costs (the least disturbed, as ``timeit`` and ``bench sim`` report), and the
+median and range are printed beside it.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def run(args: argparse.Namespace) -> None:
     rates = sorted(frames / cpu for _, cpu in runs)
     print(f"bench collect: {args.town}, {args.vehicles} background vehicles, "
           f"{len(shards)} short routes, 1 worker process, fastest of {REPEATS} collections "
-          "(the same samples each time)")
+          "(the same routes and sample counts each time)")
     print(f"  recorded samples: {frames} in {wall_s:.1f} s wall = {frames / wall_s:.1f} samples/s")
     print(f"  real-time factor: {sim_s / wall_s:.1f}x wall (target >= 25x, 50 samples/s)")
     print(f"  per core (CPU time, what a loaded machine does not distort): "
