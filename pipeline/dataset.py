@@ -102,11 +102,26 @@ def write_shard(path: Path, columns: Mapping[str, Column]) -> None:
     if missing:
         raise ValueError(f"shard is missing {sorted(missing)}")
     image = ShardImage.reusable()
+    keys = [key for key in (*SHARD_KEYS, *OPTIONAL_KEYS) if key in columns]
+    image.reserve(sum(_column_bytes(columns[key]) + _MEMBER_BYTES for key in keys)
+                  + _MEMBER_BYTES)
     with zipfile.ZipFile(image, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
-        for key in (*SHARD_KEYS, *OPTIONAL_KEYS):
-            if key in columns:
-                _write_npy(archive, key, columns[key])
+        for key in keys:
+            _write_npy(archive, key, columns[key])
     image.save(path)
+
+
+# Room [bytes] per .npy member beside its data: its header (numpy pads it to 64 bytes or
+# a few times that) and its zip records (local header, zip64 extra, data descriptor,
+# central directory entry); and once for the archive's end records.
+_MEMBER_BYTES = 1024
+
+
+def _column_bytes(column: Column) -> int:
+    """Bytes of a column's frames (its .npy data without the header)."""
+    if isinstance(column, np.ndarray):
+        return column.nbytes
+    return sum(np.asarray(frame).nbytes for frame in column)
 
 
 def _write_npy(archive: zipfile.ZipFile, key: str, column: Column) -> None:
@@ -185,10 +200,16 @@ class ShardImage(io.RawIOBase):
         self._pos, self._size = end, max(self._size, end)
         return view.nbytes
 
-    def _grow(self, needed: int) -> None:
-        capacity = -(-max(needed, 2 * len(self._memory)) // _BLOCK) * _BLOCK
-        memory = mmap.mmap(-1, capacity)
-        memory[:self._size] = self._memory[:self._size]
+    def reserve(self, nbytes: int) -> None:
+        """Make room for ``nbytes`` in all (a shard's size is known before it is written:
+        one allocation instead of doubling and copying ~2x the shard on the first route)."""
+        if nbytes > len(self._memory):
+            self._grow(nbytes, double=False)
+
+    def _grow(self, needed: int, double: bool = True) -> None:
+        wanted = max(needed, 2 * len(self._memory)) if double else needed
+        memory = mmap.mmap(-1, -(-wanted // _BLOCK) * _BLOCK)
+        memoryview(memory)[:self._size] = memoryview(self._memory)[:self._size]  # no bytes copy
         self._memory.close()
         self._memory = memory
 
