@@ -9,6 +9,7 @@ collection seed and the route's index, so the dataset is the same whatever ``wor
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import math
 import platform
@@ -281,8 +282,12 @@ def collect(
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Collect a dataset into ``out``; returns the manifest."""
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"{out} is a file, not a dataset directory")
     if (out / "manifest.json").exists() and not resume:
         raise DatasetError(f"{out} already holds a dataset; pass --resume or choose another --out")
+    if resume and (out / "manifest.json").exists():
+        _check_resumable(out, config)
     out.mkdir(parents=True, exist_ok=True)
     jobs = make_jobs(config, out)
     done: dict[int, dataset.ShardInfo] = {}
@@ -333,11 +338,29 @@ def _kept(done: dict[int, dataset.ShardInfo], target: int | None) -> list[datase
     return kept
 
 
+# What a resumed collection may change: how it runs and how much it keeps, not what it
+# records. Every other setting must be the one the manifest holds.
+RESUME_MAY_CHANGE = frozenset({"workers", "backend", "address", "target_frames"})
+
+
+def _manifest_config(config: CollectConfig) -> dict[str, Any]:
+    """The config as the manifest holds it (JSON values: tuples become lists)."""
+    return json.loads(json.dumps({**asdict(config), "rollout": asdict(config.rollout)}))
+
+
+def _check_resumable(out: Path, config: CollectConfig) -> None:
+    """Refuse to resume ``out`` with settings that change the data its shards hold."""
+    stored = dataset.read_manifest(out).get("config", {})
+    for key, value in _manifest_config(config).items():
+        if key not in RESUME_MAY_CHANGE and stored.get(key) != value:
+            raise DatasetError(f"cannot resume {out}: {key} was {stored.get(key)}, now {value}")
+
+
 def _write_manifest(out: Path, config: CollectConfig, done: dict[int, dataset.ShardInfo],
                     jobs: Sequence[Job]) -> dict[str, Any]:
     manifest = {
         "format": dataset.FORMAT,
-        "config": {**asdict(config), "rollout": asdict(config.rollout)},
+        "config": _manifest_config(config),
         "seed": config.seed,
         "routes_total": len(jobs),
         "versions": {"python": platform.python_version(), "numpy": np.__version__,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import heapq
 import os
+import xml.sax
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,7 +59,10 @@ class RoadGraph:
         if not os.path.isfile(net_path):
             raise RouteError(f"{net_path}: net file not found")
         self.net_path = net_path
-        self.net = sumolib.net.readNet(net_path, withInternal=True)
+        try:
+            self.net = sumolib.net.readNet(net_path, withInternal=True)
+        except xml.sax.SAXException as exc:  # sumolib parses with SAX
+            raise RouteError(f"corrupt net file {net_path}: {exc.getMessage()}") from None
         off = self.net.getLocationOffset()
         self.net_offset: tuple[float, float] = (float(off[0]), float(off[1]))
         self._lanes = [lane for edge in self.net.getEdges() for lane in edge.getLanes()

@@ -129,9 +129,15 @@ def write_route_xml(path: str | os.PathLike[str], records: Iterable[RouteRecord]
             })
     ET.indent(root, space="  ")
     path = Path(path)
+    if path.is_dir():
+        raise RouteError(f"{path} is a directory, not a route file")
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    ET.ElementTree(root).write(tmp, encoding="UTF-8", xml_declaration=True)
-    os.replace(tmp, path)
+    try:
+        ET.ElementTree(root).write(tmp, encoding="UTF-8", xml_declaration=True)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def record_to_spec(record: RouteRecord, net_offset: tuple[float, float]) -> RouteSpec:

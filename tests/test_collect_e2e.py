@@ -83,6 +83,15 @@ def test_collect_refuses_to_overwrite_a_dataset(collected: Path) -> None:
     assert (collected / "manifest.json").read_bytes() == before
 
 
+def test_resume_refuses_settings_that_change_the_data(collected: Path) -> None:
+    before = {p: p.read_bytes() for p in collected.rglob("*") if p.is_file()}
+    other_seed = [*SMALL[:-1], "4"]
+    proc = _pipeline("collect", *other_seed, "--out", str(collected), "--resume", check=False)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "seed was 3, now 4" in proc.stderr
+    assert {p: p.read_bytes() for p in collected.rglob("*") if p.is_file()} == before
+
+
 def test_killed_collection_resumes_to_the_same_dataset(collected: Path, tmp_path: Path) -> None:
     out = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "collect", *SMALL, "--out",
