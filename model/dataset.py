@@ -197,6 +197,18 @@ def _f32(array: npt.ArrayLike) -> npt.NDArray[np.float32]:
     return np.array(array, dtype=np.float32)
 
 
+def _resolution_hint(camera_px: int, bev_px: int) -> str:
+    """What fits data recorded at these sizes: the presets that match, or collecting again."""
+    from model.config import load_preset, preset_names
+
+    fits = [name for name in preset_names()
+            if (load_preset(name).sensors.camera_px, load_preset(name).sensors.bev_px)
+            == (camera_px, bev_px)]
+    if fits:
+        return f" (train this data with --config {' or '.join(fits)})"
+    return " (collect with --config PRESET to record at the preset's resolution)"
+
+
 def _check_shapes(
     path: Path, arrays: dict[str, np.ndarray], frames: int, sensors: SensorResolution
 ) -> None:
@@ -210,12 +222,12 @@ def _check_shapes(
     if camera[1:] != (sensors.camera_px, sensors.camera_px, 3):
         raise DatasetError(
             f"shard {path.name}: camera is {camera[2]}x{camera[1]} px, the model preset "
-            f"expects {sensors.camera_px}x{sensors.camera_px} (collect at the preset's resolution)"
+            f"expects {sensors.camera_px}x{sensors.camera_px}{_resolution_hint(camera[1], bev[-1])}"
         )
     if bev[1:] != (2, sensors.bev_px, sensors.bev_px):
         raise DatasetError(
             f"shard {path.name}: lidar_bev is {bev[1:]}, the model preset expects "
-            f"(2, {sensors.bev_px}, {sensors.bev_px})"
+            f"(2, {sensors.bev_px}, {sensors.bev_px}){_resolution_hint(camera[1], bev[-1])}"
         )
     if arrays["waypoints"].shape[1:] != (NUM_WAYPOINTS, 2):
         raise DatasetError(f"shard {path.name}: waypoints are {arrays['waypoints'].shape[1:]}")

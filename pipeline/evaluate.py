@@ -85,6 +85,8 @@ def evaluate_routes(
         raise ValueError(f"workers must be >= 1, got {workers}")
     if not seeds:
         raise ValueError("at least one seed is needed")
+    if min(seeds) < 0:
+        raise ValueError(f"seeds must be >= 0 (SUMO's --seed), got {min(seeds)}")
     _check_agent(agent)
     out = Path(out)
     specs = load_specs(Path(routes), town)

@@ -39,6 +39,10 @@ LONG_MAX_HOPS = 12
 TINY_BEFORE_M = 18.0  # tiny routes start ~18 m before the manoeuvre (TransFuser tools)
 TINY_AFTER_M = 12.0  # and end this far after the junction exit
 ATTEMPTS_PER_ROUTE = 40  # sampling budget per requested route
+# ours: this many candidates in a row that are all repeats or of another kind mean the
+# town has no more distinct routes of the kind (a count above what it holds then ends in
+# seconds instead of spending the whole budget)
+STALE_CANDIDATES = 2000
 MANEUVERS = (RoadOption.LEFT, RoadOption.RIGHT, RoadOption.STRAIGHT)
 
 
@@ -109,11 +113,16 @@ def generate_routes(town: str, kind: str, count: int, seed: int,
     rng = np.random.default_rng([seed, zlib.crc32(town.encode())])
     out: list[RouteSpec] = []
     seen: set[tuple] = set()
+    stale = 0
     for route in _candidates(graph, town, kind, anchors, rng, count * ATTEMPTS_PER_ROUTE):
         key = _dedupe_key(route)
         if key in seen or classify(route) is not kind:
+            stale += 1
+            if stale >= STALE_CANDIDATES:
+                break
             continue
         seen.add(key)
+        stale = 0
         spec = route.spec
         out.append(RouteSpec(f"{kind.value}_{town}_{len(out):04d}", town, spec.keypoints,
                              spec.keypoint_yaw))

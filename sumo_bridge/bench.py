@@ -135,6 +135,7 @@ def measure(config: SessionConfig, seconds: float) -> SimBench:
 def run(args: argparse.Namespace) -> None:
     """Print bridge steps/s, bare libsumo steps/s and their ratio for ``args.town``."""
     config = SessionConfig(town=args.town, seed=args.seed, vehicles=args.vehicles)
+    resolve_net(config)  # an unknown town fails here, not inside the bare run's subprocess
     result = measure(config, args.seconds)
     print(f"town {args.town}: {config.vehicle_count} vehicles, {config.walker_count} walkers "
           f"requested, {result.actors} actors in the last snapshot, {args.seconds:.0f} s "

@@ -43,6 +43,17 @@ def test_generated_routes_plan_to_their_end_in_every_builtin_town(town: str) -> 
                 assert route.length_m > LONG_MIN_M
 
 
+def test_a_count_above_what_the_town_holds_ends_early(monkeypatch: pytest.MonkeyPatch) -> None:
+    from pipeline import route_gen
+
+    monkeypatch.setattr(route_gen, "STALE_CANDIDATES", 100)
+    every = generate_routes("Town01", "tiny", 100_000, seed=0)  # budget: 4 million tries
+    assert 0 < len(every) < 1000
+    # the routes found before the search gave up are those a smaller count finds
+    head = generate_routes("Town01", "tiny", 20, seed=0)
+    assert [s.keypoints.tolist() for s in head] == [s.keypoints.tolist() for s in every[:20]]
+
+
 def test_same_seed_same_routes_and_no_duplicates(tmp_path: Path) -> None:
     a = generate_routes("Town05", "tiny", 30, seed=11)
     b = generate_routes("Town05", "tiny", 30, seed=11)

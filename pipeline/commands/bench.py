@@ -1,7 +1,5 @@
-"""``python -m pipeline bench WHAT``: the project's speed measurements.
-
-Each benchmark is a function ``run(args) -> None`` in its owning package, printing its
-own figures; this module only dispatches."""
+"""The project's speed measurements; each prints its figures beside the target it is
+measured against."""
 
 from __future__ import annotations
 
@@ -27,11 +25,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="simulated seconds per measurement (default 30)")
     parser.add_argument("--vehicles", type=int, default=120,
                         help="background vehicles (default 120, the Leaderboard's Town05)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="simulation and route seed (default 0)")
     parser.set_defaults(handler=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.seconds <= 0:
+        raise ValueError(f"--seconds must be positive, got {args.seconds:g}")
     module_name, _ = BENCHMARKS[args.what]
     try:
         module = importlib.import_module(module_name)

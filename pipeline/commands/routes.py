@@ -68,6 +68,8 @@ def _generate(args: argparse.Namespace) -> int:
     from pipeline.route_gen import generate_routes
     from pipeline.route_xml import write_routes
 
+    if args.count < 1:
+        raise RouteError(f"--count must be >= 1, got {args.count}")
     nets = _nets(args.town)
     names = [Path(t).name.removesuffix(".xml").removesuffix(".net") if t.endswith(".xml") else t
              for t in args.town]
@@ -75,8 +77,8 @@ def _generate(args: argparse.Namespace) -> int:
     for i, town in enumerate(tqdm(names, desc="towns", unit="town", disable=len(names) < 2)):
         found = generate_routes(town, args.kind, args.count, args.seed + 7919 * i, nets.get(town))
         if len(found) < args.count:
-            print(f"{town}: found {len(found)} of {args.count} {args.kind} routes",
-                  file=sys.stderr)
+            print(f"{town}: found {len(found)} of {args.count} {args.kind} routes (the "
+                  "town holds no more distinct ones this seed reaches)", file=sys.stderr)
         specs.extend(found)
     if not specs:
         raise RouteError(f"no {args.kind} routes found in {', '.join(names)}")
