@@ -9,9 +9,7 @@ also holds optimizer (state dict) and train_config (plain dict).
 from __future__ import annotations
 
 import os
-import pickle
 import tempfile
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -45,8 +43,12 @@ def load_checkpoint(path: Path | str) -> dict[str, Any]:
         raise CheckpointError(f"checkpoint {path} not found")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError) as exc:
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    except Exception as exc:  # foreign bytes raise whatever torch's or pickle's parser hits
+        # torch's own zip reader says what is wrong (e.g. a truncated file); the pickle
+        # fallback's messages are internals, or advice to load the file unsafely
+        reason = str(exc).strip().splitlines()[0].split(". ")[0] \
+            if isinstance(exc, RuntimeError) and str(exc).strip() \
+            else f"not a weights-only torch file ({type(exc).__name__})"
         raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {reason}") \
             from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:

@@ -61,13 +61,23 @@ def _build(args: argparse.Namespace) -> int:
 
 def _show(args: argparse.Namespace) -> int:
     from networks.registry import load_geometry
-    from networks.render import render_map
+    from networks.render import image_path, render_map
 
+    output = image_path(args.output)
     window = None
     if args.around is not None:
+        if args.radius <= 0:
+            raise ValueError(f"--radius must be positive, got {args.radius:g}")
         x, y = args.around
         window = (x - args.radius, y - args.radius, x + args.radius, y + args.radius)
-    out = render_map(load_geometry(args.name), Path(args.output), window=window)
+    geometry = load_geometry(args.name)
+    if window is not None:
+        xmin, ymin, xmax, ymax = geometry.bounds
+        if window[2] < xmin or window[0] > xmax or window[3] < ymin or window[1] > ymax:
+            raise ValueError(f"--around {args.around[0]:g} {args.around[1]:g} (radius "
+                             f"{args.radius:g} m) misses {args.name}: x {xmin:.0f}..{xmax:.0f}, "
+                             f"y {ymin:.0f}..{ymax:.0f} m")
+    out = render_map(geometry, output, window=window)
     print(out)
     return 0
 

@@ -78,6 +78,16 @@ def _legend(ax: plt.Axes, geometry: MapGeometry) -> None:
               frameon=False)
 
 
+def image_path(path: str | Path) -> Path:
+    """The file an image written to ``path`` lands in, checked before any drawing: a
+    directory is an error, and a name without a suffix gets .png (matplotlib would add it
+    without saying so)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path} is a directory; give an image file name, e.g. {path / 'x.png'}")
+    return path if path.suffix else path.with_suffix(".png")
+
+
 def render_map(geometry: MapGeometry, out: Path, dpi: int = 200,
                window: tuple[float, float, float, float] | None = None) -> Path:
     """Draw roads, sidewalks, crossings, junction kinds, markings, buildings and props.

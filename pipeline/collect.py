@@ -81,6 +81,9 @@ class CollectConfig:
             raise ValueError("count and workers must be >= 1")
         if self.target_frames is not None and self.target_frames < 1:
             raise ValueError("target_frames must be >= 1")
+        if min(self.image_px, self.bev_px) < 1:
+            raise ValueError(f"sensor sizes must be >= 1 px, got camera {self.image_px}, "
+                             f"BEV {self.bev_px}")
         if not 0.0 <= self.shift_views <= 1.0:
             raise ValueError(f"shift_views is a share of frames in [0, 1], got {self.shift_views}")
 

@@ -290,6 +290,8 @@ def load_shard(root: Path, file: str,
             present = [*keys, *(k for k in OPTIONAL_KEYS if k in data.files)]
             return {k: data[k] for k in present}
     except (OSError, ValueError, KeyError) as exc:
+        if path.is_file() and not zipfile.is_zipfile(path):  # numpy would suggest pickle
+            raise DatasetError(f"shard {path} is corrupt: not an .npz archive") from None
         raise DatasetError(f"shard {path} is unreadable: {exc}") from None
 
 

@@ -79,6 +79,8 @@ class StudyConfig:
             raise ValueError(f"middle set {self.middle!r} is not one of {list(self.train_sets)}")
         if self.epochs < 1 or not 1 <= self.validate_every <= self.epochs:
             raise ValueError("need epochs >= 1 and 1 <= validate_every <= epochs")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
         names = {s.name for s in self.val_sets}
         for s in self.val_sets:
             if s.subset_of is not None and s.subset_of not in names:
@@ -110,10 +112,22 @@ def load_study_config(scale: str, override: Path | None = None) -> StudyConfig:
     raw = yaml.safe_load(path.read_text())
     if override is not None:
         try:
-            raw.update(yaml.safe_load(Path(override).read_text()) or {})
+            user = yaml.safe_load(Path(override).read_text()) or {}
         except (OSError, yaml.YAMLError) as exc:
-            raise PipelineError(f"cannot read study config {override}: {exc}") from None
+            reason = " ".join(str(exc).split())  # YAML's message spans lines
+            raise PipelineError(f"cannot read study config {override}: {reason}") from None
+        if not isinstance(user, dict):
+            raise PipelineError(f"study config {override} is not a mapping of keys to values")
+        unknown = sorted(set(user) - set(raw) - OPTIONAL_KEYS)
+        if unknown:  # a typo would otherwise be dropped without a word
+            raise PipelineError(f"study config {override}: unknown key(s) {', '.join(unknown)} "
+                                f"(known: {', '.join(sorted(set(raw) | OPTIONAL_KEYS))})")
+        raw.update(user)
     return _from_raw(raw)
+
+
+# Keys a study config may set that a scale preset need not hold.
+OPTIONAL_KEYS = frozenset({"vehicles", "pedestrians", "workers", "seed", "max_route_s"})
 
 
 def _from_raw(raw: dict[str, Any]) -> StudyConfig:
@@ -142,6 +156,8 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
         )
     except (KeyError, TypeError) as exc:
         raise PipelineError(f"study config is missing or mistypes {exc}") from None
+    except ValueError as exc:
+        raise PipelineError(f"study config has a bad value: {exc}") from None
 
 
 def eval_set_names(config: StudyConfig) -> list[str]:

@@ -85,6 +85,11 @@ def test_bad_checkpoints(model: torch.nn.Module, tmp_path: Path) -> None:
     corrupt.write_bytes(b"\x00" * 100)
     with pytest.raises(CheckpointError, match="corrupt"):
         load_agent(corrupt, threads=None)
+    text = tmp_path / "notes.txt"  # pickle's fallback parser trips on it with a KeyError
+    text.write_text("hello\n")
+    with pytest.raises(CheckpointError, match="not a weights-only torch file") as caught:
+        load_agent(text, threads=None)
+    assert "weights_only" not in str(caught.value)  # no advice to load it unsafely
     wider = build_model(ModelConfig.from_dict({**TINY, "width": 0.25}))
     mismatched = tmp_path / "mismatch.pt"
     save_checkpoint(mismatched, {"model_config": model.config.to_dict(),

@@ -152,6 +152,18 @@ def test_cli_unknown_town() -> None:
     _assert_one_line_error(_cli("show", "NoSuchTown", "-o", "/tmp/x.png"), "unknown town")
 
 
+def test_cli_show_checks_its_output_and_window(tmp_path: Path) -> None:
+    _assert_one_line_error(_cli("show", "Town01", "-o", str(tmp_path)), "is a directory")
+    _assert_one_line_error(_cli("show", "Town01", "--around", "99999", "0", "-o",
+                                str(tmp_path / "m.png")), "misses Town01")
+    _assert_one_line_error(_cli("show", "Town01", "--around", "0", "0", "--radius", "-5",
+                                "-o", str(tmp_path / "m.png")), "--radius must be positive")
+    assert not list(tmp_path.iterdir())  # nothing drawn for bad input
+    proc = _cli("show", "Town01", "-o", str(tmp_path / "map"))  # matplotlib adds .png
+    assert proc.returncode == 0 and proc.stdout.strip() == str(tmp_path / "map.png")
+    assert (tmp_path / "map.png").stat().st_size > 10_000
+
+
 def test_cli_missing_and_corrupt_net(tmp_path: Path) -> None:
     _assert_one_line_error(_cli("import", "--sumo-net", str(tmp_path / "no.net.xml"),
                                 "--name", "Gone"), "not found")

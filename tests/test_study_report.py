@@ -96,3 +96,20 @@ def test_correlation_matrix_pools_runs_one_point_per_checkpoint() -> None:
     assert m.loc["160T", sr.TEST] == pytest.approx(np.sqrt(202 / 802))
     assert sr.correlation_matrix(t.evals, t.losses, ["D100K-s0"], SETS).loc[
         "160T", sr.TEST] == pytest.approx(0.5)
+
+
+def test_study_config_names_unknown_keys_and_bad_values(tmp_path) -> None:
+    from pipeline.errors import PipelineError
+    from pipeline.study import load_study_config
+
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("epoch: 5\n")  # the key is epochs
+    with pytest.raises(PipelineError, match="unknown key.*epoch "):
+        load_study_config("smoke", typo)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("seed: abc\n")
+    with pytest.raises(PipelineError, match="bad value"):
+        load_study_config("smoke", bad)
+    ok = tmp_path / "ok.yaml"
+    ok.write_text("epochs: 4\nworkers: 1\n")
+    assert load_study_config("smoke", ok).epochs == 4

@@ -67,8 +67,9 @@ def _run(args: argparse.Namespace) -> int:
     config = CollectConfig(
         towns=tuple(args.town), kinds=tuple(args.kind), count=args.count,
         routes_file=args.routes, seed=args.seed, workers=args.workers,
-        target_frames=args.frames, image_px=args.image_px or image_px,
-        bev_px=args.bev_px or bev_px, shift_views=args.shift_views,
+        target_frames=args.frames,
+        image_px=image_px if args.image_px is None else args.image_px,
+        bev_px=bev_px if args.bev_px is None else args.bev_px, shift_views=args.shift_views,
         backend=args.backend, address=args.address,
         rollout=RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
                               scenario_rate_per_km=args.scenario_rate),

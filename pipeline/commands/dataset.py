@@ -1,4 +1,5 @@
-"""``python -m pipeline dataset stats|show``: inspect a collected dataset."""
+"""Inspect a collected dataset: its size and manoeuvre shares, or a strip of one route's
+frames (camera over LiDAR BEV, with the waypoint labels drawn)."""
 
 from __future__ import annotations
 
@@ -26,11 +27,17 @@ def bev_pixels(points_ego: np.ndarray, pixels: int) -> tuple[np.ndarray, np.ndar
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("dataset", help="inspect a dataset", description=__doc__)
     dsub = p.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
-    stats = dsub.add_parser("stats", help="#images, #routes, maneuver shares (paper Tab. 1)")
-    stats.add_argument("dirs", nargs="+", type=Path, metavar="DIR")
+    stats = dsub.add_parser("stats", help="#images, #routes, maneuver shares (paper Tab. 1)",
+                            description="One row per dataset: #images, #routes, the "
+                            "manoeuvre shares of the frames (paper Tab. 1), standing and "
+                            "start-up frames, towns.")
+    stats.add_argument("dirs", nargs="+", type=Path, metavar="DIR",
+                       help="dataset directories (collect --out)")
     stats.set_defaults(handler=_stats)
-    show = dsub.add_parser("show", help="a strip of frames of one route with waypoints drawn")
-    show.add_argument("dir", type=Path, metavar="DIR")
+    show = dsub.add_parser("show", help="a strip of frames of one route with waypoints drawn",
+                           description="A PNG strip of evenly spaced frames of one route: "
+                           "camera on top, LiDAR BEV below with the 4 waypoint labels.")
+    show.add_argument("dir", type=Path, metavar="DIR", help="dataset directory (collect --out)")
     show.add_argument("--route", required=True, help="route id (see dataset stats / manifest)")
     show.add_argument("--frames", type=int, default=6, help="frames in the strip (default 6)")
     show.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
@@ -40,10 +47,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _stats(args: argparse.Namespace) -> int:
     from pipeline.dataset import dataset_stats
 
+    stats = [(root, dataset_stats(root)) for root in args.dirs]  # every error before output
     print(f"{'dataset':<32} {'#images':>8} {'#routes':>8} {'follow':>7} {'straight':>8} "
           f"{'left':>6} {'right':>6} {'standing':>8} {'start-ups':>9}  towns")
-    for root in args.dirs:
-        s = dataset_stats(root)
+    for root, s in stats:
         sh = s["shares_pct"]
         print(f"{str(root):<32} {s['images']:>8} {s['routes']:>8} {sh['follow lane']:>6.1f}% "
               f"{sh['straight']:>7.1f}% {sh['left']:>5.1f}% {sh['right']:>5.1f}% "
@@ -59,8 +66,12 @@ def _show(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from networks.render import image_path
     from pipeline.dataset import load_shard, read_manifest
 
+    if args.frames < 1:
+        raise DatasetError(f"--frames must be >= 1, got {args.frames}")
+    args.output = image_path(args.output)
     manifest = read_manifest(args.dir)
     entry = next((s for s in manifest["shards"] if s["route_id"] == args.route), None)
     if entry is None:

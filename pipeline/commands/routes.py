@@ -101,24 +101,33 @@ def _stats(args: argparse.Namespace) -> int:
     from pipeline.route_report import format_stats, route_stats
 
     for path, planned, problems, _ in _plan_files(args):
+        _name_problems(path, problems, sys.stderr)
         print(format_stats(str(path), route_stats(planned), len(problems)))
     return 0
+
+
+def _name_problems(path: Path, problems, stream) -> None:  # noqa: ANN001
+    """One line per route that did not plan: where it is in the file and why."""
+    for p in problems:
+        print(f"{path}:{p.line}: route {p.route_id!r} ({p.town}): {p.reason}", file=stream)
 
 
 def _validate(args: argparse.Namespace) -> int:
     bad = 0
     for path, planned, problems, _ in _plan_files(args):
-        for p in problems:
-            print(f"{path}:{p.line}: route {p.route_id!r} ({p.town}): {p.reason}")
+        _name_problems(path, problems, sys.stdout)
         print(f"{path}: {len(planned)} ok, {len(problems)} bad")
         bad += len(problems)
     return 1 if bad else 0
 
 
 def _show(args: argparse.Namespace) -> int:
+    from networks.render import image_path
     from pipeline.route_report import draw_routes
 
+    args.output = image_path(args.output)
     for path, planned, problems, nets in _plan_files(args):
+        _name_problems(path, problems, sys.stderr)
         draw_routes(planned, nets, args.output, title=f"({path.name})")
         skipped = f", {len(problems)} failed to plan" if problems else ""
         print(f"drew {len(planned)} routes to {args.output}{skipped}")

@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "paper"],
                    help="smoke: minutes (CI); cpu: ~2 h on 2 cores; paper: the paper's sizes")
     p.add_argument("--config", type=Path, help="YAML overriding fields of the scale preset")
-    p.add_argument("--out", type=Path, default=Path("runs/study"), help="output directory")
+    p.add_argument("--out", type=Path, default=Path("runs/study"),
+                   help="output directory (default runs/study)")
     p.add_argument("--workers", type=int, default=None,
                    help="parallel simulations (default: the scale's)")
     p.add_argument("--backend", choices=["local", "ray"], default="local",
@@ -34,7 +35,7 @@ def _run(args: argparse.Namespace) -> int:
 
     config = load_study_config(args.scale, args.config)
     config = replace(config, backend=args.backend, address=args.address,
-                     workers=args.workers or config.workers)
+                     workers=config.workers if args.workers is None else args.workers)
     report = run_study(config, args.out, progress=lambda msg: print(f"[study] {msg}", flush=True))
     print(f"wrote {report}")
     return 0
