@@ -245,14 +245,15 @@ def future_waypoints(positions: np.ndarray, yaws: np.ndarray,
     return out
 
 
-def make_jobs(config: CollectConfig, out: Path) -> list[Job]:
+def make_jobs(config: CollectConfig, out: Path, resume: bool = False) -> list[Job]:
     """The collection's routes in a fixed order, written to (or, on resume, read from)
-    ``out/routes.xml`` so a resumed run drives exactly the same routes."""
+    ``out/routes.xml`` so a resumed run drives exactly the same routes. A fresh run
+    replaces a routes.xml that a failed run left behind."""
     from pipeline.route_gen import generate_routes
     from pipeline.route_xml import load_routes, write_routes
 
     routes_path = out / "routes.xml"
-    if routes_path.is_file():
+    if resume and routes_path.is_file():
         specs = load_routes(routes_path)
     elif config.routes_file:
         specs = load_routes(Path(config.routes_file))
@@ -292,7 +293,7 @@ def collect(
     if resume and (out / "manifest.json").exists():
         _check_resumable(out, config)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = make_jobs(config, out)
+    jobs = make_jobs(config, out, resume)
     done: dict[int, dataset.ShardInfo] = {}
     if resume and (out / "manifest.json").exists():
         for entry in dataset.read_manifest(out)["shards"]:

@@ -83,6 +83,22 @@ def test_collect_refuses_to_overwrite_a_dataset(collected: Path) -> None:
     assert (collected / "manifest.json").read_bytes() == before
 
 
+def test_a_fresh_collection_ignores_the_routes_a_failed_one_left(tmp_path: Path) -> None:
+    from pipeline.collect import CollectConfig, make_jobs
+    from pipeline.route_gen import generate_routes
+    from pipeline.route_xml import write_routes
+
+    out, wanted = tmp_path / "data", tmp_path / "wanted.xml"
+    out.mkdir()
+    write_routes(out / "routes.xml", generate_routes("Town01", "tiny", 2, seed=0))  # stale
+    write_routes(wanted, generate_routes("Town05", "tiny", 1, seed=0))
+    jobs = make_jobs(CollectConfig(towns=(), routes_file=str(wanted)), out)
+    assert [job.spec.town for job in jobs] == ["Town05"]
+    resumed = make_jobs(CollectConfig(towns=(), routes_file=str(tmp_path / "gone.xml")), out,
+                        resume=True)  # a resume drives what the folder holds
+    assert [job.spec.town for job in resumed] == ["Town05"]
+
+
 def test_resume_refuses_settings_that_change_the_data(collected: Path) -> None:
     before = {p: p.read_bytes() for p in collected.rglob("*") if p.is_file()}
     other_seed = [*SMALL[:-1], "4"]
