@@ -21,11 +21,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from networks.errors import NetworkError
 from pipeline.criteria import route_time_limit_s
 from pipeline.errors import CheckpointError, PipelineError, RouteError
 from pipeline.evaluate_io import load_records, write_json_atomic, write_summary
-from pipeline.plan import RouteSpec
+from pipeline.plan import DenseRoute, RouteSpec
 from pipeline.rollout import RolloutConfig
 from sumo_bridge.errors import BridgeError
 
@@ -145,8 +147,9 @@ def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
         previous = json.loads(path.read_text())
         if previous != json.loads(json.dumps(run)):
             changed = sorted(k for k in run if previous.get(k) != json.loads(json.dumps(run))[k])
-            raise PipelineError(f"{out} holds an evaluation with other settings "
-                                f"({', '.join(changed)} differ); use another --out")
+            what = ", ".join(changed)
+            raise PipelineError(f"{out} holds an evaluation with another {what}; use another "
+                                "--out")
         return
     write_json_atomic(path, run)
 
@@ -270,6 +273,7 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
                           files.poly_path.resolve() if files.poly_path else None, route, outcome)
     return _base_record(task) | {
         "status": "ok", "error": None, "length_m": route.length_m,
+        "keypoint_offroad_m": round(_keypoint_offset_m(task.spec, route), 2),
         "progress_pct": outcome.progress_pct, "outside_share": outcome.outside_share,
         # the monitor's reason; without one the rollout stopped at a configured max_time_s
         "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,
@@ -278,6 +282,13 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
         "path": [[round(float(x), 2), round(float(y), 2)]
                  for x, y in outcome.path[::PATH_EVERY_TICKS]],
     }
+
+
+def _keypoint_offset_m(spec: RouteSpec, route: DenseRoute) -> float:
+    """How far [m] the route file's farthest keypoint lies from the planned route (within
+    the dense route's point spacing): the distance evaluation snapped it, as CARLA does."""
+    d = spec.keypoints[:, None, :] - route.points[None, :, :]
+    return float(np.sqrt((d * d).sum(axis=2).min(axis=1).max()))
 
 
 def _sensor_factory(agent: Any) -> Any:

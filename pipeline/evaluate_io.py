@@ -76,7 +76,8 @@ def record_tally(record: Mapping[str, Any]) -> RouteTally:
 def route_row(record: Mapping[str, Any]) -> dict[str, Any]:
     """One row of the per-route table: identity, status, scores [%] and counts."""
     row = {k: record.get(k) for k in ("key", "route_id", "town", "seed", "status", "error",
-                                      "length_m", "end_reason", "sim_time_s", "wall_s")}
+                                      "length_m", "end_reason", "sim_time_s", "wall_s",
+                                      "keypoint_offroad_m")}
     if record.get("status") == "ok":
         score = score_route(record_tally(record))
         row |= {name: getattr(score, name) for name in SCORE_NAMES}

@@ -26,7 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", type=int, default=None,
                    help="stop once the dataset holds this many frames")
     p.add_argument("--out", type=Path, default=Path("runs/collect"), help="dataset directory")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the generated routes and of every route's simulation "
+                   "(default 0; same seed, same dataset)")
     p.add_argument("--workers", type=int, default=1,
                    help="parallel simulations (processes, or Ray tasks in flight)")
     p.add_argument("--backend", choices=["local", "ray"], default="local",
@@ -37,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "local one with --workers CPUs. Shards come back to this machine's --out")
     p.add_argument("--vehicles", type=int, default=None,
                    help="background vehicles (default: the town's Leaderboard density)")
-    p.add_argument("--pedestrians", type=int, default=40)
+    p.add_argument("--pedestrians", type=int, default=40, help="walkers (default 40)")
     p.add_argument("--scenario-rate", type=float, default=1.0,
                    help="scenario actors per km of route (default 1)")
     p.add_argument("--config", default=None, metavar="PRESET",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -64,4 +65,12 @@ def _run(args: argparse.Namespace) -> int:
           f"{summary['km_driven']:.2f} km driven per seed; summary: {args.out / 'summary.json'}")
     for row in failed:
         print(f"  failed {row['key']}: {row['status']}: {row['error']}")
+    from pipeline.road_graph import OFFROAD_M
+
+    far = sorted({(row["route_id"], row["keypoint_offroad_m"]) for row in summary["routes"]
+                  if (row.get("keypoint_offroad_m") or 0.0) > OFFROAD_M})
+    for route_id, dist in far:
+        print(f"  warning: route {route_id}: a keypoint lies {dist:.1f} m off the road; it was "
+              f"snapped to the nearest lane as CARLA does (routes validate and collect refuse "
+              f"keypoints beyond {OFFROAD_M:g} m)", file=sys.stderr)
     return 0

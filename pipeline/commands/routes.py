@@ -1,8 +1,8 @@
-"""``python -m pipeline routes``: generate, inspect, validate and draw route files.
+"""Generate, inspect, validate and draw route files.
 
-Route files are CARLA Leaderboard XML in CARLA coordinates. ``--town`` takes a town
-name (built-in or imported, see ``python -m networks list``) or a path to a SUMO
-``.net.xml`` file, whose town name is the file name without ``.net.xml``.
+Route files are CARLA Leaderboard XML in CARLA coordinates. --town takes a town name
+(built-in or imported, see python -m networks list) or a path to a SUMO .net.xml file,
+whose town name is the file name without .net.xml.
 """
 
 from __future__ import annotations
@@ -24,7 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     rsub = parser.add_subparsers(dest="routes_command", metavar="ACTION", required=True)
 
     gen = rsub.add_parser("generate", help="author routes around traffic-light junctions "
-                          "(paper Sec. 4.2)")
+                          "(paper Sec. 4.2)",
+                          description="Sample start and end points at the corners of a "
+                          "100 m x 100 m square around traffic-light junctions, plan the "
+                          "route between them, keep those of the asked kind and drop repeats "
+                          "(paper Sec. 4.2). Same arguments, same routes.")
     gen.add_argument("--town", nargs="+", required=True, metavar="TOWN",
                      help="one or more towns (names or .net.xml paths); one file for all")
     gen.add_argument("--kind", choices=("tiny", "short", "long"), required=True,
@@ -41,9 +45,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         ("show", "draw the routes on their town map", _show),
     ):
         p = rsub.add_parser(name, help=helptext, description=helptext)
-        p.add_argument("files", nargs="+" if name != "show" else 1, type=Path, metavar="FILE")
+        p.add_argument("files", nargs="+" if name != "show" else 1, type=Path, metavar="FILE",
+                       help="route file(s), CARLA Leaderboard XML")
         p.add_argument("--town", nargs="+", default=[], metavar="TOWN",
-                       help="net files (or names) for the towns the files name")
+                       help="net files (or names) for the towns the files name; it takes "
+                       "every value after it, so give FILE first")
         p.add_argument("--carla-snap", action="store_true",
                        help="snap keypoints to the nearest lane at any distance, like CARLA's "
                        f"get_waypoint (default: off the road beyond {OFFROAD_M:g} m)")

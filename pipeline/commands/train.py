@@ -78,6 +78,8 @@ def _handle(args: argparse.Namespace) -> int:
     if env_rank() != 0:
         return 0  # under torchrun rank 0 alone reports, as it alone writes the run
     last = history[-1]
-    print(f"trained {last['epoch']} epochs: train L1 {last['train_loss']:.4f} m, "
-          f"val L1 {last['val_loss']:.4f} m -> {args.out}")
+    val = last["val_loss"]
+    val_text = "no --val-data" if val != val else f"val L1 {val:.4f} m"  # nan: no val set
+    print(f"trained {last['epoch']} epochs: train L1 {last['train_loss']:.4f} m, {val_text} "
+          f"-> {args.out}")
     return 0
