@@ -27,6 +27,7 @@ from pipeline.expert_hazards import Hazards, RouteIndex
 from pipeline.expert_nudge import Nudger
 from pipeline.expert_nudge import actor_radius_m as nudge_radius_m
 from pipeline.plan import DenseRoute, RoadOption, downsample_indices
+from sumo_bridge.polyline import squared_distances
 from sumo_bridge.snapshot import ActorRegion, Control, EgoState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
@@ -77,7 +78,7 @@ class RoutePlanner:
         hi = int(np.searchsorted(self._cum, self._cum[self.index] + self.max_m, side="right"))
         first = self.index + 1  # the window: nodes first .. last - 1
         last = min(max(min(hi + 1, n), self.index + 2), n)
-        d = np.linalg.norm(self.points[first:last] - ego_xy, axis=1)
+        d = np.sqrt(squared_distances(self.points[first:last], ego_xy))
         inside = np.flatnonzero(d <= self.min_m)
         if len(inside):
             best = first + int(inside[np.argmax(d[inside])])

@@ -19,6 +19,7 @@ import numpy.typing as npt
 from model.controller import clamp
 from networks.geometry import MapGeometry
 from pipeline.plan import DenseRoute
+from sumo_bridge.polyline import squared_distances
 from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, EgoState, LightState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
@@ -104,7 +105,7 @@ class RouteIndex:
     def _search(self, xy: FloatArray) -> float:
         lo = max(self._i - self.SEARCH_BACK, 0)
         hi = min(self._i + self.SEARCH_AHEAD, len(self.points))
-        d = np.linalg.norm(self.points[lo:hi] - xy, axis=1)
+        d = np.sqrt(squared_distances(self.points[lo:hi], xy))
         self._i = max(self._i, lo + int(np.argmin(d)))
         i = self._i
         if i + 1 < len(self.points):

@@ -16,6 +16,16 @@ def arc_length(points: FloatArray) -> FloatArray:
     return np.concatenate([[0.0], np.cumsum(seg)])
 
 
+def squared_distances(points: FloatArray, xy: FloatArray) -> FloatArray:
+    """(N,) squared distance [m^2] of each point (N, 2) to ``xy`` (2,). Written out, the
+    same values as ``np.sum((points - xy) ** 2, axis=1)`` (and ``np.linalg.norm(...,
+    axis=1)`` squared before its sqrt), at about half the cost for the few hundred points
+    a per-tick route search looks at."""
+    dx = points[:, 0] - xy[0]
+    dy = points[:, 1] - xy[1]
+    return dx * dx + dy * dy
+
+
 def direction_at(points: FloatArray, i: int) -> FloatArray:
     """Unit direction (2,) of the polyline at vertex ``i`` (the segment leaving it)."""
     j = min(max(i, 0), len(points) - 2)

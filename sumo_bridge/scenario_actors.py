@@ -77,7 +77,7 @@ class ScenarioDirector:
         """Arc length [m] of the route point nearest the ego (searched near the last one)."""
         lo = max(self._idx - ROUTE_WINDOW[0], 0)
         window = self._route[lo: self._idx + ROUTE_WINDOW[1]]
-        self._idx = lo + int(np.argmin(np.sum((window - ego.position) ** 2, axis=1)))
+        self._idx = lo + int(np.argmin(pl.squared_distances(window, ego.position)))
         return float(self._route_s[self._idx])
 
     def update(self, ego: VehicleState | None) -> None:

@@ -275,3 +275,13 @@ def test_projection_onto_the_route_finds_the_nearest_point_of_the_window() -> No
         best = window[int(np.argmin(dists))]
         assert s_q == route.s_m[best]
         assert d == pytest.approx(min(dists), abs=1e-12)
+
+
+def test_squared_distances_equal_numpys_own_sums_bit_for_bit() -> None:
+    from sumo_bridge.polyline import squared_distances
+
+    rng = np.random.default_rng(7)
+    points, xy = rng.normal(0.0, 300.0, (5000, 2)), rng.normal(0.0, 300.0, 2)
+    d2 = squared_distances(points, xy)
+    assert np.array_equal(d2, np.sum((points - xy) ** 2, axis=1))
+    assert np.array_equal(np.sqrt(d2), np.linalg.norm(points - xy, axis=1))
