@@ -9,6 +9,8 @@ also holds optimizer (state dict) and train_config (plain dict).
 from __future__ import annotations
 
 import os
+import pickle
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,20 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
         raise
 
 
+def _load_failure(exc: Exception) -> str:
+    """One line on why torch.load failed: its zip reader's first sentence (a truncated
+    file), the global a weights-only load refused, or the error's type (pickle's
+    fallback parser on foreign bytes). Never torch's advice to load the file unsafely."""
+    text = str(exc).strip()
+    if isinstance(exc, pickle.UnpicklingError):
+        refused = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+        return f"it holds {refused.group(1)}, which a weights-only load refuses" if refused \
+            else "not a weights-only torch file"
+    if isinstance(exc, RuntimeError) and text:
+        return text.splitlines()[0].split(". ")[0]
+    return f"not a weights-only torch file ({type(exc).__name__})"
+
+
 def load_checkpoint(path: Path | str) -> dict[str, Any]:
     """The checkpoint dict; CheckpointError (one line) when missing, corrupt or foreign."""
     path = Path(path)
@@ -43,14 +59,11 @@ def load_checkpoint(path: Path | str) -> dict[str, Any]:
         raise CheckpointError(f"checkpoint {path} not found")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
+    except OSError as exc:
+        raise CheckpointError(f"cannot read checkpoint {path}: {exc.strerror or exc}") from None
     except Exception as exc:  # foreign bytes raise whatever torch's or pickle's parser hits
-        # torch's own zip reader says what is wrong (e.g. a truncated file); the pickle
-        # fallback's messages are internals, or advice to load the file unsafely
-        reason = str(exc).strip().splitlines()[0].split(". ")[0] \
-            if isinstance(exc, RuntimeError) and str(exc).strip() \
-            else f"not a weights-only torch file ({type(exc).__name__})"
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {reason}") \
-            from None
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: "
+                              f"{_load_failure(exc)}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path} is not a {FORMAT} checkpoint")
     missing = [k for k in REQUIRED_KEYS if k not in data]

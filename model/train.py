@@ -51,6 +51,7 @@ from model.distributed import (
 from model.run_files import write_loss_plot, write_metrics_csv
 from model.transfuser import build_model
 from pipeline.errors import CheckpointError, PipelineError
+from pipeline.resume import changed_setting
 
 log = logging.getLogger(__name__)
 
@@ -284,13 +285,12 @@ def _init_weights(trainer: Trainer, checkpoint: Path) -> None:
 def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:
     """Restore model, optimizer and history from RUN/last.pt; checks settings agree."""
     data = load_checkpoint(run / LAST_NAME)
-    stored = data.get("train_config", {})
-    for key in RESUME_KEYS:
-        before, now = stored.get(key, RESUME_DEFAULTS.get(key)), getattr(trainer.cfg, key)
-        if key == "data":
-            before, now = str(Path(str(before)).resolve()), str(Path(now).resolve())
-        if before != now:
-            raise CheckpointError(f"cannot resume {run}: {key} was {before!r}, now {now!r}")
+    changed = changed_setting(data.get("train_config", {}),
+                              {key: getattr(trainer.cfg, key) for key in RESUME_KEYS},
+                              defaults=RESUME_DEFAULTS, paths=("data",))
+    if changed is not None:
+        key, before, now = changed
+        raise CheckpointError(f"cannot resume {run}: {key} was {before!r}, now {now!r}")
     _load_preset_weights(trainer, data, run / LAST_NAME, f"cannot resume {run}")
     try:
         trainer.optimizer.load_state_dict(data["optimizer"])

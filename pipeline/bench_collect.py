@@ -29,15 +29,18 @@ REPEATS = 3  # collections of the same two routes; the fastest counts
 def _warm_up(town: str) -> None:
     """What a collection worker does once: imports (also those a route makes on first
     use: libsumo with the session, the expert, the planner, the sensor rig), town
-    geometry, sensor scene."""
+    geometry, sensor scene, the net's road graph (so no repetition pays them)."""
     from networks.registry import load_geometry
     from pipeline import criteria, expert, planner, route_monitor  # noqa: F401
     from pipeline.collect import collect  # noqa: F401  (the collector's imports)
+    from pipeline.road_graph import road_graph
+    from pipeline.route_xml import town_net_path
     from sensors import rig  # noqa: F401
     from sensors.scene import static_scene
     from sumo_bridge import session  # noqa: F401
 
     static_scene(load_geometry(town))
+    road_graph(town_net_path(town))  # parsed once per process, for routes and the expert
 
 
 def run(args: argparse.Namespace) -> None:

@@ -290,7 +290,10 @@ def collect(
         raise DatasetError(f"{out} is a file, not a dataset directory")
     if (out / "manifest.json").exists() and not resume:
         raise DatasetError(f"{out} already holds a dataset; pass --resume or choose another --out")
-    if resume and (out / "manifest.json").exists():
+    # without a manifest nothing counts as done: a resume of a run killed on its first
+    # route starts afresh, with this run's settings and routes
+    resume = resume and (out / "manifest.json").exists()
+    if resume:
         _check_resumable(out, config)
     out.mkdir(parents=True, exist_ok=True)
     jobs = make_jobs(config, out, resume)
@@ -342,9 +345,11 @@ def _kept(done: dict[int, dataset.ShardInfo], target: int | None) -> list[datase
     return kept
 
 
-# What a resumed collection may change: how it runs and how much it keeps, not what it
-# records. Every other setting must be the one the manifest holds.
-RESUME_MAY_CHANGE = frozenset({"workers", "backend", "address", "target_frames"})
+# What a resumed collection may change: how it runs, how much it keeps and how the
+# bridge reads actors (the same data either way), not what it records. Every other
+# setting must be the one the manifest holds; the routes are those of OUT/routes.xml.
+RESUME_MAY_CHANGE = frozenset({"workers", "backend", "address", "target_frames",
+                               "rollout.actor_regions"})
 
 
 def _manifest_config(config: CollectConfig) -> dict[str, Any]:
@@ -353,11 +358,17 @@ def _manifest_config(config: CollectConfig) -> dict[str, Any]:
 
 
 def _check_resumable(out: Path, config: CollectConfig) -> None:
-    """Refuse to resume ``out`` with settings that change the data its shards hold."""
-    stored = dataset.read_manifest(out).get("config", {})
-    for key, value in _manifest_config(config).items():
-        if key not in RESUME_MAY_CHANGE and stored.get(key) != value:
-            raise DatasetError(f"cannot resume {out}: {key} was {stored.get(key)}, now {value}")
+    """Refuse to resume ``out`` with settings that change the data its shards hold (a
+    setting the manifest predates counts as its default)."""
+    from pipeline.resume import changed_setting, flat
+
+    defaults = flat(_manifest_config(CollectConfig(towns=("-",))))  # towns: always stored
+    now = {k: v for k, v in flat(_manifest_config(config)).items() if k not in RESUME_MAY_CHANGE}
+    changed = changed_setting(flat(dataset.read_manifest(out).get("config", {})), now,
+                              defaults=defaults, paths=("routes_file",))
+    if changed is not None:
+        key, before, value = changed
+        raise DatasetError(f"cannot resume {out}: {key} was {before}, now {value}")
 
 
 def _write_manifest(out: Path, config: CollectConfig, done: dict[int, dataset.ShardInfo],

@@ -286,7 +286,10 @@ def load_shard(root: Path, file: str,
     """``keys`` of one shard (all by default) and the optional arrays it holds."""
     path = root / "shards" / file
     try:
-        with np.load(path) as data:
+        data = np.load(path)
+        if not isinstance(data, np.lib.npyio.NpzFile):  # a lone .npy array
+            raise DatasetError(f"shard {path} is corrupt: not an .npz archive")
+        with data:
             present = [*keys, *(k for k in OPTIONAL_KEYS if k in data.files)]
             return {k: data[k] for k in present}
     except (OSError, ValueError, KeyError) as exc:

@@ -21,13 +21,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from networks.errors import NetworkError
 from pipeline.criteria import route_time_limit_s
 from pipeline.errors import CheckpointError, PipelineError, RouteError
 from pipeline.evaluate_io import load_records, write_json_atomic, write_summary
-from pipeline.plan import DenseRoute, RouteSpec
+from pipeline.plan import RouteSpec
 from pipeline.rollout import RolloutConfig
 from sumo_bridge.errors import BridgeError
 
@@ -147,9 +145,8 @@ def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
         previous = json.loads(path.read_text())
         if previous != json.loads(json.dumps(run)):
             changed = sorted(k for k in run if previous.get(k) != json.loads(json.dumps(run))[k])
-            what = ", ".join(changed)
-            raise PipelineError(f"{out} holds an evaluation with another {what}; use another "
-                                "--out")
+            raise PipelineError(f"{out} holds an evaluation with other settings (changed: "
+                                f"{', '.join(changed)}); use another --out")
         return
     write_json_atomic(path, run)
 
@@ -273,7 +270,7 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
                           files.poly_path.resolve() if files.poly_path else None, route, outcome)
     return _base_record(task) | {
         "status": "ok", "error": None, "length_m": route.length_m,
-        "keypoint_offroad_m": round(_keypoint_offset_m(task.spec, route), 2),
+        "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),
         "progress_pct": outcome.progress_pct, "outside_share": outcome.outside_share,
         # the monitor's reason; without one the rollout stopped at a configured max_time_s
         "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,
@@ -284,11 +281,20 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
     }
 
 
-def _keypoint_offset_m(spec: RouteSpec, route: DenseRoute) -> float:
-    """How far [m] the route file's farthest keypoint lies from the planned route (within
-    the dense route's point spacing): the distance evaluation snapped it, as CARLA does."""
-    d = spec.keypoints[:, None, :] - route.points[None, :, :]
-    return float(np.sqrt((d * d).sum(axis=2).min(axis=1).max()))
+def _keypoint_offset_m(spec: RouteSpec) -> float:
+    """How far [m] the route file's farthest keypoint lies from the lane the planner snaps
+    it to (the nearest lane heading its way; evaluation snaps up to KEYPOINT_SNAP_M, as
+    CARLA does, where routes validate and collect stop at OFFROAD_M)."""
+    from pipeline.road_graph import road_graph
+    from pipeline.route_xml import town_net_path
+
+    graph = road_graph(town_net_path(spec.town))
+    far = 0.0
+    for k, xy in enumerate(spec.keypoints):
+        yaw = float(spec.keypoint_yaw[k]) if len(spec.keypoint_yaw) > k else None
+        snap = graph.snap(xy, yaw, KEYPOINT_SNAP_M)
+        far = max(far, snap.dist_m if snap is not None else KEYPOINT_SNAP_M)
+    return far
 
 
 def _sensor_factory(agent: Any) -> Any:

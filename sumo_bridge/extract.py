@@ -242,8 +242,10 @@ class ActorReader:
         """Indices of the actors that may be in ``region`` at ``tick``: those whose last
         read position is within their slack (half their length, plus tick_reach_m per tick
         since the read; infinite for actors never read or not driven by SUMO alone) of a
-        disc. A prefilter, with metres to spare in the reach: the distance is a hypot
-        rather than the region's own sum of squares, and its rounding cannot matter."""
+        disc. A prefilter (the triangle inequality: the centre lies within half a length of
+        SUMO's front position): its distance is a hypot rather than the region's own sum of
+        squares, a difference in the last bit that the tick reach's metres of room cover
+        (a region read twice within one tick would have only that bit to spare)."""
         slack = self._front_slack + (tick - self._seen_tick) * self.tick_reach_m()
         near: npt.NDArray[np.bool_] | None = None
         for cx, cy, radius in region.discs:

@@ -108,6 +108,21 @@ def test_resume_refuses_settings_that_change_the_data(collected: Path) -> None:
     assert {p: p.read_bytes() for p in collected.rglob("*") if p.is_file()} == before
 
 
+def test_resume_takes_settings_an_older_manifest_lacks_as_their_defaults(
+        collected: Path, tmp_path: Path) -> None:
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(collected, old)
+    manifest = json.loads((old / "manifest.json").read_text())
+    del manifest["config"]["shift_views"], manifest["config"]["rollout"]["actor_regions"]
+    (old / "manifest.json").write_text(json.dumps(manifest))  # as written before they existed
+    _pipeline("collect", *SMALL, "--out", str(old), "--resume")
+    proc = _pipeline("collect", *SMALL, "--out", str(old), "--resume", "--shift-views", "0.5",
+                     check=False)
+    assert proc.returncode != 0 and "shift_views was 0.0, now 0.5" in proc.stderr
+
+
 def test_killed_collection_resumes_to_the_same_dataset(collected: Path, tmp_path: Path) -> None:
     out = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "collect", *SMALL, "--out",

@@ -160,6 +160,17 @@ def test_missing_or_corrupt_manifest_is_a_dataset_error(tmp_path) -> None:
         dataset.read_manifest(tmp_path)
 
 
+def test_a_shard_that_is_no_npz_is_named_corrupt(tmp_path) -> None:
+    (tmp_path / "shards").mkdir()
+    (tmp_path / "shards" / "garbage.npz").write_bytes(os.urandom(100))
+    np.save(tmp_path / "shards" / "array.npy", np.zeros(3))
+    (tmp_path / "shards" / "array.npy").rename(tmp_path / "shards" / "array.npz")
+    for name in ("garbage.npz", "array.npz"):
+        with pytest.raises(DatasetError, match="corrupt: not an .npz archive") as caught:
+            dataset.load_shard(tmp_path, name)
+        assert "pickle" not in str(caught.value)  # numpy's hint to load it unsafely
+
+
 def test_dataset_stats_cli_on_a_non_dataset_is_one_line(tmp_path) -> None:
     proc = subprocess.run([sys.executable, "-m", "pipeline", "dataset", "stats", str(tmp_path)],
                           capture_output=True, text=True)

@@ -225,22 +225,19 @@ def test_a_checkpoint_agent_drives_on_rendered_sensors(town05_routes, tmp_path):
 
 
 def test_records_say_how_far_a_keypoint_was_snapped() -> None:
-    from pipeline.evaluate import KEYPOINT_SNAP_M, _keypoint_offset_m
-    from pipeline.planner import plan_route
+    from pipeline.evaluate import _keypoint_offset_m
     from pipeline.road_graph import OFFROAD_M, road_graph
     from pipeline.route_gen import generate_routes
     from pipeline.route_xml import town_net_path
 
     spec = generate_routes("Town05", "short", 1, seed=0)[0]
-    assert _keypoint_offset_m(spec, plan_route(spec)) < 1.0  # generated on the lanes
+    assert _keypoint_offset_m(spec) < 0.5  # generated on the lanes
     graph, yaw = road_graph(town_net_path("Town05")), float(spec.keypoint_yaw[0])
     side = np.array([-np.sin(yaw), np.cos(yaw)])
-    # the start moved 12 m sideways, to whichever side lies farther from every lane
+    # the start moved 12 m sideways, to whichever side lies farther from every lane: its
+    # own lane is 12 m away, so it snaps to that or to one nearer, but not onto the road
     starts = [spec.keypoints[0] + sign * 12.0 * side for sign in (1.0, -1.0)]
-    start = max(starts, key=lambda xy: graph.snap(xy, yaw, KEYPOINT_SNAP_M).dist_m)
-    snapped = graph.snap(start, yaw, KEYPOINT_SNAP_M).dist_m
-    assert snapped > OFFROAD_M
+    start = max(starts, key=lambda xy: graph.snap(xy, None, 30.0).dist_m)
     moved = RouteSpec(spec.route_id, spec.town, np.vstack([start, spec.keypoints[1:]]),
                       spec.keypoint_yaw)
-    offset = _keypoint_offset_m(moved, plan_route(moved, max_snap_m=KEYPOINT_SNAP_M))
-    assert abs(offset - snapped) < 1.0  # within the dense route's point spacing
+    assert OFFROAD_M < _keypoint_offset_m(moved) <= 12.0 + 1e-6

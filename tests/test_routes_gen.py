@@ -54,6 +54,18 @@ def test_a_count_above_what_the_town_holds_ends_early(monkeypatch: pytest.Monkey
     assert [s.keypoints.tolist() for s in head] == [s.keypoints.tolist() for s in every[:20]]
 
 
+@pytest.mark.parametrize(("town", "kind", "count"), [("Town05", "tiny", 80),
+                                                      ("Town03", "short", 30)])
+def test_the_early_stop_leaves_reachable_counts_alone(monkeypatch: pytest.MonkeyPatch,
+                                                       town: str, kind: str, count: int) -> None:
+    from pipeline import route_gen
+
+    default = generate_routes(town, kind, count, seed=2)
+    monkeypatch.setattr(route_gen, "STALE_CANDIDATES", 10**9)  # never stop early
+    unbounded = generate_routes(town, kind, count, seed=2)
+    assert [s.keypoints.tolist() for s in default] == [s.keypoints.tolist() for s in unbounded]
+
+
 def test_same_seed_same_routes_and_no_duplicates(tmp_path: Path) -> None:
     a = generate_routes("Town05", "tiny", 30, seed=11)
     b = generate_routes("Town05", "tiny", 30, seed=11)

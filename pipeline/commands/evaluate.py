@@ -70,7 +70,7 @@ def _run(args: argparse.Namespace) -> int:
     far = sorted({(row["route_id"], row["keypoint_offroad_m"]) for row in summary["routes"]
                   if (row.get("keypoint_offroad_m") or 0.0) > OFFROAD_M})
     for route_id, dist in far:
-        print(f"  warning: route {route_id}: a keypoint lies {dist:.1f} m off the road; it was "
-              f"snapped to the nearest lane as CARLA does (routes validate and collect refuse "
-              f"keypoints beyond {OFFROAD_M:g} m)", file=sys.stderr)
+        print(f"  warning: route {route_id}: a keypoint lay {dist:.1f} m from the lane it was "
+              f"snapped to, as CARLA snaps (routes validate and collect refuse more than "
+              f"{OFFROAD_M:g} m)", file=sys.stderr)
     return 0

@@ -83,8 +83,8 @@ def _generate(args: argparse.Namespace) -> int:
     for i, town in enumerate(tqdm(names, desc="towns", unit="town", disable=len(names) < 2)):
         found = generate_routes(town, args.kind, args.count, args.seed + 7919 * i, nets.get(town))
         if len(found) < args.count:
-            print(f"{town}: found {len(found)} of {args.count} {args.kind} routes (the "
-                  "town holds no more distinct ones this seed reaches)", file=sys.stderr)
+            print(f"{town}: found {len(found)} of {args.count} {args.kind} routes (no more "
+                  "distinct ones turned up)", file=sys.stderr)
         specs.extend(found)
     if not specs:
         raise RouteError(f"no {args.kind} routes found in {', '.join(names)}")
