@@ -298,7 +298,7 @@ def collect(
     out.mkdir(parents=True, exist_ok=True)
     jobs = make_jobs(config, out, resume)
     done: dict[int, dataset.ShardInfo] = {}
-    if resume and (out / "manifest.json").exists():
+    if resume:
         for entry in dataset.read_manifest(out)["shards"]:
             if entry["frames"] == 0 or (out / "shards" / entry["file"]).is_file():
                 done[int(entry["file"].split("_", 1)[0])] = dataset.ShardInfo(**entry)

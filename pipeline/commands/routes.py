@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, TextIO
 
 from tqdm import tqdm
 
@@ -112,7 +114,7 @@ def _stats(args: argparse.Namespace) -> int:
     return 0
 
 
-def _name_problems(path: Path, problems, stream) -> None:  # noqa: ANN001
+def _name_problems(path: Path, problems: Sequence[Any], stream: TextIO) -> None:
     """One line per route that did not plan: where it is in the file and why."""
     for p in problems:
         print(f"{path}:{p.line}: route {p.route_id!r} ({p.town}): {p.reason}", file=stream)
