@@ -154,8 +154,8 @@ def actors_near(snap: Snapshot, mask: npt.NDArray[np.bool_], radius_m: float
                 ) -> npt.NDArray[np.int64]:
     """Indices of actors selected by mask within radius_m of the ego (cheap pre-filter)."""
     assert snap.ego is not None
-    d = snap.actors.position - snap.ego.position
-    return np.flatnonzero(mask & (np.einsum("ij,ij->i", d, d) < radius_m * radius_m))
+    d2 = squared_distances(snap.actors.position, snap.ego.position)
+    return np.flatnonzero(mask & (d2 < radius_m * radius_m))
 
 
 def _leader_look(v: float, decel: float) -> float:
