@@ -122,12 +122,33 @@ def load_study_config(scale: str, override: Path | None = None) -> StudyConfig:
         if unknown:  # a typo would otherwise be dropped without a word
             raise PipelineError(f"study config {override}: unknown key(s) {', '.join(unknown)} "
                                 f"(known: {', '.join(sorted(set(raw) | OPTIONAL_KEYS))})")
+        _check_nested_keys(user, override)
         raw.update(user)
     return _from_raw(raw)
 
 
-# Keys a study config may set that a scale preset need not hold.
-OPTIONAL_KEYS = frozenset({"vehicles", "pedestrians", "workers", "seed", "max_route_s"})
+# Keys a study config may set that a scale preset need not hold, with their defaults: the
+# StudyConfig fields with a default, but those set elsewhere (the CLI's backend and
+# address, the test set's runs) and the free-form extra.
+DEFAULTS = {f.name: f.default for f in dataclasses.fields(StudyConfig)
+            if f.default is not dataclasses.MISSING
+            and f.name not in ("backend", "address", "test_runs")}
+OPTIONAL_KEYS = frozenset(DEFAULTS)
+SET_KEYS = frozenset({"kind", "count", "subset_of", "sim_seeds"})  # of a val_sets entry
+TEST_KEYS = frozenset({"kind", "count", "runs"})
+
+
+def _check_nested_keys(user: Mapping[str, Any], where: Path) -> None:
+    """Unknown keys inside the validation sets and the test set (a typo would be dropped)."""
+    entries = [(f"val_sets.{name}", v, SET_KEYS) for name, v in
+               (user.get("val_sets") or {}).items() if isinstance(v, Mapping)]
+    if isinstance(user.get("test"), Mapping):
+        entries.append(("test", user["test"], TEST_KEYS))
+    for name, entry, known in entries:
+        unknown = sorted(set(entry) - known)
+        if unknown:
+            raise PipelineError(f"study config {where}: unknown key(s) {', '.join(unknown)} in "
+                                f"{name} (known: {', '.join(sorted(known))})")
 
 
 def _from_raw(raw: dict[str, Any]) -> StudyConfig:
@@ -150,9 +171,11 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
             route_kinds=tuple(raw["route_kinds"]), routes_per_town=int(raw["routes_per_town"]),
             middle=raw["middle"], middle_seeds=tuple(raw["middle_seeds"]), val_sets=val,
             test=EvalSetSpec("Test", int(test["count"]), test.get("kind", "long")),
-            test_runs=int(test.get("runs", 3)), vehicles=raw.get("vehicles"),
-            pedestrians=int(raw.get("pedestrians", 40)), workers=int(raw.get("workers", 2)),
-            seed=int(raw.get("seed", 0)), max_route_s=raw.get("max_route_s"),
+            test_runs=int(test.get("runs", 3)), vehicles=raw.get("vehicles", DEFAULTS["vehicles"]),
+            pedestrians=int(raw.get("pedestrians", DEFAULTS["pedestrians"])),
+            workers=int(raw.get("workers", DEFAULTS["workers"])),
+            seed=int(raw.get("seed", DEFAULTS["seed"])),
+            max_route_s=raw.get("max_route_s", DEFAULTS["max_route_s"]),
         )
     except (KeyError, TypeError) as exc:
         raise PipelineError(f"study config is missing or mistypes {exc}") from None

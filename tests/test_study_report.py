@@ -106,6 +106,10 @@ def test_study_config_names_unknown_keys_and_bad_values(tmp_path) -> None:
     typo.write_text("epoch: 5\n")  # the key is epochs
     with pytest.raises(PipelineError, match="unknown key.*epoch "):
         load_study_config("smoke", typo)
+    nested = tmp_path / "nested.yaml"
+    nested.write_text("test: {kind: tiny, count: 1, rnus: 3}\n")
+    with pytest.raises(PipelineError, match="unknown key.*rnus in test"):
+        load_study_config("smoke", nested)
     bad = tmp_path / "bad.yaml"
     bad.write_text("seed: abc\n")
     with pytest.raises(PipelineError, match="bad value"):
