@@ -13,6 +13,7 @@ import json
 import logging
 import math
 import platform
+import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -256,7 +257,11 @@ def make_jobs(config: CollectConfig, out: Path, resume: bool = False) -> list[Jo
     if resume and routes_path.is_file():
         specs = load_routes(routes_path)
     elif config.routes_file:
+        from pipeline.planner import plan_route
+
         specs = load_routes(Path(config.routes_file))
+        for spec in specs:  # a bad route fails here (~3 ms each), not after the good ones ran
+            plan_route(spec)
         write_routes(routes_path, specs)
     else:
         groups = [
@@ -295,8 +300,14 @@ def collect(
     resume = resume and (out / "manifest.json").exists()
     if resume:
         _check_resumable(out, config)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    jobs = make_jobs(config, out, resume)
+    try:
+        jobs = make_jobs(config, out, resume)
+    except BaseException:  # bad routes or towns: leave no folder behind that we made
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     done: dict[int, dataset.ShardInfo] = {}
     if resume:
         for entry in dataset.read_manifest(out)["shards"]:

@@ -83,6 +83,22 @@ def test_collect_refuses_to_overwrite_a_dataset(collected: Path) -> None:
     assert (collected / "manifest.json").read_bytes() == before
 
 
+def test_a_route_file_with_a_bad_route_fails_before_driving_and_leaves_nothing(
+        tmp_path: Path) -> None:
+    from pipeline.plan import RouteSpec
+    from pipeline.route_gen import generate_routes
+    from pipeline.route_xml import write_routes
+
+    good = generate_routes("Town05", "tiny", 1, seed=0)
+    off = RouteSpec("off", "Town05", np.array([[5000.0, 5000.0], [5100.0, 5000.0]]), np.zeros(2))
+    routes, out = tmp_path / "mixed.xml", tmp_path / "data"
+    write_routes(routes, [*good, off])  # the bad route comes after a good one
+    proc = _pipeline("collect", "--routes", str(routes), "--out", str(out), check=False)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "'off'" in proc.stderr and "off the road" in proc.stderr
+    assert not out.exists()  # no shard of the good route, no folder
+
+
 def test_a_fresh_collection_ignores_the_routes_a_failed_one_left(tmp_path: Path) -> None:
     from pipeline.collect import CollectConfig, make_jobs
     from pipeline.route_gen import generate_routes
