@@ -140,8 +140,9 @@ TEST_KEYS = frozenset({"kind", "count", "runs"})
 
 def _check_nested_keys(user: Mapping[str, Any], where: Path) -> None:
     """Unknown keys inside the validation sets and the test set (a typo would be dropped)."""
+    sets = user.get("val_sets")
     entries = [(f"val_sets.{name}", v, SET_KEYS) for name, v in
-               (user.get("val_sets") or {}).items() if isinstance(v, Mapping)]
+               (sets.items() if isinstance(sets, Mapping) else ()) if isinstance(v, Mapping)]
     if isinstance(user.get("test"), Mapping):
         entries.append(("test", user["test"], TEST_KEYS))
     for name, entry, known in entries:
@@ -179,6 +180,8 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
         )
     except (KeyError, TypeError) as exc:
         raise PipelineError(f"study config is missing or mistypes {exc}") from None
+    except AttributeError as exc:  # a section that should be a mapping is not one
+        raise PipelineError(f"study config has a section of the wrong shape: {exc}") from None
     except ValueError as exc:
         raise PipelineError(f"study config has a bad value: {exc}") from None
 
