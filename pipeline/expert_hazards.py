@@ -261,7 +261,7 @@ class Hazards:
         assert ego is not None
         v = ego.speed_mps
         look = _leader_look(v, decel)
-        cars = actors_near(snap, actors.kind != ActorKind.PEDESTRIAN, _leader_radius(look, ego))
+        cars = actors_near(snap, ~actors.of_kind(ActorKind.PEDESTRIAN), _leader_radius(look, ego))
         if not len(cars):
             return math.inf, math.inf
         corridor = 0.5 * ego.width_m + CORRIDOR_MARGIN_M
@@ -311,7 +311,7 @@ class Hazards:
         ego, actors = snap.ego, snap.actors
         assert ego is not None
         look = _walker_look(ego.speed_mps, decel)
-        walkers = actors_near(snap, actors.kind == ActorKind.PEDESTRIAN, _walker_radius(look, ego))
+        walkers = actors_near(snap, actors.of_kind(ActorKind.PEDESTRIAN), _walker_radius(look, ego))
         if not len(walkers):
             return math.inf
         # a walker standing still (waiting at the kerb) only counts where it stands
@@ -373,7 +373,7 @@ class Hazards:
             return False
         centre, _ = self._centres[entry.junction_id]
         actors = snap.actors
-        cars = [k for k in np.flatnonzero(actors.kind == ActorKind.VEHICLE)
+        cars = [k for k in np.flatnonzero(actors.of_kind(ActorKind.VEHICLE))
                 if actors.lane_ids[k] != entry.from_lane]
         if not cars:
             return False

@@ -61,7 +61,7 @@ class Nudger:
         """Plan around new obstacles ahead; True when the path changed."""
         assert snap.ego is not None
         actors, ego = snap.actors, snap.ego
-        static = [k for k in np.flatnonzero(actors.kind == ActorKind.STATIC)
+        static = [k for k in np.flatnonzero(actors.of_kind(ActorKind.STATIC))
                   if actors.ids[k] not in self.handled]
         changed = False
         for k in static:
@@ -93,7 +93,7 @@ class Nudger:
         """Moving vehicles in the shifted lane band from BEHIND_M behind to beside the ego."""
         assert snap.ego is not None
         actors = snap.actors
-        cars = actors_near(snap, (actors.kind == ActorKind.VEHICLE) & (actors.speed_mps > 1.0),
+        cars = actors_near(snap, actors.of_kind(ActorKind.VEHICLE) & (actors.speed_mps > 1.0),
                            beside_radius_m(snap.ego.length_m))
         if not len(cars):
             return False

@@ -72,7 +72,7 @@ def _add_walkers(snap: Snapshot, geometry: MapGeometry, rng: np.random.Generator
     a, ego = snap.actors, snap.ego
     assert ego is not None
     near = np.hypot(*(a.position - ego.position).T) < BUSY_RADIUS_M
-    missing = BUSY_PEDESTRIANS - int(np.sum(near & (a.kind == ActorKind.PEDESTRIAN)))
+    missing = BUSY_PEDESTRIANS - int(np.sum(near & a.of_kind(ActorKind.PEDESTRIAN)))
     if missing <= 0:
         return snap
     cand = ego.position + rng.uniform(-BUSY_RADIUS_M, BUSY_RADIUS_M, (missing * 400, 2))
@@ -161,8 +161,8 @@ def run(args: argparse.Namespace) -> None:
 
 def _report(where: str, snaps: list[Snapshot], geometry: MapGeometry, build_s: float,
             cam: np.ndarray, lid: np.ndarray, stages: dict) -> None:
-    vehicles = [int(np.sum(s.actors.kind != ActorKind.PEDESTRIAN)) for s in snaps]
-    peds = [int(np.sum((s.actors.kind == ActorKind.PEDESTRIAN) & (np.hypot(
+    vehicles = [int(np.sum(~s.actors.of_kind(ActorKind.PEDESTRIAN))) for s in snaps]
+    peds = [int(np.sum(s.actors.of_kind(ActorKind.PEDESTRIAN) & (np.hypot(
         *(s.actors.position - s.ego.position).T) < BUSY_RADIUS_M))) for s in snaps if s.ego]
     total = np.median(cam + lid)
     print(f"scene: {where}; {len(snaps)} snapshots; vehicles in town {min(vehicles)}-"

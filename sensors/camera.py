@@ -275,7 +275,7 @@ def _brake_faces(actors: Actors, view: _View):
         return empty
     size = np.asarray(actors.size, dtype=np.float64)
     braking = ((np.asarray(actors.signals) & BRAKE_BIT) != 0) & \
-        (np.asarray(actors.kind) != ActorKind.PEDESTRIAN) & np.all(size > 0.0, axis=1)
+        ~actors.of_kind(ActorKind.PEDESTRIAN) & np.all(size > 0.0, axis=1)
     idx = np.flatnonzero(braking)
     idx = idx[view.sees(actors.position[idx], np.hypot(size[idx, 0], size[idx, 1]) / 2.0)]
     if len(idx) == 0:

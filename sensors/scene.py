@@ -414,7 +414,7 @@ def actor_boxes(actors: Actors, detailed: bool, near_xy: FloatArray | None = Non
     if n == 0:
         return Boxes.concat([])
     size = np.asarray(actors.size, dtype=np.float64)[keep].copy()
-    ped = np.asarray(actors.kind)[keep] == ActorKind.PEDESTRIAN
+    ped = actors.of_kind(ActorKind.PEDESTRIAN)[keep]
     bad = np.any(size <= 0.0, axis=1)
     size[bad & ped] = PEDESTRIAN_SIZE_M
     size[bad & ~ped] = (4.5, 1.8, 1.5)

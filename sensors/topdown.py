@@ -129,7 +129,7 @@ def topdown_classes(snapshot: Snapshot, geometry: MapGeometry, config: TopDownCo
     actors = snapshot.actors
     if len(actors):
         corners = box_corners(actor_boxes(actors, False))[:, :4, :2]
-        ped = np.asarray(actors.kind) == ActorKind.PEDESTRIAN
+        ped = actors.of_kind(ActorKind.PEDESTRIAN)
         reach = n / ppm
         _fill_boxes(out, w2p, corners[~ped], TopDownClass.VEHICLE, ego, reach)
         _fill_boxes(out, w2p, corners[ped], TopDownClass.PEDESTRIAN, ego, reach)

@@ -88,6 +88,11 @@ class Actors:
     def __len__(self) -> int:
         return len(self.ids)
 
+    def of_kind(self, kind: ActorKind) -> npt.NDArray[np.bool_]:
+        """(N,) whether each actor is a ``kind``. Compared as a plain int: numpy converts an
+        IntEnum operand ~2 us slower, and the expert asks a few times a tick."""
+        return np.asarray(self.kind) == int(kind)
+
     @staticmethod
     def empty() -> Actors:
         return Actors(
