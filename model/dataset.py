@@ -201,9 +201,9 @@ def _resolution_hint(camera_px: int, bev_px: int) -> str:
     """What fits data recorded at these sizes: the presets that match, or collecting again."""
     from model.config import load_preset, preset_names
 
-    fits = [name for name in preset_names()
-            if (load_preset(name).sensors.camera_px, load_preset(name).sensors.bev_px)
-            == (camera_px, bev_px)]
+    sizes = {name: load_preset(name).sensors for name in preset_names()}
+    fits = [name for name, sensors in sizes.items()
+            if (sensors.camera_px, sensors.bev_px) == (camera_px, bev_px)]
     if fits:
         return f" (train this data with --config {' or '.join(fits)})"
     return " (collect with --config PRESET to record at the preset's resolution)"

@@ -285,16 +285,15 @@ def load_shard(root: Path, file: str,
                keys: tuple[str, ...] = SHARD_KEYS) -> dict[str, np.ndarray]:
     """``keys`` of one shard (all by default) and the optional arrays it holds."""
     path = root / "shards" / file
+    # garbage or a lone .npy: numpy would suggest loading it as a pickle, or hand back an
+    # array; a shard is always a zip archive
+    if path.is_file() and not zipfile.is_zipfile(path):
+        raise DatasetError(f"shard {path} is corrupt: not an .npz archive")
     try:
-        data = np.load(path)
-        if not isinstance(data, np.lib.npyio.NpzFile):  # a lone .npy array
-            raise DatasetError(f"shard {path} is corrupt: not an .npz archive")
-        with data:
+        with np.load(path) as data:
             present = [*keys, *(k for k in OPTIONAL_KEYS if k in data.files)]
             return {k: data[k] for k in present}
     except (OSError, ValueError, KeyError) as exc:
-        if path.is_file() and not zipfile.is_zipfile(path):  # numpy would suggest pickle
-            raise DatasetError(f"shard {path} is corrupt: not an .npz archive") from None
         raise DatasetError(f"shard {path} is unreadable: {exc}") from None
 
 

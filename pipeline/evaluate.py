@@ -282,19 +282,12 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
 
 
 def _keypoint_offset_m(spec: RouteSpec) -> float:
-    """How far [m] the route file's farthest keypoint lies from the lane the planner snaps
-    it to (the nearest lane heading its way; evaluation snaps up to KEYPOINT_SNAP_M, as
-    CARLA does, where routes validate and collect stop at OFFROAD_M)."""
-    from pipeline.road_graph import road_graph
-    from pipeline.route_xml import town_net_path
+    """How far [m] the planner moved the route file's farthest keypoint onto its lane
+    (evaluation snaps up to KEYPOINT_SNAP_M, as CARLA does, where routes validate and
+    collect stop at OFFROAD_M)."""
+    from pipeline.planner import snap_keypoints
 
-    graph = road_graph(town_net_path(spec.town))
-    far = 0.0
-    for k, xy in enumerate(spec.keypoints):
-        yaw = float(spec.keypoint_yaw[k]) if len(spec.keypoint_yaw) > k else None
-        snap = graph.snap(xy, yaw, KEYPOINT_SNAP_M)
-        far = max(far, snap.dist_m if snap is not None else KEYPOINT_SNAP_M)
-    return far
+    return max(snap.dist_m for snap in snap_keypoints(spec, max_snap_m=KEYPOINT_SNAP_M))
 
 
 def _sensor_factory(agent: Any) -> Any:

@@ -67,7 +67,7 @@ def plan_route(spec: RouteSpec, net: str | os.PathLike[str] | RoadGraph | None =
     graph = _graph_for(spec, net)
     if len(spec.keypoints) < 2:
         raise RouteError(f"route {spec.route_id!r}: needs at least 2 keypoints")
-    snaps = [_snap_or_raise(graph, spec, k, max_snap_m) for k in range(len(spec.keypoints))]
+    snaps = snap_keypoints(spec, graph, max_snap_m)
     edges = _edge_path(graph, spec, snaps)
     lanes = _choose_lanes(graph, edges, snaps[0], snaps[-1])
     pieces = _build_pieces(graph, edges, lanes, snaps[0].s_m, snaps[-1].s_m)
@@ -82,6 +82,14 @@ def _graph_for(spec: RouteSpec, net: str | os.PathLike[str] | RoadGraph | None) 
 
         net = town_net_path(spec.town)
     return road_graph(net)
+
+
+def snap_keypoints(spec: RouteSpec, net: str | os.PathLike[str] | RoadGraph | None = None,
+                   max_snap_m: float = OFFROAD_M) -> list[LanePosition]:
+    """Each keypoint's lane position as :func:`plan_route` snaps it (the nearest lane that
+    heads its way; ``dist_m`` how far it was moved); RouteError beyond ``max_snap_m``."""
+    graph = _graph_for(spec, net)
+    return [_snap_or_raise(graph, spec, k, max_snap_m) for k in range(len(spec.keypoints))]
 
 
 def _snap_or_raise(graph: RoadGraph, spec: RouteSpec, k: int, max_m: float) -> LanePosition:

@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sensors.config import BevConfig, LidarConfig
-from sumo_bridge.frames import world_to_ego, wrap_angle
+from sumo_bridge.frames import ego_to_world, world_to_ego, wrap_angle
 from sumo_bridge.snapshot import EgoState
 
 # The ego turns less than this between two ticks: at most 28 deg with the default limits
@@ -71,7 +71,7 @@ def bev_window_rad(config: BevConfig, lidar: LidarConfig,
     The BEV lies ahead of the sensor (x >= its mount). The ego never reverses, so the
     sensor a tick ago was not ahead of where it is now: seen from there, the BEV lies
     within 90 deg of this tick's heading, so within 90 deg plus the turn of that tick's
-    heading (:func:`revolution_windows` checks both for a given pair of poses)."""
+    heading (:func:`revolution_casts` checks both for a given pair of poses)."""
     mount_x, mount_y, _ = lidar.mount_m
     if config.origin_x_m < mount_x or mount_y != 0.0:
         return None
@@ -87,36 +87,29 @@ def moving_reach_m(config: BevConfig, lidar: LidarConfig, moved_m: float) -> flo
     return bev_reach_m(config, mount[:2]) + moved_m + 2.0 * math.hypot(mount[0], mount[1])
 
 
-def revolution_windows(config: BevConfig, lidar: LidarConfig, previous: EgoState,
-                       current: EgoState) -> tuple[float | None, float | None]:
-    """The windows (:func:`bev_window_rad`) of the previous and the current tick's half of
-    a revolution, from the two ego poses: the current half needs 90 deg, the previous 90
-    deg plus the turn between them, as long as the sensor then was not ahead of the
-    sensor now (else it casts everything, None)."""
+Window = float | None
+
+
+def revolution_casts(config: BevConfig, lidar: LidarConfig, previous: EgoState,
+                     current: EgoState) -> tuple[tuple[Window, Window], tuple[float, float]]:
+    """How to cast the previous and the current tick's half of a revolution for the BEV,
+    from the two ego poses and where the sensor was at each (in the current ego frame):
+
+    * windows (:func:`bev_window_rad`): the current half needs 90 deg, the previous 90 deg
+      plus the turn between them, as long as the sensor then was not ahead of the sensor
+      now (else it casts everything, None);
+    * reaches (:func:`bev_reach_m`) from each of the two sensor positions."""
+    mount = lidar.mount_m
+    before = world_to_ego(ego_to_world(np.array([mount[:2]]), previous.position,
+                                       previous.yaw_rad), current.position, current.yaw_rad)[0]
+    reaches = bev_reach_m(config, before), bev_reach_m(config, mount[:2])
     here = bev_window_rad(config, lidar, 0.0)
     if here is None:
-        return None, None
-    mount_x = lidar.mount_m[0]
-    if _sensor_before(lidar, previous, current)[0] > mount_x:
-        return None, here
-    return bev_window_rad(config, lidar, wrap_angle(current.yaw_rad - previous.yaw_rad)), here
-
-
-def revolution_reaches(config: BevConfig, lidar: LidarConfig, previous: EgoState,
-                       current: EgoState) -> tuple[float, float]:
-    """The reaches (:func:`bev_reach_m`) of the previous and the current tick's half of a
-    revolution, from where the sensor was at each in the current ego frame."""
-    return (bev_reach_m(config, _sensor_before(lidar, previous, current)),
-            bev_reach_m(config, lidar.mount_m[:2]))
-
-
-def _sensor_before(lidar: LidarConfig, previous: EgoState, current: EgoState
-                   ) -> npt.NDArray[np.float64]:
-    """Where the sensor was at ``previous``, in the ego frame of ``current`` (2,) [m]."""
-    mount_x, mount_y, _ = lidar.mount_m
-    c, s = math.cos(previous.yaw_rad), math.sin(previous.yaw_rad)
-    world = previous.position + np.array([mount_x * c - mount_y * s, mount_x * s + mount_y * c])
-    return world_to_ego(world[None], current.position, current.yaw_rad)[0]
+        return (None, None), reaches
+    if before[0] > mount[0]:
+        return (None, here), reaches
+    turn = wrap_angle(current.yaw_rad - previous.yaw_rad)
+    return (bev_window_rad(config, lidar, turn), here), reaches
 
 
 def lidar_bev(points: npt.NDArray, config: BevConfig) -> npt.NDArray[np.float32]:

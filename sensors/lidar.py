@@ -20,7 +20,7 @@ tick phase p covers columns [p, p + 1) * columns / ticks_per_revolution.
 Each ray draws its own dropout numbers, so a sweep may cast only a window of azimuths
 (``window_rad``) and still give exactly the points the whole sweep gives there: the
 collector and the evaluation cast only the rays whose points can land in the BEV
-(``sensors.bev.bev_window_rad`` / ``revolution_windows``), about half of them. Likewise a
+(``sensors.bev.bev_window_rad`` / ``revolution_casts``), about half of them. Likewise a
 sweep may keep only the points within a horizontal ``reach_m`` of the sensor: objects
 wholly farther are not tested at all, as the nearest hit of a ray that stays within the
 reach cannot lie on them (``sensors.bev.bev_reach_m``: the BEV needs ~36 m of the 85).

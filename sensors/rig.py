@@ -29,8 +29,7 @@ from sensors.bev import (
     bev_window_rad,
     lidar_bev_counts,
     moving_reach_m,
-    revolution_reaches,
-    revolution_windows,
+    revolution_casts,
 )
 from sensors.camera import render_camera
 from sensors.config import BevConfig, CameraConfig, LidarConfig
@@ -120,10 +119,8 @@ class SensorRig:
         """BEV counts (2, bev_px, bev_px) uint8 clipped at 5 (the dataset's ``lidar_bev``)."""
         if previous.ego is None or snapshot.ego is None:
             raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
-        windows = revolution_windows(self.bev_config, self.lidar_config, previous.ego,
-                                     snapshot.ego)
-        reaches = revolution_reaches(self.bev_config, self.lidar_config, previous.ego,
-                                     snapshot.ego)
+        windows, reaches = revolution_casts(self.bev_config, self.lidar_config, previous.ego,
+                                            snapshot.ego)
         points = self.lidar_points(previous, snapshot, geometry, rng, windows, reaches)
         return lidar_bev_counts(points, self.bev_config)
 

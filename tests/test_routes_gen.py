@@ -47,11 +47,26 @@ def test_a_count_above_what_the_town_holds_ends_early(monkeypatch: pytest.Monkey
     from pipeline import route_gen
 
     monkeypatch.setattr(route_gen, "STALE_CANDIDATES", 100)
+    drawn: list = []
+    candidates = route_gen._candidates
+
+    def counted(*args):  # noqa: ANN002, ANN202
+        for route in candidates(*args):
+            drawn.append(route)
+            yield route
+
+    monkeypatch.setattr(route_gen, "_candidates", counted)
     every = generate_routes("Town01", "tiny", 100_000, seed=0)  # budget: 4 million tries
     assert 0 < len(every) < 1000
-    # the routes found before the search gave up are those a smaller count finds
-    head = generate_routes("Town01", "tiny", 20, seed=0)
-    assert [s.keypoints.tolist() for s in head] == [s.keypoints.tolist() for s in every[:20]]
+    # the search gave up exactly 100 candidates after the last one that brought a route
+    seen, last_new = set(), -1
+    for i, route in enumerate(drawn):
+        key = route_gen._dedupe_key(route)
+        if key not in seen and route_gen.classify(route) is route_gen.RouteKind.TINY:
+            seen.add(key)
+            last_new = i
+    assert len(seen) == len(every)
+    assert len(drawn) - 1 - last_new == 100
 
 
 @pytest.mark.parametrize(("town", "kind", "count"), [("Town05", "tiny", 80),

@@ -341,18 +341,18 @@ def test_the_bev_window_loses_no_point_while_the_ego_turns_hard(turn_deg) -> Non
 
 def test_revolution_windows_widen_with_the_turn_and_open_fully_when_the_sensor_went_back(
         ) -> None:
-    from sensors.bev import WINDOW_SLACK_RAD, revolution_windows
+    from sensors.bev import WINDOW_SLACK_RAD, revolution_casts
     from sensors.rig import SensorRig
 
     bev, lidar = BevConfig(), LidarConfig()
     here = math.pi / 2 + WINDOW_SLACK_RAD
     still = ego_state(np.zeros(2), 0.3)
-    assert revolution_windows(bev, lidar, still, still) == (here, here)
+    assert revolution_casts(bev, lidar, still, still)[0] == (here, here)
     turned = ego_state(np.array([-0.5, -0.2]), 0.3 - math.radians(10.0))  # 0.5 m back
-    before, now = revolution_windows(bev, lidar, turned, still)
+    before, now = revolution_casts(bev, lidar, turned, still)[0]
     assert now == here and before == pytest.approx(here + math.radians(10.0))
     ahead = ego_state(np.array([math.cos(0.3), math.sin(0.3)]), 0.3)  # 1 m ahead of now
-    assert revolution_windows(bev, lidar, ahead, still) == (None, here)
+    assert revolution_casts(bev, lidar, ahead, still)[0] == (None, here)
     # The rig's BEV of such a pair is still the whole revolution's.
     rig, road = SensorRig(), _road()
     previous = _turning_snapshot(2, (4.0, 0.0), 0.0)
