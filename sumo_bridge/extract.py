@@ -91,8 +91,10 @@ class ActorReader:
     have come within reach of the region since it was last read (:meth:`read`).
     """
 
-    def __init__(self, ego_id: str, driven_by_sumo: Collection[str] = frozenset()) -> None:
+    def __init__(self, ego_id: str, driven_by_sumo: Collection[str] = frozenset(),
+                 hidden: Collection[str] = ()) -> None:
         self.ego_id = ego_id
+        self.hidden = frozenset(hidden)  # SUMO vehicles that are no actor (the ego's shadow)
         self.driven_by_sumo = driven_by_sumo
         self.sizes: dict[str, tuple[float, float, float]] = {}
         self.kinds: dict[str, ActorKind] = {}
@@ -167,8 +169,9 @@ class ActorReader:
         return self._size, self._kind
 
     def ids(self) -> tuple[list[str], list[str], str]:
-        """Vehicle ids but the ego's, person ids (do not change these lists), and the lane
-        SUMO mapped the ego onto at the last step ("" before it departed).
+        """Vehicle ids but the ego's and the hidden ones, person ids (do not change these
+        lists), and the lane SUMO mapped the ego onto at the last step ("" before it
+        departed).
 
         The id lists are read again only when they may have changed: after a step in which
         something departed, arrived or teleported, or when SUMO's counts differ from the
@@ -181,6 +184,8 @@ class ActorReader:
             ego_in = self.ego_id in vehicles
             if ego_in:
                 vehicles.remove(self.ego_id)
+            if self.hidden:
+                vehicles = [v for v in vehicles if v not in self.hidden]
             cached = self._ids = (vehicles, list(_P.getIDList()), ego_in, n_veh)
         return cached[0], cached[1], _V.getLaneID(self.ego_id) if cached[2] else ""
 

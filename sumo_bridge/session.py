@@ -3,8 +3,10 @@
 The ego is a SUMO vehicle of type ``sumodrive_ego`` whose motion the kinematic bicycle
 model (sumo_bridge/dynamics.py) computes; each tick its new front-bumper position is
 pushed into SUMO with ``moveToXY`` before SUMO steps, so background traffic follows,
-stops behind and yields to it by SUMO's own rules. libsumo allows one simulation per
-process: open one :class:`Session` at a time (closing and reopening works).
+stops behind and yields to it by SUMO's own rules; where the ego reaches into the
+neighbouring lane, its shadow stands there too (sumo_bridge/shadow.py). libsumo allows
+one simulation per process: open one :class:`Session` at a time (closing and reopening
+works).
 
     with Session(SessionConfig(town="Town05", seed=1)) as sim:
         snap = sim.add_ego(lane_id, 5.0, route_edges)
@@ -30,6 +32,7 @@ from sumo_bridge.extract import ActorReader, SignalReader
 from sumo_bridge.frames import yaw_to_sumo_angle
 from sumo_bridge.scenario_actors import ScenarioDirector
 from sumo_bridge.scenarios import ALL_KINDS, ScenarioKind, ScenarioSite, plan_scenarios
+from sumo_bridge.shadow import SHADOW_ID, Shadow
 from sumo_bridge.snapshot import SIM_STEP_S, Control, EgoState, Interest, Snapshot
 from sumo_bridge.traffic import VEHICLE_TYPES, ActorType, Traffic, define_type
 
@@ -129,6 +132,8 @@ class Session:
         self._ego_route: tuple[str, ...] = ()
         self._ego_route_id = ""
         self._ego_attempts = 0
+        self._ego_lane = ""  # the lane SUMO had the ego on after the last step
+        self._shadow: Shadow | None = None
         self._control = Control()
         self._tick = 0
         self._snapshot: Snapshot | None = None
@@ -143,7 +148,7 @@ class Session:
         """Types, background traffic and signal reader of the freshly started simulation."""
         config = self.config
         self.rng = np.random.default_rng(config.seed)
-        self._reader = ActorReader(EGO_ID)
+        self._reader = ActorReader(EGO_ID, hidden=(SHADOW_ID,))
         p = config.ego
         define_type(ActorType(EGO_TYPE, p.length_m, p.width_m, p.height_m, "passenger", 1.0))
         # The ego's motion is ours: SUMO must not warn that "its" braking is an emergency.
@@ -215,6 +220,8 @@ class Session:
             raise EgoPlacementError(f"SUMO rejects the ego route {route_edges}: {exc}") from None
         self._ego = VehicleState(position=position, yaw_rad=yaw, speed_mps=float(speed_mps))
         self._ego_route = tuple(route_edges)
+        self._shadow = Shadow(self.geometry, self.config.ego,
+                              max(t.width_m for t in VEHICLE_TYPES), EGO_TYPE)
         self._clear_spawn(position, libsumo.vehicle.getIDList())
         self._push_ego()
         self._snapshot = None
@@ -244,6 +251,8 @@ class Session:
             libsumo.vehicle.moveToXY(EGO_ID, "", -1, x, y, angle, keepRoute=_KEEP_ROUTE)
         except libsumo.TraCIException:
             libsumo.vehicle.moveToXY(EGO_ID, "", -1, x, y, angle, keepRoute=_FREE_PLACEMENT)
+        if self._shadow is not None:  # drivers in a lane the ego reaches into see it there
+            self._shadow.update(self._ego, self._ego_lane, self._ego_route_id)
 
     def add_scenarios(self, route_points: np.ndarray, route_lane_ids: tuple[str, ...],
                       rate_per_km: float, rng: np.random.Generator,
@@ -296,6 +305,8 @@ class Session:
             self._clear_spawn(self._ego.position, self._reader.departed_vehicles)
         self.traffic.replace_arrived(self._reader.arrived_vehicles,
                                      self._reader.arrived_persons)
+        if self._shadow is not None and SHADOW_ID in self._reader.arrived_vehicles:
+            self._shadow.arrived()
         if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:
             self._readd_ego()
         self._snapshot = None
@@ -310,8 +321,8 @@ class Session:
     def snapshot(self, interest: Interest | None = None) -> Snapshot:
         """The frozen world now (built once per tick; ``interest`` as in :meth:`step`)."""
         if self._snapshot is None:
-            vehicles, persons, ego_lane = self._reader.ids()
-            ego = self._ego_snapshot(ego_lane)
+            vehicles, persons, self._ego_lane = self._reader.ids()
+            ego = self._ego_snapshot(self._ego_lane)
             region = interest(self._tick, ego) if interest is not None and ego else None
             self._snapshot = Snapshot(
                 tick=self._tick, time_s=self._tick * self.config.step_s, ego=ego,

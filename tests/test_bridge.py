@@ -107,6 +107,57 @@ def test_vehicle_behind_a_stopped_ego_stops_behind_it(grid_net: Path) -> None:
     assert gaps[-1] < 5.0  # and it is held up by the ego, not elsewhere
 
 
+@pytest.fixture(scope="module")
+def two_lane_net(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """netgenerate grid with 2 lanes per direction: on A0A1 (north) lane A0A1_1 runs along
+    x = 4.8 and A0A1_2, to its left, along x = 1.6 (3.2 m wide each)."""
+    out = tmp_path_factory.mktemp("grid2") / "grid2.net.xml"
+    subprocess.run(
+        ["netgenerate", "--grid", "--grid.number", "4", "--grid.length", "150", "-L", "2",
+         "--tls.guess", "--sidewalks.guess", "--crossings.guess", "--seed", "1", "-o",
+         str(out)], check=True, capture_output=True)
+    return out
+
+
+def drive(sim: Session, plan: list[tuple[int, Control]]) -> list[Snapshot]:
+    return [snap for ticks, control in plan for snap in run_ticks(sim, ticks, control)]
+
+
+def test_vehicle_in_the_lane_the_ego_reaches_into_stops_behind_it(two_lane_net: Path) -> None:
+    # SUMO holds the ego on one lane; half of it over the line into the next lane, the
+    # drivers there must still see it (CARLA's traffic manager brakes for it).
+    with Session(grid(two_lane_net, vehicles=0, pedestrians=0)) as sim:
+        sim.add_ego("A0A1_1", 40.0, ("A0A1", "A1A2"))
+        drifted = drive(sim, [(40, Control(throttle=0.3)), (36, Control(throttle=0.1, steer=0.5)),
+                              (36, Control(throttle=0.1, steer=-0.5)), (40, Control(brake=1.0))])
+        ego = drifted[-1].ego
+        assert ego is not None and ego.lane_id == "A0A1_1"
+        assert 3.3 < ego.position[0] < 3.7  # 1.1-1.5 m left of its lane's centre, x = 4.8
+        sim.spawn_vehicle("follower", ("A0A1", "A1A2"), 2, 5.0, speed_mps=10.0)
+        held = run_ticks(sim, 300, Control(brake=1.0))
+        back = drive(sim, [(40, Control(throttle=0.3)), (30, Control(throttle=0.1, steer=-0.5)),
+                           (30, Control(throttle=0.1, steer=0.5)), (200, Control(brake=1.0))])
+    assert all(s.actors.ids == ("follower",) for s in held)  # the shadow is no actor
+    i = 0
+    rear = ego.position[1] - EGO_HALF_M
+    fronts = [s.actors.position[i, 1] + CAR_HALF_M for s in held]
+    assert all(s.actors.position[i, 0] == pytest.approx(1.6, abs=0.1) for s in held)
+    assert max(fronts) < rear  # it never reached the ego
+    assert rear - fronts[-1] < 5.0 and held[-1].actors.speed_mps[i] < 0.01  # held up by it
+    assert all(s.actors.ids == ("follower",) for s in back)
+    last = back[-1]
+    assert last.ego is not None and abs(last.ego.position[0] - 4.8) < 0.5  # back in its lane
+    assert last.actors.position[i, 1] > last.ego.position[1] + 20.0  # and now passed
+
+
+def test_vehicle_in_the_next_lane_passes_an_ego_inside_its_own_lane(two_lane_net: Path) -> None:
+    with Session(grid(two_lane_net, vehicles=0, pedestrians=0)) as sim:
+        sim.add_ego("A0A1_1", 60.0, ("A0A1", "A1A2"))
+        sim.spawn_vehicle("follower", ("A0A1", "A1A2"), 2, 5.0, speed_mps=10.0)
+        snaps = run_ticks(sim, 200, Control(brake=1.0))
+    assert snaps[-1].actors.position[0, 1] > 140.0  # drove past the standing ego
+
+
 def test_crossing_traffic_yields_to_the_ego(grid_net: Path) -> None:
     # The ego (north on B0B1) and a car from the west (A1B1) both 60 m before junction B1
     # at 8 m/s: without the ego in SUMO they would collide in the junction.
