@@ -11,8 +11,10 @@ stands each tick where the ego is, on that lane. SUMO's own car following and la
 changing then keep its drivers off the ego there. Snapshots leave the shadow out (the
 ego is already in them), and it leaves SUMO as soon as the ego is back in its lane.
 
-Only lanes of the ego's own edge count (the same direction; internal junction lanes
-have no neighbours here): oncoming lanes and junctions stay SUMO's ordinary business.
+Only lanes of the ego's own edge count, also of a junction's internal edge (the lanes
+of a multi-lane road going straight or turning side by side through it): the same
+direction, side by side. Oncoming lanes and paths that cross or merge in a junction
+stay SUMO's ordinary business.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ import math
 from dataclasses import dataclass
 
 import libsumo
+import numpy as np
+import numpy.typing as npt
 
 from networks.geometry import MapGeometry
 from sumo_bridge.dynamics import VehicleParams, VehicleState
@@ -28,8 +32,10 @@ from sumo_bridge.frames import yaw_to_sumo_angle
 
 SHADOW_ID = "ego.shadow"
 CLEARANCE_M = 0.25  # ours: the side gap below which a driver brakes rather than passes
+PARALLEL_TOL_M = 0.3  # ours: lanes count as side by side within this of their offset
 _KEEP_ROUTE = 1  # moveToXY: map onto the shadow's route edges (the ego's route)
 _FREE_PLACEMENT = 2  # ... or anywhere, when the ego has left its route
+FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,7 +55,7 @@ class _Side:
 
 @dataclass(frozen=True, slots=True)
 class _Lane:
-    """A normal lane's centreline as segments (x0, y0, dx, dy, length^2), its half width
+    """A lane's centreline as segments (x0, y0, dx, dy, length^2), its half width
     and its neighbours on the same edge."""
 
     segments: tuple[tuple[float, float, float, float, float], ...]
@@ -58,33 +64,44 @@ class _Lane:
 
 
 def lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
-    """The normal lanes of ``geometry`` that have a neighbour on their edge, by lane id;
-    ``widest_m`` is the width of the widest background vehicle [m]."""
-    by_slot = {(ln.edge_id, ln.index): ln for ln in geometry.lanes if not ln.internal}
+    """The lanes of ``geometry`` that have a neighbour on their edge running beside them,
+    by lane id; ``widest_m`` is the width of the widest background vehicle [m]."""
+    by_slot = {(ln.edge_id, ln.index): ln for ln in geometry.lanes}
     table = {}
     for (edge, index), lane in by_slot.items():
         line = lane.centreline
         if len(line) < 2:
             continue
-        x0, y0 = float(line[0, 0]), float(line[0, 1])
-        dx, dy = float(line[1, 0]) - x0, float(line[1, 1]) - y0
-        sides = []
-        for other in (index - 1, index + 1):
-            nb = by_slot.get((edge, other))
-            if nb is None or len(nb.centreline) < 2:
-                continue
-            # which side: the neighbour's first point seen from the lane's first segment
-            cross = dx * (float(nb.centreline[0, 1]) - y0) - dy * (float(nb.centreline[0, 0]) - x0)
-            sides.append(_Side(nb.id, edge, other, 1 if cross > 0.0 else -1,
-                               max(0.0, 0.5 * (nb.width_m - widest_m) - CLEARANCE_M),
-                               0.5 * (lane.width_m + nb.width_m)))
-        if not sides:
-            continue
         segments = tuple((float(a[0]), float(a[1]), float(b[0] - a[0]), float(b[1] - a[1]),
                           float((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2))
                          for a, b in zip(line[:-1], line[1:], strict=True))
-        table[lane.id] = _Lane(segments, 0.5 * lane.width_m, tuple(sides))
+        half = 0.5 * lane.width_m
+        sides = []
+        for other in (index - 1, index + 1):
+            nb = by_slot.get((edge, other))
+            if nb is None:
+                continue
+            offset = half + 0.5 * nb.width_m
+            side = _beside(_Lane(segments, half, ()), nb.centreline, offset)
+            if side:
+                sides.append(_Side(nb.id, edge, other, side,
+                                   max(0.0, 0.5 * (nb.width_m - widest_m) - CLEARANCE_M),
+                                   offset))
+        if sides:
+            table[lane.id] = _Lane(segments, half, tuple(sides))
     return table
+
+
+def _beside(lane: _Lane, other: FloatArray, offset_m: float) -> int:
+    """+1 (left) or -1 (right) when the polyline ``other`` runs beside ``lane`` at
+    ``offset_m`` [m] from its centreline (within PARALLEL_TOL_M at each of its vertices
+    and segment midpoints), else 0 (lanes of a junction's edge may fan out)."""
+    points = np.concatenate([other, 0.5 * (other[:-1] + other[1:])])
+    offsets = [_project(lane, float(x), float(y))[3] for x, y in points]
+    for side in (1, -1):
+        if all(abs(side * off - offset_m) <= PARALLEL_TOL_M for off in offsets):
+            return side
+    return 0
 
 
 def _project(lane: _Lane, x: float, y: float) -> tuple[float, float, float, float]:

@@ -13,7 +13,9 @@ from networks import registry
 from networks.errors import UnknownTownError
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.session import NO_CONTROL, Session, SessionConfig
+from sumo_bridge.shadow import lane_table
 from sumo_bridge.snapshot import ActorKind, Control, LightState, Snapshot
+from sumo_bridge.traffic import VEHICLE_TYPES
 from tests.conftest import CARLA_MAPS, needs_shared
 
 pytestmark = pytest.mark.sumo
@@ -156,6 +158,36 @@ def test_vehicle_in_the_next_lane_passes_an_ego_inside_its_own_lane(two_lane_net
         sim.spawn_vehicle("follower", ("A0A1", "A1A2"), 2, 5.0, speed_mps=10.0)
         snaps = run_ticks(sim, 200, Control(brake=1.0))
     assert snaps[-1].actors.position[0, 1] > 140.0  # drove past the standing ego
+
+
+def test_shadow_lanes_are_the_lanes_beside_on_the_same_edge() -> None:
+    geometry = registry.load_geometry("Town05")
+    table = lane_table(geometry, max(t.width_m for t in VEHICLE_TYPES))
+    lanes = {ln.id: ln for ln in geometry.lanes}
+    slots = {(ln.edge_id, ln.index) for ln in geometry.lanes}
+    multi = {ln.id for ln in geometry.lanes if not ln.internal
+             and ({(ln.edge_id, ln.index - 1), (ln.edge_id, ln.index + 1)} & slots)}
+    assert len(multi) > 100 and multi <= set(table)  # every multi-lane road of the town
+    for lane_id, entry in table.items():
+        for side in entry.sides:
+            nb = lanes[side.lane_id]
+            assert nb.edge_id == lanes[lane_id].edge_id
+            # right-hand traffic: SUMO numbers lanes from the right
+            assert side.side == (1 if side.index > lanes[lane_id].index else -1)
+            assert side.offset_m == pytest.approx((nb.width_m + lanes[lane_id].width_m) / 2)
+    # lanes of a junction's edge that fan out are no neighbours (their ends lie more than
+    # 1 m nearer or farther apart than side by side)
+    fanned = []
+    for ln in geometry.lanes:
+        upper = lanes.get(f"{ln.edge_id}_{ln.index + 1}")
+        if ln.internal and upper is not None:
+            apart = (ln.width_m + upper.width_m) / 2
+            ends = [np.linalg.norm(ln.centreline[k] - upper.centreline[k]) for k in (0, -1)]
+            if max(abs(d - apart) for d in ends) > 1.0:
+                fanned.append((ln.id, upper.id))
+    assert fanned
+    for lane_id, upper in fanned:
+        assert lane_id not in table or upper not in {s.lane_id for s in table[lane_id].sides}
 
 
 def test_crossing_traffic_yields_to_the_ego(grid_net: Path) -> None:
