@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -35,4 +36,14 @@ def shard_arrays(root: Path) -> dict[str, dict[str, np.ndarray]]:
     for path in sorted((root / "shards").glob("*.npz")):
         with np.load(path) as data:
             out[path.name] = {k: data[k] for k in data.files}
+    return out
+
+
+def netgenerate_grid(out: Path, lanes: int) -> Path:
+    """A 4 x 4 netgenerate grid of 150 m blocks with ``lanes`` lanes per direction, traffic
+    lights, sidewalks and crossings, written to ``out``."""
+    subprocess.run(
+        ["netgenerate", "--grid", "--grid.number", "4", "--grid.length", "150", "-L",
+         str(lanes), "--tls.guess", "--sidewalks.guess", "--crossings.guess", "--seed", "1",
+         "-o", str(out)], check=True, capture_output=True)
     return out

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ from sumo_bridge.session import NO_CONTROL, Session, SessionConfig
 from sumo_bridge.shadow import lane_table
 from sumo_bridge.snapshot import ActorKind, Control, LightState, Snapshot
 from sumo_bridge.traffic import VEHICLE_TYPES
-from tests.conftest import CARLA_MAPS, needs_shared
+from tests.conftest import CARLA_MAPS, needs_shared, netgenerate_grid
 
 pytestmark = pytest.mark.sumo
 
@@ -29,12 +28,7 @@ LANE, LANE_X, LANE_Y0 = "A0A1_1", 1.6, 5.2
 
 @pytest.fixture(scope="module")
 def grid_net(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("grid") / "grid.net.xml"
-    subprocess.run(
-        ["netgenerate", "--grid", "--grid.number", "4", "--grid.length", "150", "-L", "1",
-         "--tls.guess", "--sidewalks.guess", "--crossings.guess", "--seed", "1", "-o",
-         str(out)], check=True, capture_output=True)
-    return out
+    return netgenerate_grid(tmp_path_factory.mktemp("grid") / "grid.net.xml", 1)
 
 
 def grid(net: Path, **kw: object) -> SessionConfig:
@@ -113,12 +107,7 @@ def test_vehicle_behind_a_stopped_ego_stops_behind_it(grid_net: Path) -> None:
 def two_lane_net(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """netgenerate grid with 2 lanes per direction: on A0A1 (north) lane A0A1_1 runs along
     x = 4.8 and A0A1_2, to its left, along x = 1.6 (3.2 m wide each)."""
-    out = tmp_path_factory.mktemp("grid2") / "grid2.net.xml"
-    subprocess.run(
-        ["netgenerate", "--grid", "--grid.number", "4", "--grid.length", "150", "-L", "2",
-         "--tls.guess", "--sidewalks.guess", "--crossings.guess", "--seed", "1", "-o",
-         str(out)], check=True, capture_output=True)
-    return out
+    return netgenerate_grid(tmp_path_factory.mktemp("grid2") / "grid2.net.xml", 2)
 
 
 def drive(sim: Session, plan: list[tuple[int, Control]]) -> list[Snapshot]:
@@ -186,8 +175,8 @@ def test_shadow_lanes_are_the_lanes_beside_on_the_same_edge() -> None:
             if max(abs(d - apart) for d in ends) > 1.0:
                 fanned.append((ln.id, upper.id))
     assert fanned
-    for lane_id, upper in fanned:
-        assert lane_id not in table or upper not in {s.lane_id for s in table[lane_id].sides}
+    for lane_id, upper_id in fanned:
+        assert lane_id not in table or upper_id not in {s.lane_id for s in table[lane_id].sides}
 
 
 def test_crossing_traffic_yields_to_the_ego(grid_net: Path) -> None:

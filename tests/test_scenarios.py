@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +15,7 @@ from sumo_bridge.scenario_actors import leader_speed
 from sumo_bridge.scenarios import MIN_SITE_GAP_M, ScenarioKind, plan_scenarios
 from sumo_bridge.session import Session, SessionConfig
 from sumo_bridge.snapshot import ActorKind, Control, Snapshot
+from tests.conftest import netgenerate_grid
 
 K = ScenarioKind
 # A straight route north through junctions B1 and B2 of a netgenerate 4 x 4 grid (150 m
@@ -24,24 +24,16 @@ ROUTE_LANES = ("B0B1_1", "B1B2_1", "B2B3_1")
 ROUTE_EDGES = ("B0B1", "B1B2", "B2B3")
 
 
-def _netgenerate(out: Path, lanes: int) -> Path:
-    subprocess.run(
-        ["netgenerate", "--grid", "--grid.number", "4", "--grid.length", "150", "-L",
-         str(lanes), "--tls.guess", "--sidewalks.guess", "--crossings.guess", "--seed", "1",
-         "-o", str(out)], check=True, capture_output=True)
-    return out
-
-
 @pytest.fixture(scope="module")
 def signalised(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """2 lanes per direction: netconvert guesses traffic lights at the inner junctions."""
-    return _netgenerate(tmp_path_factory.mktemp("tls") / "grid2.net.xml", 2)
+    return netgenerate_grid(tmp_path_factory.mktemp("tls") / "grid2.net.xml", 2)
 
 
 @pytest.fixture(scope="module")
 def unsignalised(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """1 lane per direction: every junction is a priority junction."""
-    return _netgenerate(tmp_path_factory.mktemp("prio") / "grid1.net.xml", 1)
+    return netgenerate_grid(tmp_path_factory.mktemp("prio") / "grid1.net.xml", 1)
 
 
 def dense_route(geometry: MapGeometry) -> tuple[np.ndarray, tuple[str, ...]]:
