@@ -92,6 +92,21 @@ def lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
     return table
 
 
+_TABLES: dict[int, tuple[MapGeometry, float, dict[str, _Lane]]] = {}
+_TABLES_KEPT = 8  # geometries whose tables stay cached (a worker's towns)
+
+
+def cached_lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
+    """:func:`lane_table`, built once per geometry object (the registry hands a process
+    the same one for every route in a town)."""
+    hit = _TABLES.get(id(geometry))
+    if hit is None or hit[0] is not geometry or hit[1] != widest_m:
+        if len(_TABLES) >= _TABLES_KEPT:
+            del _TABLES[next(iter(_TABLES))]
+        hit = _TABLES[id(geometry)] = (geometry, widest_m, lane_table(geometry, widest_m))
+    return hit[2]
+
+
 def _beside(lane: _Lane, other: FloatArray, offset_m: float) -> int:
     """+1 (left) or -1 (right) when the polyline ``other`` runs beside ``lane`` at
     ``offset_m`` [m] from its centreline (within PARALLEL_TOL_M at each of its vertices
@@ -127,7 +142,7 @@ class Shadow:
 
     def __init__(self, geometry: MapGeometry, params: VehicleParams, widest_m: float,
                  ego_type: str) -> None:
-        self._table = lane_table(geometry, widest_m)
+        self._table = cached_lane_table(geometry, widest_m)
         self._params = params
         self._type = ego_type
         self._present = False
