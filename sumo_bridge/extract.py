@@ -94,7 +94,7 @@ class ActorReader:
     def __init__(self, ego_id: str, driven_by_sumo: Collection[str] = frozenset(),
                  hidden: Collection[str] = ()) -> None:
         self.ego_id = ego_id
-        self.hidden = frozenset(hidden)  # SUMO vehicles that are no actor (the ego's shadow)
+        self._not_actors = frozenset({ego_id, *hidden})  # the ego, and its shadow
         self.driven_by_sumo = driven_by_sumo
         self.sizes: dict[str, tuple[float, float, float]] = {}
         self.kinds: dict[str, ActorKind] = {}
@@ -180,13 +180,9 @@ class ActorReader:
         cached = self._ids
         n_veh, n_per = _V.getIDCount(), _P.getIDCount()
         if cached is None or cached[3] != n_veh or len(cached[1]) != n_per:
-            vehicles = list(_V.getIDList())
-            ego_in = self.ego_id in vehicles
-            if ego_in:
-                vehicles.remove(self.ego_id)
-            if self.hidden:
-                vehicles = [v for v in vehicles if v not in self.hidden]
-            cached = self._ids = (vehicles, list(_P.getIDList()), ego_in, n_veh)
+            every = _V.getIDList()
+            vehicles = [v for v in every if v not in self._not_actors]
+            cached = self._ids = (vehicles, list(_P.getIDList()), self.ego_id in every, n_veh)
         return cached[0], cached[1], _V.getLaneID(self.ego_id) if cached[2] else ""
 
     def read(self, vehicles: list[str], persons: list[str], tick: int,

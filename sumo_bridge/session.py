@@ -34,7 +34,13 @@ from sumo_bridge.scenario_actors import ScenarioDirector
 from sumo_bridge.scenarios import ALL_KINDS, ScenarioKind, ScenarioSite, plan_scenarios
 from sumo_bridge.shadow import SHADOW_ID, Shadow
 from sumo_bridge.snapshot import SIM_STEP_S, Control, EgoState, Interest, Snapshot
-from sumo_bridge.traffic import VEHICLE_TYPES, ActorType, Traffic, define_type
+from sumo_bridge.traffic import (
+    VEHICLE_TYPES,
+    WIDEST_VEHICLE_M,
+    ActorType,
+    Traffic,
+    define_type,
+)
 
 # Background vehicles per town, CARLA Leaderboard 1.0 (REFERENCE.md).
 LEADERBOARD_VEHICLES = {"Town01": 120, "Town02": 100, "Town03": 120, "Town04": 200,
@@ -220,8 +226,7 @@ class Session:
             raise EgoPlacementError(f"SUMO rejects the ego route {route_edges}: {exc}") from None
         self._ego = VehicleState(position=position, yaw_rad=yaw, speed_mps=float(speed_mps))
         self._ego_route = tuple(route_edges)
-        self._shadow = Shadow(self.geometry, self.config.ego,
-                              max(t.width_m for t in VEHICLE_TYPES), EGO_TYPE)
+        self._shadow = Shadow(self.geometry, self.config.ego, WIDEST_VEHICLE_M, EGO_TYPE)
         self._clear_spawn(position, libsumo.vehicle.getIDList())
         self._push_ego()
         self._snapshot = None

@@ -36,6 +36,7 @@ PARALLEL_TOL_M = 0.3  # ours: lanes count as side by side within this of their o
 _KEEP_ROUTE = 1  # moveToXY: map onto the shadow's route edges (the ego's route)
 _FREE_PLACEMENT = 2  # ... or anywhere, when the ego has left its route
 FloatArray = npt.NDArray[np.float64]
+Segments = tuple[tuple[float, float, float, float, float], ...]  # x0, y0, dx, dy, length^2
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,7 +59,7 @@ class _Lane:
     """A lane's centreline as segments (x0, y0, dx, dy, length^2), its half width
     and its neighbours on the same edge."""
 
-    segments: tuple[tuple[float, float, float, float, float], ...]
+    segments: Segments
     half_width_m: float
     sides: tuple[_Side, ...]
 
@@ -82,7 +83,7 @@ def lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
             if nb is None:
                 continue
             offset = half + 0.5 * nb.width_m
-            side = _beside(_Lane(segments, half, ()), nb.centreline, offset)
+            side = _beside(segments, nb.centreline, offset)
             if side:
                 sides.append(_Side(nb.id, edge, other, side,
                                    max(0.0, 0.5 * (nb.width_m - widest_m) - CLEARANCE_M),
@@ -107,23 +108,25 @@ def cached_lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane
     return hit[2]
 
 
-def _beside(lane: _Lane, other: FloatArray, offset_m: float) -> int:
-    """+1 (left) or -1 (right) when the polyline ``other`` runs beside ``lane`` at
-    ``offset_m`` [m] from its centreline (within PARALLEL_TOL_M at each of its vertices
-    and segment midpoints), else 0 (lanes of a junction's edge may fan out)."""
+def _beside(segments: Segments, other: FloatArray, offset_m: float) -> int:
+    """+1 (left) or -1 (right) when the polyline ``other`` runs beside a lane (its
+    centreline ``segments``) at ``offset_m`` [m] from that centreline, within
+    PARALLEL_TOL_M at each of its vertices and segment midpoints; else 0 (lanes of a
+    junction's edge may fan out)."""
     points = np.concatenate([other, 0.5 * (other[:-1] + other[1:])])
-    offsets = [_project(lane, float(x), float(y))[3] for x, y in points]
+    offsets = [_project(segments, float(x), float(y))[3] for x, y in points]
     for side in (1, -1):
         if all(abs(side * off - offset_m) <= PARALLEL_TOL_M for off in offsets):
             return side
     return 0
 
 
-def _project(lane: _Lane, x: float, y: float) -> tuple[float, float, float, float]:
-    """The point of the lane's centreline nearest to (x, y): its x, y, the lane's heading
-    there [rad] and the signed distance of (x, y) from it [m] (left positive)."""
+def _project(segments: Segments, x: float, y: float) -> tuple[float, float, float, float]:
+    """The point of a centreline (its ``segments``) nearest to (x, y): its x, y, the
+    heading there [rad] and the signed distance of (x, y) from it [m] (left positive).
+    Plain floats: one point against a lane's few segments, each tick."""
     best = (math.inf, 0.0, 0.0, 0.0, 0.0, 0.0)
-    for x0, y0, dx, dy, len2 in lane.segments:
+    for x0, y0, dx, dy, len2 in segments:
         t = ((x - x0) * dx + (y - y0) * dy) / len2 if len2 > 0.0 else 0.0
         t = min(max(t, 0.0), 1.0)
         fx, fy = x0 + t * dx, y0 + t * dy
@@ -155,7 +158,7 @@ class Shadow:
         if lane is None:
             return None
         x, y = float(ego.position[0]), float(ego.position[1])
-        fx, fy, heading, offset = _project(lane, x, y)
+        fx, fy, heading, offset = _project(lane.segments, x, y)
         turn = ego.yaw_rad - heading
         p = self._params
         half_extent = 0.5 * (p.width_m * abs(math.cos(turn)) + p.length_m * abs(math.sin(turn)))

@@ -40,6 +40,7 @@ VEHICLE_TYPES = (
     ActorType("sumodrive_van", 4.5, 2.1, 2.0, "passenger", 0.2),
 )
 WALKER_TYPE = ActorType("sumodrive_walker", 0.5, 0.5, 1.8, "pedestrian", 1.0)
+WIDEST_VEHICLE_M = max(t.width_m for t in VEHICLE_TYPES)  # the ego's shadow allows for it
 
 
 def define_type(t: ActorType, base: str = "DEFAULT_VEHTYPE") -> None:

@@ -14,7 +14,7 @@ from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationEr
 from sumo_bridge.session import NO_CONTROL, Session, SessionConfig
 from sumo_bridge.shadow import lane_table
 from sumo_bridge.snapshot import ActorKind, Control, LightState, Snapshot
-from sumo_bridge.traffic import VEHICLE_TYPES
+from sumo_bridge.traffic import WIDEST_VEHICLE_M
 from tests.conftest import CARLA_MAPS, needs_shared, netgenerate_grid
 
 pytestmark = pytest.mark.sumo
@@ -151,7 +151,7 @@ def test_vehicle_in_the_next_lane_passes_an_ego_inside_its_own_lane(two_lane_net
 
 def test_shadow_lanes_are_the_lanes_beside_on_the_same_edge() -> None:
     geometry = registry.load_geometry("Town05")
-    table = lane_table(geometry, max(t.width_m for t in VEHICLE_TYPES))
+    table = lane_table(geometry, WIDEST_VEHICLE_M)
     lanes = {ln.id: ln for ln in geometry.lanes}
     slots = {(ln.edge_id, ln.index) for ln in geometry.lanes}
     multi = {ln.id for ln in geometry.lanes if not ln.internal
