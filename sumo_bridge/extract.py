@@ -34,12 +34,13 @@ import libsumo
 import numpy as np
 import numpy.typing as npt
 
-from sumo_bridge.frames import sumo_angles_to_yaw
+from sumo_bridge.frames import sumo_angle_to_yaw, sumo_angles_to_yaw
 from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, LightState
 
 DEFAULT_SIZE = (4.5, 1.8, 1.5)  # SUMO's default passenger car, for actors we did not spawn
 _STATIC_PROGRAM = 0  # libsumo TraCILogic.type of a fixed-time traffic-light program
 JUMP_SLACK_M = 2.0  # ours: room for a position jump where one lane's shape ends off the next's
+ROUNDING_M = 1e-6  # ours: covers float rounding in the region prefilter (ActorReader._maybe_in)
 _LUT = np.full(256, LightState.OFF, dtype=np.int64)
 for _char in "rsyugGoO":
     _LUT[ord(_char)] = LightState.from_sumo(_char)
@@ -51,7 +52,6 @@ class _Getters:
 
     def __init__(self, domain: str) -> None:
         self.getIDList = self._pick(domain, "getIDList")
-        self.getIDCount = self._pick(domain, "getIDCount")
         self.getPosition = self._pick(domain, "getPosition")
         self.getAngle = self._pick(domain, "getAngle")
         self.getSpeed = self._pick(domain, "getSpeed")
@@ -100,18 +100,23 @@ class ActorReader:
         self.kinds: dict[str, ActorKind] = {}
         self.speed_override: dict[str, float] = {}  # scripted actors: their true speed
         self.teleports = 0
+        self.positions_read = 0  # actors whose position a read asked SUMO for, in all
         self.arrived_vehicles: tuple[str, ...] = ()
         self.arrived_persons: tuple[str, ...] = ()
         self.departed_vehicles: tuple[str, ...] = ()
-        self._ids: tuple[list[str], list[str], bool, int] | None = None  # see ids()
+        self._ids: tuple[list[str], list[str], bool] | None = None  # see ids()
         self._static_for: tuple[str, ...] = ()  # ids the cached per-actor arrays belong to
+        self._static_lists: tuple[list[str], list[str]] = ([], [])  # ... as ids() gave them
+        self._half_length: list[float] = []  # _front_slack as floats
         self._size = np.zeros((0, 3))
         self._kind = np.zeros(0, np.int64)
         self._front_slack = np.zeros(0)  # footprint centre to SUMO's position [m]
         self._index: dict[str, int] = {}
         self._seen_z = np.zeros(0, dtype=np.complex128)  # SUMO position when last read
         self._seen_xy = self._seen_z.view(np.float64).reshape(0, 2)  # ... as (N, 2) x, y
-        self._seen_tick = np.zeros(0)  # ... and the tick (-inf: never, or not SUMO's)
+        # ... and the slack it allows, less the reach of every tick up to the read (+inf:
+        # never read, or not SUMO's alone): see _maybe_in
+        self._slack_base = np.zeros(0)
         self._pinned = np.zeros(0, dtype=bool)  # not driven by SUMO alone
         self._any_pinned = False
         self._tick_reach_m: float | None = None
@@ -127,7 +132,7 @@ class ActorReader:
             self._ids = None
         if teleports:  # a jump no speed bounds: forget where everybody was
             self.teleports += teleports
-            self._seen_tick[:] = -np.inf
+            self._slack_base[:] = np.inf
         for aid in self.arrived_vehicles + self.arrived_persons:
             self.sizes.pop(aid, None)
             self.kinds.pop(aid, None)
@@ -142,31 +147,36 @@ class ActorReader:
             self._tick_reach_m = top * libsumo.simulation.getDeltaT() + wide + JUMP_SLACK_M
         return self._tick_reach_m
 
-    def _static(self, ids: tuple[str, ...], n_veh: int) -> tuple[np.ndarray, np.ndarray]:
-        """Size (N, 3) and kind (N,) arrays for ``ids`` (the cached arrays themselves: copy
-        before changing them); the per-actor arrays are rebuilt when the ids change."""
-        if ids != self._static_for:
-            self._size = np.array([self.sizes.get(a, DEFAULT_SIZE) for a in ids],
-                                  dtype=np.float64).reshape(len(ids), 3)
-            kind = np.full(len(ids), ActorKind.VEHICLE, dtype=np.int64)
-            kind[n_veh:] = ActorKind.PEDESTRIAN
-            for i, a in enumerate(ids):
-                if a in self.kinds:
-                    kind[i] = self.kinds[a]
-            self._front_slack = np.zeros(len(ids))
-            self._front_slack[:n_veh] = 0.5 * self._size[:n_veh, 0]
-            old = np.array([self._index.get(a, -1) for a in ids], dtype=np.int64)
-            self._pinned = ~np.array([a in self.driven_by_sumo for a in ids], dtype=bool)
-            self._any_pinned = bool(self._pinned.any())
-            known = (old >= 0) & ~self._pinned
-            seen_z, seen_tick = np.zeros(len(ids), np.complex128), np.full(len(ids), -np.inf)
-            seen_z[known] = self._seen_z[old[known]]
-            seen_tick[known] = self._seen_tick[old[known]]
-            self._seen_z, self._seen_tick = seen_z, seen_tick
-            self._seen_xy = seen_z.view(np.float64).reshape(len(ids), 2)
-            self._kind, self._static_for = kind, ids
-            self._index = {a: i for i, a in enumerate(ids)}
-        return self._size, self._kind
+    def _static(self, vehicles: list[str], persons: list[str]) -> None:
+        """Rebuild the per-actor arrays (size, kind, half length, pinned, and the last
+        read positions carried over by id) when the id lists are other lists than last
+        time (:meth:`ids` hands out the same lists while nothing changed)."""
+        if vehicles is self._static_lists[0] and persons is self._static_lists[1]:
+            return
+        ids = tuple(vehicles + persons)
+        n_veh = len(vehicles)
+        self._static_lists = (vehicles, persons)
+        self._size = np.array([self.sizes.get(a, DEFAULT_SIZE) for a in ids],
+                              dtype=np.float64).reshape(len(ids), 3)
+        kind = np.full(len(ids), ActorKind.VEHICLE, dtype=np.int64)
+        kind[n_veh:] = ActorKind.PEDESTRIAN
+        for i, a in enumerate(ids):
+            if a in self.kinds:
+                kind[i] = self.kinds[a]
+        self._front_slack = np.zeros(len(ids))
+        self._front_slack[:n_veh] = 0.5 * self._size[:n_veh, 0]
+        self._half_length = self._front_slack.tolist()
+        old = np.array([self._index.get(a, -1) for a in ids], dtype=np.int64)
+        self._pinned = ~np.array([a in self.driven_by_sumo for a in ids], dtype=bool)
+        self._any_pinned = bool(self._pinned.any())
+        known = (old >= 0) & ~self._pinned
+        seen_z, slack_base = np.zeros(len(ids), np.complex128), np.full(len(ids), np.inf)
+        seen_z[known] = self._seen_z[old[known]]
+        slack_base[known] = self._slack_base[old[known]]
+        self._seen_z, self._slack_base = seen_z, slack_base
+        self._seen_xy = seen_z.view(np.float64).reshape(len(ids), 2)
+        self._kind, self._static_for = kind, ids
+        self._index = {a: i for i, a in enumerate(ids)}
 
     def ids(self) -> tuple[list[str], list[str], str]:
         """Vehicle ids but the ego's and the hidden ones, person ids (do not change these
@@ -174,16 +184,22 @@ class ActorReader:
         departed).
 
         The id lists are read again only when they may have changed: after a step in which
-        something departed, arrived or teleported, or when SUMO's counts differ from the
-        lists' (an actor removed outside a step). SUMO keeps its actors in a map, so the
-        same set comes back in the same order."""
+        something departed, arrived or teleported, or after :meth:`forget_ids` (the bridge
+        calls it when it removes an actor between steps). SUMO keeps its actors in a map,
+        so the same set comes back in the same order. Asking SUMO each tick whether its
+        counts moved costs more than it saves: ``vehicle.getIDCount`` walks every vehicle,
+        and the running-vehicle statistic takes ~13 us right after a step."""
         cached = self._ids
-        n_veh, n_per = _V.getIDCount(), _P.getIDCount()
-        if cached is None or cached[3] != n_veh or len(cached[1]) != n_per:
+        if cached is None:
             every = _V.getIDList()
             vehicles = [v for v in every if v not in self._not_actors]
-            cached = self._ids = (vehicles, list(_P.getIDList()), self.ego_id in every, n_veh)
+            cached = self._ids = (vehicles, list(_P.getIDList()), self.ego_id in every)
         return cached[0], cached[1], _V.getLaneID(self.ego_id) if cached[2] else ""
+
+    def forget_ids(self) -> None:
+        """Read the id lists again at the next :meth:`ids`: an actor left SUMO between
+        steps."""
+        self._ids = None
 
     def read(self, vehicles: list[str], persons: list[str], tick: int,
              region: ActorRegion | None = None) -> Actors:
@@ -193,51 +209,91 @@ class ActorReader:
         For a region, only the positions of actors that may be in it are read: those not
         driven by SUMO, those never read, and those whose last read position lies within
         reach of the region (half their length, plus :meth:`tick_reach_m` per tick since).
-        Those get their angle read too, and only those inside the region the rest."""
-        ids = vehicles + persons
-        if not ids:
+        Those get their angle read too, and only those inside the region the rest.
+
+        Both ways compute an actor's centre and yaw with the same float operations
+        (``math.cos``/``math.sin``, which numpy's SIMD loops need not match), so a region
+        holds the very numbers a read of every actor gives."""
+        if not vehicles and not persons:
             return Actors.empty()
-        n_veh = len(vehicles)
-        size, kind = self._static(tuple(ids), n_veh)
-        sel: npt.NDArray[np.int64] | None = None
-        if region is not None:
-            sel = self._maybe_in(region, tick)
-            vehicles, persons, n_veh = _narrow(vehicles, persons, sel)
-        pos = _xy(chain(map(_V.getPosition, vehicles), map(_P.getPosition, persons)),
-                  len(vehicles) + len(persons))
-        if sel is None:
-            self._seen_xy[:] = pos
-            self._seen_tick[:] = tick
+        self._static(vehicles, persons)
+        if region is None:
+            actors = self._read_all(vehicles, persons, tick)
         else:
-            self._seen_xy[sel] = pos
-            self._seen_tick[sel] = tick
-        if self._any_pinned:
-            self._seen_tick[self._pinned] = -np.inf  # always read again
+            actors = self._read_region(vehicles, persons, tick, region)
+        if self._any_pinned:  # actors not driven by SUMO alone: always read again
+            self._slack_base[self._pinned] = np.inf
+        return actors
+
+    def _read_all(self, vehicles: list[str], persons: list[str], tick: int) -> Actors:
+        n_veh, n = len(vehicles), len(vehicles) + len(persons)
+        pos = _xy(chain(map(_V.getPosition, vehicles), map(_P.getPosition, persons)), n)
+        self.positions_read += n
+        self._seen_xy[:] = pos
+        self._slack_base = self._front_slack - tick * self.tick_reach_m()
         yaw = sumo_angles_to_yaw(_column(chain(map(_V.getAngle, vehicles),
-                                               map(_P.getAngle, persons)), len(pos)))
-        half = self._front_slack[:n_veh] if sel is None else self._front_slack[sel[:n_veh]]
-        pos[:n_veh, 0] -= half * np.cos(yaw[:n_veh])  # front bumper -> centre
-        pos[:n_veh, 1] -= half * np.sin(yaw[:n_veh])
-        if region is not None and sel is not None:
-            inside = np.flatnonzero(region.contains(pos))
-            vehicles, persons, n_veh = _narrow(vehicles, persons, inside)
-            pos, yaw, sel = pos[inside], yaw[inside], sel[inside]
-        n = len(vehicles) + len(persons)
+                                               map(_P.getAngle, persons)), n))
+        half = self._front_slack[:n_veh]
+        heading = yaw[:n_veh].tolist()
+        pos[:n_veh, 0] -= half * _column(map(math.cos, heading), n_veh)  # front -> centre
+        pos[:n_veh, 1] -= half * _column(map(math.sin, heading), n_veh)
         signals = np.fromiter(chain(map(_V.getSignals, vehicles), repeat(0, len(persons))),
                               np.int64, count=n)
         speed = _column(chain(map(_V.getSpeed, vehicles), map(_P.getSpeed, persons)), n)
         lanes = tuple(map(_V.getLaneID, vehicles)) + tuple(map(_P.getLaneID, persons))
-        if sel is None:
-            out_ids, size, kind, index = self._static_for, size.copy(), kind.copy(), self._index
-        else:
-            out_ids = tuple(vehicles + persons)
-            size, kind = size[sel], kind[sel]
-            index = {a: i for i, a in enumerate(out_ids)} if self.speed_override else {}
         for aid, v in self.speed_override.items():
-            if aid in index:
-                speed[index[aid]] = v
-        return Actors(ids=out_ids, kind=kind, position=pos, yaw_rad=yaw, speed_mps=speed,
-                      size=size, lane_ids=lanes, signals=signals)
+            if aid in self._index:
+                speed[self._index[aid]] = v
+        return Actors(ids=self._static_for, kind=self._kind.copy(), position=pos,
+                      yaw_rad=yaw, speed_mps=speed, size=self._size.copy(), lane_ids=lanes,
+                      signals=signals)
+
+    def _read_region(self, vehicles: list[str], persons: list[str], tick: int,
+                     region: ActorRegion) -> Actors:
+        """:meth:`read` for a region: a handful of candidates a tick (about 10 of 180 in
+        bench sim's drive), so plain floats per candidate rather than numpy calls, whose
+        fixed cost (and code, which SUMO's step has just pushed out of the cache) would
+        outweigh the work."""
+        n_veh = len(vehicles)
+        seen_z, slack_base, half = self._seen_z, self._slack_base, self._half_length
+        spent = tick * self.tick_reach_m()
+        discs = region.discs
+        kept: list[int] = []
+        xy: list[float] = []
+        yaws: list[float] = []
+        rows = self._maybe_in(region, tick).tolist()
+        self.positions_read += len(rows)
+        for row in rows:
+            get, aid = (_V, vehicles[row]) if row < n_veh else (_P, persons[row - n_veh])
+            x, y = get.getPosition(aid)
+            yaw = sumo_angle_to_yaw(get.getAngle(aid))
+            seen_z[row] = complex(x, y)
+            slack_base[row] = half[row] - spent
+            if row < n_veh:  # front bumper -> centre
+                x -= half[row] * math.cos(yaw)
+                y -= half[row] * math.sin(yaw)
+            for cx, cy, radius in discs:
+                dx, dy = x - cx, y - cy
+                if dx * dx + dy * dy < radius * radius:
+                    kept.append(row)
+                    xy += (x, y)
+                    yaws.append(yaw)
+                    break
+        n_kept_veh = bisect.bisect_left(kept, n_veh)
+        kept_v = [vehicles[r] for r in kept[:n_kept_veh]]
+        kept_p = [persons[r - n_veh] for r in kept[n_kept_veh:]]
+        n = len(kept)
+        signals = np.fromiter(chain(map(_V.getSignals, kept_v), repeat(0, len(kept_p))),
+                              np.int64, count=n)
+        speed = _column(chain(map(_V.getSpeed, kept_v), map(_P.getSpeed, kept_p)), n)
+        lanes = tuple(map(_V.getLaneID, kept_v)) + tuple(map(_P.getLaneID, kept_p))
+        ids = tuple(kept_v + kept_p)
+        for aid, v in self.speed_override.items():
+            if aid in ids:
+                speed[ids.index(aid)] = v
+        return Actors(ids=ids, kind=self._kind[kept], position=_column(xy, 2 * n).reshape(n, 2),
+                      yaw_rad=_column(yaws, n), speed_mps=speed, size=self._size[kept],
+                      lane_ids=lanes, signals=signals)
 
     def _maybe_in(self, region: ActorRegion, tick: int) -> npt.NDArray[np.int64]:
         """Indices of the actors that may be in ``region`` at ``tick``: those whose last
@@ -245,25 +301,15 @@ class ActorReader:
         since the read; infinite for actors never read or not driven by SUMO alone) of a
         disc. A prefilter (the triangle inequality: the centre lies within half a length of
         SUMO's front position): its distance is a hypot rather than the region's own sum of
-        squares, a difference in the last bit that the tick reach's metres of room cover
-        (a region read twice within one tick would have only that bit to spare)."""
-        slack = self._front_slack + (tick - self._seen_tick) * self.tick_reach_m()
+        squares, and the slack is kept as ``_slack_base`` (half length minus the reach of
+        every tick up to the read) plus the reach up to ``tick``; ROUNDING_M covers the last
+        bits either differs by."""
+        grown = tick * self.tick_reach_m() + ROUNDING_M
         near: npt.NDArray[np.bool_] | None = None
         for cx, cy, radius in region.discs:
-            hit = np.abs(self._seen_z - complex(cx, cy)) < slack + radius
+            hit = np.abs(self._seen_z - complex(cx, cy)) < self._slack_base + (grown + radius)
             near = hit if near is None else np.logical_or(near, hit, out=near)
-        return _NONE if near is None else np.flatnonzero(near)
-
-
-def _narrow(vehicles: list[str], persons: list[str], keep: npt.NDArray[np.int64]
-            ) -> tuple[list[str], list[str], int]:
-    """The vehicles and persons at positions ``keep`` (sorted) of vehicles + persons, and
-    how many of them are vehicles."""
-    rows = keep.tolist()
-    n_veh = bisect.bisect_left(rows, len(vehicles))
-    kept_v = [vehicles[i] for i in rows[:n_veh]]
-    kept_p = [persons[i - len(vehicles)] for i in rows[n_veh:]]
-    return kept_v, kept_p, n_veh
+        return _NONE if near is None else near.nonzero()[0]
 
 
 class SignalReader:

@@ -156,6 +156,7 @@ class ScenarioDirector:
     def _remove(self, actor: _Active) -> None:
         self._active.remove(actor)
         self._reader.speed_override.pop(actor.actor_id, None)
+        self._reader.forget_ids()
         try:
             if actor.is_person:
                 libsumo.person.remove(actor.actor_id)

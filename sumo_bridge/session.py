@@ -244,6 +244,7 @@ class Session:
             x, y = libsumo.vehicle.getPosition(vid)  # front bumper
             if math.hypot(x - float(position[0]), y - float(position[1])) < SPAWN_CLEAR_M:
                 self.traffic.move_elsewhere(vid)
+                self._reader.forget_ids()
 
     def _push_ego(self) -> None:
         """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
@@ -329,10 +330,15 @@ class Session:
             vehicles, persons, self._ego_lane = self._reader.ids()
             ego = self._ego_snapshot(self._ego_lane)
             region = interest(self._tick, ego) if interest is not None and ego else None
+            try:
+                actors = self._reader.read(vehicles, persons, self._tick, region)
+            except libsumo.TraCIException:  # an actor left SUMO between steps, unannounced
+                self._reader.forget_ids()
+                vehicles, persons, self._ego_lane = self._reader.ids()
+                actors = self._reader.read(vehicles, persons, self._tick, region)
             self._snapshot = Snapshot(
                 tick=self._tick, time_s=self._tick * self.config.step_s, ego=ego,
-                actors=self._reader.read(vehicles, persons, self._tick, region),
-                signal_state=self._signals.state(), region=region)
+                actors=actors, signal_state=self._signals.state(), region=region)
         return self._snapshot
 
     def _ego_snapshot(self, lane_id: str) -> EgoState | None:

@@ -366,29 +366,30 @@ def test_signal_states_between_switches_match_fresh_reads() -> None:
 
 def test_actor_ids_between_departures_and_arrivals_match_fresh_lists() -> None:
     """The reader keeps its id lists while nothing departs, arrives or is removed: with
-    busy traffic and actors removed outside a step, every tick's lists equal SUMO's, also
-    on the ticks where one actor arrived and another departed (the counts stay)."""
+    busy traffic and actors removed outside a step (straight through libsumo, which the
+    bridge is not told of), every tick's snapshot holds exactly SUMO's actors, also on the
+    ticks where one actor arrived and another departed (the counts stay)."""
     import libsumo
 
     with Session(SessionConfig(town="Town05", seed=3, vehicles=120, pedestrians=60)) as sim:
         lane = max((ln for ln in sim.geometry.lanes if not ln.internal),
                    key=lambda ln: ln.length_m)
         sim.add_ego(lane.id, 1.0, (lane.edge_id,))
-        kept = swapped = 0
-        before: tuple[list[str], list[str]] | None = None
+        kept = swapped = removed = 0
+        before: tuple[str, ...] | None = None
+        lists = sim._reader.ids()[0]
         for tick in range(2400):
-            sim.step(Control(throttle=0.3))
-            if tick % 97 == 5:  # removed between steps, as the scenario director does
+            if tick % 97 == 5:  # removed between steps, unannounced
                 libsumo.vehicle.remove(next(v for v in libsumo.vehicle.getIDList()
                                             if v in sim.traffic.own))
-            cached = sim._reader._ids is not None
-            vehicles, persons, _ = sim._reader.ids()
-            fresh = ([v for v in libsumo.vehicle.getIDList() if v != "ego"],
-                     list(libsumo.person.getIDList()))
-            assert (vehicles, persons) == fresh
-            kept += cached
-            if before is not None and fresh != before and \
-                    (len(fresh[0]), len(fresh[1])) == (len(before[0]), len(before[1])):
+                removed += 1
+            snap = sim.step(Control(throttle=0.3))
+            fresh = tuple(v for v in libsumo.vehicle.getIDList() if v != "ego") + \
+                libsumo.person.getIDList()
+            assert snap.actors.ids == fresh
+            kept += sim._reader.ids()[0] is lists
+            lists = sim._reader.ids()[0]
+            if before is not None and fresh != before and len(fresh) == len(before):
                 swapped += 1
             before = fresh
-        assert kept > 100 and swapped > 0
+        assert kept > 100 and swapped > 0 and removed > 20

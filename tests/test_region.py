@@ -97,7 +97,9 @@ def test_region_read_matches_the_full_read_filtered() -> None:
             assert snap.ego is not None
             region = ActorRegion.disc(snap.ego.position, 20.0 + tick % 50) | fixed
             vehicles, persons, _ = sim._reader.ids()  # the reader that sees every step
+            before = regional.positions_read
             got = regional.read(vehicles, persons, tick, region)
+            skipped += len(vehicles) + len(persons) - (regional.positions_read - before)
             every = full.read(vehicles, persons, tick)
             inside = np.flatnonzero(region.contains(every.position))
             want = Actors(tuple(every.ids[i] for i in inside), every.kind[inside],
@@ -105,7 +107,6 @@ def test_region_read_matches_the_full_read_filtered() -> None:
                           every.speed_mps[inside], every.size[inside],
                           tuple(every.lane_ids[i] for i in inside), every.signals[inside])
             _same_actors(got, want)
-            skipped += int(np.sum(regional._seen_tick < tick))
         assert skipped > 600 * 50, "far actors' positions should mostly go unread"
 
 
