@@ -149,34 +149,40 @@ class ActorReader:
 
     def _static(self, vehicles: list[str], persons: list[str]) -> None:
         """Rebuild the per-actor arrays (size, kind, half length, pinned, and the last
-        read positions carried over by id) when the id lists are other lists than last
-        time (:meth:`ids` hands out the same lists while nothing changed)."""
+        read positions) when the id lists are other lists than last time (:meth:`ids`
+        hands out the same lists while nothing changed). An actor's static values are
+        fixed once it is in the lists (the bridge sets its size and kind before it
+        departs), so the actors still there keep their rows' values and only the new ones
+        are looked up: a step changes one or two of ~180 (a full rebuild took ~85 us)."""
         if vehicles is self._static_lists[0] and persons is self._static_lists[1]:
             return
         ids = tuple(vehicles + persons)
-        n_veh = len(vehicles)
-        self._static_lists = (vehicles, persons)
-        self._size = np.array([self.sizes.get(a, DEFAULT_SIZE) for a in ids],
-                              dtype=np.float64).reshape(len(ids), 3)
-        kind = np.full(len(ids), ActorKind.VEHICLE, dtype=np.int64)
-        kind[n_veh:] = ActorKind.PEDESTRIAN
-        for i, a in enumerate(ids):
-            if a in self.kinds:
-                kind[i] = self.kinds[a]
-        self._front_slack = np.zeros(len(ids))
-        self._front_slack[:n_veh] = 0.5 * self._size[:n_veh, 0]
-        self._half_length = self._front_slack.tolist()
-        old = np.array([self._index.get(a, -1) for a in ids], dtype=np.int64)
-        self._pinned = ~np.array([a in self.driven_by_sumo for a in ids], dtype=bool)
-        self._any_pinned = bool(self._pinned.any())
-        known = (old >= 0) & ~self._pinned
-        seen_z, slack_base = np.zeros(len(ids), np.complex128), np.full(len(ids), np.inf)
-        seen_z[known] = self._seen_z[old[known]]
-        slack_base[known] = self._slack_base[old[known]]
+        n, n_veh = len(ids), len(vehicles)
+        old = np.fromiter(map(self._index.get, ids, repeat(-1, n)), np.int64, count=n)
+        kept = old >= 0
+        size, kind, front = np.empty((n, 3)), np.empty(n, np.int64), np.zeros(n)
+        pinned, seen_z = np.zeros(n, dtype=bool), np.zeros(n, np.complex128)
+        slack_base = np.full(n, np.inf)
+        if kept.any():
+            rows, was = kept.nonzero()[0], old[kept]
+            size[rows], kind[rows], front[rows] = self._size[was], self._kind[was], \
+                self._front_slack[was]
+            pinned[rows], seen_z[rows] = self._pinned[was], self._seen_z[was]
+            slack_base[rows] = self._slack_base[was]
+        for i in (~kept).nonzero()[0].tolist():
+            aid = ids[i]
+            size[i] = self.sizes.get(aid, DEFAULT_SIZE)
+            default = ActorKind.VEHICLE if i < n_veh else ActorKind.PEDESTRIAN
+            kind[i] = self.kinds.get(aid, default)
+            front[i] = 0.5 * size[i, 0] if i < n_veh else 0.0
+            pinned[i] = aid not in self.driven_by_sumo
+        self._static_lists, self._static_for = (vehicles, persons), ids
+        self._size, self._kind, self._front_slack, self._pinned = size, kind, front, pinned
+        self._half_length = front.tolist()
+        self._any_pinned = bool(pinned.any())
         self._seen_z, self._slack_base = seen_z, slack_base
-        self._seen_xy = seen_z.view(np.float64).reshape(len(ids), 2)
-        self._kind, self._static_for = kind, ids
-        self._index = {a: i for i, a in enumerate(ids)}
+        self._seen_xy = seen_z.view(np.float64).reshape(n, 2)
+        self._index = dict(zip(ids, range(n), strict=True))
 
     def ids(self) -> tuple[list[str], list[str], str]:
         """Vehicle ids but the ego's and the hidden ones, person ids (do not change these
