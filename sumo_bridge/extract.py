@@ -24,7 +24,6 @@ out of the cache, so it is the count of numpy calls more than their sizes that c
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Collection, Iterable
 from itertools import chain, repeat
@@ -263,43 +262,45 @@ class ActorReader:
         n_veh = len(vehicles)
         seen_z, slack_base, half = self._seen_z, self._slack_base, self._half_length
         spent = tick * self.tick_reach_m()
-        discs = region.discs
-        kept: list[int] = []
-        xy: list[float] = []
-        yaws: list[float] = []
+        discs, override = region.discs, self.speed_override
         rows = self._maybe_in(region, tick).tolist()
         self.positions_read += len(rows)
+        kept: list[int] = []
+        ids: list[str] = []
+        lanes: list[str] = []
+        xy: list[float] = []
+        yaws: list[float] = []
+        speeds: list[float] = []
+        signals: list[int] = []
         for row in rows:
-            get, aid = (_V, vehicles[row]) if row < n_veh else (_P, persons[row - n_veh])
+            vehicle = row < n_veh
+            get, aid = (_V, vehicles[row]) if vehicle else (_P, persons[row - n_veh])
             x, y = get.getPosition(aid)
-            yaw = sumo_angle_to_yaw(get.getAngle(aid))
             seen_z[row] = complex(x, y)
             slack_base[row] = half[row] - spent
-            if row < n_veh:  # front bumper -> centre
+            if not _near_discs(x, y, half[row] + ROUNDING_M, discs):
+                continue  # the centre lies within half a length of the front: outside
+            yaw = sumo_angle_to_yaw(get.getAngle(aid))
+            if vehicle:  # front bumper -> centre
                 x -= half[row] * math.cos(yaw)
                 y -= half[row] * math.sin(yaw)
-            for cx, cy, radius in discs:
-                dx, dy = x - cx, y - cy
-                if dx * dx + dy * dy < radius * radius:
-                    kept.append(row)
-                    xy += (x, y)
-                    yaws.append(yaw)
-                    break
-        n_kept_veh = bisect.bisect_left(kept, n_veh)
-        kept_v = [vehicles[r] for r in kept[:n_kept_veh]]
-        kept_p = [persons[r - n_veh] for r in kept[n_kept_veh:]]
+            if not _near_discs(x, y, 0.0, discs):
+                continue
+            kept.append(row)
+            ids.append(aid)
+            xy += (x, y)
+            yaws.append(yaw)
+            speed = override.get(aid)
+            speeds.append(get.getSpeed(aid) if speed is None else speed)
+            signals.append(_V.getSignals(aid) if vehicle else 0)
+            lanes.append(get.getLaneID(aid))
         n = len(kept)
-        signals = np.fromiter(chain(map(_V.getSignals, kept_v), repeat(0, len(kept_p))),
-                              np.int64, count=n)
-        speed = _column(chain(map(_V.getSpeed, kept_v), map(_P.getSpeed, kept_p)), n)
-        lanes = tuple(map(_V.getLaneID, kept_v)) + tuple(map(_P.getLaneID, kept_p))
-        ids = tuple(kept_v + kept_p)
-        for aid, v in self.speed_override.items():
-            if aid in ids:
-                speed[ids.index(aid)] = v
-        return Actors(ids=ids, kind=self._kind[kept], position=_column(xy, 2 * n).reshape(n, 2),
-                      yaw_rad=_column(yaws, n), speed_mps=speed, size=self._size[kept],
-                      lane_ids=lanes, signals=signals)
+        at = np.array(kept, dtype=np.int64)
+        return Actors(ids=tuple(ids), kind=self._kind[at],
+                      position=np.array(xy, dtype=np.float64).reshape(n, 2),
+                      yaw_rad=np.array(yaws, dtype=np.float64),
+                      speed_mps=np.array(speeds, dtype=np.float64), size=self._size[at],
+                      lane_ids=tuple(lanes), signals=np.array(signals, dtype=np.int64))
 
     def _maybe_in(self, region: ActorRegion, tick: int) -> npt.NDArray[np.int64]:
         """Indices of the actors that may be in ``region`` at ``tick``: those whose last
@@ -316,6 +317,17 @@ class ActorReader:
             hit = np.abs(self._seen_z - complex(cx, cy)) < self._slack_base + (grown + radius)
             near = hit if near is None else np.logical_or(near, hit, out=near)
         return _NONE if near is None else near.nonzero()[0]
+
+
+def _near_discs(x: float, y: float, slack_m: float,
+                discs: tuple[tuple[float, float, float], ...]) -> bool:
+    """Whether (x, y) is closer than radius + slack to some disc's centre (the sum of
+    squares of :meth:`ActorRegion.contains`, in plain floats)."""
+    for cx, cy, radius in discs:
+        dx, dy, reach = x - cx, y - cy, radius + slack_m
+        if dx * dx + dy * dy < reach * reach:
+            return True
+    return False
 
 
 class SignalReader:

@@ -26,11 +26,12 @@ import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
+_TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle(angle_rad: float) -> float:
     """Wrap an angle [rad] to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return (angle_rad + math.pi) % _TWO_PI - math.pi
 
 
 def wrap_angles(angle_rad: FloatArray) -> FloatArray:
@@ -39,8 +40,9 @@ def wrap_angles(angle_rad: FloatArray) -> FloatArray:
 
 
 def sumo_angle_to_yaw(angle_deg: float) -> float:
-    """SUMO heading (degrees clockwise from north) to yaw (radians CCW from east)."""
-    return wrap_angle(math.radians(90.0 - angle_deg))
+    """SUMO heading (degrees clockwise from north) to yaw (radians CCW from east): the
+    reader calls it for every actor it reads, so :func:`wrap_angle` is written out."""
+    return (math.radians(90.0 - angle_deg) + math.pi) % _TWO_PI - math.pi
 
 
 def sumo_angles_to_yaw(angle_deg: FloatArray) -> FloatArray:
