@@ -125,16 +125,19 @@ def _project(segments: Segments, x: float, y: float) -> tuple[float, float, floa
     """The point of a centreline (its ``segments``) nearest to (x, y): its x, y, the
     heading there [rad] and the signed distance of (x, y) from it [m] (left positive).
     Plain floats: one point against a lane's few segments, each tick."""
-    best = (math.inf, 0.0, 0.0, 0.0, 0.0, 0.0)
-    for x0, y0, dx, dy, len2 in segments:
+    best_d2, best = math.inf, segments[0]
+    best_fx = best_fy = 0.0
+    for segment in segments:
+        x0, y0, dx, dy, len2 = segment
         t = ((x - x0) * dx + (y - y0) * dy) / len2 if len2 > 0.0 else 0.0
-        t = min(max(t, 0.0), 1.0)
+        t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
         fx, fy = x0 + t * dx, y0 + t * dy
         d2 = (x - fx) ** 2 + (y - fy) ** 2
-        if d2 < best[0]:
-            best = (d2, fx, fy, dx, dy, dx * (y - y0) - dy * (x - x0))
-    d2, fx, fy, dx, dy, cross = best
-    return fx, fy, math.atan2(dy, dx), math.copysign(math.sqrt(d2), cross)
+        if d2 < best_d2:
+            best_d2, best, best_fx, best_fy = d2, segment, fx, fy
+    x0, y0, dx, dy, _ = best
+    cross = dx * (y - y0) - dy * (x - x0)
+    return best_fx, best_fy, math.atan2(dy, dx), math.copysign(math.sqrt(best_d2), cross)
 
 
 class Shadow:
