@@ -176,7 +176,8 @@ def step(state: VehicleState, control: Control, params: VehicleParams, dt: float
     else:
         dx = (math.sin(heading + turn) - math.sin(heading)) / curvature
         dy = (math.cos(heading) - math.cos(heading + turn)) / curvature
-    position = np.array([state.position[0] + dx, state.position[1] + dy], dtype=np.float64)
+    x, y = state.position.tolist()
+    position = np.array([x + dx, y + dy], dtype=np.float64)
     return VehicleState(position=position, yaw_rad=wrap_angle(state.yaw_rad + turn),
                         speed_mps=v1, steer_angle_rad=delta,
                         accel_mps2=(v1 - state.speed_mps) / dt)

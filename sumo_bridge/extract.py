@@ -107,6 +107,8 @@ class ActorReader:
         self._static_for: tuple[str, ...] = ()  # ids the cached per-actor arrays belong to
         self._static_lists: tuple[list[str], list[str]] = ([], [])  # ... as ids() gave them
         self._half_length: list[float] = []  # _front_slack as floats
+        self._kind_list: list[int] = []  # _kind as ints
+        self._size_list: list[list[float]] = []  # _size as floats
         self._size = np.zeros((0, 3))
         self._kind = np.zeros(0, np.int64)
         self._front_slack = np.zeros(0)  # footprint centre to SUMO's position [m]
@@ -178,6 +180,7 @@ class ActorReader:
         self._static_lists, self._static_for = (vehicles, persons), ids
         self._size, self._kind, self._front_slack, self._pinned = size, kind, front, pinned
         self._half_length = front.tolist()
+        self._kind_list, self._size_list = kind.tolist(), size.tolist()
         self._any_pinned = bool(pinned.any())
         self._seen_z, self._slack_base = seen_z, slack_base
         self._seen_xy = seen_z.view(np.float64).reshape(n, 2)
@@ -265,9 +268,10 @@ class ActorReader:
         discs, override = region.discs, self.speed_override
         rows = self._maybe_in(region, tick).tolist()
         self.positions_read += len(rows)
-        kept: list[int] = []
         ids: list[str] = []
         lanes: list[str] = []
+        kinds: list[int] = []
+        sizes: list[float] = []
         xy: list[float] = []
         yaws: list[float] = []
         speeds: list[float] = []
@@ -286,20 +290,21 @@ class ActorReader:
                 y -= half[row] * math.sin(yaw)
             if not _near_discs(x, y, 0.0, discs):
                 continue
-            kept.append(row)
             ids.append(aid)
+            kinds.append(self._kind_list[row])
+            sizes += self._size_list[row]
             xy += (x, y)
             yaws.append(yaw)
             speed = override.get(aid)
             speeds.append(get.getSpeed(aid) if speed is None else speed)
             signals.append(_V.getSignals(aid) if vehicle else 0)
             lanes.append(get.getLaneID(aid))
-        n = len(kept)
-        at = np.array(kept, dtype=np.int64)
-        return Actors(ids=tuple(ids), kind=self._kind[at],
+        n = len(ids)
+        return Actors(ids=tuple(ids), kind=np.array(kinds, dtype=np.int64),
                       position=np.array(xy, dtype=np.float64).reshape(n, 2),
                       yaw_rad=np.array(yaws, dtype=np.float64),
-                      speed_mps=np.array(speeds, dtype=np.float64), size=self._size[at],
+                      speed_mps=np.array(speeds, dtype=np.float64),
+                      size=np.array(sizes, dtype=np.float64).reshape(n, 3),
                       lane_ids=tuple(lanes), signals=np.array(signals, dtype=np.int64))
 
     def _maybe_in(self, region: ActorRegion, tick: int) -> npt.NDArray[np.int64]:

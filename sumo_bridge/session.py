@@ -250,8 +250,9 @@ class Session:
         """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
         assert self._ego is not None
         half = 0.5 * self.config.ego.length_m
-        x = float(self._ego.position[0]) + half * math.cos(self._ego.yaw_rad)
-        y = float(self._ego.position[1]) + half * math.sin(self._ego.yaw_rad)
+        x, y = self._ego.position.tolist()
+        x += half * math.cos(self._ego.yaw_rad)
+        y += half * math.sin(self._ego.yaw_rad)
         angle = yaw_to_sumo_angle(self._ego.yaw_rad)
         try:
             libsumo.vehicle.moveToXY(EGO_ID, "", -1, x, y, angle, keepRoute=_KEEP_ROUTE)

@@ -160,7 +160,7 @@ class Shadow:
         lane = self._table.get(ego_lane)
         if lane is None:
             return None
-        x, y = float(ego.position[0]), float(ego.position[1])
+        x, y = ego.position.tolist()
         fx, fy, heading, offset = _project(lane.segments, x, y)
         turn = ego.yaw_rad - heading
         p = self._params

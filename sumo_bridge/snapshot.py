@@ -139,7 +139,8 @@ class ActorRegion:
 
     @staticmethod
     def disc(centre: FloatArray, radius_m: float) -> ActorRegion:
-        return ActorRegion(((float(centre[0]), float(centre[1]), float(radius_m)),))
+        x, y = centre.tolist()
+        return ActorRegion(((float(x), float(y), float(radius_m)),))
 
     def __or__(self, other: ActorRegion) -> ActorRegion:
         """Both regions' discs (discs with the same centre merged into the larger)."""
