@@ -27,12 +27,12 @@ from __future__ import annotations
 import math
 from collections.abc import Collection, Iterable
 from itertools import chain, repeat
-from typing import Any
 
 import libsumo
 import numpy as np
 import numpy.typing as npt
 
+from sumo_bridge.calls import raw_libsumo
 from sumo_bridge.frames import sumo_angle_to_yaw, sumo_angles_to_yaw
 from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, LightState
 
@@ -46,24 +46,23 @@ for _char in "rsyugGoO":
 
 
 class _Getters:
-    """libsumo's SWIG functions behind ``libsumo.<domain>.getX`` (the public staticmethods
-    only forward to them; calling them directly halves the per-call cost)."""
+    """The per-actor getters of one libsumo domain (:func:`raw_libsumo`)."""
 
     def __init__(self, domain: str) -> None:
-        self.getIDList = self._pick(domain, "getIDList")
-        self.getPosition = self._pick(domain, "getPosition")
-        self.getAngle = self._pick(domain, "getAngle")
-        self.getSpeed = self._pick(domain, "getSpeed")
-        self.getLaneID = self._pick(domain, "getLaneID")
-        self.getSignals = self._pick(domain, "getSignals") if domain == "vehicle" else int
-
-    @staticmethod
-    def _pick(domain: str, name: str) -> Any:
-        raw = getattr(getattr(libsumo, "_libsumo", None), f"{domain}_{name}", None)
-        return raw if raw is not None else getattr(getattr(libsumo, domain), name)
+        self.getIDList = raw_libsumo(domain, "getIDList")
+        self.getPosition = raw_libsumo(domain, "getPosition")
+        self.getAngle = raw_libsumo(domain, "getAngle")
+        self.getSpeed = raw_libsumo(domain, "getSpeed")
+        self.getLaneID = raw_libsumo(domain, "getLaneID")
+        self.getSignals = raw_libsumo(domain, "getSignals") if domain == "vehicle" else int
 
 
 _V, _P = _Getters("vehicle"), _Getters("person")
+_ARRIVED = raw_libsumo("simulation", "getArrivedIDList")
+_ARRIVED_PERSONS = raw_libsumo("simulation", "getArrivedPersonIDList")
+_DEPARTED = raw_libsumo("simulation", "getDepartedIDList")
+_DEPARTED_PERSONS = raw_libsumo("simulation", "getDepartedPersonIDList")
+_TELEPORTS = raw_libsumo("simulation", "getStartingTeleportNumber")
 _NONE = np.zeros(0, dtype=np.int64)  # no index (never written)
 
 
@@ -124,12 +123,12 @@ class ActorReader:
 
     def after_step(self) -> None:
         """Remember what arrived and departed this step, count teleports."""
-        self.arrived_vehicles = tuple(libsumo.simulation.getArrivedIDList())
-        self.arrived_persons = tuple(libsumo.simulation.getArrivedPersonIDList())
-        self.departed_vehicles = tuple(libsumo.simulation.getDepartedIDList())
-        teleports = libsumo.simulation.getStartingTeleportNumber()
+        self.arrived_vehicles = tuple(_ARRIVED())
+        self.arrived_persons = tuple(_ARRIVED_PERSONS())
+        self.departed_vehicles = tuple(_DEPARTED())
+        teleports = _TELEPORTS()
         if (self.arrived_vehicles or self.arrived_persons or self.departed_vehicles
-                or teleports or libsumo.simulation.getDepartedPersonIDList()):
+                or teleports or _DEPARTED_PERSONS()):
             self._ids = None
         if teleports:  # a jump no speed bounds: forget where everybody was
             self.teleports += teleports

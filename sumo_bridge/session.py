@@ -26,6 +26,7 @@ import libsumo
 import numpy as np
 
 from networks.geometry import MapGeometry
+from sumo_bridge.calls import move_to_xy
 from sumo_bridge.dynamics import VehicleParams, VehicleState, step
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.extract import ActorReader, SignalReader
@@ -49,9 +50,7 @@ DEFAULT_VEHICLES = 120  # other and imported towns, before the tiny-net cap
 WALKERS_PER_VEHICLE = 0.5  # default pedestrians = half the vehicle count
 EGO_ID = "ego"
 EGO_TYPE = "sumodrive_ego"
-_KEEP_ROUTE = 1  # moveToXY: map onto the ego's own route edges (SUMO bitset)
 EGO_SUMO_DECEL_MPS2 = 1000.0  # moveToXY jumps read as decelerations to SUMO
-_FREE_PLACEMENT = 2  # fallback when the ego has left its route
 _OPEN: list[Session] = []
 NO_CONTROL = Control()  # coast: no steer, throttle or brake
 SPAWN_CLEAR_M = 8.0  # background vehicles whose front is this close to the ego start move
@@ -254,10 +253,7 @@ class Session:
         x += half * math.cos(self._ego.yaw_rad)
         y += half * math.sin(self._ego.yaw_rad)
         angle = yaw_to_sumo_angle(self._ego.yaw_rad)
-        try:
-            libsumo.vehicle.moveToXY(EGO_ID, "", -1, x, y, angle, keepRoute=_KEEP_ROUTE)
-        except libsumo.TraCIException:
-            libsumo.vehicle.moveToXY(EGO_ID, "", -1, x, y, angle, keepRoute=_FREE_PLACEMENT)
+        move_to_xy(EGO_ID, "", -1, x, y, angle)
         if self._shadow is not None:  # drivers in a lane the ego reaches into see it there
             self._shadow.update(self._ego, self._ego_lane, self._ego_route_id)
 

@@ -27,14 +27,13 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry
+from sumo_bridge.calls import move_to_xy
 from sumo_bridge.dynamics import VehicleParams, VehicleState
 from sumo_bridge.frames import yaw_to_sumo_angle
 
 SHADOW_ID = "ego.shadow"
 CLEARANCE_M = 0.25  # ours: the side gap below which a driver brakes rather than passes
 PARALLEL_TOL_M = 0.3  # ours: lanes count as side by side within this of their offset
-_KEEP_ROUTE = 1  # moveToXY: map onto the shadow's route edges (the ego's route)
-_FREE_PLACEMENT = 2  # ... or anywhere, when the ego has left its route
 FloatArray = npt.NDArray[np.float64]
 Segments = tuple[tuple[float, float, float, float, float], ...]  # x0, y0, dx, dy, length^2
 
@@ -193,12 +192,7 @@ class Shadow:
         half = 0.5 * self._params.length_m
         fx, fy = x + half * math.cos(heading), y + half * math.sin(heading)  # front bumper
         angle = yaw_to_sumo_angle(heading)
-        try:
-            libsumo.vehicle.moveToXY(SHADOW_ID, side.edge_id, side.index, fx, fy, angle,
-                                     keepRoute=_KEEP_ROUTE)
-        except libsumo.TraCIException:
-            libsumo.vehicle.moveToXY(SHADOW_ID, side.edge_id, side.index, fx, fy, angle,
-                                     keepRoute=_FREE_PLACEMENT)
+        move_to_xy(SHADOW_ID, side.edge_id, side.index, fx, fy, angle)
         self.lane_id = side.lane_id
 
     def remove(self) -> None:
