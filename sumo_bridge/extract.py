@@ -24,6 +24,7 @@ out of the cache, so it is the count of numpy calls more than their sizes that c
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Collection, Iterable
 from itertools import chain, repeat
@@ -54,7 +55,12 @@ class _Getters:
         self.getAngle = raw_libsumo(domain, "getAngle")
         self.getSpeed = raw_libsumo(domain, "getSpeed")
         self.getLaneID = raw_libsumo(domain, "getLaneID")
-        self.getSignals = raw_libsumo(domain, "getSignals") if domain == "vehicle" else int
+        self.getSignals = raw_libsumo(domain, "getSignals") if domain == "vehicle" else _no_signals
+
+
+def _no_signals(person_id: str) -> int:
+    """A person's signal bits: none."""
+    return 0
 
 
 _V, _P = _Getters("vehicle"), _Getters("person")
@@ -275,29 +281,35 @@ class ActorReader:
         yaws: list[float] = []
         speeds: list[float] = []
         signals: list[int] = []
-        for row in rows:
-            vehicle = row < n_veh
-            get, aid = (_V, vehicles[row]) if vehicle else (_P, persons[row - n_veh])
-            x, y = get.getPosition(aid)
-            seen_z[row] = complex(x, y)
-            slack_base[row] = half[row] - spent
-            if not _near_discs(x, y, half[row] + ROUNDING_M, discs):
-                continue  # the centre lies within half a length of the front: outside
-            yaw = sumo_angle_to_yaw(get.getAngle(aid))
-            if vehicle:  # front bumper -> centre
-                x -= half[row] * math.cos(yaw)
-                y -= half[row] * math.sin(yaw)
-            if not _near_discs(x, y, 0.0, discs):
-                continue
-            ids.append(aid)
-            kinds.append(self._kind_list[row])
-            sizes += self._size_list[row]
-            xy += (x, y)
-            yaws.append(yaw)
-            speed = override.get(aid)
-            speeds.append(get.getSpeed(aid) if speed is None else speed)
-            signals.append(_V.getSignals(aid) if vehicle else 0)
-            lanes.append(get.getLaneID(aid))
+        split = bisect.bisect_left(rows, n_veh)
+        for group, names, offset, get in ((rows[:split], vehicles, 0, _V),
+                                          (rows[split:], persons, n_veh, _P)):
+            position, angle, speed_of, lane_of = get.getPosition, get.getAngle, \
+                get.getSpeed, get.getLaneID
+            signals_of = get.getSignals
+            for row in group:
+                aid = names[row - offset]
+                x, y = position(aid)
+                seen_z[row] = complex(x, y)
+                h = half[row]
+                slack_base[row] = h - spent
+                if not _near_discs(x, y, h + ROUNDING_M, discs):
+                    continue  # the centre lies within h of the front: outside
+                yaw = sumo_angle_to_yaw(angle(aid))
+                if h:  # a vehicle: front bumper -> centre
+                    x -= h * math.cos(yaw)
+                    y -= h * math.sin(yaw)
+                if not _near_discs(x, y, 0.0, discs):
+                    continue
+                ids.append(aid)
+                kinds.append(self._kind_list[row])
+                sizes += self._size_list[row]
+                xy += (x, y)
+                yaws.append(yaw)
+                speed = override.get(aid)
+                speeds.append(speed_of(aid) if speed is None else speed)
+                signals.append(signals_of(aid))
+                lanes.append(lane_of(aid))
         n = len(ids)
         return Actors(ids=tuple(ids), kind=np.array(kinds, dtype=np.int64),
                       position=np.array(xy, dtype=np.float64).reshape(n, 2),
