@@ -69,6 +69,7 @@ _ARRIVED_PERSONS = raw_libsumo("simulation", "getArrivedPersonIDList")
 _DEPARTED = raw_libsumo("simulation", "getDepartedIDList")
 _DEPARTED_PERSONS = raw_libsumo("simulation", "getDepartedPersonIDList")
 _TELEPORTS = raw_libsumo("simulation", "getStartingTeleportNumber")
+_TIME = raw_libsumo("simulation", "getTime")
 _NONE = np.zeros(0, dtype=np.int64)  # no index (never written)
 
 
@@ -372,7 +373,7 @@ class SignalReader:
 
     def state(self) -> npt.NDArray[np.int64]:
         """(L,) LightState values in ``keys`` order (do not write to it)."""
-        if self._last is not None and libsumo.simulation.getTime() < self._valid_until:
+        if self._last is not None and _TIME() < self._valid_until:
             return self._last
         joined = "".join(map(libsumo.trafficlight.getRedYellowGreenState, self._tls_ids))
         codes = np.frombuffer(joined.encode("ascii"), dtype=np.uint8)
