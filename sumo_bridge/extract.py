@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import re
 from collections.abc import Collection, Iterable
 from itertools import chain, repeat
 
@@ -40,6 +41,7 @@ from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, LightState
 DEFAULT_SIZE = (4.5, 1.8, 1.5)  # SUMO's default passenger car, for actors we did not spawn
 _STATIC_PROGRAM = 0  # libsumo TraCILogic.type of a fixed-time traffic-light program
 JUMP_SLACK_M = 2.0  # ours: room for a position jump where one lane's shape ends off the next's
+_WALKINGAREA = re.compile(r"^:.+_w\d+_\d+$")  # netconvert's walkingarea lane ids
 ROUNDING_M = 1e-6  # ours: covers float rounding in the region prefilter (ActorReader._maybe_in)
 _LUT = np.full(256, LightState.OFF, dtype=np.int64)
 for _char in "rsyugGoO":
@@ -127,6 +129,9 @@ class ActorReader:
         self._pinned = np.zeros(0, dtype=bool)  # not driven by SUMO alone
         self._any_pinned = False
         self._tick_reach_m: float | None = None
+        self._walk_jump_m: float | None = None
+        self._allow = np.zeros(0)  # how far the centre may lie from a read position [m]
+        self._allow_list: list[float] = []  # ... as floats
 
     def after_step(self) -> None:
         """Remember what arrived and departed this step, count teleports."""
@@ -153,6 +158,23 @@ class ActorReader:
             wide = max(map(libsumo.lane.getWidth, libsumo.lane.getIDList()), default=0.0)
             self._tick_reach_m = top * libsumo.simulation.getDeltaT() + wide + JUMP_SLACK_M
         return self._tick_reach_m
+
+    def walk_jump_m(self) -> float:
+        """How far [m] a walker may jump in one step beyond its walking: SUMO's striping
+        model can move a walker from a walkingarea onto the start of a crossing at the far
+        side of it (27 m in Town05, where the speed allows 0.5 m). The widest walkingarea's
+        extent (its bounding box diagonal) plus JUMP_SLACK_M bounds it. A walker walks a
+        whole crossing between two such jumps (it lands at the crossing's start), a few
+        seconds at walking speed, against the metres of tick_reach_m each tick: so one
+        jump's allowance, on top of the tick reach, covers all of them."""
+        if self._walk_jump_m is None:
+            widest = 0.0
+            for lane in libsumo.lane.getIDList():
+                if _WALKINGAREA.match(lane):
+                    xs, ys = zip(*libsumo.lane.getShape(lane), strict=True)
+                    widest = max(widest, math.hypot(max(xs) - min(xs), max(ys) - min(ys)))
+            self._walk_jump_m = widest + JUMP_SLACK_M
+        return self._walk_jump_m
 
     def _static(self, vehicles: list[str], persons: list[str]) -> None:
         """Rebuild the per-actor arrays (size, kind, half length, pinned, and the last
@@ -186,6 +208,9 @@ class ActorReader:
         self._static_lists, self._static_for = (vehicles, persons), ids
         self._size, self._kind, self._front_slack, self._pinned = size, kind, front, pinned
         self._half_length = front.tolist()
+        self._allow = front.copy()
+        self._allow[n_veh:] = self.walk_jump_m()
+        self._allow_list = self._allow.tolist()
         self._kind_list, self._size_list = kind.tolist(), size.tolist()
         self._any_pinned = bool(pinned.any())
         self._seen_z, self._slack_base = seen_z, slack_base
@@ -222,7 +247,8 @@ class ActorReader:
 
         For a region, only the positions of actors that may be in it are read: those not
         driven by SUMO, those never read, and those whose last read position lies within
-        reach of the region (half their length, plus :meth:`tick_reach_m` per tick since).
+        reach of the region (half a vehicle's length or a walker's :meth:`walk_jump_m`,
+        plus :meth:`tick_reach_m` per tick since).
         Those get their angle read too, and only those inside the region the rest.
 
         Both ways compute an actor's centre and yaw with the same float operations
@@ -244,7 +270,7 @@ class ActorReader:
         pos = _xy(chain(map(_V.getPosition, vehicles), map(_P.getPosition, persons)), n)
         self.positions_read += n
         self._seen_xy[:] = pos
-        self._slack_base = self._front_slack - tick * self.tick_reach_m()
+        self._slack_base = self._allow - tick * self.tick_reach_m()
         yaw = sumo_angles_to_yaw(_column(chain(map(_V.getAngle, vehicles),
                                                map(_P.getAngle, persons)), n))
         half = self._front_slack[:n_veh]
@@ -270,6 +296,7 @@ class ActorReader:
         outweigh the work."""
         n_veh = len(vehicles)
         seen_z, slack_base, half = self._seen_z, self._slack_base, self._half_length
+        allow = self._allow_list
         spent = tick * self.tick_reach_m()
         discs, override = region.discs, self.speed_override
         rows = self._maybe_in(region, tick).tolist()
@@ -293,7 +320,7 @@ class ActorReader:
                 x, y = position(aid)
                 seen_z[row] = complex(x, y)
                 h = half[row]
-                slack_base[row] = h - spent
+                slack_base[row] = allow[row] - spent
                 if not _near_discs(x, y, h + ROUNDING_M, discs):
                     continue  # the centre lies within h of the front: outside
                 yaw = sumo_angle_to_yaw(angle(aid))
@@ -321,13 +348,14 @@ class ActorReader:
 
     def _maybe_in(self, region: ActorRegion, tick: int) -> npt.NDArray[np.int64]:
         """Indices of the actors that may be in ``region`` at ``tick``: those whose last
-        read position is within their slack (half their length, plus tick_reach_m per tick
-        since the read; infinite for actors never read or not driven by SUMO alone) of a
-        disc. A prefilter (the triangle inequality: the centre lies within half a length of
-        SUMO's front position): its distance is a hypot rather than the region's own sum of
-        squares, and the slack is kept as ``_slack_base`` (half length minus the reach of
-        every tick up to the read) plus the reach up to ``tick``; ROUNDING_M covers the last
-        bits either differs by."""
+        read position is within their slack (half a vehicle's length or a walker's
+        walk_jump_m, plus tick_reach_m per tick since the read; infinite for actors never
+        read or not driven by SUMO alone) of a disc. A prefilter (the triangle inequality:
+        a vehicle's centre lies within half a length of SUMO's front position): its
+        distance is a hypot rather than the region's own sum of squares, and the slack is
+        kept as ``_slack_base`` (that allowance minus the reach of every tick up to the
+        read) plus the reach up to ``tick``; ROUNDING_M covers the last bits either differs
+        by."""
         grown = tick * self.tick_reach_m() + ROUNDING_M
         near: npt.NDArray[np.bool_] | None = None
         for cx, cy, radius in region.discs:

@@ -19,7 +19,7 @@ from pipeline.route_gen import generate_routes
 from pipeline.route_monitor import RouteMonitor, RouteOutcome
 from sumo_bridge.extract import DEFAULT_SIZE, ActorReader
 from sumo_bridge.session import EGO_ID, Session, SessionConfig
-from sumo_bridge.snapshot import ACTOR_REACH_M, NOTHING, ActorRegion, Actors, Control
+from sumo_bridge.snapshot import ACTOR_REACH_M, NOTHING, ActorKind, ActorRegion, Actors, Control
 from sumo_bridge.traffic import VEHICLE_TYPES, WALKER_TYPE
 from tests.conftest import shard_arrays
 
@@ -108,6 +108,38 @@ def test_region_read_matches_the_full_read_filtered() -> None:
                           tuple(every.lane_ids[i] for i in inside), every.signals[inside])
             _same_actors(got, want)
         assert skipped > 600 * 50, "far actors' positions should mostly go unread"
+
+
+@pytest.mark.sumo
+def test_region_read_sees_a_walker_that_jumps_off_a_walkingarea() -> None:
+    """SUMO's striping model can move a walker from a walkingarea onto the start of a
+    crossing tens of metres away in one step, far beyond its walking speed. A reader that
+    reads only for small discs where such walkers land sees them there the tick they land,
+    as a full read does."""
+    config = SessionConfig(town="Town05", seed=1, vehicles=150, pedestrians=100)
+    ticks = 1300
+    landings: list[tuple[int, np.ndarray]] = []
+    with Session(config) as sim:
+        reach = sim._reader.tick_reach_m()
+        last: dict[str, np.ndarray] = {}
+        for tick in range(1, ticks + 1):
+            actors = sim.step(Control()).actors
+            for aid, kind, xy in zip(actors.ids, actors.kind, actors.position, strict=True):
+                if kind == ActorKind.PEDESTRIAN and aid in last and \
+                        float(np.hypot(*(xy - last[aid]))) > reach + 3.0:
+                    landings.append((tick, xy.copy()))
+                last[aid] = xy
+    assert landings, "no walker jumped farther than the tick reach: nothing to check"
+    region = ActorRegion(tuple((float(xy[0]), float(xy[1]), 3.0) for _, xy in landings))
+    with Session(config) as sim:
+        regional = ActorReader(EGO_ID, sim.traffic.own)
+        regional.sizes, regional.kinds = sim._reader.sizes, sim._reader.kinds
+        for tick in range(1, ticks + 1):
+            every = sim.step(Control()).actors
+            vehicles, persons, _ = sim._reader.ids()
+            got = regional.read(vehicles, persons, tick, region)
+            inside = np.flatnonzero(region.contains(every.position))
+            assert got.ids == tuple(every.ids[i] for i in inside), f"tick {tick}"
 
 
 @pytest.mark.sumo
