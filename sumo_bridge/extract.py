@@ -15,11 +15,21 @@ speed is 0 (~20 %) could skip position/angle, but SUMO may change a standing veh
 lane, so that is not exact. The full read is what bounds the bridge's overhead.
 
 So the readers of a snapshot say which actors they look at (an ActorRegion) and the read
-skips the rest: a warm region read of Town05 around the ego takes ~40 us against ~200 us
-for every actor, and a far background actor's position is read again only once its
-speed bound lets it reach the region. Right after ``simulationStep`` the same read takes
-~115 us (median, bench sim's drive): SUMO's step has pushed numpy's and the reader's data
-out of the cache, so it is the count of numpy calls more than their sizes that costs.
+skips the rest: a far background actor's position is read again only once its speed
+bound lets it reach the region (about 11 of 180 actors a tick in bench sim's drive, 3 of
+them inside).
+
+Right after ``simulationStep`` everything runs 3-4 times slower than warm: SUMO's step
+(whose data about fills a 2 MB L2 by itself) has pushed out the interpreter's, numpy's and the
+reader's code and data, and the bridge's Python in turn slows SUMO's next step by pushing
+out SUMO's. Callgrind's cache model counts it: with the ego and a region read, SUMO's step
+missed L2 ~5000 times a tick against ~1000 bare. What costs is the number of distinct code
+paths a tick, more than the work: so the region read handles its few candidates in plain
+floats (no numpy but the prefilter over every actor and one array per output field),
+reads an angle only for candidates that may be inside, avoids numpy's fancy and scalar
+indexing, and asks SUMO nothing it already said (the id lists stay until something
+departs or arrives). That took SUMO's misses to ~3500 and the Python side from ~580k to
+~400k instructions a tick.
 """
 
 from __future__ import annotations
