@@ -161,11 +161,13 @@ class ActorReader:
 
     def tick_reach_m(self) -> float:
         """How far [m] a SUMO-driven actor's position can move in one step: the fastest
-        type's top speed for a step, plus the widest lane (a lane change is one sideways
-        jump per step), plus JUMP_SLACK_M (where consecutive lane shapes do not meet)."""
+        type's top speed for a step, plus the widest lane vehicles may use (a lane change
+        is one sideways jump per step; sidewalks and crossings, often wider, see none),
+        plus JUMP_SLACK_M (where consecutive lane shapes do not meet)."""
         if self._tick_reach_m is None:
             top = max(map(libsumo.vehicletype.getMaxSpeed, libsumo.vehicletype.getIDList()))
-            wide = max(map(libsumo.lane.getWidth, libsumo.lane.getIDList()), default=0.0)
+            wide = max((libsumo.lane.getWidth(lane) for lane in libsumo.lane.getIDList()
+                        if libsumo.lane.getAllowed(lane) != ("pedestrian",)), default=0.0)
             self._tick_reach_m = top * libsumo.simulation.getDeltaT() + wide + JUMP_SLACK_M
         return self._tick_reach_m
 
