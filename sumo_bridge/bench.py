@@ -72,8 +72,12 @@ def _chunks(n: int) -> list[int]:
     return [n // CHUNKS + (1 if i < n % CHUNKS else 0) for i in range(CHUNKS)]
 
 
+_SPEED_UP, _HOLD = Control(throttle=0.4), Control(brake=0.1)
+
+
 def _cruise(speed_mps: float) -> Control:
-    return Control(throttle=0.4) if speed_mps < EGO_CRUISE_MPS else Control(brake=0.1)
+    """The bench's driver (made once: its cost is not the bridge's)."""
+    return _SPEED_UP if speed_mps < EGO_CRUISE_MPS else _HOLD
 
 
 def bare_steps_per_s(config: SessionConfig, seconds: float) -> float:
