@@ -79,10 +79,12 @@ def _off_and_on(monkeypatch: pytest.MonkeyPatch, run: Callable[[bool], T]) -> tu
 
 
 @pytest.mark.sumo
-def test_region_read_matches_the_full_read_filtered() -> None:
+@pytest.mark.parametrize("discs", [1, 2])
+def test_region_read_matches_the_full_read_filtered(discs: int) -> None:
     """Over 30 s of busy Town05 traffic, a reader that only ever reads for a region (and so
     re-reads far actors' positions only now and then) returns exactly the actors of a full
-    read whose centre lies in the region, with the same values."""
+    read whose centre lies in the region, with the same values: for a disc around the ego
+    that grows and shrinks, and for it with a junction's disc besides."""
     with Session(SessionConfig(town="Town05", seed=2, vehicles=120, pedestrians=60)) as sim:
         lane = max((ln for ln in sim.geometry.lanes if not ln.internal),
                    key=lambda ln: ln.length_m)
@@ -95,7 +97,9 @@ def test_region_read_matches_the_full_read_filtered() -> None:
         for tick in range(1, 601):
             snap = sim.step(Control(throttle=0.3) if tick % 80 < 60 else Control(brake=0.5))
             assert snap.ego is not None
-            region = ActorRegion.disc(snap.ego.position, 20.0 + tick % 50) | fixed
+            region = ActorRegion.disc(snap.ego.position, 20.0 + tick % 50)
+            if discs == 2:
+                region = region | fixed
             vehicles, persons, _ = sim._reader.ids()  # the reader that sees every step
             before = regional.positions_read
             got = regional.read(vehicles, persons, tick, region)
