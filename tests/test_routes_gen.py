@@ -144,6 +144,20 @@ def test_cli_generate_stats_show(tmp_path: Path) -> None:
     assert show.returncode == 0 and png.stat().st_size > 10_000
 
 
+def test_cli_route_files_after_town_count_as_files(tmp_path: Path) -> None:
+    """--town takes every value after it: route files among them are read as FILE, so
+    either order works; with none, or two for show, a one-line error."""
+    path = tmp_path / "r.xml"
+    write_routes(path, generate_routes("Town05", "tiny", 2, seed=0))
+    proc = _cli("validate", "--town", "Town05", str(path))
+    assert proc.returncode == 0 and f"{path}: 2 ok, 0 bad" in proc.stdout
+    for args in (("validate", "--town", "Town05"),
+                 ("show", "--town", "Town05", str(path), str(path), "-o", str(tmp_path / "x"))):
+        proc = _cli(*args)
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+        assert "route file" in proc.stderr and "Traceback" not in proc.stderr
+
+
 @needs_shared
 def test_cli_validate_carla_file_off_road_waypoint() -> None:
     proc = _cli("validate", str(CARLA_ROUTES / "routes_town04_long.xml"), "--town",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
@@ -47,11 +48,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         ("show", "draw the routes on their town map", _show),
     ):
         p = rsub.add_parser(name, help=helptext, description=helptext)
-        p.add_argument("files", nargs="+" if name != "show" else 1, type=Path, metavar="FILE",
-                       help="route file(s), CARLA Leaderboard XML")
+        p.add_argument("files", nargs="*", type=Path, metavar="FILE",
+                       help="route file(s), CARLA Leaderboard XML" + (
+                           " (one)" if name == "show" else ""))
         p.add_argument("--town", nargs="+", default=[], metavar="TOWN",
-                       help="net files (or names) for the towns the files name; it takes "
-                       "every value after it, so give FILE first")
+                       help="net files (or names) for the towns the files name; route "
+                       "files given after it count as FILE")
         p.add_argument("--carla-snap", action="store_true",
                        help="snap keypoints to the nearest lane at any distance, like CARLA's "
                        f"get_waypoint (default: off the road beyond {OFFROAD_M:g} m)")
@@ -95,9 +97,32 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _route_files(args: argparse.Namespace, most: int | None = None) -> None:
+    """Move the route files that --town took (it takes every value after it) to FILE, and
+    check that there are some (at most ``most``)."""
+    args.files += [Path(v) for v in args.town if _is_route_file(v)]
+    args.town = [v for v in args.town if not _is_route_file(v)]
+    if not args.files:
+        raise RouteError("give a route file (CARLA Leaderboard XML)")
+    if most is not None and len(args.files) > most:
+        raise RouteError(f"give one route file, got {len(args.files)}")
+
+
+def _is_route_file(value: str) -> bool:
+    """Whether ``value`` names an XML file whose root element is <routes>."""
+    path = Path(value)
+    if path.suffix != ".xml" or value.endswith(".net.xml") or not path.is_file():
+        return False
+    try:
+        return next(ET.iterparse(path, events=("start",)))[1].tag == "routes"
+    except (ET.ParseError, StopIteration, OSError):
+        return False
+
+
 def _plan_files(args: argparse.Namespace):  # noqa: ANN202
     from pipeline.route_report import plan_file
 
+    _route_files(args, most=1 if args.routes_command == "show" else None)
     nets = _nets(args.town) or None
     snap = CARLA_SNAP_M if args.carla_snap else OFFROAD_M
     for path in tqdm(args.files, desc="files", unit="file", disable=len(args.files) < 2):
