@@ -302,10 +302,11 @@ class ActorReader:
 
     def _read_region(self, vehicles: list[str], persons: list[str], tick: int,
                      region: ActorRegion) -> Actors:
-        """:meth:`read` for a region: a handful of candidates a tick (about 10 of 180 in
+        """:meth:`read` for a region: a handful of candidates a tick (about 11 of 180 in
         bench sim's drive), so plain floats per candidate rather than numpy calls, whose
         fixed cost (and code, which SUMO's step has just pushed out of the cache) would
-        outweigh the work."""
+        outweigh the work. A walker's centre is its position, so its first test is the
+        region's own but for ROUNDING_M."""
         n_veh = len(vehicles)
         seen_z, slack_base, half = self._seen_z, self._slack_base, self._half_length
         allow = self._allow_list
