@@ -261,9 +261,13 @@ class Session:
                       rate_per_km: float, rng: np.random.Generator,
                       kinds: tuple[ScenarioKind, ...] = ALL_KINDS) -> tuple[ScenarioSite, ...]:
         """Plan scenario actors along the ego's route (points (N, 2) [m], lane ids (N,)) at
-        ``rate_per_km`` and run them from the next tick on; returns the planned sites."""
+        ``rate_per_km`` and run them from the next tick on; returns the planned sites. A
+        town with no lane walkers may use (as CARLA's towns import) gets no jaywalkers:
+        SUMO would have nowhere to put one."""
         if self._ego is None:
             raise EgoPlacementError("add the ego before its scenarios")
+        if not self.traffic.walkways.ids:
+            kinds = tuple(k for k in kinds if k is not ScenarioKind.JAYWALKER)
         sites = plan_scenarios(np.asarray(route_points, dtype=np.float64),
                                tuple(route_lane_ids), self.geometry, rate_per_km, rng, kinds)
         walk = self.traffic.walkways.ids
@@ -296,11 +300,12 @@ class Session:
             self._ego = step(self._ego, control, self.config.ego, self.config.step_s)
             self._control = control
             self._push_ego()
-        if self.scenarios is not None:
-            self.scenarios.update(self._ego)
         try:
+            if self.scenarios is not None:
+                self.scenarios.update(self._ego)
             libsumo.simulationStep()
-        except libsumo.TraCIException as exc:
+        except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+            # ours to raise: libsumo's own errors do not pickle out of a worker process
             raise SimulationError(f"SUMO failed at tick {self._tick}: {exc}") from None
         self._tick += 1
         self._reader.after_step()

@@ -39,11 +39,14 @@ def shard_arrays(root: Path) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def netgenerate_grid(out: Path, lanes: int) -> Path:
-    """A 4 x 4 netgenerate grid of 150 m blocks with ``lanes`` lanes per direction, traffic
-    lights, sidewalks and crossings, written to ``out``."""
+def netgenerate_grid(out: Path, lanes: int, walkers: bool = True) -> Path:
+    """A 4 x 4 netgenerate grid of 150 m blocks with ``lanes`` lanes per direction and
+    traffic lights, written to ``out``: with sidewalks and crossings, or (``walkers``
+    False) with none and roads that walkers may not use, like an imported CARLA town."""
+    walk = ["--sidewalks.guess", "--crossings.guess"] if walkers else \
+        ["--default.disallow", "pedestrian"]
     subprocess.run(
         ["netgenerate", "--grid", "--grid.number", "4", "--grid.length", "150", "-L",
-         str(lanes), "--tls.guess", "--sidewalks.guess", "--crossings.guess", "--seed", "1",
-         "-o", str(out)], check=True, capture_output=True)
+         str(lanes), "--tls.guess", *walk, "--seed", "1", "-o", str(out)],
+        check=True, capture_output=True)
     return out

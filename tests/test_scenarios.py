@@ -194,6 +194,18 @@ def test_crossing_actors_meet_the_ego(kind: ScenarioKind, net: str,
 
 
 @pytest.mark.sumo
+def test_no_jaywalkers_where_walkers_have_no_lane(tmp_path: Path) -> None:
+    """In a town without sidewalks whose roads walkers may not use (as CARLA's Town01
+    imports), SUMO has nowhere to put a jaywalker: none is planned, and a drive that asks
+    for jaywalkers only runs through (it stopped with SUMO's FatalTraCIError, which also
+    took down a whole evaluation: the error does not pickle)."""
+    snaps, sites = drive(netgenerate_grid(tmp_path / "nowalk.net.xml", 2, walkers=False),
+                         K.JAYWALKER, ticks=400)
+    assert sites == () and len(snaps) == 400
+    assert not any(a.startswith("scenario.") for s in snaps for a in s.actors.ids)
+
+
+@pytest.mark.sumo
 def test_leader_appears_ahead_and_brakes_hard(signalised: Path) -> None:
     snaps, _ = drive(signalised, K.HARD_BRAKING_LEADER, ticks=300)
     seen = track(snaps, first_actor(snaps, "scenario.hard_braking_leader."))
