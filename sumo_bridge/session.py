@@ -299,8 +299,9 @@ class Session:
         if self._ego is not None:
             self._ego = step(self._ego, control, self.config.ego, self.config.step_s)
             self._control = control
-            self._push_ego()
         try:
+            if self._ego is not None:
+                self._push_ego()
             if self.scenarios is not None:
                 self.scenarios.update(self._ego)
             libsumo.simulationStep()
