@@ -305,21 +305,21 @@ class Session:
             if self.scenarios is not None:
                 self.scenarios.update(self._ego)
             libsumo.simulationStep()
+            self._tick += 1
+            self._reader.after_step()
+            if self._ego is not None:
+                self._clear_spawn(self._ego.position, self._reader.departed_vehicles)
+            self.traffic.replace_arrived(self._reader.arrived_vehicles,
+                                         self._reader.arrived_persons)
+            if self._shadow is not None and SHADOW_ID in self._reader.arrived_vehicles:
+                self._shadow.arrived()
+            if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:
+                self._readd_ego()
+            self._snapshot = None
+            return self.snapshot(interest)
         except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
             # ours to raise: libsumo's own errors do not pickle out of a worker process
             raise SimulationError(f"SUMO failed at tick {self._tick}: {exc}") from None
-        self._tick += 1
-        self._reader.after_step()
-        if self._ego is not None:
-            self._clear_spawn(self._ego.position, self._reader.departed_vehicles)
-        self.traffic.replace_arrived(self._reader.arrived_vehicles,
-                                     self._reader.arrived_persons)
-        if self._shadow is not None and SHADOW_ID in self._reader.arrived_vehicles:
-            self._shadow.arrived()
-        if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:
-            self._readd_ego()
-        self._snapshot = None
-        return self.snapshot(interest)
 
     def _readd_ego(self) -> None:
         """SUMO lets the ego arrive at its route's end; keep it in the network."""
