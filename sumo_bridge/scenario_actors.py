@@ -14,6 +14,7 @@ import libsumo
 import numpy as np
 
 from sumo_bridge import polyline as pl
+from sumo_bridge.calls import FREE_PLACEMENT
 from sumo_bridge.dynamics import VehicleState
 from sumo_bridge.extract import ActorReader
 from sumo_bridge.frames import yaw_to_sumo_angle
@@ -144,12 +145,13 @@ class ScenarioDirector:
         try:
             if actor.is_person:
                 libsumo.person.moveToXY(actor.actor_id, "", float(xy[0]), float(xy[1]), angle,
-                                        keepRoute=2)
+                                        keepRoute=FREE_PLACEMENT)
             else:
                 half = 0.5 * actor.actor_type.length_m
                 libsumo.vehicle.moveToXY(actor.actor_id, "", -1,
                                          float(xy[0]) + half * math.cos(yaw),
-                                         float(xy[1]) + half * math.sin(yaw), angle, keepRoute=2)
+                                         float(xy[1]) + half * math.sin(yaw), angle,
+                                         keepRoute=FREE_PLACEMENT)
         except libsumo.TraCIException:
             actor.done = True  # SUMO removed it (e.g. it arrived); forget it
 
