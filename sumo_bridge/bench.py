@@ -5,8 +5,9 @@ walkers, respawned on arrival). The bridge run adds the co-simulated ego and bui
 full snapshot every tick, and then again with a snapshot of the actors within REGION_M
 of the ego (what the collector's and evaluator's readers ask for); the bare run only
 calls ``simulationStep`` and replaces arrivals. The bare run happens in a subprocess
-(libsumo allows one simulation per process). Overhead = bare steps/s / bridge steps/s
-(target <= 1.5).
+(libsumo allows one simulation per process). Each kind of run is made twice, and each
+figure is the fastest of the same number of timed parts (:func:`measure`). Overhead =
+bare steps/s / bridge steps/s (target <= 1.5).
 """
 
 from __future__ import annotations
@@ -126,14 +127,18 @@ def _bare_in_subprocess(config: SessionConfig, seconds: float) -> float:
 
 
 def measure(config: SessionConfig, seconds: float) -> SimBench:
-    """Bare libsumo in a subprocess before and after the bridge in this process, same
-    demand; the faster bare run counts (the CPU is shared: a load spike during one run
-    must not pass for bridge overhead, nor hide it)."""
+    """Each of the three runs twice, same demand, in the order bare, every actor, region,
+    region, every actor, bare (bare libsumo in a subprocess, the bridge in this process);
+    the faster of a kind's two runs counts. The CPU is shared: a load spike during one run
+    must not pass for bridge overhead, nor hide it, and each figure is the fastest of the
+    same number of equal timed parts (the fastest of more parts would favour its side)."""
     before = _bare_in_subprocess(config, seconds)
-    bridge_sps, actors = bridge_steps_per_s(config, seconds)
-    region_sps, _ = bridge_steps_per_s(config, seconds, REGION_M)
+    every = [bridge_steps_per_s(config, seconds)]
+    region = [bridge_steps_per_s(config, seconds, REGION_M) for _ in range(2)]
+    every.append(bridge_steps_per_s(config, seconds))
     after = _bare_in_subprocess(config, seconds)
-    return SimBench(bridge_sps, region_sps, max(before, after), actors)
+    return SimBench(max(sps for sps, _ in every), max(sps for sps, _ in region),
+                    max(before, after), every[-1][1])
 
 
 def run(args: argparse.Namespace) -> None:
@@ -151,7 +156,7 @@ def run(args: argparse.Namespace) -> None:
         print(f"{name}: {sps:8.1f} steps/s (real-time factor {sps * config.step_s:.1f})")
     print(f"overhead: {result.overhead:.2f}x with every actor, {result.region_overhead:.2f}x "
           f"with the actors within {REGION_M:.0f} m (target <= 1.5x); CPU time of the "
-          f"simulating process, fastest of {CHUNKS} parts")
+          f"simulating process, fastest of {2 * CHUNKS} parts in two runs each")
     print("every actor: direct libsumo getters, 5 per vehicle and 4 per walker at ~0.15-0.4 "
           "us each, ~0.3 ms a tick at 180 actors; subscriptions measured slower "
           "(sumo_bridge/extract.py). Collection and evaluation read regions: each reader "
