@@ -7,9 +7,12 @@ the SWIG function itself, at about half the cost per call.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import libsumo
+
+from sumo_bridge.frames import yaw_to_sumo_angle
 
 KEEP_ROUTE = 1  # moveToXY: map onto the vehicle's own route edges (SUMO bitset)
 FREE_PLACEMENT = 2  # moveToXY: map onto any lane (for a vehicle that has left its route)
@@ -25,12 +28,20 @@ def raw_libsumo(domain: str, name: str) -> Any:
 _MOVE_TO_XY = raw_libsumo("vehicle", "moveToXY")
 
 
-def move_to_xy(vehicle_id: str, edge_id: str, lane_index: int, x: float, y: float,
-               angle_deg: float) -> None:
-    """Place a vehicle's front bumper at (x, y) [m, SUMO frame] heading ``angle_deg`` (SUMO
-    degrees) at the next step, on its route's lanes where they are near (``edge_id`` and
-    ``lane_index`` as moveToXY takes them: "" and -1 for any), else on any lane."""
-    try:
-        _MOVE_TO_XY(vehicle_id, edge_id, lane_index, x, y, angle_deg, KEEP_ROUTE)
-    except libsumo.TraCIException:
-        _MOVE_TO_XY(vehicle_id, edge_id, lane_index, x, y, angle_deg, FREE_PLACEMENT)
+def place_vehicle(vehicle_id: str, x: float, y: float, yaw_rad: float, length_m: float,
+                  edge_id: str = "", lane_index: int = -1, keep_route: bool = True) -> None:
+    """Put a vehicle's footprint centre at (x, y) [m] heading ``yaw_rad`` at the next step.
+    SUMO places a vehicle by its front bumper and its own angle (sumo_bridge/frames.py),
+    converted here; ``edge_id`` and ``lane_index`` as moveToXY takes them ("" and -1 for
+    any). With ``keep_route`` on its route's lanes where they are near, else (or without
+    it) on any lane; SUMO's TraCIException when the vehicle is not there."""
+    half = 0.5 * length_m
+    fx, fy = x + half * math.cos(yaw_rad), y + half * math.sin(yaw_rad)
+    angle = yaw_to_sumo_angle(yaw_rad)
+    if keep_route:
+        try:
+            _MOVE_TO_XY(vehicle_id, edge_id, lane_index, fx, fy, angle, KEEP_ROUTE)
+            return
+        except libsumo.TraCIException:
+            pass
+    _MOVE_TO_XY(vehicle_id, edge_id, lane_index, fx, fy, angle, FREE_PLACEMENT)

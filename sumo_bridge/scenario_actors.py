@@ -7,14 +7,13 @@ replaces the one SUMO infers from the jump. See :mod:`sumo_bridge.scenarios`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import libsumo
 import numpy as np
 
 from sumo_bridge import polyline as pl
-from sumo_bridge.calls import FREE_PLACEMENT
+from sumo_bridge.calls import FREE_PLACEMENT, place_vehicle
 from sumo_bridge.dynamics import VehicleState
 from sumo_bridge.extract import ActorReader
 from sumo_bridge.frames import yaw_to_sumo_angle
@@ -147,11 +146,8 @@ class ScenarioDirector:
                 libsumo.person.moveToXY(actor.actor_id, "", float(xy[0]), float(xy[1]), angle,
                                         keepRoute=FREE_PLACEMENT)
             else:
-                half = 0.5 * actor.actor_type.length_m
-                libsumo.vehicle.moveToXY(actor.actor_id, "", -1,
-                                         float(xy[0]) + half * math.cos(yaw),
-                                         float(xy[1]) + half * math.sin(yaw), angle,
-                                         keepRoute=FREE_PLACEMENT)
+                place_vehicle(actor.actor_id, float(xy[0]), float(xy[1]), yaw,
+                              actor.actor_type.length_m, keep_route=False)
         except libsumo.TraCIException:
             actor.done = True  # SUMO removed it (e.g. it arrived); forget it
 

@@ -26,11 +26,10 @@ import libsumo
 import numpy as np
 
 from networks.geometry import MapGeometry
-from sumo_bridge.calls import move_to_xy
+from sumo_bridge.calls import place_vehicle
 from sumo_bridge.dynamics import VehicleParams, VehicleState, step
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.extract import ActorReader, SignalReader
-from sumo_bridge.frames import yaw_to_sumo_angle
 from sumo_bridge.scenario_actors import ScenarioDirector
 from sumo_bridge.scenarios import ALL_KINDS, ScenarioKind, ScenarioSite, plan_scenarios
 from sumo_bridge.shadow import SHADOW_ID, Shadow
@@ -248,12 +247,8 @@ class Session:
     def _push_ego(self) -> None:
         """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
         assert self._ego is not None
-        half = 0.5 * self.config.ego.length_m
         x, y = self._ego.position.tolist()
-        x += half * math.cos(self._ego.yaw_rad)
-        y += half * math.sin(self._ego.yaw_rad)
-        angle = yaw_to_sumo_angle(self._ego.yaw_rad)
-        move_to_xy(EGO_ID, "", -1, x, y, angle)
+        place_vehicle(EGO_ID, x, y, self._ego.yaw_rad, self.config.ego.length_m)
         if self._shadow is not None:  # drivers in a lane the ego reaches into see it there
             self._shadow.update(self._ego, self._ego_lane, self._ego_route_id)
 

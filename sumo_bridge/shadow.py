@@ -27,9 +27,8 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry
-from sumo_bridge.calls import move_to_xy
+from sumo_bridge.calls import place_vehicle
 from sumo_bridge.dynamics import VehicleParams, VehicleState
-from sumo_bridge.frames import yaw_to_sumo_angle
 
 SHADOW_ID = "ego.shadow"
 CLEARANCE_M = 0.25  # ours: the side gap below which a driver brakes rather than passes
@@ -189,10 +188,7 @@ class Shadow:
                                 departSpeed="0")
             libsumo.vehicle.setSpeedMode(SHADOW_ID, 0)
             self._present = True
-        half = 0.5 * self._params.length_m
-        fx, fy = x + half * math.cos(heading), y + half * math.sin(heading)  # front bumper
-        angle = yaw_to_sumo_angle(heading)
-        move_to_xy(SHADOW_ID, side.edge_id, side.index, fx, fy, angle)
+        place_vehicle(SHADOW_ID, x, y, heading, self._params.length_m, side.edge_id, side.index)
         self.lane_id = side.lane_id
 
     def remove(self) -> None:
