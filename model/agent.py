@@ -17,13 +17,13 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from model.agents import AgentInput
 from model.checkpoint import load_model
 from model.config import SensorResolution
 from model.controller import ControllerConfig, WaypointController
 from model.inputs import batch_inputs, camera_to_input
 from model.transfuser import TransFuser
-from pipeline.agents import AgentInput
-from pipeline.plan import DenseRoute
+from networks.routing.plan import DenseRoute
 from sumo_bridge.snapshot import Control
 
 NETWORK_EVERY_TICKS = 2  # TransFuser agent: inference every 2nd tick, PID every tick
@@ -73,7 +73,7 @@ def obstacle_ahead(lidar_bev: npt.NDArray[np.float32]) -> bool:
 
 
 class TransFuserAgent:
-    """Agent protocol (pipeline/agents.py): privileged=False, needs_sensors=True."""
+    """Agent protocol (model/agents.py): privileged=False, needs_sensors=True."""
 
     privileged = False
     needs_sensors = True

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.agents import AgentInput
-from pipeline.plan import DenseRoute
+from model.agents import AgentInput
+from networks.routing.plan import DenseRoute
 from sumo_bridge.snapshot import Control
 
 CONSTANT_THROTTLE = 0.3  # ~1 m/s^2 with the bridge's 3.5 m/s^2 full throttle: keeps accelerating

@@ -18,8 +18,8 @@ from typing import Any
 import torch
 
 from model.config import ModelConfig
+from model.errors import CheckpointError
 from model.transfuser import TransFuser, build_model
-from pipeline.errors import CheckpointError
 
 FORMAT = "sumodrive-checkpoint/1"
 REQUIRED_KEYS = ("format", "model_config", "model", "epoch")

@@ -18,7 +18,7 @@ import yaml
 
 LEARNING_RATE = 1e-4  # TransFuser paper
 WEIGHT_DECAY = 0.01  # TransFuser paper
-# ours: share of standing expert frames trained on (pipeline.dataset.still_frames);
+# ours: share of standing expert frames trained on (sensors.shards.still_frames);
 # the paper keeps them all (1.0), which teaches the student to stay standing
 STANDING_KEEP = 0.2
 CHECKPOINT_DIR = "checkpoints"  # RUN/checkpoints/epoch_NNN.pt

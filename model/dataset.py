@@ -1,5 +1,5 @@
 """A torch Dataset over the collector's format (``sumodrive-dataset/1``, see
-:mod:`pipeline.dataset`): DIR/manifest.json plus one uncompressed .npz shard per route.
+:mod:`sensors.shards`): DIR/manifest.json plus one uncompressed .npz shard per route.
 
 Shards are memory-mapped: ``np.savez`` stores each array uncompressed inside the zip, so
 each member's bytes are a plain .npy file at a known offset and can be mapped without
@@ -23,8 +23,8 @@ from torch.utils.data import Dataset
 
 from model.config import NUM_WAYPOINTS, SensorResolution
 from model.inputs import bev_counts_to_input, camera_to_input
-from pipeline.dataset import OPTIONAL_KEYS, read_manifest, still_frames
-from pipeline.errors import DatasetError
+from sensors.errors import DatasetError
+from sensors.shards import OPTIONAL_KEYS, read_manifest, still_frames
 
 TRAIN_KEYS = ("camera", "lidar_bev", "waypoints", "target_point", "speed", "command")
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # zip local file header (PKWARE APPNOTE 4.3.7)
@@ -91,7 +91,7 @@ class DrivingDataset(Dataset):
     (2, H, W) float32 counts / 5; target_point (2,) [m] ego frame; speed () [m/s];
     waypoints (4, 2) [m] ego frame; command () int64 RoadOption value.
 
-    ``standing_keep`` in [0, 1] is the share of standing frames (pipeline.dataset.still_frames)
+    ``standing_keep`` in [0, 1] is the share of standing frames (sensors.shards.still_frames)
     kept: every k-th of them in dataset order, k = round(1 / standing_keep), so the subset
     is fixed by the data alone; 0 drops them all, 1 (default) keeps every frame.
     """
@@ -119,7 +119,7 @@ class DrivingDataset(Dataset):
 
     def still_masks(self) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
         """Per frame of the whole dataset, whether it stands and whether it is a start-up
-        (:func:`pipeline.dataset.still_frames`)."""
+        (:func:`sensors.shards.still_frames`)."""
         standing, startup = [], []
         for shard in range(len(self.shards)):
             a = self._arrays(shard)

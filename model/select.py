@@ -7,8 +7,8 @@ import math
 from pathlib import Path
 
 from model.config import CHECKPOINT_DIR, SELECTION_CRITERIA
+from model.errors import CheckpointError, ModelError
 from model.run_files import read_metrics_csv
-from pipeline.errors import CheckpointError, PipelineError
 
 CRITERIA = SELECTION_CRITERIA
 
@@ -20,10 +20,10 @@ def select_checkpoint(run: Path | str, by: str) -> Path:
         raise ValueError(f"--by must be one of {CRITERIA}, not {by!r}")
     metrics = run / "metrics.csv"
     if not metrics.is_file():
-        raise PipelineError(f"{run} is not a training run: no metrics.csv")
+        raise ModelError(f"{run} is not a training run: no metrics.csv")
     rows = read_metrics_csv(metrics)
     if not rows:
-        raise PipelineError(f"{metrics} has no epochs yet")
+        raise ModelError(f"{metrics} has no epochs yet")
     if by == "last":
         epoch = int(rows[-1]["epoch"])
     else:
@@ -31,7 +31,7 @@ def select_checkpoint(run: Path | str, by: str) -> Path:
         scored = [(sign * r[column], int(r["epoch"])) for r in rows if not math.isnan(r[column])]
         if not scored:
             how = "--validate-every N --val-routes F.xml" if by == "val-ds" else "--val-data DIR"
-            raise PipelineError(f"{run} recorded no {column}; train with {how}")
+            raise ModelError(f"{run} recorded no {column}; train with {how}")
         epoch = min(scored)[1]
     path = run / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt"
     if not path.is_file():

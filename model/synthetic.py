@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.dataset import FORMAT, atomic_write_json, command_counts, write_shard
-from pipeline.plan import RoadOption
+from networks.routing.plan import RoadOption
+from sensors.shards import FORMAT, atomic_write_json, command_counts, write_shard
 
 WAYPOINT_DT_S = 0.5  # recorded frames are 0.5 s apart (2 Hz)
 
@@ -20,7 +20,7 @@ def synthetic_shard(
     frames: int, camera_px: int, bev_px: int, rng: np.random.Generator,
     standing_share: float = 0.0,
 ) -> dict[str, np.ndarray]:
-    """Arrays for one shard of ``frames`` samples, shapes as in :mod:`pipeline.dataset`;
+    """Arrays for one shard of ``frames`` samples, shapes as in :mod:`sensors.shards`;
     about ``standing_share`` of them stand still (speed 0, all waypoints at the ego)."""
     speed = rng.uniform(0.0, 8.0, frames).astype(np.float32)
     speed[rng.random(frames) < standing_share] = 0.0

@@ -1,6 +1,9 @@
 """Training TransFuser by imitation: L1 on the 4 x 2 waypoints, AdamW (lr 1e-4, weight
 decay 0.01, the paper), one checkpoint per epoch, offline validation loss per epoch and
-optional closed-loop validation every N epochs through ``pipeline.evaluate``.
+optional closed-loop validation every N epochs through a :data:`Validator` the caller hands
+in (``python -m pipeline train`` passes
+:func:`pipeline.evaluation.validation.closed_loop_validator`; training never imports
+evaluation).
 
 Reproducible on CPU: the initial weights come from ``seed``; each epoch's shuffling and
 dropout come from generators seeded by (seed, epoch), so ``resume`` after epoch k replays
@@ -48,10 +51,10 @@ from model.distributed import (
     unwrap,
     wrap_model,
 )
+from model.errors import CheckpointError, ModelError
+from model.resume import changed_setting
 from model.run_files import write_loss_plot, write_metrics_csv
 from model.transfuser import build_model
-from pipeline.errors import CheckpointError, PipelineError
-from pipeline.resume import changed_setting
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +64,11 @@ RESUME_KEYS = ("data", "preset", "batch_size", "seed", "lr", "weight_decay", "st
                "init")
 # what runs written before a setting existed used
 RESUME_DEFAULTS = {"standing_keep": 1.0, "init": None}
+
+
+Validator = Callable[[Path, Path], dict[str, float]]
+"""``validate(checkpoint, out_dir) -> {"val_ds", "val_rc", "val_is"}``: closed-loop validation
+of one checkpoint, its files written under ``out_dir``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,30 +154,34 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
     return Trainer(cfg, model_cfg, model, optimizer, train_set, val_set)
 
 
-def train(cfg: TrainConfig) -> list[dict[str, Any]]:
+def train(cfg: TrainConfig, validate: Validator | None = None) -> list[dict[str, Any]]:
     """Run training; returns the per-epoch metrics (also in RUN/metrics.csv). Under
     ``torchrun`` each process trains on its share of every global batch of
     ``cfg.batch_size`` (DistributedDataParallel, model.distributed) and rank 0 alone writes
-    the run's files and runs closed-loop validation."""
+    the run's files and calls ``validate`` (needed when ``cfg.validate_every`` > 0)."""
+    if cfg.validate_every and validate is None:
+        raise ModelError("validate_every > 0 needs a closed-loop validator "
+                         "(pipeline.evaluation.validation.closed_loop_validator)")
     torch.use_deterministic_algorithms(True)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     ctx = init_from_env()
     try:
-        rows = _train(cfg, ctx)
+        rows = _train(cfg, ctx, validate)
         barrier(ctx)  # every rank done before any leaves (see shutdown)
         return rows
     finally:
         shutdown(ctx)
 
 
-def _train(cfg: TrainConfig, ctx: DistContext) -> list[dict[str, Any]]:
-    evaluate = _closed_loop_evaluator(cfg) if cfg.validate_every and ctx.is_main else None
+def _train(cfg: TrainConfig, ctx: DistContext,
+           validate: Validator | None) -> list[dict[str, Any]]:
+    evaluate = validate if cfg.validate_every and ctx.is_main else None
     trainer = make_trainer(cfg)
     run = Path(cfg.out)
     history = _resume(trainer, run) if cfg.resume else []
     if not cfg.resume and (run / LAST_NAME).exists():
-        raise PipelineError(f"{run} already holds a run; pass --resume or choose another --out")
+        raise ModelError(f"{run} already holds a run; pass --resume or choose another --out")
     if cfg.init and not cfg.resume:
         _init_weights(trainer, Path(cfg.init))
     trainer = dataclasses.replace(trainer, model=wrap_model(trainer.model, ctx))
@@ -192,7 +204,7 @@ def _train(cfg: TrainConfig, ctx: DistContext) -> list[dict[str, Any]]:
 
 
 def _write_epoch(trainer: Trainer, run: Path, history: list[dict[str, Any]],
-                 evaluate: Callable[[Path, Path], dict[str, float]] | None) -> None:
+                 evaluate: Validator | None) -> None:
     """Checkpoint, optional closed-loop validation, last.pt, metrics.csv and loss.png."""
     cfg, row = trainer.cfg, history[-1]
     epoch = row["epoch"]
@@ -300,26 +312,3 @@ def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:
     if len(history) != data["epoch"]:
         raise CheckpointError(f"cannot resume {run}: history does not match epoch {data['epoch']}")
     return history
-
-
-def _closed_loop_evaluator(cfg: TrainConfig) -> Callable[[Path, Path], dict[str, float]]:
-    """evaluate(checkpoint, out) -> {val_ds, val_rc, val_is}; imported lazily, fails early."""
-    try:
-        from pipeline.evaluate import evaluate_routes
-    except ImportError as exc:
-        raise PipelineError(
-            f"closed-loop validation needs pipeline.evaluate.evaluate_routes, unavailable: {exc}"
-        ) from None
-    routes = Path(str(cfg.val_routes))
-    if not routes.is_file():
-        raise FileNotFoundError(f"validation routes {routes} not found")
-
-    def evaluate(checkpoint: Path, out: Path) -> dict[str, float]:
-        summary = evaluate_routes(str(checkpoint), routes, out=out, seeds=cfg.val_seeds,
-                                  workers=cfg.val_workers, town=cfg.val_town,
-                                  progress=cfg.progress)
-        return {"val_ds": float(summary["driving_score"]),
-                "val_rc": float(summary.get("route_completion", math.nan)),
-                "val_is": float(summary.get("infraction_score", math.nan))}
-
-    return evaluate

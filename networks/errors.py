@@ -1,7 +1,15 @@
-"""Errors of the networks package; CLIs print them as one line and exit non-zero."""
+"""Errors of the networks package, and the one base of every sumodrive error.
+
+Each package has its own ``errors.py`` whose classes derive from :class:`SumodriveError`;
+the CLIs (``python -m pipeline``, ``python -m networks``) catch that base and print the
+error as one line on stderr with a non-zero exit."""
 
 
-class NetworkError(Exception):
+class SumodriveError(Exception):
+    """Base of every error a user can cause, in every package."""
+
+
+class NetworkError(SumodriveError):
     """Base class for town and map problems a user can cause."""
 
 
@@ -19,3 +27,7 @@ class NetFileError(NetworkError):
 
 class TownNameError(NetworkError):
     """A user town name that is malformed or taken by a built-in town."""
+
+
+class RouteError(SumodriveError):
+    """A route file or route that cannot be read or planned."""

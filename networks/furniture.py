@@ -16,11 +16,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from networks.frames import yaw_to_sumo_angle
 from networks.geometry import FloatArray, PropKind, SignalLink, StopZone
 from networks.geometry_build import _RawLane, build_geometry, read_net
 from networks.polylines import band_polygon, offset_polyline, parse_shape
 from networks.spec import Furniture, TownSpec
-from sumo_bridge.frames import yaw_to_sumo_angle
 
 RASTER_M = 0.5  # occupancy raster resolution
 RASTER_MARGIN_M = 80.0  # room around the net's bounds for roadside buildings

@@ -1,7 +1,7 @@
 """Static map geometry of a town: what sensors, the expert and the criteria read.
 
 Types only here plus the loader entry point; everything in the world frame of
-:mod:`sumo_bridge.frames` (metres, yaw radians CCW from east). Built once per town from
+:mod:`networks.frames` (metres, yaw radians CCW from east). Built once per town from
 the SUMO net and its polygon file with sumolib; never from libsumo.
 """
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from networks.errors import NetFileError
+from networks.frames import sumo_angle_to_yaw
 from networks.geometry import (
     Building,
     FloatArray,
@@ -38,7 +39,6 @@ from networks.polylines import (
     parse_shape,
     polyline_length,
 )
-from sumo_bridge.frames import sumo_angle_to_yaw
 
 SUMO_DEFAULT_LANE_WIDTH_M = 3.2  # SUMO's default when a lane has no width attribute
 SIGNAL_HEAD_HEIGHT_M = 5.0  # typical mast-arm signal head height (MUTCD 4D.15: 4.6-7.6 m)

@@ -136,6 +136,11 @@ def town_files(name: str) -> TownFiles:
     raise UnknownTownError(f"unknown town {name!r}; known towns: {known}")
 
 
+def town_net_path(town: str) -> str:
+    """Net file of a built-in or imported town (built on first use). UnknownTownError if none."""
+    return str(town_files(town).net_path)
+
+
 def _geometry_pickle(files: TownFiles) -> Path:
     h = hashlib.sha256(files.name.encode() + GEOMETRY_VERSION.encode())
     h.update(files.net_path.read_bytes())

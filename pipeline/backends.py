@@ -240,7 +240,7 @@ def ship_outputs(fn: Callable[..., Any], job: Any) -> Shipped:
 
 def write_shipped(out: Path, files: Sequence[tuple[str, bytes]]) -> None:
     """Write a task's files under ``out`` (driver side), each atomically (tmp + rename)."""
-    from pipeline.dataset import atomic_write_bytes
+    from sensors.shards import atomic_write_bytes
 
     root = out.resolve()
     for relative, data in files:

@@ -10,13 +10,13 @@ import logging
 import sys
 
 COMMAND_MODULES = (
-    "routes", "collect", "dataset", "evaluate", "train", "select", "study", "bench",
+    "routes", "collect", "dataset", "evaluate", "train", "select", "study", "render", "bench",
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(prog: str = "python -m pipeline") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m pipeline",
+        prog=prog,
         description="sumodrive: collect expert data, train TransFuser and evaluate it "
         "closed-loop on SUMO towns with CARLA Leaderboard metrics.",
     )
@@ -33,20 +33,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    from networks.errors import NetworkError
-    from pipeline.errors import PipelineError
+def main(argv: list[str] | None = None, prog: str = "python -m pipeline") -> int:
+    from networks.errors import SumodriveError
 
-    args = build_parser().parse_args(argv)
+    args = build_parser(prog).parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
         return int(args.handler(args) or 0)
-    except (PipelineError, NetworkError, ValueError, FileNotFoundError) as exc:
+    except (SumodriveError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def main_entry() -> None:
+    """The ``sumodrive`` console script: ``python -m pipeline`` under another name."""
+    raise SystemExit(main(prog="sumodrive"))

@@ -1,17 +1,8 @@
-"""Errors the pipeline CLI turns into one line on stderr and a non-zero exit."""
+"""Errors of the pipeline's jobs. The CLI turns every :class:`networks.errors.SumodriveError`
+(this package's and those of the packages below) into one line on stderr and exit 2."""
+
+from networks.errors import SumodriveError
 
 
-class PipelineError(Exception):
-    """Base class: anything a user can cause with bad input."""
-
-
-class RouteError(PipelineError):
-    """A route file or route that cannot be read or planned."""
-
-
-class DatasetError(PipelineError):
-    """A dataset directory that is missing, corrupt or inconsistent."""
-
-
-class CheckpointError(PipelineError):
-    """A checkpoint that is missing, corrupt or does not match the model."""
+class PipelineError(SumodriveError):
+    """Base class: anything a user can cause with bad input to a job."""

@@ -15,9 +15,10 @@ from typing import Protocol
 
 import numpy as np
 
+from model.agents import Agent, AgentInput
 from networks.geometry import MapGeometry
-from pipeline.agents import Agent, AgentInput, SensorFrame
-from pipeline.plan import DenseRoute
+from networks.routing.plan import DenseRoute
+from sensors.frame import SensorFrame
 from sumo_bridge.snapshot import (
     SIM_STEP_S,
     ActorRegion,
@@ -86,7 +87,9 @@ def run_route(
     session_config = SessionConfig(
         town=route.spec.town, seed=seed, vehicles=config.vehicles, pedestrians=config.pedestrians
     )
-    from pipeline.criteria import route_time_limit_s  # the Leaderboard timeout, owned there
+    from pipeline.evaluation.criteria import (
+        route_time_limit_s,
+    )  # the Leaderboard timeout, owned there
 
     max_time_s = (config.max_time_s if config.max_time_s is not None
                   else route_time_limit_s(route.length_m))

@@ -12,8 +12,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from networks.frames import ego_to_world, world_to_ego, wrap_angle
 from sensors.config import BevConfig, LidarConfig
-from sumo_bridge.frames import ego_to_world, world_to_ego, wrap_angle
 from sumo_bridge.snapshot import EgoState
 
 # The ego turns less than this between two ticks: at most 28 deg with the default limits

@@ -1,7 +1,9 @@
 """Errors of the sensors package that a user can cause; CLIs print them as one line."""
 
+from networks.errors import SumodriveError
 
-class SensorError(Exception):
+
+class SensorError(SumodriveError):
     """Base class for sensor problems a user can cause."""
 
 
@@ -11,3 +13,7 @@ class NoEgoError(SensorError):
 
 class RenderError(SensorError):
     """The render command cannot run (no town, no drivable start, bad output directory)."""
+
+
+class DatasetError(SensorError):
+    """A dataset directory that is missing, corrupt or inconsistent."""

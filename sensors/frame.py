@@ -1,18 +1,35 @@
-"""What a learned agent sees in one tick, made from a snapshot: :class:`SensorFrame`."""
+"""What a learned agent sees in one tick, made from a snapshot: :class:`SensorFrame`.
+
+The sensor half of the agent interface (:mod:`model.agents`), owned here, below every agent."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry
-from pipeline.agents import SensorFrame
-from pipeline.plan import RoadOption
+from networks.routing.plan import RoadOption
 from sensors.bev import lidar_bev
 from sensors.camera import render_camera
 from sensors.config import BevConfig, CameraConfig
 from sensors.measurements import measure
 from sumo_bridge.snapshot import Snapshot
+
+
+@dataclass(frozen=True, slots=True)
+class SensorFrame:
+    """What a learned agent sees. camera (H, W, 3) uint8 RGB centre crop; lidar_bev
+    (2, H, W) float32 in [0, 1]; speed [m/s]; compass [rad] (world yaw); target_point (2,)
+    [m] in the ego frame; command the high-level RoadOption."""
+
+    camera: npt.NDArray[np.uint8]
+    lidar_bev: npt.NDArray[np.float32]
+    speed_mps: float
+    compass_rad: float
+    target_point: npt.NDArray[np.float64]
+    command: RoadOption
 
 
 def make_sensor_frame(snapshot: Snapshot, geometry: MapGeometry, *, camera: CameraConfig,

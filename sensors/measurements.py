@@ -1,6 +1,6 @@
 """The learned agent's measurement vector: speed, compass heading, GNSS-like position.
 
-compass_rad follows ``pipeline.agents.SensorFrame``: the world yaw (radians CCW from
+compass_rad follows ``sensors.frame.SensorFrame``: the world yaw (radians CCW from
 east). CARLA's IMU compass (0 = north, clockwise) is :func:`carla_compass`. The GNSS
 position is the world position plus optional seeded Gaussian noise; latitude and
 longitude use TransFuser's metres-per-degree factors around a (0, 0) geo-reference,

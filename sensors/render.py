@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry
-from pipeline.plan import DenseRoute
+from networks.routing.plan import DenseRoute
 from sensors.bev import bev_to_rgb, lidar_bev
 from sensors.config import TopDownConfig
 from sensors.errors import RenderError

@@ -6,7 +6,7 @@ sensor source for learned agents.
 * :func:`sensor_source_factory` gives ``pipeline.rollout.run_route`` a factory
   ``(route, geometry) -> SensorSource``; the source is called every tick, sweeps the
   LiDAR every tick (half a revolution each) and returns a full
-  :class:`pipeline.agents.SensorFrame`, with the target point and command from the
+  :class:`sensors.frame.SensorFrame`, with the target point and command from the
   route as TransFuser's agent computes them (RoutePlanner(4 m, 50 m) over the plan
   downsampled to a point every 50 m and at every command or lane change).
 """
@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from networks.frames import world_to_ego
 from networks.geometry import MapGeometry
-from pipeline.agents import SensorFrame
-from pipeline.plan import DenseRoute, RoadOption, downsample_indices
+from networks.routing.plan import DenseRoute, RoadOption, downsample_indices
 from sensors.bev import (
     bev_far_m,
     bev_window_rad,
@@ -34,9 +34,8 @@ from sensors.bev import (
 from sensors.camera import render_camera
 from sensors.config import BevConfig, CameraConfig, LidarConfig
 from sensors.errors import NoEgoError
-from sensors.frame import make_sensor_frame
+from sensors.frame import SensorFrame, make_sensor_frame
 from sensors.lidar import Lidar, LidarSweep, combine_sweeps, lidar_sweep
-from sumo_bridge.frames import world_to_ego
 from sumo_bridge.snapshot import (
     ACTOR_REACH_M,
     EGO_TICK_MOTION_M,
@@ -130,7 +129,7 @@ class RouteSensorSource:
 
     def __init__(self, route: DenseRoute, geometry: MapGeometry, rig: SensorRig,
                  rng: np.random.Generator, camera_every: int = 1) -> None:
-        from pipeline.expert import RoutePlanner  # the route planner TransFuser's agent uses
+        from networks.routing.plan import RoutePlanner  # the route planner TransFuser's agent uses
 
         self.route, self.geometry, self.rig = route, geometry, rig
         self._plan = downsample_indices(route, PLAN_SPACING_M)

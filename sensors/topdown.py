@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry
-from pipeline.plan import DenseRoute
+from networks.routing.plan import DenseRoute
 from sensors.config import TopDownConfig
 from sensors.errors import NoEgoError
 from sensors.raster import GROUND_RGB, GroundClass

@@ -30,7 +30,7 @@ from sumo_bridge.traffic import Traffic
 WARMUP_S = 10.0  # simulated seconds before timing starts (initial insertions)
 EGO_CRUISE_MPS = 6.0
 CHUNKS = 6  # timed parts per run; the fastest counts
-REGION_M = 60.0  # the expert's reach at about the bench's cruise speed (pipeline.expert)
+REGION_M = 60.0  # the expert's reach at about the bench's cruise speed (pipeline.expert.agent)
 
 
 def _ticks(seconds: float, step_s: float) -> int:

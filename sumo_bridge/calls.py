@@ -12,7 +12,7 @@ from typing import Any
 
 import libsumo
 
-from sumo_bridge.frames import yaw_to_sumo_angle
+from networks.frames import yaw_to_sumo_angle
 
 KEEP_ROUTE = 1  # moveToXY: map onto the vehicle's own route edges (SUMO bitset)
 FREE_PLACEMENT = 2  # moveToXY: map onto any lane (for a vehicle that has left its route)
@@ -31,7 +31,7 @@ _MOVE_TO_XY = raw_libsumo("vehicle", "moveToXY")
 def place_vehicle(vehicle_id: str, x: float, y: float, yaw_rad: float, length_m: float,
                   edge_id: str = "", lane_index: int = -1, keep_route: bool = True) -> None:
     """Put a vehicle's footprint centre at (x, y) [m] heading ``yaw_rad`` at the next step.
-    SUMO places a vehicle by its front bumper and its own angle (sumo_bridge/frames.py),
+    SUMO places a vehicle by its front bumper and its own angle (networks/frames.py),
     converted here; ``edge_id`` and ``lane_index`` as moveToXY takes them ("" and -1 for
     any). With ``keep_route`` on its route's lanes where they are near, else (or without
     it) on any lane; SUMO's TraCIException when the vehicle is not there."""

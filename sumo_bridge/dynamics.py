@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from sumo_bridge.frames import wrap_angle
+from networks.frames import wrap_angle
 from sumo_bridge.snapshot import Control
 
 FloatArray = npt.NDArray[np.float64]

@@ -1,9 +1,12 @@
-"""Errors of the bridge a user can cause. They subclass ValueError so the CLI prints them
-as one line and exits non-zero (pipeline/cli.py). Unknown towns raise
+"""Errors of the bridge a user can cause. They derive from
+:class:`networks.errors.SumodriveError`, so the CLI prints them as one line and exits
+non-zero, and from ValueError as before. Unknown towns raise
 :class:`networks.errors.UnknownTownError`."""
 
+from networks.errors import SumodriveError
 
-class BridgeError(ValueError):
+
+class BridgeError(SumodriveError, ValueError):
     """Base class of sumo_bridge errors."""
 
 

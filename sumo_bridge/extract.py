@@ -4,7 +4,7 @@ Measured on Town05 (120 vehicles, 60 walkers): a libsumo subscription costs ~3 u
 object per step inside ``simulationStep`` plus ~1.7 us per object to convert its results,
 while a direct getter costs ~0.5 us (no TraCI serialisation in libsumo). So the reader
 calls getters per variable with ``map``. Positions are turned from SUMO's front bumper
-into the footprint centre here (sumo_bridge/frames.py).
+into the footprint centre here (networks/frames.py).
 
 Re-measured (Town05, 181 actors, shared 2-core box): the read costs ~0.2-0.3 ms per tick
 right after ``simulationStep`` (about twice the warm-cache cost of the same getters);
@@ -44,8 +44,8 @@ import libsumo
 import numpy as np
 import numpy.typing as npt
 
+from networks.frames import sumo_angle_to_yaw, sumo_angles_to_yaw
 from sumo_bridge.calls import raw_libsumo
-from sumo_bridge.frames import sumo_angle_to_yaw, sumo_angles_to_yaw
 from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, LightState
 
 DEFAULT_SIZE = (4.5, 1.8, 1.5)  # SUMO's default passenger car, for actors we did not spawn

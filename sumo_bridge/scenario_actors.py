@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 import libsumo
 import numpy as np
 
-from sumo_bridge import polyline as pl
+from networks import polylines as pl
+from networks.frames import yaw_to_sumo_angle
 from sumo_bridge.calls import FREE_PLACEMENT, place_vehicle
 from sumo_bridge.dynamics import VehicleState
 from sumo_bridge.extract import ActorReader
-from sumo_bridge.frames import yaw_to_sumo_angle
 from sumo_bridge.scenarios import ScenarioKind, ScenarioSite
 from sumo_bridge.snapshot import ActorKind
 from sumo_bridge.traffic import VEHICLE_TYPES, WALKER_TYPE, ActorType

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from networks import polylines as pl
 from networks.geometry import JunctionKind, MapGeometry
-from sumo_bridge import polyline as pl
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -2,7 +2,7 @@
 
 Consumers (sensors, expert, criteria) read only these types and a
 :class:`networks.geometry.MapGeometry`; they never touch libsumo. All positions are in
-the world frame of :mod:`sumo_bridge.frames` (metres), yaw in radians CCW from east.
+the world frame of :mod:`networks.frames` (metres), yaw in radians CCW from east.
 This module must not import libsumo.
 """
 

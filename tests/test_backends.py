@@ -151,7 +151,7 @@ def test_ray_backend_without_ray_says_how_to_install(
 
 
 def test_scale_figures_and_efficiency() -> None:
-    from pipeline.bench_scale import ScaleRun, scaling_efficiency
+    from pipeline.bench.scale import ScaleRun, scaling_efficiency
 
     one = ScaleRun("local", 1, routes=4, samples=100, wall_s=10.0)
     two = ScaleRun("local", 2, routes=4, samples=100, wall_s=6.25)

@@ -58,7 +58,7 @@ def test_unreachable_cluster_is_one_line_fast() -> None:
 
 
 def _tiny_config(**changes: object):
-    from pipeline.collect import CollectConfig
+    from pipeline.data.collect import CollectConfig
     from pipeline.rollout import RolloutConfig
 
     config = CollectConfig(towns=("Town05",), count=3, seed=3, image_px=64, bev_px=64,
@@ -72,7 +72,7 @@ def _shard_bytes(root: Path) -> dict[str, bytes]:
 
 def collect_or_die(job, marker_dir: Path, config, out: Path):
     """collect_route, except that the worker driving route 1 dies on its first attempt."""
-    from pipeline.collect import collect_route
+    from pipeline.data.collect import collect_route
 
     marker = marker_dir / f"died-{job.index}"
     if job.index == 1 and not marker.exists():
@@ -84,7 +84,7 @@ def collect_or_die(job, marker_dir: Path, config, out: Path):
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_ray_collect_equals_local_collect_and_survives_a_dead_worker(tmp_path: Path) -> None:
-    from pipeline.collect import collect, make_jobs
+    from pipeline.data.collect import collect, make_jobs
 
     local = collect(_tiny_config(workers=2), tmp_path / "local")
     on_ray = collect(_tiny_config(workers=2, backend="ray"), tmp_path / "ray")
@@ -106,7 +106,7 @@ def test_ray_collect_equals_local_collect_and_survives_a_dead_worker(tmp_path: P
 
 def run_task_into(task, out: Path) -> str:
     """evaluate's worker function writing under ``out`` (what evaluate.py would call)."""
-    from pipeline.evaluate import run_task
+    from pipeline.evaluation.batch import run_task
 
     return run_task(replace(task, out=str(out)))
 
@@ -116,10 +116,10 @@ def run_task_into(task, out: Path) -> str:
 def test_ray_evaluate_gives_the_local_records(tmp_path: Path) -> None:
     import json
 
-    from pipeline.evaluate import EvalTask, evaluate_routes
+    from pipeline.evaluation.batch import EvalTask, evaluate_routes
     from pipeline.rollout import RolloutConfig
-    from pipeline.route_gen import generate_routes
-    from pipeline.route_xml import write_routes
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import write_routes
 
     routes = tmp_path / "routes.xml"
     specs = generate_routes("Town05", "short", 2, seed=0)

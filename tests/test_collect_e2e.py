@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.dataset import load_shard
+from sensors.shards import load_shard
 from tests.conftest import shard_arrays
 
 pytestmark = pytest.mark.sumo
@@ -85,9 +85,9 @@ def test_collect_refuses_to_overwrite_a_dataset(collected: Path) -> None:
 
 def test_a_route_file_with_a_bad_route_fails_before_driving_and_leaves_nothing(
         tmp_path: Path) -> None:
-    from pipeline.plan import RouteSpec
-    from pipeline.route_gen import generate_routes
-    from pipeline.route_xml import write_routes
+    from networks.routing.plan import RouteSpec
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import write_routes
 
     good = generate_routes("Town05", "tiny", 1, seed=0)
     off = RouteSpec("off", "Town05", np.array([[5000.0, 5000.0], [5100.0, 5000.0]]), np.zeros(2))
@@ -100,9 +100,9 @@ def test_a_route_file_with_a_bad_route_fails_before_driving_and_leaves_nothing(
 
 
 def test_a_fresh_collection_ignores_the_routes_a_failed_one_left(tmp_path: Path) -> None:
-    from pipeline.collect import CollectConfig, make_jobs
-    from pipeline.route_gen import generate_routes
-    from pipeline.route_xml import write_routes
+    from pipeline.data.collect import CollectConfig, make_jobs
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import write_routes
 
     out, wanted = tmp_path / "data", tmp_path / "wanted.xml"
     out.mkdir()
@@ -172,8 +172,8 @@ def test_two_workers_write_the_same_shard_files_byte_for_byte(collected: Path,
 
 
 def test_shifted_views_keep_the_drive_and_relabel_it(collected: Path, tmp_path: Path) -> None:
-    from pipeline.collect import VIEW_SHIFT_MAX_M, VIEW_SHIFT_MIN_SPEED_MPS
-    from sumo_bridge.frames import world_to_ego
+    from networks.frames import world_to_ego
+    from pipeline.data.collect import VIEW_SHIFT_MAX_M, VIEW_SHIFT_MIN_SPEED_MPS
 
     out = tmp_path / "shifted"
     _pipeline("collect", *SMALL, "--out", str(out), "--shift-views", "1")

@@ -24,14 +24,14 @@ from networks.geometry import (
     SignalLink,
     StopZone,
 )
-from pipeline.criteria import (
+from networks.routing.plan import DenseRoute, RoadOption, RouteSpec
+from pipeline.evaluation.criteria import (
     ALL_CRITERIA,
     TERMINAL_CRITERIA,
     InfractionKind,
     route_time_limit_s,
 )
-from pipeline.plan import DenseRoute, RoadOption, RouteSpec
-from pipeline.route_monitor import RouteMonitor
+from pipeline.evaluation.monitor import RouteMonitor
 from sumo_bridge.snapshot import SIM_STEP_S, ActorKind, Actors, Control, EgoState, Snapshot
 
 EGO_LENGTH, EGO_WIDTH = 4.5, 2.0

@@ -12,10 +12,11 @@ import sys
 import numpy as np
 import pytest
 
-from pipeline import dataset
-from pipeline.collect import future_waypoints, recovery_waypoints, route_seed
-from pipeline.errors import DatasetError
-from pipeline.plan import RoadOption
+from networks.routing.plan import RoadOption
+from pipeline.data.collect import future_waypoints, recovery_waypoints, route_seed
+from pipeline.data.stats import dataset_stats
+from sensors import shards
+from sensors.errors import DatasetError
 
 
 def test_future_waypoints_straight_east_at_2mps() -> None:
@@ -108,27 +109,27 @@ def test_shards_written_frame_by_frame_read_back_as_stacked_arrays(tmp_path, mon
     rng = np.random.default_rng(0)
     for name, t, px in (("a.npz", 3, 16), ("b.npz", 40, 64), ("c.npz", 5, 8)):
         columns = _frames_shard(t, px, rng)
-        dataset.write_shard(tmp_path / "shards" / name, columns)
-        loaded = dataset.load_shard(tmp_path, name)
-        assert set(loaded) == set(dataset.SHARD_KEYS)
+        shards.write_shard(tmp_path / "shards" / name, columns)
+        loaded = shards.load_shard(tmp_path, name)
+        assert set(loaded) == set(shards.SHARD_KEYS)
         for key, column in columns.items():
             np.testing.assert_array_equal(loaded[key], np.stack(column), err_msg=key)
             assert loaded[key].dtype == np.asarray(column[0]).dtype
         # Byte for byte the file np.savez writes from the stacked arrays (no padding left).
         stacked = io.BytesIO()
-        np.savez(stacked, **{k: np.stack(columns[k]) for k in dataset.SHARD_KEYS})
+        np.savez(stacked, **{k: np.stack(columns[k]) for k in shards.SHARD_KEYS})
         assert (tmp_path / "shards" / name).read_bytes() == stacked.getvalue()
     assert not list(tmp_path.rglob("*.tmp"))
-    dataset.ShardImage.release()  # what a finished collection does; the next one starts anew
-    dataset.write_shard(tmp_path / "shards" / "d.npz", _frames_shard(2, 8, rng))
-    assert len(dataset.load_shard(tmp_path, "d.npz")["camera"]) == 2
+    shards.ShardImage.release()  # what a finished collection does; the next one starts anew
+    shards.write_shard(tmp_path / "shards" / "d.npz", _frames_shard(2, 8, rng))
+    assert len(shards.load_shard(tmp_path, "d.npz")["camera"]) == 2
 
 
 def test_a_column_with_mixed_frames_is_refused(tmp_path) -> None:
     columns = _frames_shard(3, 8, np.random.default_rng(0))
     columns["camera"][2] = np.zeros((8, 9, 3), np.uint8)  # type: ignore[index]
     with pytest.raises(ValueError, match="camera"):
-        dataset.write_shard(tmp_path / "shards" / "x.npz", columns)  # type: ignore[arg-type]
+        shards.write_shard(tmp_path / "shards" / "x.npz", columns)  # type: ignore[arg-type]
     assert not (tmp_path / "shards" / "x.npz").exists()
     assert not list(tmp_path.rglob("*.tmp"))
 
@@ -137,14 +138,14 @@ def test_shard_round_trip_and_stats(tmp_path) -> None:
     arrays = _fake_shard(4)
     arrays["waypoints"][1] = [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]]  # moves off
     arrays["speed"][3] = 5.0  # driving, its waypoints at the ego all the same
-    dataset.write_shard(tmp_path / "shards" / "00000_T_r.npz", arrays)
-    counts = dataset.command_counts(arrays["command"])
-    info = dataset.ShardInfo("r", "T", "00000_T_r.npz", 4, counts)
-    dataset.atomic_write_json(tmp_path / "manifest.json",
-                              {"format": dataset.FORMAT, "shards": [info.to_json()]})
-    loaded = dataset.load_shard(tmp_path, "00000_T_r.npz")
+    shards.write_shard(tmp_path / "shards" / "00000_T_r.npz", arrays)
+    counts = shards.command_counts(arrays["command"])
+    info = shards.ShardInfo("r", "T", "00000_T_r.npz", 4, counts)
+    shards.atomic_write_json(tmp_path / "manifest.json",
+                              {"format": shards.FORMAT, "shards": [info.to_json()]})
+    loaded = shards.load_shard(tmp_path, "00000_T_r.npz")
     np.testing.assert_array_equal(loaded["command"], arrays["command"])
-    stats = dataset.dataset_stats(tmp_path)
+    stats = dataset_stats(tmp_path)
     assert stats["images"] == 4 and stats["routes"] == 1
     assert stats["shares_pct"]["follow lane"] == pytest.approx(75.0)
     assert stats["shares_pct"]["left"] == pytest.approx(25.0)
@@ -154,10 +155,10 @@ def test_shard_round_trip_and_stats(tmp_path) -> None:
 
 def test_missing_or_corrupt_manifest_is_a_dataset_error(tmp_path) -> None:
     with pytest.raises(DatasetError, match="no manifest"):
-        dataset.read_manifest(tmp_path)
+        shards.read_manifest(tmp_path)
     (tmp_path / "manifest.json").write_text("{not json")
     with pytest.raises(DatasetError, match="corrupt"):
-        dataset.read_manifest(tmp_path)
+        shards.read_manifest(tmp_path)
 
 
 def test_a_shard_that_is_no_npz_is_named_corrupt(tmp_path) -> None:
@@ -167,7 +168,7 @@ def test_a_shard_that_is_no_npz_is_named_corrupt(tmp_path) -> None:
     (tmp_path / "shards" / "array.npy").rename(tmp_path / "shards" / "array.npz")
     for name in ("garbage.npz", "array.npz"):
         with pytest.raises(DatasetError, match="corrupt: not an .npz archive") as caught:
-            dataset.load_shard(tmp_path, name)
+            shards.load_shard(tmp_path, name)
         assert "pickle" not in str(caught.value)  # numpy's hint to load it unsafely
 
 
@@ -189,7 +190,7 @@ def test_collect_rejects_a_shift_share_outside_0_1_in_one_line(tmp_path) -> None
 
 
 def test_interleave_keeps_every_prefix_mixed() -> None:
-    from pipeline.collect import interleave
+    from pipeline.data.collect import interleave
 
     assert interleave([["a1", "a2", "a3"], ["b1"], ["c1", "c2"]]) == [
         "a1", "b1", "c1", "a2", "c2", "a3"]

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.evaluate import evaluate_routes
-from pipeline.plan import RouteSpec
+from networks.routing.plan import RouteSpec
+from pipeline.evaluation.batch import evaluate_routes
 from pipeline.rollout import RolloutConfig
 from tests.conftest import CARLA_MAPS, CARLA_ROUTES, needs_shared
 
@@ -30,8 +30,8 @@ QUIET = RolloutConfig(vehicles=30, pedestrians=10, scenario_rate_per_km=0.0)
 @pytest.fixture(scope="module")
 def town05_routes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Three generated short Town05 routes and one whose keypoints lie far off the road."""
-    from pipeline.route_gen import generate_routes
-    from pipeline.route_xml import write_routes
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import write_routes
 
     specs = generate_routes("Town05", "short", 3, seed=0)
     assert len(specs) == 3
@@ -82,7 +82,7 @@ def test_batch_scores_records_artefacts_and_isolates_a_failing_route(town05_rout
 @pytest.mark.sumo
 def test_same_seed_gives_identical_records_with_one_or_two_workers(town05_routes, tmp_path):
     # the expert reacts to the seeded traffic, so its drive depends on everything simulated
-    from pipeline.route_xml import load_routes, write_routes
+    from pipeline.routes.leaderboard import load_routes, write_routes
 
     capped = RolloutConfig(vehicles=60, pedestrians=20, max_time_s=15.0)
     two = tmp_path / "two.xml"
@@ -150,7 +150,7 @@ def test_other_settings_in_the_same_out_dir_are_refused(town05_routes, tmp_path)
 @needs_shared
 def test_town_override_runs_a_carla_route_file_on_an_imported_town(tmp_path):
     from networks import registry
-    from pipeline.route_xml import read_route_xml, write_route_xml
+    from pipeline.routes.leaderboard import read_route_xml, write_route_xml
 
     registry.import_town("EvalCarla01", sumo_net=CARLA_MAPS / "Town01.net.xml")
     records = read_route_xml(CARLA_ROUTES / "routes_town01_short.xml")[:2]
@@ -166,7 +166,7 @@ def test_town_override_runs_a_carla_route_file_on_an_imported_town(tmp_path):
 
 @pytest.mark.sumo
 def test_expert_completes_a_short_town05_route(town05_routes, tmp_path):
-    from pipeline.route_xml import load_routes, write_routes
+    from pipeline.routes.leaderboard import load_routes, write_routes
 
     one = tmp_path / "one.xml"
     write_routes(one, load_routes(town05_routes)[:1])
@@ -178,8 +178,8 @@ def test_expert_completes_a_short_town05_route(town05_routes, tmp_path):
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_expert_scores_rc_at_least_90_on_generated_town05_short_routes(tmp_path):
-    from pipeline.route_gen import generate_routes
-    from pipeline.route_xml import write_routes
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import write_routes
 
     routes = tmp_path / "short.xml"
     write_routes(routes, generate_routes("Town05", "short", 8, seed=1))
@@ -197,7 +197,7 @@ def test_a_checkpoint_agent_drives_on_rendered_sensors(town05_routes, tmp_path):
     from model.checkpoint import save_checkpoint
     from model.config import ModelConfig
     from model.transfuser import build_model
-    from pipeline.route_xml import load_routes, write_routes
+    from pipeline.routes.leaderboard import load_routes, write_routes
 
     torch.manual_seed(0)
     tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
@@ -218,17 +218,17 @@ def test_a_checkpoint_agent_drives_on_rendered_sensors(town05_routes, tmp_path):
     assert summary["routes_ok"] == 1
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"\x00" * 64)
-    from pipeline.errors import CheckpointError
+    from model.errors import CheckpointError
 
     with pytest.raises(CheckpointError):
         evaluate_routes(str(corrupt), one, out=tmp_path / "bad", progress=False)
 
 
 def test_records_say_how_far_a_keypoint_was_snapped() -> None:
-    from pipeline.evaluate import _keypoint_offset_m
-    from pipeline.road_graph import OFFROAD_M, road_graph
-    from pipeline.route_gen import generate_routes
-    from pipeline.route_xml import town_net_path
+    from networks.registry import town_net_path
+    from networks.routing.road_graph import OFFROAD_M, road_graph
+    from pipeline.evaluation.batch import _keypoint_offset_m
+    from pipeline.routes.generate import generate_routes
 
     spec = generate_routes("Town05", "short", 1, seed=0)[0]
     assert _keypoint_offset_m(spec) < 0.5  # generated on the lanes

@@ -10,11 +10,11 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from pipeline.criteria import InfractionEvent, InfractionKind
 from pipeline.errors import PipelineError
-from pipeline.evaluate_io import build_summary, write_summary
-from pipeline.evaluate_render import export_sumo_scene, render_route_png
-from pipeline.route_monitor import RouteOutcome
+from pipeline.evaluation.criteria import InfractionEvent, InfractionKind
+from pipeline.evaluation.files import build_summary, write_summary
+from pipeline.evaluation.monitor import RouteOutcome
+from pipeline.evaluation.render import export_sumo_scene, render_route_png
 from tests.test_criteria import make_geometry, make_route
 
 

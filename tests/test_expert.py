@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from model.agents import AgentInput
 from networks.geometry import (
     Junction,
     JunctionKind,
@@ -16,9 +17,14 @@ from networks.geometry import (
     SignalLink,
     StopZone,
 )
-from pipeline.agents import AgentInput
-from pipeline.expert import ExpertAgent, RoutePlanner
-from pipeline.plan import DenseRoute, RoadOption, RouteSpec, downsample_indices
+from networks.routing.plan import (
+    DenseRoute,
+    RoadOption,
+    RoutePlanner,
+    RouteSpec,
+    downsample_indices,
+)
+from pipeline.expert.agent import ExpertAgent
 from sumo_bridge.snapshot import ActorKind, Actors, Control, EgoState, LightState, Snapshot
 
 EGO_LENGTH, EGO_WIDTH = 4.5, 2.0
@@ -243,7 +249,7 @@ def test_nudge_waits_for_traffic_coming_from_behind() -> None:
 
 
 def test_route_progress_is_remembered_only_while_position_and_path_stay() -> None:
-    from pipeline.expert_hazards import RouteIndex
+    from pipeline.expert.hazards import RouteIndex
 
     index, fresh = RouteIndex(_route()), RouteIndex(_route())
     for probe in (index, fresh):
@@ -260,7 +266,7 @@ def test_projection_onto_the_route_finds_the_nearest_point_of_the_window() -> No
     # What every hazard check stands on: for each query point, the distance to the
     # nearest route point between s0 and s1, and that point's arc length, as a plain
     # search over the points finds them (first of equals).
-    from pipeline.expert_hazards import RouteIndex
+    from pipeline.expert.hazards import RouteIndex
 
     route = _route()
     bent = route.points.copy()
@@ -278,7 +284,7 @@ def test_projection_onto_the_route_finds_the_nearest_point_of_the_window() -> No
 
 
 def test_squared_distances_equal_numpys_own_sums_bit_for_bit() -> None:
-    from sumo_bridge.polyline import squared_distances
+    from networks.polylines import squared_distances
 
     rng = np.random.default_rng(7)
     points, xy = rng.normal(0.0, 300.0, (5000, 2)), rng.normal(0.0, 300.0, 2)

@@ -7,13 +7,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from pipeline.criteria import InfractionKind
-from pipeline.expert import ExpertAgent
-from pipeline.plan import DenseRoute
-from pipeline.planner import plan_route
+from networks.routing.plan import DenseRoute
+from networks.routing.planner import plan_route
+from pipeline.evaluation.criteria import InfractionKind
+from pipeline.evaluation.monitor import RouteMonitor
+from pipeline.expert.agent import ExpertAgent
 from pipeline.rollout import RolloutConfig, run_route
-from pipeline.route_gen import generate_routes
-from pipeline.route_monitor import RouteMonitor
+from pipeline.routes.generate import generate_routes
 from sumo_bridge.snapshot import Control, Snapshot
 
 EMPTY = RolloutConfig(vehicles=0, pedestrians=0, scenario_rate_per_km=0.0)

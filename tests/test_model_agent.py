@@ -10,14 +10,15 @@ import pytest
 import torch
 
 from model.agent import TransFuserAgent, load_agent
+from model.agents import AgentInput
 from model.baselines import ConstantThrottleAgent, make_baseline
 from model.checkpoint import save_checkpoint
 from model.config import ModelConfig
 from model.controller import WaypointController
+from model.errors import CheckpointError
 from model.transfuser import build_model
-from pipeline.agents import AgentInput, SensorFrame
-from pipeline.errors import CheckpointError
-from pipeline.plan import RoadOption
+from networks.routing.plan import RoadOption
+from sensors.frame import SensorFrame
 
 TINY = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
         "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],

@@ -12,8 +12,8 @@ import pytest
 from model.config import SensorResolution
 from model.dataset import DrivingDataset, map_npz
 from model.synthetic import write_synthetic_dataset
-from pipeline.dataset import load_shard
-from pipeline.errors import DatasetError
+from sensors.errors import DatasetError
+from sensors.shards import load_shard
 
 RES = SensorResolution(camera_px=64, bev_px=48)
 
@@ -63,7 +63,7 @@ def test_standing_frames_are_thinned_to_every_kth(tmp_path: Path) -> None:
 
 
 def test_start_ups_are_counted_and_never_thinned(tmp_path: Path) -> None:
-    from pipeline.dataset import write_shard
+    from sensors.shards import write_shard
 
     root = write_synthetic_dataset(tmp_path / "d", shards=1, frames=30, camera_px=64,
                                    bev_px=48, seed=5, standing_share=0.5)
@@ -85,8 +85,8 @@ def test_start_ups_are_counted_and_never_thinned(tmp_path: Path) -> None:
 
 
 def test_a_standing_frame_seen_from_a_shifted_view_still_stands(tmp_path: Path) -> None:
-    from pipeline.collect import future_waypoints
-    from pipeline.dataset import write_shard
+    from pipeline.data.collect import future_waypoints
+    from sensors.shards import write_shard
 
     root = write_synthetic_dataset(tmp_path / "d", shards=1, frames=6, camera_px=64,
                                    bev_px=48, seed=5, standing_share=1.0)

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.errors import RouteError
-from pipeline.plan import RoadOption, RouteSpec
-from pipeline.planner import plan_route
-from pipeline.road_graph import CARLA_SNAP_M, road_graph
-from pipeline.route_xml import load_routes
+from networks.errors import RouteError
+from networks.routing.plan import RoadOption, RouteSpec
+from networks.routing.planner import plan_route
+from networks.routing.road_graph import CARLA_SNAP_M, road_graph
+from pipeline.routes.leaderboard import load_routes
 from tests.conftest import CARLA_MAPS, CARLA_ROUTES, needs_shared
 
 TOWNS = {"01": "Town01", "02": "Town02", "03": "Town03", "04": "Town04", "06": "Town06",

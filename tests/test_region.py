@@ -11,12 +11,12 @@ from typing import TypeVar
 import numpy as np
 import pytest
 
-from pipeline.collect import CollectConfig, collect
-from pipeline.expert import ExpertAgent
-from pipeline.planner import plan_route
+from networks.routing.planner import plan_route
+from pipeline.data.collect import CollectConfig, collect
+from pipeline.evaluation.monitor import RouteMonitor, RouteOutcome
+from pipeline.expert.agent import ExpertAgent
 from pipeline.rollout import RolloutConfig, run_route
-from pipeline.route_gen import generate_routes
-from pipeline.route_monitor import RouteMonitor, RouteOutcome
+from pipeline.routes.generate import generate_routes
 from sumo_bridge.extract import DEFAULT_SIZE, ActorReader
 from sumo_bridge.session import EGO_ID, Session, SessionConfig
 from sumo_bridge.snapshot import ACTOR_REACH_M, NOTHING, ActorKind, ActorRegion, Actors, Control

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 
 from networks import registry
-from pipeline.plan import RoadOption
-from pipeline.planner import plan_route
-from pipeline.route_gen import (
+from networks.routing.plan import RoadOption
+from networks.routing.planner import plan_route
+from pipeline.routes.generate import (
     LONG_MIN_M,
     SHORT_RANGE_M,
     TINY_MAX_M,
     generate_routes,
     maneuver_spans,
 )
-from pipeline.route_xml import load_routes, write_routes
+from pipeline.routes.leaderboard import load_routes, write_routes
 from tests.conftest import CARLA_MAPS, CARLA_ROUTES, REPO, needs_shared
 
 KINDS = ("tiny", "short", "long")
@@ -44,7 +44,7 @@ def test_generated_routes_plan_to_their_end_in_every_builtin_town(town: str) -> 
 
 
 def test_a_count_above_what_the_town_holds_ends_early(monkeypatch: pytest.MonkeyPatch) -> None:
-    from pipeline import route_gen
+    from pipeline.routes import generate as route_gen
 
     monkeypatch.setattr(route_gen, "STALE_CANDIDATES", 100)
     drawn: list = []
@@ -73,7 +73,7 @@ def test_a_count_above_what_the_town_holds_ends_early(monkeypatch: pytest.Monkey
                                                       ("Town03", "short", 30)])
 def test_the_early_stop_leaves_reachable_counts_alone(monkeypatch: pytest.MonkeyPatch,
                                                        town: str, kind: str, count: int) -> None:
-    from pipeline import route_gen
+    from pipeline.routes import generate as route_gen
 
     default = generate_routes(town, kind, count, seed=2)
     monkeypatch.setattr(route_gen, "STALE_CANDIDATES", 10**9)  # never stop early

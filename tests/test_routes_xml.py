@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.errors import RouteError
-from pipeline.plan import RouteSpec
-from pipeline.route_xml import (
+from networks.errors import RouteError
+from networks.routing.plan import RouteSpec
+from pipeline.routes.leaderboard import (
     RouteRecord,
     load_routes,
     net_offset_of,

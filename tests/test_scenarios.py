@@ -10,7 +10,7 @@ import pytest
 
 from networks.geometry import MapGeometry
 from networks.geometry_build import build_geometry
-from sumo_bridge.polyline import first_crossing
+from networks.polylines import first_crossing
 from sumo_bridge.scenario_actors import leader_speed
 from sumo_bridge.scenarios import MIN_SITE_GAP_M, ScenarioKind, plan_scenarios
 from sumo_bridge.session import Session, SessionConfig

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from pipeline.criteria import InfractionKind as K
-from pipeline.scoring import (
+from pipeline.evaluation.criteria import InfractionKind as K
+from pipeline.evaluation.scoring import (
     RouteTally,
     format_table,
     infraction_score,

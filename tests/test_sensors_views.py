@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from pipeline.plan import DenseRoute, RoadOption, RouteSpec
+from networks.routing.plan import DenseRoute, RoadOption, RouteSpec
 from sensors.bev import lidar_bev_counts
 from sensors.config import TopDownConfig
 from sensors.measurements import METRES_PER_DEG_LAT, carla_compass, measure
@@ -123,7 +123,7 @@ def test_bev_counts_of_a_single_half_leave_the_right_side_empty() -> None:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sensors", *args], cwd=REPO_ROOT,
+    return subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=REPO_ROOT,
                           capture_output=True, text=True, timeout=300)
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline import study_report as sr
+from pipeline.study import report as sr
 
 SETS = ["160T", "22S1 (R1)", "12L"]
 RUNS = ["D100K-s0", "D160K-s0", "D160K-s1"]
@@ -100,7 +100,7 @@ def test_correlation_matrix_pools_runs_one_point_per_checkpoint() -> None:
 
 def test_study_config_names_unknown_keys_and_bad_values(tmp_path) -> None:
     from pipeline.errors import PipelineError
-    from pipeline.study import load_study_config
+    from pipeline.study.run import load_study_config
 
     typo = tmp_path / "typo.yaml"
     typo.write_text("epoch: 5\n")  # the key is epochs

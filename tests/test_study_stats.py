@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline import study_stats as st
+from pipeline.study import stats as st
 
 
 def test_pearson_and_spearman_on_known_cases() -> None:

@@ -15,12 +15,12 @@ import torch
 from model.checkpoint import load_model
 from model.config import STANDING_KEEP, load_preset
 from model.dataset import DrivingDataset
+from model.errors import CheckpointError, ModelError
 from model.run_files import loss_figure, read_metrics_csv
 from model.select import select_checkpoint
 from model.synthetic import write_synthetic_dataset
 from model.train import TrainConfig, train
-from pipeline.dataset import load_shard
-from pipeline.errors import CheckpointError, PipelineError
+from sensors.shards import load_shard
 
 REPO = Path(__file__).resolve().parents[1]
 TINY_PRESET = """\
@@ -114,7 +114,7 @@ def test_resume_refuses_other_settings(data: dict[str, Path], run) -> None:
         train(_config(data, out, epochs=7, resume=True, seed=5))
     with pytest.raises(CheckpointError, match="standing_keep"):
         train(_config(data, out, epochs=7, resume=True, standing_keep=0.5))
-    with pytest.raises(PipelineError, match="already holds a run"):
+    with pytest.raises(ModelError, match="already holds a run"):
         train(_config(data, out, epochs=7))
 
 
@@ -138,7 +138,7 @@ def test_select(run) -> None:
     best = min(range(len(history)), key=lambda i: (history[i]["val_loss"], i)) + 1
     assert select_checkpoint(out, "val-loss").name == f"epoch_{best:03d}.pt"
     assert select_checkpoint(out, "last").name == "epoch_006.pt"
-    with pytest.raises(PipelineError, match="val_ds"):
+    with pytest.raises(ModelError, match="val_ds"):
         select_checkpoint(out, "val-ds")
 
 

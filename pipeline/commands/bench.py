@@ -8,11 +8,11 @@ import importlib
 
 BENCHMARKS = {
     "sim": ("sumo_bridge.bench", "simulation steps/s through the bridge vs bare libsumo"),
-    "sensors": ("sensors.bench", "ms per camera frame and LiDAR sweep + histogram"),
-    "collect": ("pipeline.bench_collect", "recorded samples/s and real-time factor"),
-    "evaluate": ("pipeline.bench_evaluate", "real-time factor of expert evaluation"),
+    "sensors": ("pipeline.bench.sensors", "ms per camera frame and LiDAR sweep + histogram"),
+    "collect": ("pipeline.bench.collect", "recorded samples/s and real-time factor"),
+    "evaluate": ("pipeline.bench.evaluate", "real-time factor of expert evaluation"),
     "train": ("model.bench", "training samples/s and inference ms per preset"),
-    "scale": ("pipeline.bench_scale", "throughput with 1 and 2 workers per backend"),
+    "scale": ("pipeline.bench.scale", "throughput with 1 and 2 workers per backend"),
 }
 
 

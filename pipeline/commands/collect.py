@@ -57,8 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pipeline.collect import CollectConfig, collect
-    from pipeline.dataset import dataset_stats
+    from pipeline.data.collect import CollectConfig, collect
+    from pipeline.data.stats import dataset_stats
 
     image_px, bev_px = 256, 256
     if args.config:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import DatasetError
+from sensors.errors import DatasetError
 
 
 def bev_pixels(points_ego: np.ndarray, pixels: int) -> tuple[np.ndarray, np.ndarray]:
@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _stats(args: argparse.Namespace) -> int:
-    from pipeline.dataset import dataset_stats
+    from pipeline.data.stats import dataset_stats
 
     stats = [(root, dataset_stats(root)) for root in args.dirs]  # every error before output
     print(f"{'dataset':<32} {'#images':>8} {'#routes':>8} {'follow':>7} {'straight':>8} "
@@ -67,7 +67,7 @@ def _show(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from networks.render import image_path
-    from pipeline.dataset import load_shard, read_manifest
+    from sensors.shards import load_shard, read_manifest
 
     if args.frames < 1:
         raise DatasetError(f"--frames must be >= 1, got {args.frames}")

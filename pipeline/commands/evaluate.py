@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from pipeline.evaluate import evaluate_routes
+    from pipeline.evaluation.batch import evaluate_routes
     from pipeline.rollout import RolloutConfig
 
     rollout = RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians)
@@ -65,7 +65,7 @@ def _run(args: argparse.Namespace) -> int:
           f"{summary['km_driven']:.2f} km driven per seed; summary: {args.out / 'summary.json'}")
     for row in failed:
         print(f"  failed {row['key']}: {row['status']}: {row['error']}")
-    from pipeline.road_graph import OFFROAD_M
+    from networks.routing.road_graph import OFFROAD_M
 
     far = sorted({(row["route_id"], row["keypoint_offroad_m"]) for row in summary["routes"]
                   if (row.get("keypoint_offroad_m") or 0.0) > OFFROAD_M})

@@ -16,8 +16,8 @@ from typing import Any, TextIO
 
 from tqdm import tqdm
 
-from pipeline.errors import RouteError
-from pipeline.road_graph import CARLA_SNAP_M, OFFROAD_M
+from networks.errors import RouteError
+from networks.routing.road_graph import CARLA_SNAP_M, OFFROAD_M
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -75,8 +75,8 @@ def _nets(towns: list[str]) -> dict[str, str]:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from pipeline.route_gen import generate_routes
-    from pipeline.route_xml import write_routes
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import write_routes
 
     if args.count < 1:
         raise RouteError(f"--count must be >= 1, got {args.count}")
@@ -120,7 +120,7 @@ def _is_route_file(value: str) -> bool:
 
 
 def _plan_files(args: argparse.Namespace):  # noqa: ANN202
-    from pipeline.route_report import plan_file
+    from pipeline.routes.report import plan_file
 
     _route_files(args, most=1 if args.routes_command == "show" else None)
     nets = _nets(args.town) or None
@@ -131,7 +131,7 @@ def _plan_files(args: argparse.Namespace):  # noqa: ANN202
 
 
 def _stats(args: argparse.Namespace) -> int:
-    from pipeline.route_report import format_stats, route_stats
+    from pipeline.routes.report import format_stats, route_stats
 
     for path, planned, problems, _ in _plan_files(args):
         _name_problems(path, problems, sys.stderr)
@@ -156,7 +156,7 @@ def _validate(args: argparse.Namespace) -> int:
 
 def _show(args: argparse.Namespace) -> int:
     from networks.render import image_path
-    from pipeline.route_report import draw_routes
+    from pipeline.routes.report import draw_routes
 
     args.output = image_path(args.output)
     for path, planned, problems, nets in _plan_files(args):

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from pipeline.study import load_study_config, run_study
+    from pipeline.study.run import load_study_config, run_study
 
     config = load_study_config(args.scale, args.config)
     config = replace(config, backend=args.backend, address=args.address,

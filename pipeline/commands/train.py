@@ -63,6 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _handle(args: argparse.Namespace) -> int:
     from model.distributed import env_rank
     from model.train import TrainConfig, train
+    from pipeline.evaluation.validation import closed_loop_validator
 
     cfg = TrainConfig(
         data=args.data, out=args.out, preset=args.config, val_data=args.val_data,
@@ -74,7 +75,8 @@ def _handle(args: argparse.Namespace) -> int:
         val_seeds=tuple(args.val_seeds), val_workers=args.val_workers, val_town=args.val_town,
         progress=not args.no_progress,
     )
-    history = train(cfg)
+    validate = closed_loop_validator(cfg) if cfg.validate_every else None
+    history = train(cfg, validate)
     if env_rank() != 0:
         return 0  # under torchrun rank 0 alone reports, as it alone writes the run
     last = history[-1]

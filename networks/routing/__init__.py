@@ -1,0 +1,1 @@
+"""Routes on the map: planned-route types, the drivable road graph and the global planner."""

@@ -1,0 +1,104 @@
+"""Types of a planned route: the dense lane-level path the expert, the criteria and the
+dataset labels share, and the cursor that walks one. Positions in the world frame of
+:mod:`networks.frames`."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.polylines import squared_distances
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+class RoadOption(enum.IntEnum):
+    """High-level command, CARLA's values (TransFuser one-hot uses value - 1)."""
+
+    VOID = -1
+    LEFT = 1
+    RIGHT = 2
+    STRAIGHT = 3
+    LANEFOLLOW = 4
+    CHANGELANELEFT = 5
+    CHANGELANERIGHT = 6
+
+
+@dataclass(frozen=True, slots=True)
+class RouteSpec:
+    """A route as a route file states it: id, town and sparse keypoints (K, 2) [m] world
+    frame, keypoint yaw (K,) [rad]."""
+
+    route_id: str
+    town: str
+    keypoints: FloatArray
+    keypoint_yaw: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class DenseRoute:
+    """A planned route at ~1 m spacing.
+
+    points (N, 2) [m]; yaw_rad (N,); lane_ids (N,) SUMO lane under each point;
+    commands (N,) RoadOption values; s_m (N,) arc length from the start [m];
+    edges: the SUMO edge sequence (non-internal) the route drives, for SUMO's own route
+    of the ego vehicle. spec: the route it was planned from.
+    """
+
+    spec: RouteSpec
+    points: FloatArray
+    yaw_rad: FloatArray
+    lane_ids: tuple[str, ...]
+    commands: IntArray
+    s_m: FloatArray
+    edges: tuple[str, ...]
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s_m[-1]) if len(self.s_m) else 0.0
+
+
+def downsample_indices(route: DenseRoute, spacing_m: float) -> IntArray:
+    """Dense-route indices of the sparse plan target points come from (the expert's far
+    node and the learned agent's target point share it): the first and last point, every
+    command change (lane changes are commands too) and one every ``spacing_m`` metres."""
+    cmds = route.commands
+    keep = {0, len(cmds) - 1}
+    keep.update((np.flatnonzero(np.diff(cmds) != 0) + 1).tolist())
+    last = 0.0
+    for i, s in enumerate(route.s_m):
+        if s - last >= spacing_m:
+            keep.add(i)
+            last = s
+    return np.array(sorted(keep), dtype=np.int64)
+
+
+class RoutePlanner:
+    """CARLA's RoutePlanner: advances to the farthest point within min_m of the ego (looking
+    at most max_m along the plan) and returns the next one. points (N, 2) [m]."""
+
+    def __init__(self, points: FloatArray, min_m: float, max_m: float) -> None:
+        self.points = np.asarray(points, dtype=np.float64)
+        self.min_m, self.max_m = min_m, max_m
+        cum = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        self._cum = np.concatenate([[0.0], np.cumsum(cum)])
+        self.index = 0
+
+    def step(self, ego_xy: FloatArray) -> int:
+        """Index of the node to aim at (the one after the reached one)."""
+        n = len(self.points)
+        if n == 1:
+            return 0
+        hi = int(np.searchsorted(self._cum, self._cum[self.index] + self.max_m, side="right"))
+        first = self.index + 1  # the window: nodes first .. last - 1
+        last = min(max(min(hi + 1, n), self.index + 2), n)
+        d = np.sqrt(squared_distances(self.points[first:last], ego_xy))
+        inside = np.flatnonzero(d <= self.min_m)
+        if len(inside):
+            best = first + int(inside[np.argmax(d[inside])])
+            self.index = int(min(best, n - 2))
+        return min(self.index + 1, n - 1)

@@ -1,0 +1,1 @@
+"""Speed measurements of the jobs that need the whole stack (collect, evaluate, scale, sensors)."""

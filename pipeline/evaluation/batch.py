@@ -1,0 +1,307 @@
+"""Closed-loop batch evaluation: routes x seeds, headless, in a process pool, with
+Leaderboard 1.0 scores.
+
+Each (route, seed) pair runs in a worker process (one SUMO simulation per process, spawn
+context) and writes its record atomically to OUT/records/; a killed batch resumes with the
+pairs that have no record. A route that fails (planning, town, simulation or agent error) is
+recorded with its status and error and the batch goes on. Same seed -> same record, whatever
+the number of workers. OUT/summary.json and OUT/summary.csv hold the global scores.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import re
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from model.errors import CheckpointError
+from networks.errors import NetworkError, RouteError, SumodriveError
+from networks.routing.plan import RouteSpec
+from pipeline.errors import PipelineError
+from pipeline.evaluation.criteria import route_time_limit_s
+from pipeline.evaluation.files import load_records, write_json_atomic, write_summary
+from pipeline.rollout import RolloutConfig
+from sumo_bridge.errors import BridgeError
+
+log = logging.getLogger(__name__)
+
+RECORD_FORMAT = "sumodrive-eval-record/1"
+RUN_FILE = "run.json"
+PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
+EXPERT = "expert"
+BASELINE_PREFIX = "baseline:"
+# CARLA projects route keypoints onto the nearest lane at any distance (the TransFuser short
+# routes' square corners lie up to ~8 m off the road); beyond this the route file is wrong.
+KEYPOINT_SNAP_M = 30.0
+TIMEOUT_SLACK_S = 1.0
+END_MAX_TIME = "max_time"  # the rollout's own time cap sits past the Leaderboard timeout
+
+
+@dataclass(frozen=True, slots=True)
+class EvalTask:
+    """One (route, seed) pair: everything a worker needs, picklable."""
+
+    agent: str
+    spec: RouteSpec
+    index: int
+    seed: int
+    out: str
+    rollout: RolloutConfig
+    video: bool
+    export_sumo: bool
+
+    @property
+    def key(self) -> str:
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.spec.route_id)
+        return f"{self.index:04d}_{safe}__seed{self.seed}"
+
+
+def evaluate_routes(
+    agent: str,
+    routes: Path,
+    *,
+    out: Path,
+    seeds: Sequence[int] = (0,),
+    workers: int = 1,
+    town: str | None = None,
+    video: bool = False,
+    export_sumo: bool = False,
+    rollout_config: RolloutConfig | None = None,
+    progress: bool = True,
+    backend: str = "local",
+    address: str | None = None,
+) -> dict[str, Any]:
+    """Evaluate ``agent`` ("expert" or a checkpoint path) on every route of ``routes`` for
+    every seed; returns the summary (also written to OUT/summary.json): driving_score,
+    route_completion, infraction_score [%] (mean over routes and seeds), their *_std over
+    seeds, per-km rates, LB 2.x IS, and one row per (route, seed) under "routes"."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if not seeds:
+        raise ValueError("at least one seed is needed")
+    if min(seeds) < 0:
+        raise ValueError(f"seeds must be >= 0 (SUMO's --seed), got {min(seeds)}")
+    _check_agent(agent)
+    out = Path(out)
+    specs = load_specs(Path(routes), town)
+    rollout = rollout_config or RolloutConfig()
+    run: dict[str, Any] = {
+        "format": RECORD_FORMAT, "agent": agent, "routes": str(routes), "town": town,
+        "routes_sha1": hashlib.sha1(Path(routes).read_bytes()).hexdigest(),
+        "rollout": dataclasses.asdict(rollout)}
+    _claim_out_dir(out, run)  # records are per (route, seed): more seeds may join later
+    run["seeds"] = sorted(set(seeds))
+    tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo)
+             for seed in sorted(set(seeds)) for i, spec in enumerate(specs)]
+    done = {p.stem for p in (out / "records").glob("*.json")}
+    todo = [t for t in tasks if t.key not in done]
+    if len(todo) < len(tasks):
+        log.info("resuming: %d of %d (route, seed) pairs already done", len(tasks) - len(todo),
+                 len(tasks))
+    _run_all(todo, workers, progress, backend, address)
+    records = load_records(out / "records", [t.key for t in tasks])
+    return write_summary(out, run, records)
+
+
+def load_specs(routes: Path, town: str | None) -> list[RouteSpec]:
+    """Route specs of a route file; ``town`` replaces every route's town (and its net's
+    netOffset is used to convert the file's CARLA coordinates)."""
+    from networks.registry import town_net_path
+    from pipeline.routes.leaderboard import load_routes, read_route_xml
+
+    if not routes.is_file():
+        raise FileNotFoundError(f"route file {routes} not found")
+    if town is None:
+        specs = load_routes(routes)
+    else:
+        net = town_net_path(town)
+        specs = [dataclasses.replace(s, town=town) for s in load_routes(
+            routes, {r.town: net for r in read_route_xml(routes)})]
+    if not specs:
+        raise RouteError(f"{routes}: no routes")
+    return specs
+
+
+def _check_agent(agent: str) -> None:
+    """Fail before the batch on an agent no route could run (loads a checkpoint once)."""
+    if agent == EXPERT:
+        return
+    if not agent.startswith(BASELINE_PREFIX) and not Path(agent).is_file():
+        raise CheckpointError(f"agent must be 'expert', '{BASELINE_PREFIX}NAME' or a "
+                              f"checkpoint file; {agent} not found")
+    make_agent(agent)
+
+
+def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
+    """Record what this evaluation is; refuse to mix results of another one into OUT."""
+    (out / "records").mkdir(parents=True, exist_ok=True)
+    path = out / RUN_FILE
+    if path.is_file():
+        previous = json.loads(path.read_text())
+        if previous != json.loads(json.dumps(run)):
+            changed = sorted(k for k in run if previous.get(k) != json.loads(json.dumps(run))[k])
+            raise PipelineError(f"{out} holds an evaluation with other settings (changed: "
+                                f"{', '.join(changed)}); use another --out")
+        return
+    write_json_atomic(path, run)
+
+
+def _run_all(todo: list[EvalTask], workers: int, progress: bool, backend: str = "local",
+             address: str | None = None) -> None:
+    """Run every task in worker processes (pipeline.backends: a local spawn pool or Ray);
+    a worker that keeps dying costs only its own route, recorded as failed."""
+    from tqdm import tqdm
+
+    from pipeline.backends import run_ordered
+
+    bar = tqdm(total=len(todo), desc="evaluate", unit="route", disable=not progress)
+    if todo:
+        results = run_ordered(run_task_into, todo, workers=min(workers, len(todo)),
+                              backend=backend, address=address, out=Path(todo[0].out),
+                              lost=_record_lost, isolate=True)
+        for task, status in zip(todo, results, strict=True):
+            bar.set_postfix_str(f"{task.spec.route_id}: {status}", refresh=False)
+            bar.update(1)
+    bar.close()
+
+
+def run_task_into(task: EvalTask, out: Path) -> str:
+    """:func:`run_task` writing under ``out`` (OUT locally, a scratch dir on a Ray node)."""
+    return run_task(dataclasses.replace(task, out=str(out)))
+
+
+def _record_lost(task: EvalTask) -> str:
+    _write_failure(task, "failed_worker_died", "worker process died", 0.0)
+    return "failed_worker_died"
+
+
+FAILURE_STATUS: tuple[tuple[type[BaseException], str], ...] = (
+    (RouteError, "failed_planning"),
+    (CheckpointError, "failed_agent"),
+    (NetworkError, "failed_town"),
+    (BridgeError, "failed_simulation"),
+    (SumodriveError, "failed"),
+    (ValueError, "failed_crash"),
+    (RuntimeError, "failed_crash"),
+    (ArithmeticError, "failed_crash"),
+)
+
+
+def run_task(task: EvalTask) -> str:
+    """Drive one (route, seed) pair and write its record; returns its status. Runs in a
+    worker process. Errors listed in FAILURE_STATUS are recorded, not raised."""
+    started = time.perf_counter()
+    try:
+        record = drive_task(task)
+    except tuple(cls for cls, _ in FAILURE_STATUS) as exc:
+        status = next(s for cls, s in FAILURE_STATUS if isinstance(exc, cls))
+        log.error("route %s seed %d %s: %s", task.spec.route_id, task.seed, status, exc,
+                  exc_info=status == "failed_crash")
+        _write_failure(task, status, f"{type(exc).__name__}: {exc}",
+                       time.perf_counter() - started)
+        return status
+    write_json_atomic(Path(task.out) / "records" / f"{task.key}.json", record)
+    return "ok"
+
+
+def _write_failure(task: EvalTask, status: str, error: str, wall_s: float) -> None:
+    record = _base_record(task) | {"status": status, "error": error, "wall_s": wall_s}
+    write_json_atomic(Path(task.out) / "records" / f"{task.key}.json", record)
+
+
+def _base_record(task: EvalTask) -> dict[str, Any]:
+    return {"format": RECORD_FORMAT, "key": task.key, "route_id": task.spec.route_id,
+            "index": task.index, "town": task.spec.town, "seed": task.seed}
+
+
+def make_agent(agent: str) -> Any:
+    """The expert, a baseline ("baseline:constant-throttle", model.baselines) or a learned
+    agent loaded from a checkpoint path."""
+    if agent == EXPERT:
+        from pipeline.expert.agent import ExpertAgent
+
+        return ExpertAgent()
+    if agent.startswith(BASELINE_PREFIX):
+        from model.baselines import make_baseline
+
+        return make_baseline(agent[len(BASELINE_PREFIX):])
+    from model.agent import load_agent
+
+    return load_agent(Path(agent))
+
+
+def drive_task(task: EvalTask) -> dict[str, Any]:
+    """Plan, drive and monitor one route; render its artefacts; return its record."""
+    from networks.registry import load_geometry, town_files
+    from networks.routing.planner import plan_route
+    from pipeline.evaluation.monitor import RouteMonitor
+    from pipeline.evaluation.render import export_sumo_scene, render_route_png
+    from pipeline.rollout import run_route
+
+    route = plan_route(task.spec, max_snap_m=KEYPOINT_SNAP_M)
+    agent = make_agent(task.agent)
+    monitor = RouteMonitor()
+    observers: list[Any] = [monitor]
+    video = _video_observer(task) if task.video else None
+    if video is not None:
+        observers.append(video)
+    rollout = task.rollout
+    if rollout.max_time_s is None:  # let the route monitor's timeout criterion end it
+        rollout = dataclasses.replace(
+            rollout, max_time_s=route_time_limit_s(route.length_m) + TIMEOUT_SLACK_S)
+    result = run_route(route, agent, task.seed, rollout, observers,
+                       sensor_source_factory=_sensor_factory(agent))
+    outcome = monitor.outcome()
+    out = Path(task.out)
+    geometry = load_geometry(task.spec.town)
+    render_route_png(geometry, route, outcome, out / "routes" / f"{task.key}.png",
+                     title=f"{task.spec.town} route {task.spec.route_id} seed {task.seed}: "
+                     f"{result.end_reason}")
+    if video is not None:
+        video.close()
+    if task.export_sumo:
+        files = town_files(task.spec.town)
+        export_sumo_scene(out / "sumo" / task.key, files.net_path.resolve(),
+                          files.poly_path.resolve() if files.poly_path else None, route, outcome)
+    return _base_record(task) | {
+        "status": "ok", "error": None, "length_m": route.length_m,
+        "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),
+        "progress_pct": outcome.progress_pct, "outside_share": outcome.outside_share,
+        # the monitor's reason; without one the rollout stopped at a configured max_time_s
+        "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,
+        "sim_time_s": result.sim_time_s, "wall_s": result.wall_s,
+        "events": [e.to_dict() for e in outcome.events],
+        "path": [[round(float(x), 2), round(float(y), 2)]
+                 for x, y in outcome.path[::PATH_EVERY_TICKS]],
+    }
+
+
+def _keypoint_offset_m(spec: RouteSpec) -> float:
+    """How far [m] the planner moved the route file's farthest keypoint onto its lane
+    (evaluation snaps up to KEYPOINT_SNAP_M, as CARLA does, where routes validate and
+    collect stop at OFFROAD_M)."""
+    from networks.routing.planner import snap_keypoints
+
+    return max(snap.dist_m for snap in snap_keypoints(spec, max_snap_m=KEYPOINT_SNAP_M))
+
+
+def _sensor_factory(agent: Any) -> Any:
+    """The rollout's sensor source factory for agents that need sensors (None otherwise)."""
+    if not getattr(agent, "needs_sensors", False):
+        return None
+    from sensors.rig import sensor_source_factory  # the sensors package's adapter
+
+    return sensor_source_factory(agent)
+
+
+def _video_observer(task: EvalTask) -> Any:
+    from pipeline.evaluation.render import VideoObserver
+
+    return VideoObserver(Path(task.out) / "videos" / f"{task.key}.mp4")

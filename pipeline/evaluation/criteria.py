@@ -1,0 +1,492 @@
+"""Leaderboard 1.0 infraction criteria over frozen snapshots.
+
+One small class per criterion with one contract: ``update(tick) -> tuple[InfractionEvent, ...]``
+(and ``finish(tick)`` for what is only known at the end of a route). Every criterion is built
+from ``(geometry, route)`` and reads an :class:`EgoTick`, the per-tick view of the ego that the
+:class:`pipeline.evaluation.monitor.RouteMonitor` computes once for all of them. No libsumo here.
+
+Thresholds are the CARLA Leaderboard 1.0 / scenario_runner ones (../shared/REFERENCE.md).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry
+from networks.routing.plan import DenseRoute
+from pipeline.evaluation.criteria_geometry import (
+    LaneIndex,
+    NearbyBounds,
+    StopLines,
+    box_corners,
+    box_polygon_overlap,
+    boxes_overlap,
+    lane_end_direction,
+    polygon_bounds,
+)
+from sumo_bridge.snapshot import (
+    ACTOR_REACH_M,
+    ActorKind,
+    ActorRegion,
+    EgoState,
+    LightState,
+    Snapshot,
+)
+
+FloatArray = npt.NDArray[np.float64]
+
+COLLISION_REPEAT_S = 5.0  # scenario_runner CollisionTest MAX_ID_TIME: same actor within 5 s = once
+STOP_SPEED_MPS = 0.1  # scenario_runner RunningStopTest SPEED_THRESHOLD
+OUTSIDE_LANE_MARGIN_M = 1.3  # Leaderboard 1.0 OutsideRouteLanesTest ALLOWED_OUT_DISTANCE
+WRONG_WAY_MIN_DEG = 150.0  # Leaderboard 1.0: against the lane = yaw difference 150..210 deg
+ROUTE_DEVIATION_MAX_M = 30.0  # Leaderboard 1.0 InRouteTest offroad_max
+ROUTE_DEVIATION_MIN_M = 15.0  # Leaderboard 1.0 InRouteTest offroad_min
+ROUTE_DEVIATION_MAX_SHARE = 0.30  # Leaderboard 1.0 InRouteTest MAX_ROUTE_PERCENTAGE (30 %)
+AGENT_BLOCKED_S = 180.0  # Leaderboard 1.0 ActorSpeedAboveThresholdTest below_threshold_max_time
+BLOCKED_SPEED_MPS = 0.1  # Leaderboard 1.0 ActorSpeedAboveThresholdTest speed_threshold
+TIMEOUT_S_PER_M = 0.8  # Leaderboard 1.0 SECONDS_GIVEN_PER_METERS
+TIMEOUT_EXTRA_S = 5.0  # Leaderboard 1.0 INITIAL_SECONDS_DELAY
+COMPLETION_RADIUS_M = 10.0  # Leaderboard 1.0 RouteCompletionTest DISTANCE_THRESHOLD
+PROGRESS_WINDOW_M = 10.0  # how far ahead along the route one tick may advance progress
+ROUTE_SEARCH_BACK_M, ROUTE_SEARCH_AHEAD_M = 10.0, 50.0  # route window for deviation distance
+STOP_LINE_MARGIN_M = 0.5  # lateral slack when matching a crossing point to a stop line
+
+
+class InfractionKind(enum.StrEnum):
+    """What an event records; the string is the JSON and CSV name."""
+
+    COLLISION_PEDESTRIAN = "collision_pedestrian"
+    COLLISION_VEHICLE = "collision_vehicle"
+    COLLISION_STATIC = "collision_static"
+    RED_LIGHT = "red_light"
+    STOP_SIGN = "stop_sign"
+    OUTSIDE_LANES = "outside_lanes"  # off-road or wrong-way driving; reduces RC
+    ROUTE_DEVIATION = "route_deviation"  # ends the route
+    AGENT_BLOCKED = "agent_blocked"  # ends the route
+    ROUTE_TIMEOUT = "route_timeout"  # ends the route
+
+
+TERMINAL_KINDS = (InfractionKind.ROUTE_DEVIATION, InfractionKind.AGENT_BLOCKED,
+                  InfractionKind.ROUTE_TIMEOUT)
+
+
+@dataclass(frozen=True, slots=True)
+class InfractionEvent:
+    """One infraction.
+
+    position (x, y) [m] ego centre at the event; other_id the actor or static element hit
+    ("" if none); distance_m: kind-specific (distance from the route for ROUTE_DEVIATION,
+    distance driven outside lanes for OUTSIDE_LANES, 0 otherwise); share: OUTSIDE_LANES' share
+    of the route length driven outside lanes [0, 1]; speed_mps ego speed at the event.
+    message is for display only; never parse it.
+    """
+
+    kind: InfractionKind
+    tick: int
+    time_s: float
+    position: tuple[float, float]
+    other_id: str = ""
+    distance_m: float = 0.0
+    share: float = 0.0
+    speed_mps: float = 0.0
+    message: str = ""
+
+    def to_dict(self) -> dict[str, object]:
+        return {"kind": self.kind.value, "tick": self.tick, "time_s": self.time_s,
+                "position": list(self.position), "other_id": self.other_id,
+                "distance_m": self.distance_m, "share": self.share,
+                "speed_mps": self.speed_mps, "message": self.message}
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any]) -> InfractionEvent:
+        x, y = data["position"]
+        return InfractionEvent(
+            kind=InfractionKind(data["kind"]), tick=int(data["tick"]),
+            time_s=float(data["time_s"]), position=(float(x), float(y)),
+            other_id=str(data["other_id"]), distance_m=float(data["distance_m"]),
+            share=float(data["share"]), speed_mps=float(data["speed_mps"]),
+            message=str(data["message"]))
+
+
+@dataclass(frozen=True, slots=True)
+class EgoTick:
+    """The ego at one tick as every criterion sees it.
+
+    position, front (2,) [m] footprint centre and front-bumper centre; prev_front the front
+    one tick earlier (None on the first tick); step_m distance the centre moved since then;
+    elapsed_s since the route started; route_index the progress index into route.points;
+    route_distance_m distance from the route near that index [m]; footprint (4, 2) [m] the
+    ego's corners; touching (K,) indices into snapshot.actors of the actors whose boxes
+    overlap the footprint (computed once per tick for all collision criteria; empty when
+    the monitor runs none)."""
+
+    snapshot: Snapshot
+    ego: EgoState
+    position: FloatArray
+    front: FloatArray
+    prev_front: FloatArray | None
+    step_m: float
+    elapsed_s: float
+    route_index: int
+    route_distance_m: float
+    footprint: FloatArray
+    touching: npt.NDArray[np.int64]
+
+    def event(self, kind: InfractionKind, message: str, **fields: object) -> InfractionEvent:
+        """An event of this tick at the ego's position."""
+        return InfractionEvent(
+            kind=kind, tick=self.snapshot.tick, time_s=self.snapshot.time_s,
+            position=(float(self.position[0]), float(self.position[1])),
+            speed_mps=self.ego.speed_mps, message=message, **fields)  # type: ignore[arg-type]
+
+
+def ego_footprint(ego: EgoState) -> FloatArray:
+    """Corners (4, 2) [m] of the ego's footprint (front-left, rear-left, rear-right,
+    front-right)."""
+    c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+    hl, hw = 0.5 * ego.length_m, 0.5 * ego.width_m
+    x, y = float(ego.position[0]), float(ego.position[1])
+    return np.array([[x + hl * c - hw * s, y + hl * s + hw * c],
+                     [x - hl * c - hw * s, y - hl * s + hw * c],
+                     [x - hl * c + hw * s, y - hl * s - hw * c],
+                     [x + hl * c + hw * s, y + hl * s - hw * c]])
+
+
+def contact_region(ego: EgoState) -> ActorRegion:
+    """Every actor :func:`touching_actors` may find for the ego's footprint: centres within
+    its half diagonal plus ACTOR_REACH_M of the ego's."""
+    return ActorRegion.disc(ego.position,
+                            0.5 * math.hypot(ego.length_m, ego.width_m) + ACTOR_REACH_M)
+
+
+def touching_actors(snapshot: Snapshot, footprint: FloatArray) -> npt.NDArray[np.int64]:
+    """Indices (K,) of the snapshot actors whose boxes overlap the ego footprint (4, 2):
+    centre distance below the sum of half diagonals first, then the separating-axis test."""
+    actors = snapshot.actors
+    if len(actors) == 0:
+        return np.zeros(0, np.int64)
+    centre = 0.5 * (footprint[0] + footprint[2])
+    diag = footprint[0] - footprint[2]
+    reach = 0.5 * math.hypot(diag[0], diag[1])
+    d = actors.position - centre
+    half_diag = 0.5 * np.hypot(actors.size[:, 0], actors.size[:, 1])
+    idx = np.flatnonzero(d[:, 0] ** 2 + d[:, 1] ** 2 <= (half_diag + reach) ** 2)
+    if len(idx) == 0:
+        return idx
+    boxes = box_corners(actors.position[idx], actors.yaw_rad[idx], actors.size[idx, 0],
+                        actors.size[idx, 1])
+    return idx[boxes_overlap(footprint, boxes)]
+
+
+def touching_of_kind(tick: EgoTick, kinds: tuple[ActorKind, ...]) -> list[str]:
+    """Ids of the touching actors whose kind is one of kinds."""
+    actors = tick.snapshot.actors
+    return [actors.ids[i] for i in tick.touching if int(actors.kind[i]) in kinds]
+
+
+class Criterion:
+    """Base: one infraction test. Subclasses override ``update`` and optionally ``finish``;
+    those that read ``EgoTick.touching`` say so with ``needs_contacts``."""
+
+    needs_contacts = False
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        self.geometry = geometry
+        self.route = route
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        raise NotImplementedError
+
+    def finish(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        """Events only known once the route is over (default: none)."""
+        return ()
+
+
+class _ContactCriterion(Criterion):
+    """Counts each contact once: an element touching the ego fires an event unless it already
+    touched it within the last COLLISION_REPEAT_S (a lasting contact keeps refreshing that
+    time, so pushing against a wall for 10 s is one collision)."""
+
+    kind: InfractionKind
+    needs_contacts = True
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        super().__init__(geometry, route)
+        self._last_contact_s: dict[str, float] = {}
+
+    def contacts(self, tick: EgoTick) -> list[str]:
+        raise NotImplementedError
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        now = tick.snapshot.time_s
+        events = []
+        for other in self.contacts(tick):
+            last = self._last_contact_s.get(other)
+            if last is None or now - last > COLLISION_REPEAT_S:
+                events.append(tick.event(self.kind, f"{self.kind.value} with {other}",
+                                         other_id=other))
+            self._last_contact_s[other] = now
+        return tuple(events)
+
+
+class PedestrianCollision(_ContactCriterion):
+    kind = InfractionKind.COLLISION_PEDESTRIAN
+
+    def contacts(self, tick: EgoTick) -> list[str]:
+        return touching_of_kind(tick, (ActorKind.PEDESTRIAN,))
+
+
+class VehicleCollision(_ContactCriterion):
+    """Vehicles and bicycles (CARLA counts both as vehicles)."""
+
+    kind = InfractionKind.COLLISION_VEHICLE
+
+    def contacts(self, tick: EgoTick) -> list[str]:
+        return touching_of_kind(tick, (ActorKind.VEHICLE, ActorKind.BICYCLE))
+
+
+class StaticCollision(_ContactCriterion):
+    """Buildings (footprint polygons), props (oriented boxes) and scenario STATIC actors."""
+
+    kind = InfractionKind.COLLISION_STATIC
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        super().__init__(geometry, route)
+        props = geometry.props
+        self._prop_ids = [f"prop:{i}:{p.kind.name.lower()}" for i, p in enumerate(props)]
+        self._prop_boxes = box_corners(
+            np.array([p.position for p in props]), np.array([p.yaw_rad for p in props]),
+            np.array([p.size[0] for p in props]), np.array([p.size[1] for p in props]),
+        ) if props else np.zeros((0, 4, 2))
+        self._props = NearbyBounds(np.concatenate([self._prop_boxes.min(axis=1),
+                                                   self._prop_boxes.max(axis=1)], axis=1))
+        self._buildings = tuple(np.asarray(b.outline, np.float64) for b in geometry.buildings)
+        self._building_bounds = NearbyBounds(polygon_bounds(self._buildings))
+
+    def contacts(self, tick: EgoTick) -> list[str]:
+        hits = touching_of_kind(tick, (ActorKind.STATIC,))
+        footprint = tick.footprint
+        lo, hi = footprint.min(axis=0), footprint.max(axis=0)
+        for bounds, test in ((self._props, self._touches_prop),
+                             (self._building_bounds, self._touches_building)):
+            hits += [name for name in (test(int(i), footprint)
+                                       for i in bounds.overlapping(lo, hi)) if name]
+        return hits
+
+    def _touches_prop(self, i: int, footprint: FloatArray) -> str:
+        return self._prop_ids[i] if boxes_overlap(footprint, self._prop_boxes[i:i + 1])[0] else ""
+
+    def _touches_building(self, i: int, footprint: FloatArray) -> str:
+        return f"building:{i}" if box_polygon_overlap(footprint, self._buildings[i]) else ""
+
+
+class RedLight(Criterion):
+    """The ego's front crosses the stop line of a signalised lane while its signal is red.
+
+    Of the links leaving the crossed lane, the one the route takes decides (else the one
+    whose internal lane the ego is on; else red only if all of them are red)."""
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        super().__init__(geometry, route)
+        lanes = {lane.id: lane for lane in geometry.lanes}
+        by_lane: dict[str, list[int]] = {}
+        for i, link in enumerate(geometry.signal_links):
+            if link.from_lane in lanes and len(lanes[link.from_lane].centreline) >= 2:
+                by_lane.setdefault(link.from_lane, []).append(i)
+        self._lane_ids = list(by_lane)
+        self._links = [np.asarray(v, np.int64) for v in by_lane.values()]
+        ends = np.array([geometry.signal_links[v[0]].stop_line for v in by_lane.values()])
+        dirs = np.array([lane_end_direction(lanes[k]) for k in by_lane])
+        self._lines = StopLines(ends.reshape(-1, 2, 2), dirs.reshape(-1, 2), STOP_LINE_MARGIN_M)
+        self._route_lanes = frozenset(route.lane_ids)
+
+    def _is_red(self, links: npt.NDArray[np.int64], tick: EgoTick) -> bool:
+        state = tick.snapshot.signal_state[links]
+        vias = [self.geometry.signal_links[i].via_lane for i in links]
+        for chooser in (self._route_lanes, frozenset((tick.ego.lane_id,))):
+            chosen = [s for s, via in zip(state, vias, strict=True) if via in chooser]
+            if chosen:
+                return bool(chosen[0] == LightState.RED)
+        return bool(np.all(state == LightState.RED))
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        if tick.prev_front is None or len(self._lines) == 0:
+            return ()
+        return tuple(
+            tick.event(InfractionKind.RED_LIGHT, f"ran a red light from {self._lane_ids[i]}",
+                       other_id=self.geometry.signal_links[int(self._links[i][0])].tls_id)
+            for i in self._lines.crossed(tick.prev_front, tick.front)
+            if self._is_red(self._links[i], tick))
+
+
+class StopSign(Criterion):
+    """Crossing a stop line without having been below STOP_SPEED_MPS inside its zone (the
+    ego's footprint overlapping the zone polygon, as CARLA's trigger-volume test of the
+    ego's bounding box) since the last crossing."""
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        super().__init__(geometry, route)
+        lanes = {lane.id: lane for lane in geometry.lanes}
+        self._zones = [z for z in geometry.stop_zones
+                       if z.lane_id in lanes and len(lanes[z.lane_id].centreline) >= 2]
+        ends = np.array([z.stop_line for z in self._zones]).reshape(-1, 2, 2)
+        dirs = np.array([lane_end_direction(lanes[z.lane_id]) for z in self._zones])
+        self._lines = StopLines(ends, dirs.reshape(-1, 2), STOP_LINE_MARGIN_M)
+        self._bounds = polygon_bounds(tuple(np.asarray(z.polygon) for z in self._zones))
+        self._stopped = np.zeros(len(self._zones), dtype=bool)
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        if not self._zones:
+            return ()
+        if tick.ego.speed_mps < STOP_SPEED_MPS:
+            lo, hi = tick.footprint.min(axis=0), tick.footprint.max(axis=0)
+            b = self._bounds
+            near = np.flatnonzero((b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0])
+                                  & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1]))
+            for i in near:
+                if box_polygon_overlap(tick.footprint, np.asarray(self._zones[i].polygon)):
+                    self._stopped[i] = True
+        if tick.prev_front is None:
+            return ()
+        events = []
+        for i in self._lines.crossed(tick.prev_front, tick.front):
+            if not self._stopped[i]:
+                zone = self._zones[i]
+                events.append(tick.event(InfractionKind.STOP_SIGN,
+                                         f"ran the stop sign on {zone.lane_id}",
+                                         other_id=zone.junction_id))
+            self._stopped[i] = False
+        return tuple(events)
+
+
+class OutsideLanes(Criterion):
+    """Off-road (centre farther than width / 2 + 1.3 m from every driving lane centreline) or
+    wrong-way (every lane under the ego points 150..210 deg away from its heading, outside
+    junctions). Accumulates the distance driven so; one event at the end of the route with its
+    share of the route length (as Leaderboard 1.0, which reduces RC by that share), placed
+    where the ego first left the lanes."""
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        super().__init__(geometry, route)
+        self._index = lane_index(geometry)
+        self.outside_m = 0.0
+        self.outside_now = False
+        self._first: EgoTick | None = None  # where the ego first left the lanes
+        self._first_tick = True
+
+    def _is_outside(self, tick: EgoTick) -> bool:
+        hit = self._index.query(tick.position)
+        if hit.excess_m > OUTSIDE_LANE_MARGIN_M:
+            return True
+        if len(hit.on_lane_yaw) == 0 or hit.on_internal.any():
+            return False
+        diff = np.abs((hit.on_lane_yaw - tick.ego.yaw_rad + math.pi) % (2 * math.pi) - math.pi)
+        return bool(np.all(diff >= math.radians(WRONG_WAY_MIN_DEG)))
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        if tick.step_m > 0.0 or self._first_tick:  # standing still cannot change the answer
+            self.outside_now = self._is_outside(tick)
+            self._first_tick = False
+        if self.outside_now:
+            self.outside_m += tick.step_m
+            if self._first is None:
+                self._first = tick
+        return ()
+
+    @property
+    def share(self) -> float:
+        return min(1.0, self.outside_m / max(self.route.length_m, 1e-6))
+
+    def finish(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        if self.outside_m <= 0.0:
+            return ()
+        first = self._first or tick
+        return (first.event(InfractionKind.OUTSIDE_LANES,
+                            f"{self.outside_m:.1f} m outside lanes ({100 * self.share:.1f} %)",
+                            distance_m=self.outside_m, share=self.share),)
+
+
+_LANE_INDEX_CACHE: dict[str, LaneIndex] = {}
+
+
+def lane_index(geometry: MapGeometry) -> LaneIndex:
+    """The town's driving-lane index, built once per process per net."""
+    key = f"{geometry.name}|{geometry.net_path}|{len(geometry.lanes)}"
+    if key not in _LANE_INDEX_CACHE:
+        _LANE_INDEX_CACHE[key] = LaneIndex(geometry.lanes, reach_m=OUTSIDE_LANE_MARGIN_M + 1.0)
+    return _LANE_INDEX_CACHE[key]
+
+
+class RouteDeviation(Criterion):
+    """Ends the route at >= 30 m from it, or once more than 30 % of the route length has been
+    driven more than 15 m away from it."""
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        super().__init__(geometry, route)
+        self.away_m = 0.0
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        d = tick.route_distance_m
+        if d > ROUTE_DEVIATION_MIN_M:
+            self.away_m += tick.step_m
+        too_long = self.away_m > ROUTE_DEVIATION_MAX_SHARE * self.route.length_m
+        if d >= ROUTE_DEVIATION_MAX_M or too_long:
+            return (tick.event(InfractionKind.ROUTE_DEVIATION,
+                               f"{d:.1f} m from the route", distance_m=d),)
+        return ()
+
+
+class AgentBlocked(Criterion):
+    """Ends the route once the ego has been slower than 0.1 m/s for more than 180 s."""
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        super().__init__(geometry, route)
+        self._slow_since: float | None = None
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        now = tick.snapshot.time_s
+        if tick.ego.speed_mps >= BLOCKED_SPEED_MPS:
+            self._slow_since = None
+            return ()
+        if self._slow_since is None:
+            self._slow_since = now
+        slow_s = now - self._slow_since
+        if slow_s > AGENT_BLOCKED_S:
+            return (tick.event(InfractionKind.AGENT_BLOCKED,
+                               f"below {BLOCKED_SPEED_MPS} m/s for {slow_s:.0f} s"),)
+        return ()
+
+
+def route_time_limit_s(length_m: float) -> float:
+    """Leaderboard 1.0 time budget of a route [s]: 0.8 s per metre plus 5 s."""
+    return TIMEOUT_S_PER_M * length_m + TIMEOUT_EXTRA_S
+
+
+class RouteTimeout(Criterion):
+    """Ends the route when the simulated time exceeds route_time_limit_s(length)."""
+
+    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
+        super().__init__(geometry, route)
+        self.limit_s = route_time_limit_s(route.length_m)
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        if tick.elapsed_s > self.limit_s:
+            return (tick.event(InfractionKind.ROUTE_TIMEOUT,
+                               f"{tick.elapsed_s:.0f} s > limit {self.limit_s:.0f} s"),)
+        return ()
+
+
+ALL_CRITERIA: tuple[type[Criterion], ...] = (
+    PedestrianCollision, VehicleCollision, StaticCollision, RedLight, StopSign, OutsideLanes,
+    RouteDeviation, AgentBlocked, RouteTimeout,
+)
+# The criteria whose events end a route (TERMINAL_KINDS): a monitor with only these ends
+# every route on the tick the full one does, for runs that keep no infractions.
+TERMINAL_CRITERIA: tuple[type[Criterion], ...] = (RouteDeviation, AgentBlocked, RouteTimeout)

@@ -1,0 +1,140 @@
+"""Files of an evaluation: atomic JSON records, the summary (JSON and CSV) built from them
+with :mod:`pipeline.evaluation.scoring`, and the per-route table."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import PipelineError
+from pipeline.evaluation.criteria import InfractionKind
+from pipeline.evaluation.scoring import (
+    RATE_COLUMNS,
+    SCORE_NAMES,
+    RouteTally,
+    format_table,
+    score_route,
+    summarize_seeds,
+)
+
+SUMMARY_FORMAT = "sumodrive-eval-summary/1"
+
+
+def _plain(value: Any) -> Any:
+    """JSON-safe copy: NaN and infinities become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON via a temporary file and os.replace, so readers never see half a file."""
+    from sensors.shards import atomic_write_bytes
+
+    text = json.dumps(_plain(data), indent=1, sort_keys=True).encode()
+    atomic_write_bytes(path, lambda handle: handle.write(text))
+
+
+def load_records(records_dir: Path, keys: Sequence[str]) -> list[dict[str, Any]]:
+    """The records of the given (route, seed) keys, in that order."""
+    records = []
+    for key in keys:
+        path = records_dir / f"{key}.json"
+        try:
+            records.append(json.loads(path.read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise PipelineError(f"evaluation record {path} is missing or corrupt: {exc}") from None
+    return records
+
+
+def event_counts(record: Mapping[str, Any]) -> dict[InfractionKind, int]:
+    """Number of events per kind in a record."""
+    counts: dict[InfractionKind, int] = {}
+    for event in record.get("events", ()):
+        kind = InfractionKind(event["kind"])
+        counts[kind] = counts.get(kind, 0) + 1
+    return counts
+
+
+def record_tally(record: Mapping[str, Any]) -> RouteTally:
+    """What scoring needs of a successful record."""
+    return RouteTally(route_id=str(record["route_id"]), seed=int(record["seed"]),
+                      length_m=float(record["length_m"]),
+                      progress_pct=min(100.0, float(record["progress_pct"])),
+                      outside_share=float(record["outside_share"]), counts=event_counts(record))
+
+
+def route_row(record: Mapping[str, Any]) -> dict[str, Any]:
+    """One row of the per-route table: identity, status, scores [%] and counts."""
+    row = {k: record.get(k) for k in ("key", "route_id", "town", "seed", "status", "error",
+                                      "length_m", "end_reason", "sim_time_s", "wall_s",
+                                      "keypoint_offroad_m")}
+    if record.get("status") == "ok":
+        score = score_route(record_tally(record))
+        row |= {name: getattr(score, name) for name in SCORE_NAMES}
+        counts = event_counts(record)
+        row |= {kind.value: counts.get(kind, 0) for kind in InfractionKind}
+    return row
+
+
+def build_summary(run: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Global scores over the successful records (mean over routes per seed, then mean and
+    std over seeds) plus the per-route rows. PipelineError if every route failed."""
+    ok = [r for r in records if r.get("status") == "ok"]
+    failed = [r for r in records if r.get("status") != "ok"]
+    if not ok:
+        first = failed[0] if failed else {}
+        raise PipelineError(f"all {len(records)} evaluated routes failed; first: route "
+                            f"{first.get('route_id')}: {first.get('error')}")
+    stats = summarize_seeds([record_tally(r) for r in ok])
+    mean, std = stats["mean"], stats["std"]
+    summary: dict[str, Any] = {"format": SUMMARY_FORMAT, **run}
+    for name in SCORE_NAMES:
+        summary[name] = mean[name]
+        summary[f"{name}_std"] = std[name]
+    summary["per_km"] = {k.value: mean[f"{k.value}_per_km"] for k, _ in RATE_COLUMNS}
+    summary["per_km_std"] = {k.value: std[f"{k.value}_per_km"] for k, _ in RATE_COLUMNS}
+    summary["km_driven"] = mean["km_driven"]
+    summary["routes_total"] = len(records)
+    summary["routes_ok"] = len(ok)
+    summary["routes_failed"] = [{"key": r["key"], "status": r["status"], "error": r["error"]}
+                                for r in failed]
+    summary["mean"], summary["std"] = mean, std
+    summary["per_seed"] = {str(k): v for k, v in stats["per_seed"].items()}
+    summary["routes"] = [route_row(r) for r in records]
+    summary["table"] = format_table(stats, str(run.get("agent", "agent")))
+    return summary
+
+
+def write_summary(out: Path, run: Mapping[str, Any],
+                  records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Build the summary; write OUT/summary.json, OUT/summary.csv (one row per seed plus
+    mean and std) and OUT/routes.csv (one row per route and seed). Returns the summary."""
+    summary = build_summary(run, records)
+    write_json_atomic(out / "summary.json", summary)
+    columns = list(summary["mean"])
+    rows = [{"seed": seed, **values} for seed, values in summary["per_seed"].items()]
+    rows += [{"seed": "mean", **summary["mean"]}, {"seed": "std", **summary["std"]}]
+    _write_csv(out / "summary.csv", ["seed", *columns], rows)
+    route_rows = summary["routes"]
+    header = list(dict.fromkeys(k for row in route_rows for k in row))
+    _write_csv(out / "routes.csv", header, route_rows)
+    return summary
+
+
+def _write_csv(path: Path, header: list[str], rows: Sequence[Mapping[str, Any]]) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=header, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)

@@ -1,0 +1,207 @@
+"""Route progress and the monitor that runs every criterion on every tick.
+
+:class:`RouteMonitor` implements the rollout's TickObserver contract
+(``on_start(route, geometry, first)``, ``on_tick(snapshot, control) -> end reason | None``):
+the rollout ends the route on "completed", "route_deviation", "agent_blocked" or
+"route_timeout", and :meth:`RouteMonitor.outcome` hands back the events, route progress and
+the driven path for scoring and rendering.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry
+from networks.routing.plan import DenseRoute
+from pipeline.evaluation.criteria import (
+    ALL_CRITERIA,
+    COMPLETION_RADIUS_M,
+    PROGRESS_WINDOW_M,
+    ROUTE_SEARCH_AHEAD_M,
+    ROUTE_SEARCH_BACK_M,
+    TERMINAL_KINDS,
+    Criterion,
+    EgoTick,
+    InfractionEvent,
+    OutsideLanes,
+    contact_region,
+    ego_footprint,
+    touching_actors,
+)
+from sumo_bridge.snapshot import NOTHING, ActorRegion, Control, EgoState, Snapshot
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+END_COMPLETED = "completed"
+_NO_CONTACTS = np.zeros(0, np.int64)  # touching, for monitors without contact criteria
+
+
+class RouteProgress:
+    """Tracks how far along the dense route the ego has come (Leaderboard 1.0
+    RouteCompletionTest: a route point counts as passed once the ego is beyond it along the
+    route direction; only points within PROGRESS_WINDOW_M ahead are examined each tick)."""
+
+    def __init__(self, route: DenseRoute) -> None:
+        self._points = np.asarray(route.points, np.float64)
+        self._dir = np.stack([np.cos(route.yaw_rad), np.sin(route.yaw_rad)], axis=1)
+        s = np.asarray(route.s_m, np.float64)
+        self._s = s
+        n = len(s)
+        # per route point: end of the progress window, and the deviation search window
+        self._ahead_end = np.maximum(np.searchsorted(s, s + PROGRESS_WINDOW_M, "right"),
+                                     np.arange(n) + 1)
+        self._near_lo = np.searchsorted(s, s - ROUTE_SEARCH_BACK_M)
+        self._near_hi = np.maximum(np.searchsorted(s, s + ROUTE_SEARCH_AHEAD_M, "right"),
+                                   self._near_lo + 1)
+        self.length_m = route.length_m
+        self._end = (float(self._points[-1, 0]), float(self._points[-1, 1]))
+        self.index = 0
+        self.completed = False
+
+    def update(self, position: FloatArray) -> float:
+        """Advance with the ego centre (2,) [m]; returns the distance from the route [m]."""
+        i = self.index
+        rel = position - self._points[i:self._ahead_end[i]]
+        d2 = rel[:, 0] ** 2 + rel[:, 1] ** 2
+        along = rel[:, 0] * self._dir[i:self._ahead_end[i], 0] + rel[:, 1] * self._dir[
+            i:self._ahead_end[i], 1]
+        passed = np.flatnonzero((along > 0.0) & (d2 < COMPLETION_RADIUS_M ** 2))
+        if len(passed):
+            i = self.index = i + int(passed[-1])
+        window = self._points[self._near_lo[i]:self._near_hi[i]] - position
+        distance = math.sqrt(float((window[:, 0] ** 2 + window[:, 1] ** 2).min()))
+        if (self._s[i] >= self.length_m - COMPLETION_RADIUS_M and math.hypot(
+                self._end[0] - position[0], self._end[1] - position[1]) < COMPLETION_RADIUS_M):
+            self.completed = True
+        return distance
+
+    @property
+    def completion_pct(self) -> float:
+        """Route completion [%] before the outside-lanes reduction; 100 once completed."""
+        if self.completed:
+            return 100.0
+        return 100.0 * float(self._s[self.index]) / max(self.length_m, 1e-6)
+
+
+@dataclass(frozen=True, slots=True)
+class RouteOutcome:
+    """What a monitored route produced.
+
+    progress_pct [%] route completion before the outside-lanes reduction; outside_share
+    [0, 1] share of the route length driven outside lanes; path (T, 2) [m] ego centre per
+    tick; path_outside (T,) whether each tick was outside lanes; end_reason the reason the
+    monitor ended the route ("" if it did not)."""
+
+    route_id: str
+    length_m: float
+    progress_pct: float
+    outside_share: float
+    events: tuple[InfractionEvent, ...]
+    end_reason: str
+    ticks: int
+    sim_time_s: float
+    path: FloatArray
+    path_outside: BoolArray
+
+
+class RouteMonitor:
+    """Runs all criteria each tick; the rollout's TickObserver."""
+
+    def __init__(self, criteria: tuple[type[Criterion], ...] = ALL_CRITERIA) -> None:
+        self._criteria_types = criteria
+        self._criteria: list[Criterion] = []
+        self._events: list[InfractionEvent] = []
+        self._path: list[tuple[float, float]] = []
+        self._outside_flags: list[bool] = []
+        self._outside: list[OutsideLanes] = []
+        self._last_tick: EgoTick | None = None
+        self.end_reason = ""
+
+    def on_start(self, route: DenseRoute, geometry: MapGeometry, first: Snapshot) -> None:
+        if len(route.points) == 0:
+            raise ValueError(f"route {route.spec.route_id} has no points")
+        self._route = route
+        self._criteria = [cls(geometry, route) for cls in self._criteria_types]
+        self._outside = [c for c in self._criteria if isinstance(c, OutsideLanes)]
+        self._contacts = any(c.needs_contacts for c in self._criteria)
+        self._progress = RouteProgress(route)
+        self._start_s = first.time_s
+        self._prev_pos: FloatArray | None = None
+        self._prev_front: FloatArray | None = None
+        self._events, self._path, self._outside_flags = [], [], []
+        self._last_tick = None
+        self.end_reason = ""
+        if first.ego is not None:
+            self._remember(first.ego.position, _front(first.ego))
+
+    def _remember(self, position: FloatArray, front: FloatArray) -> None:
+        self._prev_pos = np.asarray(position, np.float64).copy()
+        self._prev_front = front
+
+    def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
+        """The actors the next :meth:`on_tick` looks at: those that may touch the ego, and
+        none when no criterion reads contacts."""
+        return contact_region(ego) if self._contacts else NOTHING
+
+    def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
+        ego = snapshot.ego
+        if ego is None:
+            return None
+        pos = np.asarray(ego.position, np.float64)
+        front = _front(ego)
+        step = 0.0 if self._prev_pos is None else float(np.hypot(*(pos - self._prev_pos)))
+        distance = self._progress.update(pos)
+        footprint = ego_footprint(ego)
+        touching = touching_actors(snapshot, footprint) if self._contacts else _NO_CONTACTS
+        tick = EgoTick(snapshot, ego, pos, front, self._prev_front, step,
+                       snapshot.time_s - self._start_s, self._progress.index, distance,
+                       footprint, touching)
+        for criterion in self._criteria:
+            self._events.extend(criterion.update(tick))
+        self._remember(pos, front)
+        self._last_tick = tick
+        self._path.append((float(pos[0]), float(pos[1])))
+        self._outside_flags.append(bool(self._outside) and self._outside[0].outside_now)
+        self.end_reason = self._end_reason()
+        return self.end_reason or None
+
+    def _end_reason(self) -> str:
+        if self._progress.completed:
+            return END_COMPLETED
+        for event in self._events:
+            if event.kind in TERMINAL_KINDS:
+                return event.kind.value
+        return ""
+
+    def outcome(self) -> RouteOutcome:
+        """Finish the criteria (once) and return the route's result."""
+        events = list(self._events)
+        if self._last_tick is not None:
+            for criterion in self._criteria:
+                events.extend(criterion.finish(self._last_tick))
+        outside = self._outside
+        last = self._last_tick
+        return RouteOutcome(
+            route_id=self._route.spec.route_id,
+            length_m=self._route.length_m,
+            progress_pct=self._progress.completion_pct,
+            outside_share=outside[0].share if outside else 0.0,
+            events=tuple(events),
+            end_reason=self.end_reason,
+            ticks=len(self._path),
+            sim_time_s=0.0 if last is None else last.elapsed_s,
+            path=np.asarray(self._path, np.float64).reshape(-1, 2),
+            path_outside=np.asarray(self._outside_flags, bool),
+        )
+
+
+def _front(ego: EgoState) -> FloatArray:
+    """Front-bumper centre (2,) [m] of the ego."""
+    half = 0.5 * ego.length_m
+    return np.array([ego.position[0] + half * math.cos(ego.yaw_rad),
+                     ego.position[1] + half * math.sin(ego.yaw_rad)])

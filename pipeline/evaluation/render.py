@@ -1,0 +1,220 @@
+"""Per-route artefacts of an evaluation: a top-down PNG of the driven path with every
+infraction marked, an optional camera + BEV video, and a .sumocfg of the scene for sumo-gui.
+
+Pure functions of (geometry, route, outcome); matplotlib with the Agg backend, no display.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.geometry import MapGeometry
+from networks.routing.plan import DenseRoute
+from pipeline.evaluation.criteria import InfractionEvent, InfractionKind
+from pipeline.evaluation.monitor import RouteOutcome
+from sumo_bridge.snapshot import Control, Snapshot
+
+FloatArray = npt.NDArray[np.float64]
+
+MARGIN_M = 40.0  # map shown around the route and the driven path
+EVENT_STYLE: dict[InfractionKind, tuple[str, str]] = {  # marker, colour
+    InfractionKind.COLLISION_PEDESTRIAN: ("X", "#d62728"),
+    InfractionKind.COLLISION_VEHICLE: ("X", "#ff7f0e"),
+    InfractionKind.COLLISION_STATIC: ("X", "#8c564b"),
+    InfractionKind.RED_LIGHT: ("o", "#e31a1c"),
+    InfractionKind.STOP_SIGN: ("s", "#9467bd"),
+    InfractionKind.OUTSIDE_LANES: ("D", "#e377c2"),
+    InfractionKind.ROUTE_DEVIATION: ("*", "#000000"),
+    InfractionKind.AGENT_BLOCKED: ("P", "#7f7f7f"),
+    InfractionKind.ROUTE_TIMEOUT: ("v", "#17becf"),
+}
+
+
+def _view_box(route: DenseRoute, path: FloatArray) -> tuple[float, float, float, float]:
+    pts = np.concatenate([route.points, path.reshape(-1, 2)])
+    lo, hi = pts.min(axis=0) - MARGIN_M, pts.max(axis=0) + MARGIN_M
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def _draw_map(ax, geometry: MapGeometry, box: tuple[float, float, float, float],
+              m_to_pt: float) -> None:
+    """Buildings, sidewalks, lanes (drawn at their width; m_to_pt points per metre) and
+    junctions that fall inside box."""
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    x0, y0, x1, y1 = box
+
+    def visible(poly: FloatArray) -> bool:
+        return bool(poly[:, 0].max() >= x0 and poly[:, 0].min() <= x1
+                    and poly[:, 1].max() >= y0 and poly[:, 1].min() <= y1)
+
+    buildings = [b.outline for b in geometry.buildings if visible(b.outline)]
+    ax.add_collection(PolyCollection(buildings, facecolors="#c8c0b8", edgecolors="none"))
+    walks = [p for p in geometry.sidewalks if len(p) >= 3 and visible(p)]
+    ax.add_collection(PolyCollection(walks, facecolors="#e4e4e4", edgecolors="none"))
+    lanes = [lane for lane in geometry.lanes if visible(lane.centreline)]
+    ax.add_collection(LineCollection([lane.centreline for lane in lanes], colors="#9a9a9a",
+                                     linewidths=[max(lane.width_m, 2.0) * m_to_pt
+                                                 for lane in lanes], capstyle="butt"))
+    junctions = [j.polygon for j in geometry.junctions if len(j.polygon) >= 3
+                 and visible(j.polygon)]
+    ax.add_collection(PolyCollection(junctions, facecolors="#9a9a9a", edgecolors="none"))
+
+
+def render_route_png(geometry: MapGeometry, route: DenseRoute, outcome: RouteOutcome,
+                     path: Path, title: str = "") -> None:
+    """Top-down PNG: map, planned route (blue), driven path (green; magenta where outside
+    lanes), one marker per infraction (legend), start and end."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    box = _view_box(route, outcome.path)
+    width_m, height_m = box[2] - box[0], box[3] - box[1]
+    size_in = 8.0  # the longer side; the other follows the view's aspect (at least 4 in)
+    fig_w = size_in if width_m >= height_m else max(4.0, size_in * width_m / height_m)
+    fig_h = size_in if height_m > width_m else max(4.0, size_in * height_m / width_m)
+    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
+    _draw_map(ax, geometry, box, m_to_pt=0.8 * size_in * 72.0 / max(width_m, height_m))
+    ax.plot(route.points[:, 0], route.points[:, 1], color="#1f77b4", lw=1.2, ls="--",
+            label="planned route")
+    _draw_path(ax, outcome)
+    ax.plot(*route.points[0], marker="^", color="#1f77b4", ms=9, ls="none", label="start")
+    ax.plot(*route.points[-1], marker="h", color="#1f77b4", ms=9, ls="none", label="end")
+    _draw_events(ax, outcome.events)
+    ax.set_xlim(box[0], box[2])
+    ax.set_ylim(box[1], box[3])
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title or f"route {outcome.route_id}", fontsize=10)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, borderaxespad=0.0)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _draw_path(ax, outcome: RouteOutcome) -> None:
+    p = outcome.path
+    if len(p) < 2:
+        return
+    ax.plot(p[:, 0], p[:, 1], color="#2ca02c", lw=2.0, label="driven")
+    out = outcome.path_outside
+    if out.any():
+        masked = np.where(out[:, None], p, np.nan)
+        ax.plot(masked[:, 0], masked[:, 1], color="#e377c2", lw=3.0, label="outside lanes")
+
+
+INFRACTION_FIRST = frozenset({  # drawn above route-level markers that may share a spot
+    InfractionKind.COLLISION_PEDESTRIAN, InfractionKind.COLLISION_VEHICLE,
+    InfractionKind.COLLISION_STATIC, InfractionKind.RED_LIGHT, InfractionKind.STOP_SIGN})
+
+
+def _draw_events(ax, events: tuple[InfractionEvent, ...]) -> None:
+    seen: set[InfractionKind] = set()
+    for event in events:
+        marker, colour = EVENT_STYLE[event.kind]
+        label = None if event.kind in seen else event.kind.value.replace("_", " ")
+        seen.add(event.kind)
+        ax.plot(*event.position, marker=marker, color=colour, ms=9, mec="white", mew=1.0,
+                ls="none", label=label, zorder=5 if event.kind in INFRACTION_FIRST else 4,
+                alpha=0.9)
+
+
+def export_sumo_scene(out_dir: Path, net_path: Path, poly_path: Path | None, route: DenseRoute,
+                      outcome: RouteOutcome) -> Path:
+    """Write OUT_DIR/scene.sumocfg (+ route and additional files) showing the town, the ego
+    on its SUMO route, the planned route and the driven path as polygons and each infraction
+    as a POI; open it with ``sumo-gui -c scene.sumocfg``. Returns the .sumocfg path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "ego.rou.xml").write_text(
+        '<routes>\n  <vType id="sumodrive_ego" color="1,0,0"/>\n'
+        f'  <vehicle id="ego" type="sumodrive_ego" depart="0">\n'
+        f'    <route edges="{" ".join(route.edges)}"/>\n  </vehicle>\n</routes>\n')
+    shapes = [_poly_xml("planned_route", route.points, "0,0,1", 2.0)]
+    if len(outcome.path) >= 2:
+        shapes.append(_poly_xml("driven_path", outcome.path[::5], "0,0.6,0", 1.5))
+    for i, event in enumerate(outcome.events):
+        x, y = event.position
+        shapes.append(f'  <poi id="{i:03d}_{event.kind.value}" type="{event.kind.value}" '
+                      f'x="{x:.2f}" y="{y:.2f}" color="1,0,1" layer="10">\n'
+                      f'    <param key="message" value="{html.escape(event.message)}"/>\n'
+                      f'    <param key="time_s" value="{event.time_s:.2f}"/>\n  </poi>')
+    (out_dir / "evaluation.add.xml").write_text(
+        "<additional>\n" + "\n".join(shapes) + "\n</additional>\n")
+    additional = [str(poly_path)] if poly_path is not None else []
+    additional.append("evaluation.add.xml")
+    cfg = out_dir / "scene.sumocfg"
+    cfg.write_text(
+        "<configuration>\n  <input>\n"
+        f'    <net-file value="{net_path}"/>\n'
+        '    <route-files value="ego.rou.xml"/>\n'
+        f'    <additional-files value="{",".join(additional)}"/>\n'
+        "  </input>\n  <time><step-length value=\"0.05\"/></time>\n</configuration>\n")
+    return cfg
+
+
+def _poly_xml(poly_id: str, points: FloatArray, colour: str, width: float) -> str:
+    shape = " ".join(f"{x:.2f},{y:.2f}" for x, y in points)
+    return (f'  <poly id="{poly_id}" type="{poly_id}" color="{colour}" fill="0" '
+            f'lineWidth="{width}" layer="9" shape="{shape}"/>')
+
+
+VIDEO_EVERY_TICKS = 2  # 10 fps video of the 20 Hz simulation
+VIDEO_FPS = 10.0
+
+
+class VideoObserver:
+    """A TickObserver that writes an MP4 of the front camera beside a top-down BEV of the
+    ego's surroundings, every VIDEO_EVERY_TICKS ticks (never ends a route)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._writer: Any = None
+
+    def on_start(self, route: DenseRoute, geometry: MapGeometry, first: Snapshot) -> None:
+        from sensors.config import CameraConfig, TopDownConfig
+
+        self._geometry = geometry
+        self._route = route
+        self._camera = CameraConfig()
+        self._topdown = TopDownConfig(pixels=self._camera.output_px)
+        self._frame(first)
+
+    def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
+        if snapshot.tick % VIDEO_EVERY_TICKS == 0:
+            self._frame(snapshot)
+        return None
+
+    def _frame(self, snapshot: Snapshot) -> None:
+        import cv2
+
+        from sensors.camera import render_camera
+        from sensors.topdown import render_topdown
+
+        if snapshot.ego is None:
+            return
+        camera = render_camera(snapshot, self._geometry, self._camera)
+        bev = render_topdown(snapshot, self._geometry, self._topdown, route=self._route)
+        frame = np.concatenate([camera, bev], axis=1)[:, :, ::-1]  # RGB -> BGR for OpenCV
+        if self._writer is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            h, w = frame.shape[:2]
+            fourcc = cv2.VideoWriter_fourcc(*"mp4v")  # type: ignore[attr-defined]
+            self._writer = cv2.VideoWriter(str(self.path), fourcc, VIDEO_FPS, (w, h))
+        self._writer.write(np.ascontiguousarray(frame))
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None

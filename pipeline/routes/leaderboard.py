@@ -1,0 +1,203 @@
+"""CARLA Leaderboard route files: read, write, and convert to and from sumodrive routes.
+
+Format (CARLA Leaderboard 1.0, TransFuser ``leaderboard/data``)::
+
+    <routes>
+      <route id="0" town="Town01">
+        <weather cloudiness=".." .../>            (optional, kept as attributes)
+        <waypoint x=".." y=".." z=".." pitch=".." roll=".." yaw=".."/>
+        ...
+      </route>
+    </routes>
+
+Rule: route files always hold CARLA coordinates (left-handed, y south, yaw degrees
+clockwise), also for our built-in towns. They are converted at this boundary with the
+town net's ``netOffset`` (:func:`networks.frames.carla_to_world`), so a
+:class:`networks.routing.plan.RouteSpec` is always in the world frame.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from networks.errors import RouteError
+from networks.frames import carla_to_world, world_to_carla
+from networks.registry import town_net_path
+from networks.routing.plan import RouteSpec
+
+FloatArray = npt.NDArray[np.float64]
+
+WAYPOINT_FIELDS = ("x", "y", "z", "pitch", "roll", "yaw")  # CARLA Leaderboard attribute order
+NET_OFFSET_HEAD_BYTES = 1 << 16  # <location> sits at the top of a SUMO net file
+
+NetOffsetFn = Callable[[str], tuple[float, float]]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RouteRecord:
+    """One ``<route>`` as the file states it, in CARLA coordinates.
+
+    waypoints (K, 6) float64: x, y, z [m], pitch, roll, yaw [deg] (CARLA frame);
+    weather: attributes of an optional ``<weather/>`` element; line: 1-based line of the
+    ``<route>`` tag in its file (0 when not read from a file).
+    """
+
+    route_id: str
+    town: str
+    waypoints: FloatArray
+    weather: Mapping[str, str] | None = None
+    line: int = 0
+
+
+def read_route_xml(path: str | os.PathLike[str]) -> list[RouteRecord]:
+    """Parse a route file. Raises RouteError naming file, route id and line on bad input."""
+    path = Path(path)
+    if not path.is_file():
+        raise RouteError(f"{path}: route file not found")
+    lines = _route_tag_lines(path)
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise RouteError(f"{path}: not valid XML ({exc})") from None
+    if root.tag != "routes":
+        raise RouteError(f"{path}: root element is <{root.tag}>, expected <routes>")
+    records = []
+    seen: set[tuple[str, str]] = set()
+    for i, elem in enumerate(root.iter("route")):
+        line = lines[i] if i < len(lines) else 0
+        record = _parse_route(path, elem, line)
+        if (record.town, record.route_id) in seen:
+            raise RouteError(f"{path}:{line}: duplicate route id {record.route_id!r}")
+        seen.add((record.town, record.route_id))
+        records.append(record)
+    if not records:
+        raise RouteError(f"{path}: no <route> elements")
+    return records
+
+
+def _route_tag_lines(path: Path) -> list[int]:
+    """1-based line numbers of every ``<route`` start tag (ElementTree keeps none)."""
+    pattern = re.compile(r"<route[\s>/]")
+    with path.open("r", encoding="utf-8", errors="replace") as fh:
+        return [n for n, text in enumerate(fh, start=1) for _ in pattern.finditer(text)]
+
+
+def _parse_route(path: Path, elem: ET.Element, line: int) -> RouteRecord:
+    where = f"{path}:{line}"
+    route_id = elem.get("id")
+    town = elem.get("town")
+    if route_id is None or not town:
+        raise RouteError(f"{where}: <route> needs both 'id' and 'town' attributes")
+    where = f"{where}: route {route_id!r}"
+    rows = []
+    for k, wp in enumerate(elem.iter("waypoint")):
+        try:
+            rows.append([float(wp.get(name, "0.0")) for name in WAYPOINT_FIELDS])
+        except ValueError:
+            raise RouteError(f"{where}: waypoint {k} has a non-numeric attribute") from None
+        if wp.get("x") is None or wp.get("y") is None:
+            raise RouteError(f"{where}: waypoint {k} lacks x or y")
+    if len(rows) < 2:
+        raise RouteError(f"{where}: needs at least 2 waypoints, has {len(rows)}")
+    waypoints = np.asarray(rows, dtype=np.float64)
+    if not np.all(np.isfinite(waypoints)):
+        raise RouteError(f"{where}: waypoint with a non-finite coordinate")
+    weather_elem = elem.find("weather")
+    weather = dict(weather_elem.attrib) if weather_elem is not None else None
+    return RouteRecord(route_id, town, waypoints, weather, line)
+
+
+def write_route_xml(path: str | os.PathLike[str], records: Iterable[RouteRecord]) -> None:
+    """Write records as a Leaderboard route file (floats written with ``repr``, so reading
+    the file back gives the same float64 values). Written atomically."""
+    root = ET.Element("routes")
+    for record in records:
+        route = ET.SubElement(root, "route", {"id": record.route_id, "town": record.town})
+        if record.weather is not None:
+            ET.SubElement(route, "weather", dict(record.weather))
+        for row in np.asarray(record.waypoints, dtype=np.float64):
+            ET.SubElement(route, "waypoint", {
+                name: repr(float(v)) for name, v in zip(WAYPOINT_FIELDS, row, strict=True)
+            })
+    ET.indent(root, space="  ")
+    path = Path(path)
+    if path.is_dir():
+        raise RouteError(f"{path} is a directory, not a route file")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        ET.ElementTree(root).write(tmp, encoding="UTF-8", xml_declaration=True)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def record_to_spec(record: RouteRecord, net_offset: tuple[float, float]) -> RouteSpec:
+    """CARLA-frame record to a world-frame :class:`RouteSpec` (keypoints (K, 2) [m])."""
+    converted = [carla_to_world(x, y, yaw, net_offset)
+                 for x, y, yaw in record.waypoints[:, [0, 1, 5]]]
+    arr = np.asarray(converted, dtype=np.float64).reshape(-1, 3)
+    return RouteSpec(record.route_id, record.town, arr[:, :2].copy(), arr[:, 2].copy())
+
+
+def spec_to_record(spec: RouteSpec, net_offset: tuple[float, float]) -> RouteRecord:
+    """World-frame spec to a CARLA-frame record (z, pitch, roll = 0)."""
+    rows = []
+    for (x, y), yaw in zip(spec.keypoints, spec.keypoint_yaw, strict=True):
+        xc, yc, yaw_deg = world_to_carla(float(x), float(y), float(yaw), net_offset)
+        rows.append([xc, yc, 0.0, 0.0, 0.0, yaw_deg])
+    return RouteRecord(spec.route_id, spec.town, np.asarray(rows, dtype=np.float64))
+
+
+@functools.lru_cache(maxsize=64)
+def net_offset_of(net_path: str) -> tuple[float, float]:
+    """The ``netOffset`` of a SUMO net file's ``<location>`` element (read from its head)."""
+    try:
+        with open(net_path, "rb") as fh:
+            head = fh.read(NET_OFFSET_HEAD_BYTES).decode("utf-8", errors="replace")
+    except OSError as exc:
+        raise RouteError(f"{net_path}: cannot read net file ({exc.strerror})") from None
+    match = re.search(r'<location[^>]*netOffset="([-0-9.eE+]+),([-0-9.eE+]+)"', head)
+    if match is None:
+        raise RouteError(f"{net_path}: no <location netOffset=...> in the net file")
+    return float(match.group(1)), float(match.group(2))
+
+
+def offsets_from(nets: Mapping[str, str | os.PathLike[str]] | None) -> NetOffsetFn:
+    """A town -> netOffset function: from an explicit {town: net path} map when given,
+    else through the town registry."""
+    if nets is not None:
+        def from_map(town: str) -> tuple[float, float]:
+            if town not in nets:
+                raise RouteError(f"unknown town {town!r} (known here: {', '.join(sorted(nets))})")
+            return net_offset_of(str(nets[town]))
+        return from_map
+    return lambda town: net_offset_of(town_net_path(town))
+
+
+def load_routes(
+    path: str | os.PathLike[str], nets: Mapping[str, str | os.PathLike[str]] | None = None
+) -> list[RouteSpec]:
+    """Read a route file into world-frame specs. ``nets`` maps town names to net files;
+    without it towns are resolved through ``networks.registry``."""
+    offset_of = offsets_from(nets)
+    return [record_to_spec(r, offset_of(r.town)) for r in read_route_xml(path)]
+
+
+def write_routes(
+    path: str | os.PathLike[str],
+    specs: Sequence[RouteSpec],
+    nets: Mapping[str, str | os.PathLike[str]] | None = None,
+) -> None:
+    """Write world-frame specs as a CARLA-coordinate route file (towns may differ)."""
+    offset_of = offsets_from(nets)
+    write_route_xml(path, [spec_to_record(s, offset_of(s.town)) for s in specs])

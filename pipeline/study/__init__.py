@@ -1,0 +1,1 @@
+"""The paper's studies: the experiment grid, its statistics and its report."""
