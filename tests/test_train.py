@@ -208,7 +208,12 @@ def test_dataset_resolution_mismatch_cli_one_line(data: dict[str, Path], tmp_pat
 def test_closed_loop_settings_fail_early(data: dict[str, Path], tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="--val-routes"):
         _config(data, tmp_path / "a", epochs=1, validate_every=1)
+    from pipeline.evaluation.validation import closed_loop_validator
+
+    cfg = _config(data, tmp_path / "b", epochs=1, validate_every=1,
+                  val_routes=str(tmp_path / "none.xml"))
     with pytest.raises(FileNotFoundError, match="validation routes"):
-        train(_config(data, tmp_path / "b", epochs=1, validate_every=1,
-                      val_routes=str(tmp_path / "none.xml")))
+        closed_loop_validator(cfg)
+    with pytest.raises(ModelError, match="closed-loop validator"):
+        train(cfg)  # training alone cannot validate: evaluation is handed in
     assert not (tmp_path / "b").exists()  # failed before training anything

@@ -21,13 +21,13 @@ from typing import Any
 
 import numpy as np
 
+from networks.frames import world_to_ego
 from networks.geometry import MapGeometry
+from networks.routing.plan import DenseRoute, RouteSpec
+from pipeline.errors import PipelineError
+from pipeline.rollout import RolloutConfig, run_route
 from sensors import shards
 from sensors.errors import DatasetError
-from pipeline.errors import PipelineError
-from networks.routing.plan import DenseRoute, RouteSpec
-from pipeline.rollout import RolloutConfig, run_route
-from networks.frames import world_to_ego
 from sumo_bridge.snapshot import (
     EGO_TICK_MOTION_M,
     NOTHING,
@@ -419,10 +419,10 @@ def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
 
 def collect_route(job: Job, config: CollectConfig, out: Path) -> shards.ShardInfo:
     """Plan, drive and record one route; write its shard. Runs in a worker process."""
-    from pipeline.evaluation.criteria import TERMINAL_CRITERIA
-    from pipeline.expert.agent import ExpertAgent
     from networks.routing.planner import plan_route
+    from pipeline.evaluation.criteria import TERMINAL_CRITERIA
     from pipeline.evaluation.monitor import RouteMonitor
+    from pipeline.expert.agent import ExpertAgent
     from sensors.rig import SensorRig
 
     route = plan_route(job.spec)
