@@ -1,10 +1,14 @@
 """The learned driving agent: TransFuser on the rendered sensors, PID control every tick.
 
-The network runs every second tick (10 Hz at the 20 Hz simulation, as TransFuser's
-agent); the PID controllers of :mod:`model.controller` run every tick on the latest
-predicted waypoints, braking below the cvpr2021 agent's 0.1 m/s. A creep controller
-(TransFuser's 2022 agent) breaks the standstill that imitation learns: after 55 s
-standing it applies throttle for 1 s if nothing is right in front.
+As TransFuser's cvpr2021 ``transfuser_agent.py``: zero control at tick 0, the network on
+every tick up to 4 and then on every second tick (10 Hz at the 20 Hz simulation,
+:func:`network_runs`); the PID controllers of :mod:`model.controller` run every tick from
+tick 1 on the latest predicted waypoints, with ``control_pid``'s steering (no heading error
+at a standstill, its unwrapped aim angle) and its 0.1 m/s brake speed.
+
+One departure, behind its own option: a creep controller (TransFuser's 2022 agent,
+``CreepConfig.enabled``, on by default) breaks the standstill that imitation learns: after
+55 s standing it applies throttle for 1 s if nothing is right in front.
 ``sensor_resolution`` tells the rollout at which size to render.
 """
 
@@ -27,6 +31,7 @@ from networks.routing.plan import DenseRoute
 from sumo_bridge.snapshot import Control
 
 NETWORK_EVERY_TICKS = 2  # TransFuser agent: inference every 2nd tick, PID every tick
+NETWORK_EVERY_TICK_UNTIL = 4  # cvpr2021 agent: `self.step % 2 == 0 or self.step <= 4`
 # The paper's TransFuser (cvpr2021) brakes when its waypoints ask for under 0.1 m/s. The
 # 2022 agent's 0.4 (model/controller.py's default, which the expert keeps) holds a student
 # standing at a green light: its start-up waypoints there ask for 0.1-0.4 m/s.
@@ -72,19 +77,24 @@ def obstacle_ahead(lidar_bev: npt.NDArray[np.float32]) -> bool:
     return float(lidar_bev[1, r0:r1, c0:c1].sum()) >= SAFETY_BOX_MIN_POINTS
 
 
+def network_runs(tick: int) -> bool:
+    """Whether the cvpr2021 agent runs its network at ``tick`` (0 = the route's first):
+    not at tick 0 (zero control), at every tick up to 4, then at every second tick."""
+    return tick > 0 and (tick <= NETWORK_EVERY_TICK_UNTIL or tick % NETWORK_EVERY_TICKS == 0)
+
+
 class TransFuserAgent:
     """Agent protocol (model/agents.py): privileged=False, needs_sensors=True."""
 
     privileged = False
     needs_sensors = True
-    camera_every_ticks = NETWORK_EVERY_TICKS  # the network, the only camera reader, runs then
 
     def __init__(self, model: TransFuser, controller: ControllerConfig | None = None,
                  creep: CreepConfig | None = None) -> None:
         self.model = model.eval()
         self.sensor_resolution: SensorResolution = model.config.sensors
-        self.controller = WaypointController(
-            controller or ControllerConfig(brake_speed_mps=STUDENT_BRAKE_SPEED_MPS))
+        self.controller = WaypointController(controller or ControllerConfig(
+            brake_speed_mps=STUDENT_BRAKE_SPEED_MPS, cvpr2021_steering=True))
         self.creep = creep or CreepConfig()
         self.waypoints: npt.NDArray[np.float64] | None = None  # (4, 2) [m] ego frame
         self._ticks = 0
@@ -96,15 +106,24 @@ class TransFuserAgent:
         self.waypoints = None
         self._ticks = self._stuck_ticks = self._creep_left = 0
 
+    def reads_camera(self, tick: int) -> bool:
+        """Whether :meth:`act` looks at the camera at ``tick``: only when the network runs
+        (the sensor source renders it then and hands the last image in between)."""
+        return network_runs(tick)
+
     def act(self, observation: AgentInput) -> Control:
         frame = observation.sensors
         if frame is None:
             raise ValueError("TransFuserAgent needs sensors, the rollout gave none")
-        if self.waypoints is None or self._ticks % NETWORK_EVERY_TICKS == 0:
+        tick = self._ticks
+        self._ticks += 1
+        if network_runs(tick):
             self.waypoints = self.predict(frame.camera, frame.lidar_bev, frame.target_point,
                                           frame.speed_mps)
-        self._ticks += 1
-        control = self.controller.from_waypoints(self.waypoints, frame.speed_mps)
+        if self.waypoints is None:  # tick 0: the original returns zero control
+            control = Control(steer=0.0, throttle=0.0, brake=0.0)
+        else:
+            control = self.controller.from_waypoints(self.waypoints, frame.speed_mps)
         return self._creep(control, frame.speed_mps, frame.lidar_bev)
 
     def _creep(self, control: Control, speed_mps: float,

@@ -2,7 +2,8 @@
 
 Constants from TransFuser's cvpr2021 config (see ../shared/REFERENCE.md). The learned
 agent and the expert both drive through :class:`WaypointController`, so they share one
-inverse-dynamics model. Ego frame: x forward, y left; steer positive = left.
+inverse-dynamics model (the learned agent with cvpr2021's steering quirks switched on).
+Ego frame: x forward, y left; steer positive = left.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ BRAKE_SPEED_MPS = 0.4  # desired speed below this brakes (TransFuser 2022; 0.1 i
 BRAKE_RATIO = 1.1  # speed / desired above this brakes
 MAX_DELTA_MPS = 0.25  # speed error clip for the speed PID
 MAX_THROTTLE = 0.75
+STANDSTILL_MPS = 0.01  # cvpr2021 control_pid: below this speed the heading error is 0
 
 
 def clamp(value: float, low: float, high: float) -> float:
@@ -52,10 +54,17 @@ class PID:
 
 @dataclass(frozen=True, slots=True)
 class ControllerConfig:
+    """``cvpr2021_steering``: the turn PID's input as TransFuser cvpr2021's ``control_pid``
+    computes it (the learned agent's setting): no heading error below
+    :data:`STANDSTILL_MPS`, so a standing car does not wind up the integral, and the angle
+    90 deg - atan2(forward, right) without wrapping, so an aim point behind and to the left
+    steers right. Off (the expert's setting), the heading error is atan2(left, forward)."""
+
     brake_speed_mps: float = BRAKE_SPEED_MPS
     brake_ratio: float = BRAKE_RATIO
     max_delta_mps: float = MAX_DELTA_MPS
     max_throttle: float = MAX_THROTTLE
+    cvpr2021_steering: bool = False
 
     def __post_init__(self) -> None:
         if self.brake_ratio <= 1.0 or self.max_throttle <= 0.0 or self.max_throttle > 1.0:
@@ -84,7 +93,13 @@ class WaypointController:
     def from_target(self, aim: FloatArray, desired_mps: float, speed_mps: float) -> Control:
         """Steer towards an aim point (2,) [m] in the ego frame at a desired speed [m/s]."""
         cfg = self.config
-        heading_error_deg = math.degrees(math.atan2(float(aim[1]), float(aim[0])))
+        forward, left = float(aim[0]), float(aim[1])
+        if not cfg.cvpr2021_steering:
+            heading_error_deg = math.degrees(math.atan2(left, forward))
+        elif speed_mps < STANDSTILL_MPS:
+            heading_error_deg = 0.0
+        else:  # cvpr2021: degrees(pi/2 - atan2(forward, right)) to the right; left is +
+            heading_error_deg = -math.degrees(math.pi / 2.0 - math.atan2(forward, -left))
         steer = clamp(self.turn.step(heading_error_deg / 90.0), -1.0, 1.0)
         brake = desired_mps < cfg.brake_speed_mps or (
             desired_mps > 0.0 and speed_mps / desired_mps > cfg.brake_ratio

@@ -46,7 +46,6 @@ from sumo_bridge.snapshot import (
 
 AGENT_PLANNER_MIN_M = 4.0  # TransFuser cvpr2021 transfuser_agent: RoutePlanner(4.0, 50.0)
 AGENT_PLANNER_MAX_M = 50.0
-PLAN_SPACING_M = 50.0  # Leaderboard: the agent's global plan, downsampled to ~50 m
 REGION_SLACK_M = 1.0  # ours: actor regions reach this much beyond what a sensor uses
 
 
@@ -124,29 +123,34 @@ class SensorRig:
         return lidar_bev_counts(points, self.bev_config)
 
 
+def _always(tick: int) -> bool:
+    return True
+
+
 class RouteSensorSource:
     """Per-route SensorSource: call it every tick with the new snapshot."""
 
     def __init__(self, route: DenseRoute, geometry: MapGeometry, rig: SensorRig,
-                 rng: np.random.Generator, camera_every: int = 1) -> None:
+                 rng: np.random.Generator,
+                 reads_camera: Callable[[int], bool] | None = None) -> None:
         from networks.routing.plan import RoutePlanner  # the route planner TransFuser's agent uses
 
         self.route, self.geometry, self.rig = route, geometry, rig
-        self._plan = downsample_indices(route, PLAN_SPACING_M)
+        self._plan = downsample_indices(route)  # the Leaderboard's global plan
         self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
                                      AGENT_PLANNER_MAX_M)
         self._lidar = Lidar(rig.lidar_config, rng, rig.bev_window_rad,
                             rig.bev_reach_m)  # feeds the BEV only
-        # An agent that looks at the camera only every n-th call (TransFuser runs its
-        # network every 2nd tick) gets the last image in between instead of a new render.
-        self._camera_every, self._calls = camera_every, 0
+        # An agent that looks at the camera only at some calls (TransFuser runs its network
+        # every 2nd tick) gets the last image in between instead of a new render.
+        self._reads_camera, self._calls = reads_camera or _always, 0
         self._camera: npt.NDArray[np.uint8] | None = None
 
     def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
         """The actors the next call looks at: the LiDAR's (its half sweep is used again at
         the next tick's pose) and, when it renders the camera, the camera's."""
         lidar = self.rig.lidar_region(ego, EGO_TICK_MOTION_M)
-        if self._calls % self._camera_every:
+        if self._camera is not None and not self._reads_camera(self._calls):
             return lidar
         return lidar | self.rig.camera_region(ego)
 
@@ -157,7 +161,7 @@ class RouteSensorSource:
         self._lidar.step(snapshot, self.geometry)
         k = int(self._plan[self._planner.step(np.asarray(ego.position, float))])
         target = world_to_ego(self.route.points[k][None], ego.position, ego.yaw_rad)[0]
-        if self._calls % self._camera_every == 0:
+        if self._camera is None or self._reads_camera(self._calls):
             self._camera = self.rig.camera(snapshot, self.geometry)
         self._calls += 1
         return make_sensor_frame(snapshot, self.geometry, camera=self.rig.camera_config,
@@ -172,11 +176,11 @@ def sensor_source_factory(agent: Any) -> Callable[[DenseRoute, MapGeometry], Rou
     bev_px) when it has one, else 256/256. LiDAR noise is seeded per route id."""
     res = getattr(agent, "sensor_resolution", None)
     rig = SensorRig(getattr(res, "camera_px", 256), getattr(res, "bev_px", 256))
-    camera_every = int(getattr(agent, "camera_every_ticks", 1))
+    reads_camera = getattr(agent, "reads_camera", None)  # tick -> bool; else every tick
 
     def factory(route: DenseRoute, geometry: MapGeometry) -> RouteSensorSource:
         seed = zlib.crc32(route.spec.route_id.encode())
         return RouteSensorSource(route, geometry, rig, np.random.default_rng([seed, 3]),
-                                 camera_every)
+                                 reads_camera)
 
     return factory

@@ -252,15 +252,20 @@ def test_rolling_through_a_stop_sign_is_an_infraction_and_stopping_is_not():
 
 # --- lanes, route, time -------------------------------------------------------------------
 
-def test_leaving_the_road_reduces_by_the_distance_driven_outside():
+def test_leaving_the_road_counts_the_progress_made_outside():
     geo, route = make_geometry(), make_route()
     # 1 m per tick along x; x = 40..59 at y = -6 (4.4 m from the lane centre > 1.6 + 1.3)
     states = [ego(float(x), -6.0 if 40 <= x < 60 else LANE_Y) for x in range(0, 90)]
     outcome, _ = run(geo, route, states)
-    outside_m = math.hypot(1.0, 4.4) + 19.0  # the step out, then 19 steps of 1 m
+    # route progress made while outside (OutsideRouteLanesTest), not the distance travelled
+    # (the step out is 4.5 m long but gains 1 m of route): the route points 40..59 passed
+    outside_m = 20.0
     assert kinds(outcome) == [InfractionKind.OUTSIDE_LANES]
     assert outcome.events[0].distance_m == pytest.approx(outside_m)
-    assert outcome.outside_share == pytest.approx(outside_m / 200.0)
+    assert outcome.outside_m == pytest.approx(outside_m)
+    # the event's share is of the completed distance (the monitor's progress), not the route
+    completed_m = outcome.progress_pct / 100.0 * route.length_m
+    assert outcome.events[0].share == pytest.approx(outside_m / completed_m)
     assert int(outcome.path_outside.sum()) == 20
     # 2.8 m from the lane centre is still within 1.6 + 1.3: not outside
     near = [ego(float(x), -4.4 if 40 <= x < 60 else LANE_Y) for x in range(0, 90)]
@@ -272,7 +277,8 @@ def test_driving_against_the_lane_direction_is_outside_lanes_but_not_in_a_juncti
     wrong = [ego(float(x), -LANE_Y) for x in range(10, 60)]  # eastbound on the westbound lane
     outcome, _ = run(geo, route, wrong)
     assert kinds(outcome) == [InfractionKind.OUTSIDE_LANES]
-    assert outcome.events[0].distance_m == pytest.approx(49.0)
+    # route progress made while wrong-way, from the first tick (x = 11) to x = 59
+    assert outcome.events[0].distance_m == pytest.approx(48.0)
     junction = [ego(x, -LANE_Y) for x in np.arange(101.0, 109.0, 0.5)]  # internal lanes
     assert kinds(run(geo, make_route(x_start=100.0), junction)[0]) == []
     centre_line = [ego(float(x), 0.0) for x in range(10, 60)]  # straddling both lanes

@@ -66,9 +66,14 @@ def test_batch_scores_records_artefacts_and_isolates_a_failing_route(town05_rout
     assert all(r["end_reason"] == "route_deviation" for r in ok)
     assert 0.0 < summary["route_completion"] < 50.0
     assert summary["per_km"]["route_deviation"] == pytest.approx(3 / summary["km_driven"])
-    for key in ("driving_score", "route_completion", "infraction_score",
-                "driving_score_std", "lb2_infraction_score"):
+    for key in ("driving_score", "route_completion", "infraction_score", "driving_score_std"):
         assert key in summary
+    # the route that failed to plan counts, as DS 0 and RC 0, in the means over 4 runs
+    assert summary["failed_runs"]["by_status"] == {"failed_planning": 1}
+    rows = {row["route_id"]: row for row in summary["routes"]}
+    assert rows["off_the_map"]["driving_score"] == 0.0
+    assert summary["driving_score"] == pytest.approx(
+        sum(row["driving_score"] for row in rows.values()) / 4)
     saved = json.loads((out / "summary.json").read_text())
     assert saved["driving_score"] == pytest.approx(summary["driving_score"])
     assert (out / "summary.csv").read_text().startswith("seed,")
@@ -119,6 +124,25 @@ def test_a_killed_batch_resumes_with_the_unfinished_routes(town05_routes, tmp_pa
     for key, record in before.items():
         assert after[key] == record  # kept as it was, not driven again
     assert "DS %" in done.stdout
+
+
+@pytest.mark.sumo
+def test_a_rerun_drives_again_the_runs_that_failed_outside_the_agent(town05_routes, tmp_path):
+    out = tmp_path / "eval"
+    first = evaluate_routes(BASELINE, town05_routes, out=out, seeds=(0,), workers=1,
+                            rollout_config=QUIET, progress=False)
+    records = _records(out)
+    driven = next(k for k, r in records.items() if r["status"] == "ok")
+    unplanned = next(k for k, r in records.items() if r["status"] == "failed_planning")
+    lost = records[driven] | {"status": "failed_worker_died", "error": "worker process died"}
+    (out / "records" / f"{driven}.json").write_text(json.dumps(lost))
+    stale = (out / "records" / f"{unplanned}.json").stat().st_mtime_ns
+    assert evaluate_routes(BASELINE, town05_routes, out=out, seeds=(0,), workers=1,
+                           rollout_config=QUIET, progress=False)["failed_runs"]["count"] == 1
+    again = _records(out)
+    assert _without_timing(again[driven]) == _without_timing(records[driven])  # driven again
+    assert (out / "records" / f"{unplanned}.json").stat().st_mtime_ns == stale  # kept
+    assert first["failed_runs"]["count"] == 1
 
 
 def test_cli_errors_are_one_line(tmp_path):

@@ -32,28 +32,32 @@ def _record(route_id: str, seed: int, progress: float, events=(), status="ok") -
                    "wall_s": 1.0}
 
 
-def test_summary_means_routes_per_seed_then_seeds_and_skips_failed_routes(tmp_path):
+def test_summary_means_routes_per_seed_then_seeds_and_counts_failed_routes(tmp_path):
     records = [
         _record("a", 0, 100.0, [_event(InfractionKind.COLLISION_VEHICLE, 5.0)]),  # DS 60
         _record("b", 0, 50.0),  # DS 50 -> seed 0: 55
         _record("a", 1, 100.0),  # DS 100
-        _record("b", 1, 100.0, [_event(InfractionKind.RED_LIGHT, 7.0)]),  # DS 70 -> seed 1: 85
-        _record("c", 1, 0.0, status="failed_planning"),
+        _record("b", 1, 100.0, [_event(InfractionKind.RED_LIGHT, 7.0)]),  # DS 70
+        _record("c", 1, 0.0, status="failed_planning"),  # DS 0 -> seed 1: 170 / 3
     ]
     summary = write_summary(tmp_path, {"agent": "expert"}, records)
-    assert summary["driving_score"] == pytest.approx(70.0)
-    assert summary["driving_score_std"] == pytest.approx(15.0)
-    assert summary["route_completion"] == pytest.approx(87.5)  # (75 + 100) / 2
+    assert summary["driving_score"] == pytest.approx((55.0 + 170.0 / 3.0) / 2.0)
+    assert summary["driving_score_std"] == pytest.approx((170.0 / 3.0 - 55.0) / 2.0)
+    assert summary["route_completion"] == pytest.approx((75.0 + 200.0 / 3.0) / 2.0)
     assert summary["routes_ok"] == 4 and summary["routes_total"] == 5
     assert summary["routes_failed"][0]["status"] == "failed_planning"
+    assert summary["failed_runs"]["count"] == 1
+    assert summary["failed_runs"]["by_status"] == {"failed_planning": 1}
+    assert "pooled" in summary["per_km_definition"]
+    assert "failed runs" in summary["table"]
     # seed 0 drove 0.5 + 0.25 km with one vehicle collision, seed 1 drove 1.0 km
     assert summary["per_seed"]["0"]["collision_vehicle_per_km"] == pytest.approx(1 / 0.75)
     assert summary["per_km"]["red_light"] == pytest.approx(0.5)  # mean of 0 and 1 per km
     saved = json.loads((tmp_path / "summary.json").read_text())
-    assert saved["driving_score"] == pytest.approx(70.0)
+    assert saved["driving_score"] == pytest.approx(summary["driving_score"])
     rows = list(csv.DictReader((tmp_path / "summary.csv").open()))
     assert [r["seed"] for r in rows] == ["0", "1", "mean", "std"]
-    assert float(rows[2]["driving_score"]) == pytest.approx(70.0)
+    assert float(rows[2]["driving_score"]) == pytest.approx(summary["driving_score"])
     route_rows = list(csv.DictReader((tmp_path / "routes.csv").open()))
     assert len(route_rows) == 5 and route_rows[4]["status"] == "failed_planning"
 

@@ -3,6 +3,7 @@ x = 0 to 100 m, a junction lane :J_0_0 to x = 110 m, then b_0 to x = 200 m, all 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -199,7 +200,21 @@ def test_route_planner_pops_to_farthest_point_in_range() -> None:
 
 
 def test_downsampled_plan() -> None:
-    assert downsample_indices(_route(), 50.0).tolist() == [0, 50, 92, 100, 110, 150, 200]
+    # the Leaderboard's downsample_route: the start, each command change, the first point
+    # after more than 50 m travelled since the last kept one, and the end
+    assert downsample_indices(_route(), 50.0).tolist() == [0, 52, 92, 110, 162, 200]
+
+
+def test_downsampled_plan_keeps_lane_changes_and_drops_their_end() -> None:
+    route = _route()
+    commands = np.full(101, int(RoadOption.LANEFOLLOW), np.int64)
+    commands[20:25] = int(RoadOption.CHANGELANELEFT)
+    route = dataclasses.replace(route, points=route.points[:101], yaw_rad=route.yaw_rad[:101],
+                                lane_ids=route.lane_ids[:101], commands=commands,
+                                s_m=route.s_m[:101])
+    # every lane-change point is kept and resets the count; 25, where it ends, is not kept
+    # and the 50 m count runs from 24: more than 50 m travelled first at 76
+    assert downsample_indices(route).tolist() == [0, 20, 21, 22, 23, 24, 76, 100]
 
 
 def test_same_rng_same_controls_and_noise_is_seeded() -> None:

@@ -1,5 +1,5 @@
-"""The learned agent: network every 2nd tick, PID every tick, loads from a checkpoint,
-refuses wrong sensor sizes; the constant-throttle baseline."""
+"""The learned agent: the cvpr2021 agent's tick schedule and control_pid, loads from a
+checkpoint, refuses wrong sensor sizes; the constant-throttle baseline."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from model.errors import CheckpointError
 from model.transfuser import build_model
 from networks.routing.plan import RoadOption
 from sensors.frame import SensorFrame
+from sumo_bridge.snapshot import Control
 
 TINY = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
         "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
@@ -51,21 +52,30 @@ def test_student_moves_off_on_cautious_start_up_waypoints(model: torch.nn.Module
     assert WaypointController().from_waypoints(cautious, 0.0).brake == 1.0
 
 
-def test_network_every_second_tick_pid_every_tick(model: torch.nn.Module) -> None:
+def test_tick_schedule_of_the_cvpr2021_agent(model: torch.nn.Module) -> None:
+    # transfuser_agent.py: step 0 returns zero control (step < seq_len); the network runs
+    # at `step % 2 == 0 or step <= 4`; control_pid runs on every later step.
     agent = TransFuserAgent(model)
-    calls: list[int] = []
-    handle = model.register_forward_hook(lambda *_: calls.append(1))
+    ran: list[int] = []
+    handle = model.register_forward_hook(lambda *_: ran.append(tick))
     rng = np.random.default_rng(0)
     reference = WaypointController(agent.controller.config)
     try:
         agent.reset(route=None, rng=rng)  # type: ignore[arg-type]
-        for tick in range(5):
+        for tick in range(10):
             control = agent.act(_frame(rng, speed=1.0 + tick))
-            assert len(calls) == tick // 2 + 1  # ticks 0, 2, 4 run the network
+            if tick == 0:
+                assert control == Control(steer=0.0, throttle=0.0, brake=0.0)
+                continue  # no PID step either
             expected = reference.from_waypoints(agent.waypoints, 1.0 + tick)
             assert control == expected  # the PID ran this tick on the latest waypoints
     finally:
         handle.remove()
+    assert ran == [1, 2, 3, 4, 6, 8]
+    assert agent.controller.config.cvpr2021_steering  # control_pid's steering (test_controller)
+    assert agent.controller.config.brake_speed_mps == 0.1  # cvpr2021's brake_speed
+    assert [agent.reads_camera(t) for t in range(10)] == [
+        False, True, True, True, True, False, True, False, True, False]
     assert agent.privileged is False and agent.needs_sensors is True
 
 
@@ -103,6 +113,7 @@ def test_bad_checkpoints(model: torch.nn.Module, tmp_path: Path) -> None:
 
 def test_wrong_sensor_size_is_refused(model: torch.nn.Module) -> None:
     agent = TransFuserAgent(model)
+    agent.act(_frame(np.random.default_rng(0), 1.0, px=128))  # tick 0: zero control
     with pytest.raises(ValueError, match="camera is"):
         agent.act(_frame(np.random.default_rng(0), 1.0, px=128))
 
@@ -141,10 +152,12 @@ def test_creep_after_standing_unless_blocked() -> None:
     agent = TransFuserAgent(_standing_model(), creep=CreepConfig(after_ticks=6, ticks=3))
     free = _standing_frame(obstacle=False)
     controls = [agent.act(free) for _ in range(11)]
-    assert [c.brake for c in controls[:6]] == [1.0] * 6  # the net wants to stand
+    assert controls[0] == Control(steer=0.0, throttle=0.0, brake=0.0)  # tick 0
+    assert [c.brake for c in controls[1:6]] == [1.0] * 5  # the net wants to stand
     assert [c.throttle for c in controls[6:9]] == [0.4] * 3  # ticks 7-9 creep at 0.4
     assert controls[9].brake == 1.0 and controls[10].brake == 1.0  # creep over
     blocked = TransFuserAgent(_standing_model(), creep=CreepConfig(after_ticks=6, ticks=3))
-    assert all(blocked.act(_standing_frame(obstacle=True)).brake == 1.0 for _ in range(11))
+    controls = [blocked.act(_standing_frame(obstacle=True)) for _ in range(11)]
+    assert all(c.brake == 1.0 for c in controls[1:])
     off = TransFuserAgent(_standing_model(), creep=CreepConfig(enabled=False))
-    assert all(off.act(free).brake == 1.0 for _ in range(8))
+    assert [off.act(free).brake for _ in range(8)][1:] == [1.0] * 7

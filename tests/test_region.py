@@ -187,7 +187,10 @@ class _Blind:
     """A sensor-driven agent that drives a fixed pattern and keeps what it was shown."""
 
     privileged, needs_sensors = False, True
-    camera_every_ticks = 2
+
+    @staticmethod
+    def reads_camera(tick: int) -> bool:
+        return tick % 2 == 0
 
     def __init__(self) -> None:
         self.seen: list[tuple[np.ndarray, np.ndarray]] = []

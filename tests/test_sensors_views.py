@@ -83,16 +83,17 @@ def test_sensor_source_gives_the_next_plan_node_as_target() -> None:
     source = RouteSensorSource(_straight_route(), _road(), SensorRig(),
                                np.random.default_rng(0))
     frame = source(_snap((0.0, -1.75), 0.0, tick=0, speed=2.0), 0)
-    # Plan: a node every 50 m and at the command change (120 m); from x = 0 the
-    # RoutePlanner(4, 50) aims at the node after the first: 50 m ahead.
-    np.testing.assert_allclose(frame.target_point, [50.0, 0.0], atol=1e-9)
+    # Plan (the Leaderboard's downsample_route, 1 m spacing): 0, 52 (the first point past
+    # 50 m travelled), 104, 120 (the command change), 172, 199; from x = 0 the
+    # RoutePlanner(4, 50) aims at the node after the first: 52 m ahead.
+    np.testing.assert_allclose(frame.target_point, [52.0, 0.0], atol=1e-9)
     assert frame.command == RoadOption.LANEFOLLOW and frame.speed_mps == 2.0
     assert frame.camera.shape == (256, 256, 3) and frame.lidar_bev.shape == (2, 256, 256)
     assert frame.lidar_bev.dtype == np.float32 and frame.lidar_bev.max() <= 1.0
     for tick, x in enumerate(np.arange(4.0, 119.0, 4.0), start=1):  # drive along
         late = source(_snap((x, -1.75), 0.0, tick=tick), tick)
-    # At x = 116 the node at 120 m is within 4 m: the target moves to the 150 m node.
-    np.testing.assert_allclose(late.target_point, [150.0 - 116.0, 0.0], atol=1e-9)
+    # At x = 116 the node at 120 m is within 4 m: the target moves to the 172 m node.
+    np.testing.assert_allclose(late.target_point, [172.0 - 116.0, 0.0], atol=1e-9)
     assert late.command == RoadOption.LEFT
 
 
@@ -101,7 +102,7 @@ def test_sensor_source_renders_the_camera_only_on_the_ticks_the_agent_reads_it()
 
     rig = SensorRig()
     source = RouteSensorSource(_straight_route(), _road(), rig, np.random.default_rng(0),
-                               camera_every=2)
+                               reads_camera=lambda tick: tick % 2 == 0)
     snaps = [_snap((x, -1.75), 0.0, tick=t) for t, x in enumerate((0.0, 3.0, 6.0))]
     frames = [source(snap, t) for t, snap in enumerate(snaps)]
     assert frames[1].camera is frames[0].camera  # tick 1: the network does not look

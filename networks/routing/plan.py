@@ -5,6 +5,7 @@ dataset labels share, and the cursor that walks one. Positions in the world fram
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,19 +63,35 @@ class DenseRoute:
         return float(self.s_m[-1]) if len(self.s_m) else 0.0
 
 
-def downsample_indices(route: DenseRoute, spacing_m: float) -> IntArray:
-    """Dense-route indices of the sparse plan target points come from (the expert's far
-    node and the learned agent's target point share it): the first and last point, every
-    command change (lane changes are commands too) and one every ``spacing_m`` metres."""
-    cmds = route.commands
-    keep = {0, len(cmds) - 1}
-    keep.update((np.flatnonzero(np.diff(cmds) != 0) + 1).tolist())
-    last = 0.0
-    for i, s in enumerate(route.s_m):
-        if s - last >= spacing_m:
-            keep.add(i)
-            last = s
-    return np.array(sorted(keep), dtype=np.int64)
+LANE_CHANGES = frozenset({int(RoadOption.CHANGELANELEFT), int(RoadOption.CHANGELANERIGHT)})
+PLAN_SAMPLE_M = 50.0  # Leaderboard 1.0 AutonomousAgent.set_global_plan: downsample_route(.., 50)
+
+
+def downsample_indices(route: DenseRoute, sample_m: float = PLAN_SAMPLE_M) -> IntArray:
+    """Dense-route indices of the global plan an agent receives, as the Leaderboard's
+    ``downsample_route`` picks them (the expert's far node and the learned agent's target
+    point both come from it). Walking the route, a point is kept when its command is a
+    lane change; else when its command differs from the previous point's and that one was
+    no lane change (so the point where a lane change ends is not kept); else when more than
+    ``sample_m`` metres were travelled since the last kept point; else when it is the last
+    point. Every kept point resets the distance, and the step onto a kept point is not
+    counted."""
+    commands = route.commands.tolist()
+    points = route.points
+    keep: list[int] = []
+    previous: int | None = None
+    travelled = 0.0
+    for i, option in enumerate(commands):
+        if (option in LANE_CHANGES
+                or (option != previous and previous not in LANE_CHANGES)
+                or travelled > sample_m or i == len(commands) - 1):
+            keep.append(i)
+            travelled = 0.0
+        else:
+            travelled += math.hypot(points[i, 0] - points[i - 1, 0],
+                                    points[i, 1] - points[i - 1, 1])
+        previous = option
+    return np.array(keep, dtype=np.int64)
 
 
 class RoutePlanner:

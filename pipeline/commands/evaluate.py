@@ -14,12 +14,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "for every seed, headless in a process pool. Writes OUT/records/*.json (one per route "
         "and seed; a rerun resumes), OUT/routes/*.png (driven path with infractions), "
         "OUT/summary.json, OUT/summary.csv, OUT/routes.csv, and prints the paper's Tab. 5 row "
-        "(DS, RC, IS in %, failures and infractions per km; mean +- std over seeds).")
-    parser.add_argument("--agent", required=True,
+        "(DS, RC, IS in %, failures and infractions per km; mean +- std over seeds). Every "
+        "route run counts: a failed one scores DS 0 and RC 0. Infractions per km are pooled "
+        "(all events / all km driven, as Leaderboard 2.x; Leaderboard 1.0 sums per-route "
+        "rates). A rerun resumes and drives again the runs whose worker died or whose "
+        "simulation failed.")
+    parser.add_argument("--rescore", action="store_true",
+                        help="score the finished evaluation in --out again from its records "
+                        "with today's scoring rules, without driving (--agent and --routes "
+                        "are not needed)")
+    parser.add_argument("--agent",
                         help="'expert', 'baseline:constant-throttle' (straight ahead at a "
                              "fixed throttle, a floor for learned agents) or the path of a "
                              "training checkpoint (.pt)")
-    parser.add_argument("--routes", required=True, type=Path, help="route file (CARLA XML)")
+    parser.add_argument("--routes", type=Path, help="route file (CARLA XML)")
     parser.add_argument("--town", default=None,
                         help="run every route on this town instead of the one the file names "
                         "(e.g. a CARLA map imported under another name)")
@@ -48,21 +56,29 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from pipeline.evaluation.batch import evaluate_routes
+    from pipeline.evaluation.batch import evaluate_routes, rescore
     from pipeline.rollout import RolloutConfig
 
-    rollout = RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians)
-    if args.scenario_rate is not None:
-        rollout = replace(rollout, scenario_rate_per_km=args.scenario_rate)
-    summary = evaluate_routes(
-        args.agent, args.routes, out=args.out, seeds=tuple(args.seeds), workers=args.workers,
-        town=args.town, video=args.video, export_sumo=args.export_sumo,
-        rollout_config=rollout, progress=not args.no_progress, backend=args.backend,
-        address=args.address)
+    if args.rescore:
+        summary = rescore(args.out)
+    else:
+        if args.agent is None or args.routes is None:
+            raise ValueError("evaluate needs --agent and --routes (or --rescore with --out)")
+        rollout = RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians)
+        if args.scenario_rate is not None:
+            rollout = replace(rollout, scenario_rate_per_km=args.scenario_rate)
+        summary = evaluate_routes(
+            args.agent, args.routes, out=args.out, seeds=tuple(args.seeds),
+            workers=args.workers, town=args.town, video=args.video,
+            export_sumo=args.export_sumo, rollout_config=rollout,
+            progress=not args.no_progress, backend=args.backend, address=args.address)
     print(summary["table"])
     failed = summary["routes_failed"]
-    print(f"{summary['routes_ok']} of {summary['routes_total']} route runs scored, "
-          f"{summary['km_driven']:.2f} km driven per seed; summary: {args.out / 'summary.json'}")
+    failures = summary["failed_runs"]["count"]
+    counted = f" ({failures} failed, each counted as DS 0)" if failures else ""
+    print(f"{summary['routes_ok']} of {summary['routes_total']} route runs drove to an "
+          f"end{counted}, {summary['km_driven']:.2f} km driven per seed; summary: "
+          f"{args.out / 'summary.json'}")
     for row in failed:
         print(f"  failed {row['key']}: {row['status']}: {row['error']}")
     from networks.routing.road_graph import OFFROAD_M

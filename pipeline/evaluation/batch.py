@@ -81,7 +81,8 @@ def evaluate_routes(
     """Evaluate ``agent`` ("expert" or a checkpoint path) on every route of ``routes`` for
     every seed; returns the summary (also written to OUT/summary.json): driving_score,
     route_completion, infraction_score [%] (mean over routes and seeds), their *_std over
-    seeds, per-km rates, LB 2.x IS, and one row per (route, seed) under "routes"."""
+    seeds, every run counted (a failed one as DS 0, RC 0: ``failed_runs``), pooled per-km
+    rates, and one row per (route, seed) under "routes"."""
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if not seeds:
@@ -100,7 +101,7 @@ def evaluate_routes(
     run["seeds"] = sorted(set(seeds))
     tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo)
              for seed in sorted(set(seeds)) for i, spec in enumerate(specs)]
-    done = {p.stem for p in (out / "records").glob("*.json")}
+    done = finished_keys(out / "records")
     todo = [t for t in tasks if t.key not in done]
     if len(todo) < len(tasks):
         log.info("resuming: %d of %d (route, seed) pairs already done", len(tasks) - len(todo),
@@ -108,6 +109,39 @@ def evaluate_routes(
     _run_all(todo, workers, progress, backend, address)
     records = load_records(out / "records", [t.key for t in tasks])
     return write_summary(out, run, records)
+
+
+def rescore(out: Path) -> dict[str, Any]:
+    """Score a finished evaluation again from its records with today's scoring, without
+    driving: rewrites OUT/summary.json, summary.csv and routes.csv; returns the summary."""
+    out = Path(out)
+    path = out / RUN_FILE
+    if not path.is_file():
+        raise PipelineError(f"{out} holds no evaluation (no {RUN_FILE})")
+    try:
+        run = json.loads(path.read_text())
+    except ValueError as exc:
+        raise PipelineError(f"{path} is corrupt: {exc}") from None
+    keys = sorted(p.stem for p in (out / "records").glob("*.json"))
+    records = load_records(out / "records", keys)
+    records.sort(key=lambda r: (int(r.get("seed", 0)), int(r.get("index", 0)), str(r.get("key"))))
+    if not records:
+        raise PipelineError(f"{out} holds no records to score")
+    return write_summary(out, run, records)
+
+
+def finished_keys(records_dir: Path) -> set[str]:
+    """Keys of the records a rerun keeps: all but the runs that failed for a reason outside
+    the agent (RETRY_STATUSES) and records that cannot be read, which run again."""
+    keys = set()
+    for path in records_dir.glob("*.json"):
+        try:
+            status = json.loads(path.read_text()).get("status")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if status not in RETRY_STATUSES:
+            keys.add(path.stem)
+    return keys
 
 
 def load_specs(routes: Path, town: str | None) -> list[RouteSpec]:
@@ -194,6 +228,11 @@ FAILURE_STATUS: tuple[tuple[type[BaseException], str], ...] = (
 )
 
 
+# failures a rerun on the same --out drives again: the worker or the simulation failed, not
+# the agent or the route (those would fail again the same way)
+RETRY_STATUSES = frozenset({"failed_worker_died", "failed_simulation"})
+
+
 def run_task(task: EvalTask) -> str:
     """Drive one (route, seed) pair and write its record; returns its status. Runs in a
     worker process. Errors listed in FAILURE_STATUS are recorded, not raised."""
@@ -273,7 +312,7 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
     return _base_record(task) | {
         "status": "ok", "error": None, "length_m": route.length_m,
         "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),
-        "progress_pct": outcome.progress_pct, "outside_share": outcome.outside_share,
+        "progress_pct": outcome.progress_pct, "outside_m": outcome.outside_m,
         # the monitor's reason; without one the rollout stopped at a configured max_time_s
         "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,
         "sim_time_s": result.sim_time_s, "wall_s": result.wall_s,

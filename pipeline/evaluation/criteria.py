@@ -67,7 +67,7 @@ class InfractionKind(enum.StrEnum):
     COLLISION_STATIC = "collision_static"
     RED_LIGHT = "red_light"
     STOP_SIGN = "stop_sign"
-    OUTSIDE_LANES = "outside_lanes"  # off-road or wrong-way driving; reduces RC
+    OUTSIDE_LANES = "outside_lanes"  # off-road or wrong-way driving; lowers IS
     ROUTE_DEVIATION = "route_deviation"  # ends the route
     AGENT_BLOCKED = "agent_blocked"  # ends the route
     ROUTE_TIMEOUT = "route_timeout"  # ends the route
@@ -84,7 +84,8 @@ class InfractionEvent:
     position (x, y) [m] ego centre at the event; other_id the actor or static element hit
     ("" if none); distance_m: kind-specific (distance from the route for ROUTE_DEVIATION,
     distance driven outside lanes for OUTSIDE_LANES, 0 otherwise); share: OUTSIDE_LANES' share
-    of the route length driven outside lanes [0, 1]; speed_mps ego speed at the event.
+    of the completed route distance driven outside lanes [0, 1]; speed_mps ego speed at the
+    event.
     message is for display only; never parse it.
     """
 
@@ -369,14 +370,17 @@ class StopSign(Criterion):
 class OutsideLanes(Criterion):
     """Off-road (centre farther than width / 2 + 1.3 m from every driving lane centreline) or
     wrong-way (every lane under the ego points 150..210 deg away from its heading, outside
-    junctions). Accumulates the distance driven so; one event at the end of the route with its
-    share of the route length (as Leaderboard 1.0, which reduces RC by that share), placed
-    where the ego first left the lanes."""
+    junctions). Accumulates the route progress made so (scenario_runner's
+    OutsideRouteLanesTest); one event at the end of the route with its share of the completed
+    route distance, the p of Leaderboard 1.0's IS factor 1 - p / 100, placed where the ego
+    first left the lanes."""
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         super().__init__(geometry, route)
         self._index = lane_index(geometry)
-        self.outside_m = 0.0
+        self.outside_m = 0.0  # route progress [m] made while outside lanes
+        self.completed_m = 0.0  # route progress [m] made in all, inside lanes or not
+        self._progress_s: float | None = None  # route progress at the last tick
         self.outside_now = False
         self._first: EgoTick | None = None  # where the ego first left the lanes
         self._first_tick = True
@@ -394,22 +398,29 @@ class OutsideLanes(Criterion):
         if tick.step_m > 0.0 or self._first_tick:  # standing still cannot change the answer
             self.outside_now = self._is_outside(tick)
             self._first_tick = False
+        progress_s = float(self.route.s_m[tick.route_index])
+        # the first tick sets the baseline: progress starts where the ego is first seen
+        gained_m = 0.0 if self._progress_s is None else progress_s - self._progress_s
+        self._progress_s = progress_s
+        self.completed_m += gained_m
         if self.outside_now:
-            self.outside_m += tick.step_m
+            self.outside_m += gained_m
             if self._first is None:
                 self._first = tick
         return ()
 
     @property
     def share(self) -> float:
-        return min(1.0, self.outside_m / max(self.route.length_m, 1e-6))
+        """Share [0, 1] of the completed route distance made outside lanes."""
+        return min(1.0, self.outside_m / self.completed_m) if self.completed_m > 0.0 else 0.0
 
     def finish(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
         if self.outside_m <= 0.0:
             return ()
         first = self._first or tick
         return (first.event(InfractionKind.OUTSIDE_LANES,
-                            f"{self.outside_m:.1f} m outside lanes ({100 * self.share:.1f} %)",
+                            f"{self.outside_m:.1f} m outside lanes ({100 * self.share:.1f} % of "
+                            f"the completed route)",
                             distance_m=self.outside_m, share=self.share),)
 
 

@@ -14,6 +14,7 @@ from typing import Any
 from pipeline.errors import PipelineError
 from pipeline.evaluation.criteria import InfractionKind
 from pipeline.evaluation.scoring import (
+    PER_KM_DEFINITION,
     RATE_COLUMNS,
     SCORE_NAMES,
     RouteTally,
@@ -66,11 +67,21 @@ def event_counts(record: Mapping[str, Any]) -> dict[InfractionKind, int]:
 
 
 def record_tally(record: Mapping[str, Any]) -> RouteTally:
-    """What scoring needs of a successful record."""
-    return RouteTally(route_id=str(record["route_id"]), seed=int(record["seed"]),
-                      length_m=float(record["length_m"]),
+    """What scoring needs of a record: its drive, or for a failed run (status other than
+    "ok") the failure, which scores RC 0 and DS 0. Records written before ``outside_m``
+    existed give it as ``outside_share`` of the route length."""
+    route_id, seed = str(record["route_id"]), int(record["seed"])
+    if record.get("status") != "ok":
+        return RouteTally(route_id=route_id, seed=seed,
+                          length_m=float(record.get("length_m") or 0.0), progress_pct=0.0,
+                          failure=str(record.get("status") or "failed"))
+    length_m = float(record["length_m"])
+    outside_m = record.get("outside_m")
+    if outside_m is None:
+        outside_m = float(record["outside_share"]) * length_m
+    return RouteTally(route_id=route_id, seed=seed, length_m=length_m,
                       progress_pct=min(100.0, float(record["progress_pct"])),
-                      outside_share=float(record["outside_share"]), counts=event_counts(record))
+                      outside_m=float(outside_m), counts=event_counts(record))
 
 
 def route_row(record: Mapping[str, Any]) -> dict[str, Any]:
@@ -78,24 +89,25 @@ def route_row(record: Mapping[str, Any]) -> dict[str, Any]:
     row = {k: record.get(k) for k in ("key", "route_id", "town", "seed", "status", "error",
                                       "length_m", "end_reason", "sim_time_s", "wall_s",
                                       "keypoint_offroad_m")}
+    score = score_route(record_tally(record))
+    row |= {name: getattr(score, name) for name in SCORE_NAMES}
     if record.get("status") == "ok":
-        score = score_route(record_tally(record))
-        row |= {name: getattr(score, name) for name in SCORE_NAMES}
         counts = event_counts(record)
         row |= {kind.value: counts.get(kind, 0) for kind in InfractionKind}
     return row
 
 
 def build_summary(run: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Global scores over the successful records (mean over routes per seed, then mean and
-    std over seeds) plus the per-route rows. PipelineError if every route failed."""
+    """Global scores over every record, a failed run counting as DS 0 and RC 0 (mean over
+    routes per seed, then mean and std over seeds), plus the per-route rows and the failed
+    runs by status. PipelineError if every route failed."""
     ok = [r for r in records if r.get("status") == "ok"]
     failed = [r for r in records if r.get("status") != "ok"]
     if not ok:
         first = failed[0] if failed else {}
         raise PipelineError(f"all {len(records)} evaluated routes failed; first: route "
                             f"{first.get('route_id')}: {first.get('error')}")
-    stats = summarize_seeds([record_tally(r) for r in ok])
+    stats = summarize_seeds([record_tally(r) for r in records])
     mean, std = stats["mean"], stats["std"]
     summary: dict[str, Any] = {"format": SUMMARY_FORMAT, **run}
     for name in SCORE_NAMES:
@@ -108,6 +120,12 @@ def build_summary(run: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) 
     summary["routes_ok"] = len(ok)
     summary["routes_failed"] = [{"key": r["key"], "status": r["status"], "error": r["error"]}
                                 for r in failed]
+    by_status: dict[str, int] = {}
+    for r in failed:
+        by_status[str(r["status"])] = by_status.get(str(r["status"]), 0) + 1
+    summary["failed_runs"] = {"count": len(failed), "by_status": dict(sorted(by_status.items())),
+                              "scored_as": "DS 0, RC 0, IS 100"}
+    summary["per_km_definition"] = PER_KM_DEFINITION
     summary["mean"], summary["std"] = mean, std
     summary["per_seed"] = {str(k): v for k, v in stats["per_seed"].items()}
     summary["routes"] = [route_row(r) for r in records]

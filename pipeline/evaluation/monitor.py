@@ -82,7 +82,7 @@ class RouteProgress:
 
     @property
     def completion_pct(self) -> float:
-        """Route completion [%] before the outside-lanes reduction; 100 once completed."""
+        """Route completion [%] (route progress); 100 once completed."""
         if self.completed:
             return 100.0
         return 100.0 * float(self._s[self.index]) / max(self.length_m, 1e-6)
@@ -92,15 +92,15 @@ class RouteProgress:
 class RouteOutcome:
     """What a monitored route produced.
 
-    progress_pct [%] route completion before the outside-lanes reduction; outside_share
-    [0, 1] share of the route length driven outside lanes; path (T, 2) [m] ego centre per
+    progress_pct [%] route completion (progress); outside_m [m] route progress made outside
+    the route's lanes (Leaderboard 1.0's off-lane distance); path (T, 2) [m] ego centre per
     tick; path_outside (T,) whether each tick was outside lanes; end_reason the reason the
     monitor ended the route ("" if it did not)."""
 
     route_id: str
     length_m: float
     progress_pct: float
-    outside_share: float
+    outside_m: float
     events: tuple[InfractionEvent, ...]
     end_reason: str
     ticks: int
@@ -190,7 +190,7 @@ class RouteMonitor:
             route_id=self._route.spec.route_id,
             length_m=self._route.length_m,
             progress_pct=self._progress.completion_pct,
-            outside_share=outside[0].share if outside else 0.0,
+            outside_m=outside[0].outside_m if outside else 0.0,
             events=tuple(events),
             end_reason=self.end_reason,
             ticks=len(self._path),

@@ -23,7 +23,13 @@ import numpy.typing as npt
 from model.agents import AgentInput
 from model.controller import WaypointController, clamp
 from networks.geometry import MapGeometry
-from networks.routing.plan import DenseRoute, RoadOption, RoutePlanner, downsample_indices
+from networks.routing.plan import (
+    PLAN_SAMPLE_M,
+    DenseRoute,
+    RoadOption,
+    RoutePlanner,
+    downsample_indices,
+)
 from pipeline.expert.hazards import Hazards, RouteIndex
 from pipeline.expert.nudge import Nudger
 from pipeline.expert.nudge import actor_radius_m as nudge_radius_m
@@ -41,7 +47,7 @@ class ExpertConfig:
     near_max_m: float = 50.0
     far_min_m: float = 7.5
     far_max_m: float = 25.0
-    far_spacing_m: float = 50.0  # downsampled plan: a point every 50 m and at each change
+    far_spacing_m: float = PLAN_SAMPLE_M  # the Leaderboard's downsampled global plan
     cruise_mps: float = 7.0
     turn_mps: float = 4.0
     turn_far_deg: float = 45.0

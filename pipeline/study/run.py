@@ -400,9 +400,9 @@ def _set_seeds(config: StudyConfig, batch: EvalBatch) -> list[tuple[str, EvalSet
 
 
 def _records(where: Path) -> list[dict[str, Any]]:
-    """The evaluation's successful records, in route order."""
-    records = [json.loads(p.read_text()) for p in sorted((where / "records").glob("*.json"))]
-    return [r for r in records if r.get("status") == "ok"]
+    """The evaluation's records, in route order; a failed run is among them and scores DS 0
+    (pipeline.evaluation.scoring), as every run counts on the Leaderboard."""
+    return [json.loads(p.read_text()) for p in sorted((where / "records").glob("*.json"))]
 
 
 def _route_ds(record: Mapping[str, Any]) -> float:
