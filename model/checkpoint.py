@@ -8,10 +8,8 @@ also holds optimizer (state dict) and train_config (plain dict).
 
 from __future__ import annotations
 
-import os
 import pickle
 import re
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -20,22 +18,26 @@ import torch
 from model.config import ModelConfig
 from model.errors import CheckpointError
 from model.transfuser import TransFuser, build_model
+from networks.files import replace_into, temporary_sibling
 
 FORMAT = "sumodrive-checkpoint/1"
 REQUIRED_KEYS = ("format", "model_config", "model", "epoch")
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    """``torch.save`` to a temporary file beside ``path``, then ``os.replace`` it in place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    """``torch.save`` to a temporary file beside ``path``, then rename it in place. A write
+    that fails (a full disk: torch reports it as a RuntimeError of its zip writer) raises
+    CheckpointError naming the file; nothing half-written is left behind."""
+    tmp = temporary_sibling(path)
     try:
         torch.save({"format": FORMAT, **payload}, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        replace_into(tmp, path)
+    except RuntimeError as exc:
+        raise CheckpointError(f"cannot write checkpoint {path}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                              ) from None
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _load_failure(exc: Exception) -> str:

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
+from networks.files import load_yaml
+from sensors.config import MAX_SENSOR_PX
 
 LEARNING_RATE = 1e-4  # TransFuser paper
 WEIGHT_DECAY = 0.01  # TransFuser paper
@@ -44,8 +45,10 @@ class SensorResolution:
     bev_px: int
 
     def __post_init__(self) -> None:
-        if self.camera_px < 32 or self.bev_px < 32:
-            raise ValueError(f"sensor resolution {self.camera_px}/{self.bev_px} px below 32")
+        if not 32 <= min(self.camera_px, self.bev_px) <= max(self.camera_px,
+                                                              self.bev_px) <= MAX_SENSOR_PX:
+            raise ValueError(f"sensor resolution {self.camera_px}/{self.bev_px} px outside "
+                             f"32..{MAX_SENSOR_PX}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,10 +159,7 @@ def load_preset(name_or_path: str | Path) -> ModelConfig:
             raise ValueError(f"unknown model preset '{name_or_path}' (have {preset_names()})")
     if not path.is_file():
         raise FileNotFoundError(f"model config {path} not found")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"model config {path} is not valid YAML: {exc}") from None
+    data = load_yaml(path)  # bounded: no aliases, no deep nesting, at most 1 MB
     if not isinstance(data, Mapping):
         raise ValueError(f"model config {path} must be a mapping")
     data = dict(data)

@@ -24,7 +24,7 @@ from torch.utils.data import Dataset
 from model.config import NUM_WAYPOINTS, SensorResolution
 from model.inputs import bev_counts_to_input, camera_to_input
 from sensors.errors import DatasetError
-from sensors.shards import OPTIONAL_KEYS, read_manifest, still_frames
+from sensors.shards import OPTIONAL_KEYS, read_manifest, shard_problem, still_frames
 
 TRAIN_KEYS = ("camera", "lidar_bev", "waypoints", "target_point", "speed", "command")
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # zip local file header (PKWARE APPNOTE 4.3.7)
@@ -143,8 +143,9 @@ class DrivingDataset(Dataset):
             path, frames = self.root / "shards" / str(entry["file"]), int(entry["frames"])
         except (TypeError, KeyError, ValueError):
             raise DatasetError(f"{self.root}: bad shard entry {entry!r} in manifest") from None
-        if not path.is_file():
-            raise DatasetError(f"{self.root}: shard {path.name} listed in the manifest is missing")
+        problem = shard_problem(self.root, entry)  # SHA-256 (or zip CRCs): no silent rot
+        if problem is not None:
+            raise DatasetError(f"{self.root}: {problem}")
         arrays = map_npz(path)
         _check_shapes(path, arrays, frames, self.sensors)
         return ShardRef(path, frames)

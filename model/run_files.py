@@ -5,10 +5,11 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from networks.files import atomic_write_text, replace_into, temporary_sibling
 
 COLUMNS = ("epoch", "train_loss", "val_loss", "val_ds", "val_rc", "val_is", "seconds")
 
@@ -20,9 +21,7 @@ def write_metrics_csv(path: Path, history: Sequence[dict[str, Any]]) -> None:
     writer.writeheader()
     for row in history:
         writer.writerow({k: _cell(row.get(k)) for k in COLUMNS})
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(buffer.getvalue())
-    os.replace(tmp, path)
+    atomic_write_text(path, buffer.getvalue())
 
 
 def read_metrics_csv(path: Path) -> list[dict[str, float]]:
@@ -43,10 +42,13 @@ def write_loss_plot(path: Path, history: Sequence[dict[str, Any]]) -> None:
     import matplotlib.pyplot as plt
 
     fig = loss_figure(history)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
+    tmp = temporary_sibling(path)
+    try:
+        fig.savefig(tmp)
+        replace_into(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
 
 
 def loss_figure(history: Sequence[dict[str, Any]]) -> Any:

@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from networks.files import atomic_write_json
 from networks.routing.plan import RoadOption
-from sensors.shards import FORMAT, atomic_write_json, command_counts, write_shard
+from sensors.shards import FORMAT, command_counts, write_shard
 
 WAYPOINT_DT_S = 0.5  # recorded frames are 0.5 s apart (2 Hz)
 
@@ -58,9 +59,10 @@ def write_synthetic_dataset(
     for index in range(shards):
         arrays = synthetic_shard(frames, camera_px, bev_px, rng, standing_share)
         name = f"{index:05d}_Synthetic_{index}.npz"
-        write_shard(root / "shards" / name, arrays)
+        digest = write_shard(root / "shards" / name, arrays)
         entries.append({"route_id": str(index), "town": "Synthetic", "file": name,
-                        "frames": frames, "commands": command_counts(arrays["command"])})
+                        "frames": frames, "commands": command_counts(arrays["command"]),
+                        "sha256": digest})
     manifest = {"format": FORMAT, "config": {"image_px": camera_px, "bev_px": bev_px},
                 "seed": seed, "versions": {}, "shards": entries}
     atomic_write_json(root / "manifest.json", manifest)

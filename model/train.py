@@ -55,6 +55,7 @@ from model.errors import CheckpointError, ModelError
 from model.resume import changed_setting
 from model.run_files import write_loss_plot, write_metrics_csv
 from model.transfuser import build_model
+from networks.files import OutputLock
 
 log = logging.getLogger(__name__)
 
@@ -176,6 +177,17 @@ def train(cfg: TrainConfig, validate: Validator | None = None) -> list[dict[str,
 
 def _train(cfg: TrainConfig, ctx: DistContext,
            validate: Validator | None) -> list[dict[str, Any]]:
+    run = Path(cfg.out)
+    if run.exists() and not run.is_dir():
+        raise ModelError(f"--out {run} is a file, not a run folder")
+    if not ctx.is_main:  # rank 0 alone writes the run, so it alone holds the folder
+        return _train_run(cfg, ctx, None)
+    with OutputLock(run, "training"):
+        return _train_run(cfg, ctx, validate)
+
+
+def _train_run(cfg: TrainConfig, ctx: DistContext,
+               validate: Validator | None) -> list[dict[str, Any]]:
     evaluate = validate if cfg.validate_every and ctx.is_main else None
     trainer = make_trainer(cfg)
     run = Path(cfg.out)

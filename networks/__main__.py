@@ -12,7 +12,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from networks.errors import NetworkError
+from networks.errors import SumodriveError, one_line
 from networks.geometry import JunctionKind
 
 _KIND_ABBREV = {JunctionKind.TRAFFIC_LIGHT: "tls", JunctionKind.ALLWAY_STOP: "allstop",
@@ -136,8 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args))
-    except (NetworkError, ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except (SumodriveError, ValueError, OSError) as exc:
+        print(f"error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

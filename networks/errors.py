@@ -31,3 +31,13 @@ class TownNameError(NetworkError):
 
 class RouteError(SumodriveError):
     """A route file or route that cannot be read or planned."""
+
+
+def one_line(exc: BaseException) -> str:
+    """An error as one line: an OSError as 'what: path' (its strerror and file names), any
+    other as the first line of its message."""
+    if isinstance(exc, OSError) and exc.strerror:
+        names = [str(n) for n in (exc.filename, exc.filename2) if n is not None]
+        return ": ".join([exc.strerror, *names])
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

@@ -12,7 +12,9 @@ import sys
 from pathlib import Path
 
 from networks.errors import NetFileError
+from networks.files import atomic_write_json, refuse_xml_entities
 
+TOOL_TIMEOUT_S = 900.0  # CARLA's largest map converts in ~1 min here; a bomb runs for hours
 # Pedestrian infrastructure options shared by every conversion that wants walkers.
 PEDESTRIAN_OPTIONS = ("--crossings.guess", "true", "--walkingareas", "true")
 # Keep SUMO's geometry deterministic and comparable to CARLA's: no turnarounds except at
@@ -67,10 +69,7 @@ def version() -> str:
         pass
     out = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
     found = out.stdout.splitlines()[0].strip() if out.stdout else "unknown"
-    memo.parent.mkdir(parents=True, exist_ok=True)
-    tmp = memo.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({"stamp": stamp, "version": found}))
-    os.replace(tmp, memo)
+    atomic_write_json(memo, {"stamp": stamp, "version": found})
     return found
 
 
@@ -81,8 +80,15 @@ def _last_error(stderr: str) -> str:
 
 
 def run(tool: str, args: list[str], what: str) -> None:
-    """Run netconvert/polyconvert; a failure becomes one-line :class:`NetFileError`."""
-    proc = subprocess.run([_tool(tool), *args], capture_output=True, text=True)
+    """Run netconvert/polyconvert; a failure, or a run longer than ``SUMODRIVE_TOOL_TIMEOUT_S``
+    (default TOOL_TIMEOUT_S), becomes one-line :class:`NetFileError`."""
+    timeout_s = float(os.environ.get("SUMODRIVE_TOOL_TIMEOUT_S", TOOL_TIMEOUT_S))
+    try:
+        proc = subprocess.run([_tool(tool), *args], capture_output=True, text=True,
+                              timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise NetFileError(f"{tool} took more than {timeout_s:g} s on {what}; stopped "
+                           "(SUMODRIVE_TOOL_TIMEOUT_S sets the limit)") from None
     if proc.returncode != 0:
         raise NetFileError(f"{tool} rejected {what}: {_last_error(proc.stderr)}")
 
@@ -99,7 +105,9 @@ def _typemap(name: str) -> Path | None:
 def convert_source(
     source: str, src: Path, net: Path, poly: Path, *, guess_sidewalks: bool
 ) -> None:
-    """Turn a user's map (``opendrive``, ``sumo-net`` or ``osm``) into ``net`` (+ ``poly``)."""
+    """Turn a user's map (``opendrive``, ``sumo-net`` or ``osm``) into ``net`` (+ ``poly``).
+    A map that declares XML entities is refused before any parser sees it."""
+    refuse_xml_entities(src)
     ped = ["--sidewalks.guess", "true", *PEDESTRIAN_OPTIONS] if guess_sidewalks else []
     if source == "sumo-net" and not guess_sidewalks:
         from networks.geometry_build import read_net

@@ -4,7 +4,7 @@ Built-in towns are YAML specs in ``networks/specs/``; their nets are built on fi
 into :func:`cache_dir` under a key that hashes the spec, the builder version and the
 netconvert version, so editing a spec rebuilds it. User towns are imported once into
 :func:`data_home` ``/towns/NAME/``. :func:`load_geometry` caches the derived
-:class:`MapGeometry` in memory and as a pickle on disk keyed by the net's content.
+:class:`MapGeometry` in memory and on disk (data, not a pickle) keyed by the net's content.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import logging
 import os
-import pickle
 import re
 import shutil
 import tempfile
@@ -25,12 +25,15 @@ from typing import Literal
 
 from networks import netconvert
 from networks.errors import NetFileError, TownNameError, UnknownTownError
+from networks.files import atomic_write_json
 from networks.geometry import MapGeometry
 from networks.geometry_build import build_geometry, read_net
+from networks.geometry_store import GeometryStoreError, load_geometry_file, save_geometry
 
 Source = Literal["built-in", "opendrive", "sumo-net", "osm"]
 SPEC_DIR = Path(__file__).resolve().parent / "specs"
 GEOMETRY_VERSION = "3"  # bump when geometry_build changes what it derives
+log = logging.getLogger(__name__)
 _TOWN_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
 _GEOMETRY: dict[str, MapGeometry] = {}
 
@@ -141,32 +144,33 @@ def town_net_path(town: str) -> str:
     return str(town_files(town).net_path)
 
 
-def _geometry_pickle(files: TownFiles) -> Path:
+def _geometry_file(files: TownFiles) -> Path:
     h = hashlib.sha256(files.name.encode() + GEOMETRY_VERSION.encode())
     h.update(files.net_path.read_bytes())
     if files.poly_path is not None and files.poly_path.is_file():
         h.update(files.poly_path.read_bytes())
-    return cache_dir() / "geometry" / f"{files.name}-{h.hexdigest()[:16]}.pkl"
+    return cache_dir() / "geometry" / f"{files.name}-{h.hexdigest()[:16]}.npz"
 
 
 def load_geometry(name: str) -> MapGeometry:
-    """The town's :class:`MapGeometry`, from memory, then the on-disk pickle, then built."""
+    """The town's :class:`MapGeometry`, from memory, then the on-disk store (data, not a
+    pickle: :mod:`networks.geometry_store`), then built. A stored file that does not load
+    (truncated, planted, of an older format) is built again and replaced."""
     if name in _GEOMETRY:
         return _GEOMETRY[name]
     files = town_files(name)
     if not files.net_path.is_file():
         raise NetFileError(f"net file of town {name!r} is missing: {files.net_path}")
-    pkl = _geometry_pickle(files)
-    if pkl.is_file():
-        with open(pkl, "rb") as handle:
-            geometry = pickle.load(handle)
-    else:
+    stored = _geometry_file(files)
+    geometry = None
+    if stored.is_file():
+        try:
+            geometry = load_geometry_file(stored)
+        except GeometryStoreError as exc:
+            log.warning("%s; building the geometry again", exc)
+    if geometry is None:
         geometry = build_geometry(name, files.net_path, files.poly_path)
-        pkl.parent.mkdir(parents=True, exist_ok=True)
-        tmp = pkl.with_suffix(f".{os.getpid()}.tmp")
-        with open(tmp, "wb") as handle:
-            pickle.dump(geometry, handle, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, pkl)
+        save_geometry(geometry, stored)
     _GEOMETRY[name] = geometry
     return geometry
 
@@ -210,7 +214,7 @@ def import_town(
         read_net(net)  # validates the result: a net with lanes
         meta = {"source": source, "original": str(src.resolve()),
                 "guess_sidewalks": guess_sidewalks}
-        (tmp / "town.json").write_text(json.dumps(meta, indent=1))
+        atomic_write_json(tmp / "town.json", meta)
         final = root / name
         if final.exists():
             shutil.rmtree(final)

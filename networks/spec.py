@@ -31,9 +31,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from networks.errors import SpecError
+from networks.files import load_yaml
 
 JUNCTION_TYPES = ("traffic_light", "allway_stop", "priority_stop", "priority",
                   "right_before_left")
@@ -313,9 +312,9 @@ def parse_spec(raw: Any, where: str) -> TownSpec:
 def load_spec(path: Path) -> TownSpec:
     """Read and expand a spec file; malformed YAML or content raises :class:`SpecError`."""
     try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise SpecError(f"{path.name}: invalid YAML: {str(exc).splitlines()[0]}") from None
+        raw = load_yaml(path)
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     except OSError as exc:
         raise SpecError(f"cannot read spec {path}: {exc}") from None
     try:

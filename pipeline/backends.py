@@ -29,17 +29,20 @@ cluster every node needs sumodrive installed (same version) and the towns availa
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import logging
 import multiprocessing
 import os
 import shutil
+import signal
 import socket
 import tempfile
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import IO, Any, TypeVar
 
 from pipeline.errors import PipelineError
 
@@ -131,9 +134,41 @@ def _run_inline(fn: Callable[..., R], jobs: Sequence[J], out: Path | None) -> It
 _SPAWN = multiprocessing.get_context("spawn")
 
 
-def _init_pool_worker() -> None:
+PARENT_POLL_S = 0.5  # how often a pool worker checks that the process that made it lives
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _init_pool_worker(parent: int) -> None:
+    """Set up a pool worker made by process ``parent`` (passed in: if the parent died while
+    this worker was still starting, the worker's parent id is already another one)."""
     for key, value in WORKER_THREADS_ENV.items():
         os.environ.setdefault(key, value)
+    _die_with_parent(parent)
+
+
+def _die_with_parent(parent: int) -> None:
+    """End this worker once its parent is gone (killed with -9 or -TERM, it cannot stop its
+    pool; orphaned workers drove the queued routes on, wrote into the output folder and then
+    idled for good). On Linux the kernel sends SIGKILL at once (PR_SET_PDEATHSIG: the pool
+    spawns its workers from the thread that submits, which lives as long as the run); a
+    daemon thread that sees the parent id change covers other systems and a parent that
+    died before this ran, within PARENT_POLL_S of a moment the worker holds no C call."""
+    import ctypes
+    import ctypes.util
+    import threading
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _run_pool(fn: Callable[..., R], jobs: Sequence[J], workers: int, max_retries: int,
@@ -190,7 +225,7 @@ def _pool(workers: int) -> Iterator[cf.ProcessPoolExecutor]:
             _shared_pool = None
         return
     with cf.ProcessPoolExecutor(workers, mp_context=_SPAWN,
-                                initializer=_init_pool_worker) as pool:
+                                initializer=_init_pool_worker, initargs=(os.getpid(),)) as pool:
         yield pool
 
 
@@ -207,7 +242,8 @@ def _run_alone(fn: Callable[..., R], job: J, index: int, max_retries: int, out: 
     pool's attempt was the first); ``lost(job)`` or BackendError once it always dies."""
     attempts = max(1, max_retries)
     for _ in range(attempts):
-        with cf.ProcessPoolExecutor(1, mp_context=_SPAWN, initializer=_init_pool_worker) as pool:
+        with cf.ProcessPoolExecutor(1, mp_context=_SPAWN, initializer=_init_pool_worker,
+                                    initargs=(os.getpid(),)) as pool:
             try:
                 return pool.submit(_call, fn, job, out).result()
             except cf.process.BrokenProcessPool:
@@ -238,16 +274,20 @@ def ship_outputs(fn: Callable[..., Any], job: Any) -> Shipped:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def _write_all(data: bytes, handle: IO[bytes]) -> None:
+    handle.write(data)
+
+
 def write_shipped(out: Path, files: Sequence[tuple[str, bytes]]) -> None:
     """Write a task's files under ``out`` (driver side), each atomically (tmp + rename)."""
-    from sensors.shards import atomic_write_bytes
+    from networks.files import atomic_write_bytes
 
     root = out.resolve()
     for relative, data in files:
         path = (root / relative).resolve()
         if root not in path.parents:
             raise BackendError(f"a task wrote outside its output directory: {relative}")
-        atomic_write_bytes(path, lambda handle, data=data: handle.write(data))
+        atomic_write_bytes(path, functools.partial(_write_all, data))
 
 
 def require_ray() -> None:
@@ -313,7 +353,8 @@ def cluster(backend: str, address: str | None = None, workers: int = 1) -> Itera
             yield
             return
         _shared_pool = cf.ProcessPoolExecutor(workers, mp_context=_SPAWN,
-                                              initializer=_init_pool_worker)
+                                              initializer=_init_pool_worker,
+                                              initargs=(os.getpid(),))
         _shared_workers = workers
         try:
             yield

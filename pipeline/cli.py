@@ -34,7 +34,7 @@ def build_parser(prog: str = "python -m pipeline") -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None, prog: str = "python -m pipeline") -> int:
-    from networks.errors import SumodriveError
+    from networks.errors import SumodriveError, one_line
 
     args = build_parser(prog).parse_args(argv)
     logging.basicConfig(
@@ -43,8 +43,8 @@ def main(argv: list[str] | None = None, prog: str = "python -m pipeline") -> int
     )
     try:
         return int(args.handler(args) or 0)
-    except (SumodriveError, ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except (SumodriveError, ValueError, OSError) as exc:
+        print(f"error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

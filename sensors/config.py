@@ -42,6 +42,8 @@ BEV_SIDE_M = 16.0
 BEV_HEIGHT_THRESHOLD_M = 0.5  # original: z <= -2.0 m in the 2.5 m high sensor frame
 BEV_CLIP_COUNT = 5
 
+MAX_SENSOR_PX = 1024  # a camera crop or BEV side; 4x TransFuser's 256, 3 MB a frame
+
 
 @dataclass(frozen=True, slots=True)
 class CameraConfig:
@@ -70,8 +72,9 @@ class CameraConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.hfov_deg < 180.0:
             raise ValueError(f"hfov_deg {self.hfov_deg} outside (0, 180)")
-        if self.output_px < 8 or self.crop_px < 8:
-            raise ValueError("output_px and crop_px must be at least 8")
+        if not 8 <= self.output_px <= MAX_SENSOR_PX or not 8 <= self.crop_px <= MAX_SENSOR_PX:
+            raise ValueError(f"camera output_px {self.output_px} and crop_px {self.crop_px} "
+                             f"must lie in 8..{MAX_SENSOR_PX}")
         if (self.crop_top_px < 0 or self.crop_left_px < 0
                 or self.crop_top_px + self.crop_px > self.height_px
                 or self.crop_left_px + self.crop_px > self.width_px):
@@ -174,8 +177,9 @@ class BevConfig:
     clip_count: int = BEV_CLIP_COUNT
 
     def __post_init__(self) -> None:
-        if self.pixels < 8 or self.ahead_m <= 0.0 or self.side_m <= 0.0:
-            raise ValueError("pixels must be >= 8 and the extents positive")
+        if not 8 <= self.pixels <= MAX_SENSOR_PX or self.ahead_m <= 0.0 or self.side_m <= 0.0:
+            raise ValueError(f"BEV pixels {self.pixels} must lie in 8..{MAX_SENSOR_PX} and "
+                             "the extents be positive")
         if not 1 <= self.clip_count <= 255:
             raise ValueError("clip_count must lie in [1, 255] (stored as uint8)")
 

@@ -20,11 +20,11 @@ reusable in-memory image and written past the page cache (:class:`ShardImage`).
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import mmap
 import os
-import tempfile
 import zipfile
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from networks.files import atomic_write_bytes
 from networks.routing.plan import RoadOption
 from sensors.errors import DatasetError
 
@@ -74,29 +75,13 @@ def still_frames(speed: np.ndarray, waypoints: np.ndarray,
     return still & stays, still & ~stays
 
 
-def atomic_write_bytes(path: Path, write: Any) -> None:
-    """Call ``write(file)`` on a temporary file beside ``path``, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_json(path: Path, data: Mapping[str, Any]) -> None:
-    atomic_write_bytes(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
-
-
 Column = np.ndarray | Sequence[np.ndarray]  # a (T, ...) array, or its T frames
 
 
-def write_shard(path: Path, columns: Mapping[str, Column]) -> None:
-    """Write one shard (an uncompressed .npz that ``np.load`` reads) atomically. A column is
-    an array or the list of its frames, which is written frame by frame, never stacked."""
+def write_shard(path: Path, columns: Mapping[str, Column]) -> str:
+    """Write one shard (an uncompressed .npz that ``np.load`` reads) atomically; returns its
+    SHA-256 (hex), which the manifest keeps so that reading can check it. A column is an
+    array or the list of its frames, which is written frame by frame, never stacked."""
     missing = set(SHARD_KEYS) - set(columns)
     if missing:
         raise ValueError(f"shard is missing {sorted(missing)}")
@@ -107,7 +92,7 @@ def write_shard(path: Path, columns: Mapping[str, Column]) -> None:
     with zipfile.ZipFile(image, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
         for key in keys:
             _write_npy(archive, key, columns[key])
-    image.save(path)
+    return image.save(path)
 
 
 # Room [bytes] per .npy member beside its data: its header (numpy pads it to 64 bytes or
@@ -212,9 +197,9 @@ class ShardImage(io.RawIOBase):
         self._memory.close()
         self._memory = memory
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path) -> str:
         """Write the image to ``path`` atomically, past the page cache where the OS and
-        the file system allow it, else with a plain write."""
+        the file system allow it, else with a plain write; returns its SHA-256."""
         size = self._size
         padded = -(-size // _BLOCK) * _BLOCK  # within the memory: it grows in whole blocks
 
@@ -223,6 +208,7 @@ class ShardImage(io.RawIOBase):
                 handle.write(memoryview(self._memory)[:size])
 
         atomic_write_bytes(path, write)
+        return hashlib.sha256(memoryview(self._memory)[:size]).hexdigest()
 
 
 def _write_direct(fd: int, memory: mmap.mmap, padded: int, size: int) -> bool:
@@ -256,10 +242,50 @@ class ShardInfo:
     file: str
     frames: int
     commands: dict[str, int]
+    sha256: str | None = None  # of the shard file; None in datasets written before it
 
     def to_json(self) -> dict[str, Any]:
-        return {"route_id": self.route_id, "town": self.town, "file": self.file,
-                "frames": self.frames, "commands": self.commands}
+        entry = {"route_id": self.route_id, "town": self.town, "file": self.file,
+                 "frames": self.frames, "commands": self.commands}
+        return entry if self.sha256 is None else entry | {"sha256": self.sha256}
+
+
+_HASH_CHUNK = 1 << 22
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        while chunk := handle.read(_HASH_CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def shard_problem(root: Path, entry: Mapping[str, Any]) -> str | None:
+    """Why a manifest entry's shard is not what was written, or None: missing, a SHA-256
+    other than the manifest's, or (older datasets, no hash kept) a zip member whose CRC
+    does not match its bytes."""
+    path = root / "shards" / str(entry.get("file"))
+    if not path.is_file():
+        return f"shard {path.name} listed in the manifest is missing"
+    try:
+        expected = entry.get("sha256")
+        if expected is not None:
+            if file_sha256(path) != expected:
+                return f"shard {path.name} is corrupt: its SHA-256 is not the manifest's"
+            return None
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (OSError, zipfile.BadZipFile, ValueError) as exc:
+        return f"shard {path.name} is unreadable: {exc}"
+    return None if bad is None else f"shard {path.name} is corrupt: {bad} fails its CRC"
+
+
+def verify_dataset(root: Path) -> list[str]:
+    """Problems of every shard the manifest lists (empty when all are intact)."""
+    manifest = read_manifest(root)
+    return [p for entry in manifest["shards"] if entry.get("frames")
+            if (p := shard_problem(root, entry)) is not None]
 
 
 def command_counts(commands: np.ndarray) -> dict[str, int]:
@@ -280,10 +306,13 @@ def read_manifest(root: Path) -> dict[str, Any]:
     return manifest
 
 
-def load_shard(root: Path, file: str,
-               keys: tuple[str, ...] = SHARD_KEYS) -> dict[str, np.ndarray]:
-    """``keys`` of one shard (all by default) and the optional arrays it holds."""
+def load_shard(root: Path, file: str, keys: tuple[str, ...] = SHARD_KEYS,
+               sha256: str | None = None) -> dict[str, np.ndarray]:
+    """``keys`` of one shard (all by default) and the optional arrays it holds; with
+    ``sha256`` (the manifest's) the file is checked against it first."""
     path = root / "shards" / file
+    if sha256 is not None and path.is_file() and file_sha256(path) != sha256:
+        raise DatasetError(f"shard {path} is corrupt: its SHA-256 is not the manifest's")
     # garbage or a lone .npy: numpy would suggest loading it as a pickle, or hand back an
     # array; a shard is always a zip archive
     if path.is_file() and not zipfile.is_zipfile(path):

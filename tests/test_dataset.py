@@ -12,6 +12,7 @@ import sys
 import numpy as np
 import pytest
 
+from networks.files import atomic_write_json
 from networks.routing.plan import RoadOption
 from pipeline.data.collect import future_waypoints, recovery_waypoints, route_seed
 from pipeline.data.stats import dataset_stats
@@ -141,7 +142,7 @@ def test_shard_round_trip_and_stats(tmp_path) -> None:
     shards.write_shard(tmp_path / "shards" / "00000_T_r.npz", arrays)
     counts = shards.command_counts(arrays["command"])
     info = shards.ShardInfo("r", "T", "00000_T_r.npz", 4, counts)
-    shards.atomic_write_json(tmp_path / "manifest.json",
+    atomic_write_json(tmp_path / "manifest.json",
                               {"format": shards.FORMAT, "shards": [info.to_json()]})
     loaded = shards.load_shard(tmp_path, "00000_T_r.npz")
     np.testing.assert_array_equal(loaded["command"], arrays["command"])

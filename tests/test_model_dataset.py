@@ -62,6 +62,15 @@ def test_standing_frames_are_thinned_to_every_kth(tmp_path: Path) -> None:
         DrivingDataset(root, RES, standing_keep=1.5)
 
 
+def _rewrite(root: Path, shard: Path, sha256: str) -> None:
+    """The manifest's hash of a shard a test wrote again (training checks it)."""
+    manifest = json.loads((root / "manifest.json").read_text())
+    for entry in manifest["shards"]:
+        if entry["file"] == shard.name:
+            entry["sha256"] = sha256
+    (root / "manifest.json").write_text(json.dumps(manifest))
+
+
 def test_start_ups_are_counted_and_never_thinned(tmp_path: Path) -> None:
     from sensors.shards import write_shard
 
@@ -72,7 +81,7 @@ def test_start_ups_are_counted_and_never_thinned(tmp_path: Path) -> None:
     reach = np.linalg.norm(arrays["waypoints"][:, -1], axis=-1)
     moving = np.flatnonzero(reach > 2.0)[:4]
     arrays["speed"][moving] = 0.0  # still now, but their waypoints still move off
-    write_shard(path, arrays)
+    _rewrite(root, path, write_shard(path, arrays))
     standing = int(((arrays["speed"] < 0.1) & (reach < 0.5)).sum())
     none = DrivingDataset(root, RES, standing_keep=0.0)
     assert (none.frames, none.standing_frames, none.startup_frames) == (30, standing, 4)
@@ -98,7 +107,7 @@ def test_a_standing_frame_seen_from_a_shifted_view_still_stands(tmp_path: Path) 
     view_xy = position + [0.0, -2.5]
     arrays["waypoints"] = future_waypoints(position, yaw, view_xy, yaw + offset[:, 1])
     arrays["view_offset"] = offset
-    write_shard(path, arrays)
+    _rewrite(root, path, write_shard(path, arrays))
     assert np.linalg.norm(arrays["waypoints"][0, -1]) > 2.0  # the labels sit off the origin
     assert DrivingDataset(root, RES).standing_frames == 6
     assert len(DrivingDataset(root, RES, standing_keep=0.0)) == 0

@@ -76,13 +76,19 @@ def _run(args: argparse.Namespace) -> int:
         rollout=RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
                               scenario_rate_per_km=args.scenario_rate),
     )
-    with tqdm(desc="collect", unit="route") as bar:
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
+    bars: list[tqdm] = []  # made at the first report, so no empty bar precedes an error
 
+    def progress(done: int, total: int) -> None:
+        if not bars:
+            bars.append(tqdm(desc="collect", unit="route", total=total))
+        bars[0].total, bars[0].n = total, done
+        bars[0].refresh()
+
+    try:
         collect(config, args.out, resume=args.resume, progress=progress)
+    finally:
+        for bar in bars:
+            bar.close()
     stats = dataset_stats(args.out)
     shares = ", ".join(f"{k} {v:.1f}%" for k, v in stats["shares_pct"].items())
     print(f"{args.out}: {stats['images']} images from {stats['routes']} routes ({shares})")

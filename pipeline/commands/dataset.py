@@ -42,6 +42,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     show.add_argument("--frames", type=int, default=6, help="frames in the strip (default 6)")
     show.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
     show.set_defaults(handler=_show)
+    verify = dsub.add_parser("verify", help="check every shard against the manifest",
+                             description="Reads every shard the manifest lists and checks "
+                             "it against the SHA-256 the manifest keeps (datasets written "
+                             "before that: every zip member against its CRC). Names each "
+                             "shard that is missing or corrupt; exit 1 if any.")
+    verify.add_argument("dirs", nargs="+", type=Path, metavar="DIR",
+                        help="dataset directories (collect --out)")
+    verify.set_defaults(handler=_verify)
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from sensors.shards import read_manifest, verify_dataset
+
+    bad = 0
+    for root in args.dirs:
+        problems = verify_dataset(root)
+        for problem in problems:
+            print(f"{root}: {problem}")
+        shards = sum(1 for s in read_manifest(root)["shards"] if s.get("frames"))
+        print(f"{root}: {shards - len(problems)} of {shards} shards intact")
+        bad += len(problems)
+    return 1 if bad else 0
 
 
 def _stats(args: argparse.Namespace) -> int:
@@ -77,7 +99,7 @@ def _show(args: argparse.Namespace) -> int:
     if entry is None:
         known = ", ".join(s["route_id"] for s in manifest["shards"][:10])
         raise DatasetError(f"no route {args.route!r} in {args.dir} (routes: {known})")
-    shard = load_shard(args.dir, entry["file"])
+    shard = load_shard(args.dir, entry["file"], sha256=entry.get("sha256"))
     n = len(shard["camera"])
     picks = np.linspace(0, n - 1, min(args.frames, n)).round().astype(int)
     fig, axes = plt.subplots(2, len(picks), figsize=(2.6 * len(picks), 5.6), squeeze=False)

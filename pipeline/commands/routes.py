@@ -146,11 +146,15 @@ def _name_problems(path: Path, problems: Sequence[Any], stream: TextIO) -> None:
 
 
 def _validate(args: argparse.Namespace) -> int:
+    from pipeline.routes.report import id_problems
+
     bad = 0
     for path, planned, problems, _ in _plan_files(args):
-        _name_problems(path, problems, sys.stdout)
-        print(f"{path}: {len(planned)} ok, {len(problems)} bad")
-        bad += len(problems)
+        named = id_problems(path)
+        _name_problems(path, [*named, *problems], sys.stdout)
+        unsafe = f", {len(named)} unsafe ids" if named else ""
+        print(f"{path}: {len(planned)} ok, {len(problems)} bad{unsafe}")
+        bad += len(problems) + len(named)
     return 1 if bad else 0
 
 

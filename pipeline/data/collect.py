@@ -14,6 +14,7 @@ import logging
 import math
 import platform
 import shutil
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -21,12 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from networks.files import OutputLock, atomic_write_json, safe_file_stem
 from networks.frames import world_to_ego
 from networks.geometry import MapGeometry
 from networks.routing.plan import DenseRoute, RouteSpec
 from pipeline.errors import PipelineError
 from pipeline.rollout import RolloutConfig, run_route
 from sensors import shards
+from sensors.config import MAX_SENSOR_PX
 from sensors.errors import DatasetError
 from sumo_bridge.snapshot import (
     EGO_TICK_MOTION_M,
@@ -83,9 +86,10 @@ class CollectConfig:
             raise ValueError("count and workers must be >= 1")
         if self.target_frames is not None and self.target_frames < 1:
             raise ValueError("target_frames must be >= 1")
-        if min(self.image_px, self.bev_px) < 1:
-            raise ValueError(f"sensor sizes must be >= 1 px, got camera {self.image_px}, "
-                             f"BEV {self.bev_px}")
+        if not 8 <= min(self.image_px, self.bev_px) <= max(self.image_px,
+                                                            self.bev_px) <= MAX_SENSOR_PX:
+            raise ValueError(f"sensor sizes must lie in 8..{MAX_SENSOR_PX} px, got camera "
+                             f"{self.image_px}, BEV {self.bev_px}")
         if not 0.0 <= self.shift_views <= 1.0:
             raise ValueError(f"shift_views is a share of frames in [0, 1], got {self.shift_views}")
 
@@ -98,7 +102,10 @@ class Job:
 
     @property
     def shard_name(self) -> str:
-        return f"{self.index:05d}_{self.spec.town}_{self.spec.route_id}.npz"
+        """The shard's file name: route ids and towns come from a user's route file, so
+        both pass through safe_file_stem and the shard stays inside the dataset."""
+        town, route = safe_file_stem(self.spec.town), safe_file_stem(self.spec.route_id)
+        return f"{self.index:05d}_{town}_{route}.npz"
 
 
 def route_seed(collection_seed: int, index: int) -> int:
@@ -302,7 +309,12 @@ def collect(
     if resume:
         _check_resumable(out, config)
     created = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
+    with OutputLock(out, "collection"):  # makes OUT
+        return _collect(config, out, resume, created, progress)
+
+
+def _collect(config: CollectConfig, out: Path, resume: bool, created: bool,
+             progress: Callable[[int, int], None] | None) -> dict[str, Any]:
     try:
         jobs = make_jobs(config, out, resume)
     except BaseException:  # bad routes or towns: leave no folder behind that we made
@@ -310,10 +322,13 @@ def collect(
             shutil.rmtree(out, ignore_errors=True)
         raise
     done: dict[int, shards.ShardInfo] = {}
+    started_ns = time.time_ns()
     if resume:
         for entry in shards.read_manifest(out)["shards"]:
             if entry["frames"] == 0 or (out / "shards" / entry["file"]).is_file():
                 done[int(entry["file"].split("_", 1)[0])] = shards.ShardInfo(**entry)
+        # whole shards a killed run wrote after its last manifest (same settings: checked)
+        done |= _finished_on_disk(out, jobs, done, since_ns=0)
     todo = [job for job in jobs if job.index not in done]
     if progress:
         progress(len(done), len(jobs))
@@ -325,9 +340,32 @@ def collect(
             _write_manifest(out, config, done, jobs)
             if progress:
                 progress(len(done), len(jobs))
+    except KeyboardInterrupt:  # record every route this run finished, in turn or not
+        done |= _finished_on_disk(out, jobs, done, since_ns=started_ns)
+        _write_manifest(out, config, done, jobs)
+        raise
     finally:
         shards.ShardImage.release()  # routes collected in this process kept it
     return _write_manifest(out, config, done, jobs)
+
+
+def _finished_on_disk(out: Path, jobs: Sequence[Job], done: dict[int, shards.ShardInfo], *,
+                      since_ns: int) -> dict[int, shards.ShardInfo]:
+    """Shards of jobs not in ``done`` that lie whole in OUT/shards (written atomically)
+    and were written at ``since_ns`` or later, with their manifest entries rebuilt."""
+    found = {}
+    for job in jobs:
+        path = out / "shards" / job.shard_name
+        if job.index in done or not path.is_file() or path.stat().st_mtime_ns < since_ns:
+            continue
+        try:
+            command = shards.load_shard(out, job.shard_name, ("command",))["command"]
+        except DatasetError:
+            continue  # not a whole shard after all: it is driven again
+        found[job.index] = shards.ShardInfo(
+            job.spec.route_id, job.spec.town, job.shard_name, len(command),
+            shards.command_counts(command), shards.file_sha256(path))
+    return found
 
 
 def _reached_target(
@@ -394,7 +432,7 @@ def _write_manifest(out: Path, config: CollectConfig, done: dict[int, shards.Sha
                      "torch": _version("torch"), "sumo": _version("eclipse-sumo")},
         "shards": [s.to_json() for s in _kept(done, config.target_frames)],
     }
-    shards.atomic_write_json(out / "manifest.json", manifest)
+    atomic_write_json(out / "manifest.json", manifest)
     return manifest
 
 
@@ -435,8 +473,8 @@ def collect_route(job: Job, config: CollectConfig, out: Path) -> shards.ShardInf
     result = run_route(route, expert, job.seed, config.rollout, [monitor, recorder])
     columns = recorder.columns()
     frames = len(columns.get("position", ()))
-    if frames:
-        shards.write_shard(out / "shards" / job.shard_name, columns)
+    digest = shards.write_shard(out / "shards" / job.shard_name, columns) if frames else None
     log.info("route %s: %d frames, %s", job.spec.route_id, frames, result.end_reason)
     commands = shards.command_counts(np.asarray(columns["command"])) if frames else {}
-    return shards.ShardInfo(job.spec.route_id, job.spec.town, job.shard_name, frames, commands)
+    return shards.ShardInfo(job.spec.route_id, job.spec.town, job.shard_name, frames, commands,
+                            digest)

@@ -21,7 +21,7 @@ def dataset_stats(root: Path) -> dict[str, Any]:
     standing = startups = 0
     for shard in shards:
         totals.update(shard["commands"])
-        a = load_shard(root, shard["file"], ("speed", "waypoints"))
+        a = load_shard(root, shard["file"], ("speed", "waypoints"), shard.get("sha256"))
         stands, starts = still_frames(a["speed"], a["waypoints"], a.get("view_offset"))
         standing, startups = standing + int(stands.sum()), startups + int(starts.sum())
     frames = sum(s["frames"] for s in shards)

@@ -14,7 +14,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,10 +22,16 @@ from typing import Any
 
 from model.errors import CheckpointError
 from networks.errors import NetworkError, RouteError, SumodriveError
+from networks.files import OutputLock, safe_file_stem
 from networks.routing.plan import RouteSpec
 from pipeline.errors import PipelineError
 from pipeline.evaluation.criteria import route_time_limit_s
-from pipeline.evaluation.files import load_records, write_json_atomic, write_summary
+from pipeline.evaluation.files import (
+    load_records,
+    record_problem,
+    write_json_atomic,
+    write_summary,
+)
 from pipeline.rollout import RolloutConfig
 from sumo_bridge.errors import BridgeError
 
@@ -59,8 +64,8 @@ class EvalTask:
 
     @property
     def key(self) -> str:
-        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.spec.route_id)
-        return f"{self.index:04d}_{safe}__seed{self.seed}"
+        """File stem of the run's record, picture, video and scene (safe_file_stem)."""
+        return f"{self.index:04d}_{safe_file_stem(self.spec.route_id)}__seed{self.seed}"
 
 
 def evaluate_routes(
@@ -92,6 +97,15 @@ def evaluate_routes(
     _check_agent(agent)
     out = Path(out)
     specs = load_specs(Path(routes), town)
+    with OutputLock(out, "evaluation"):
+        return _evaluate_into(agent, routes, out, specs, seeds, workers, town, video,
+                              export_sumo, rollout_config, progress, backend, address)
+
+
+def _evaluate_into(agent: str, routes: Path, out: Path, specs: list[RouteSpec],
+                   seeds: Sequence[int], workers: int, town: str | None, video: bool,
+                   export_sumo: bool, rollout_config: RolloutConfig | None, progress: bool,
+                   backend: str, address: str | None) -> dict[str, Any]:
     rollout = rollout_config or RolloutConfig()
     run: dict[str, Any] = {
         "format": RECORD_FORMAT, "agent": agent, "routes": str(routes), "town": town,
@@ -127,19 +141,20 @@ def rescore(out: Path) -> dict[str, Any]:
     records.sort(key=lambda r: (int(r.get("seed", 0)), int(r.get("index", 0)), str(r.get("key"))))
     if not records:
         raise PipelineError(f"{out} holds no records to score")
-    return write_summary(out, run, records)
+    with OutputLock(out, "evaluation"):
+        return write_summary(out, run, records)
 
 
 def finished_keys(records_dir: Path) -> set[str]:
     """Keys of the records a rerun keeps: all but the runs that failed for a reason outside
-    the agent (RETRY_STATUSES) and records that cannot be read, which run again."""
+    the agent (RETRY_STATUSES) and records that cannot be read or scored, which run again."""
     keys = set()
     for path in records_dir.glob("*.json"):
         try:
-            status = json.loads(path.read_text()).get("status")
-        except (OSError, ValueError, AttributeError):
+            record = json.loads(path.read_text())
+        except (OSError, ValueError):
             continue
-        if status not in RETRY_STATUSES:
+        if record_problem(record) is None and record["status"] not in RETRY_STATUSES:
             keys.add(path.stem)
     return keys
 

@@ -4,13 +4,14 @@ with :mod:`pipeline.evaluation.scoring`, and the per-route table."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from networks.files import atomic_write_text
 from pipeline.errors import PipelineError
 from pipeline.evaluation.criteria import InfractionKind
 from pipeline.evaluation.scoring import (
@@ -39,10 +40,20 @@ def _plain(value: Any) -> Any:
 
 def write_json_atomic(path: Path, data: Any) -> None:
     """Write JSON via a temporary file and os.replace, so readers never see half a file."""
-    from sensors.shards import atomic_write_bytes
+    atomic_write_text(path, json.dumps(_plain(data), indent=1, sort_keys=True))
 
-    text = json.dumps(_plain(data), indent=1, sort_keys=True).encode()
-    atomic_write_bytes(path, lambda handle: handle.write(text))
+
+RECORD_KEYS = ("key", "route_id", "seed", "status")  # every record
+DRIVE_KEYS = ("length_m", "progress_pct", "events")  # and every record of a drive
+
+
+def record_problem(record: Any) -> str | None:
+    """Why a parsed record cannot be scored, or None when it can."""
+    if not isinstance(record, dict):
+        return "not a JSON object"
+    needed = RECORD_KEYS + (DRIVE_KEYS if record.get("status") == "ok" else ())
+    missing = [k for k in needed if k not in record]
+    return f"lacks {', '.join(missing)}" if missing else None
 
 
 def load_records(records_dir: Path, keys: Sequence[str]) -> list[dict[str, Any]]:
@@ -51,9 +62,13 @@ def load_records(records_dir: Path, keys: Sequence[str]) -> list[dict[str, Any]]
     for key in keys:
         path = records_dir / f"{key}.json"
         try:
-            records.append(json.loads(path.read_text()))
-        except (OSError, json.JSONDecodeError) as exc:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
             raise PipelineError(f"evaluation record {path} is missing or corrupt: {exc}") from None
+        problem = record_problem(record)
+        if problem is not None:
+            raise PipelineError(f"evaluation record {path} is corrupt: {problem}")
+        records.append(record)
     return records
 
 
@@ -150,9 +165,8 @@ def write_summary(out: Path, run: Mapping[str, Any],
 
 
 def _write_csv(path: Path, header: list[str], rows: Sequence[Mapping[str, Any]]) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=header, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+    buffer = io.StringIO(newline="")
+    writer = csv.DictWriter(buffer, fieldnames=header, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buffer.getvalue())

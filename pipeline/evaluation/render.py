@@ -7,13 +7,13 @@ Pure functions of (geometry, route, outcome); matplotlib with the Agg backend, n
 from __future__ import annotations
 
 import html
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from networks.files import replace_into, temporary_sibling
 from networks.geometry import MapGeometry
 from networks.routing.plan import DenseRoute
 from pipeline.evaluation.criteria import InfractionEvent, InfractionKind
@@ -97,11 +97,13 @@ def render_route_png(geometry: MapGeometry, route: DenseRoute, outcome: RouteOut
     ax.set_title(title or f"route {outcome.route_id}", fontsize=10)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, borderaxespad=0.0)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
+    tmp = temporary_sibling(path)
+    try:
+        fig.savefig(tmp)
+        replace_into(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
 
 
 def _draw_path(ax, outcome: RouteOutcome) -> None:

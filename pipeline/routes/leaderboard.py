@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.errors import RouteError
+from networks.files import atomic_write_bytes, refuse_xml_entities
 from networks.frames import carla_to_world, world_to_carla
 from networks.registry import town_net_path
 from networks.routing.plan import RouteSpec
@@ -37,6 +38,10 @@ from networks.routing.plan import RouteSpec
 FloatArray = npt.NDArray[np.float64]
 
 WAYPOINT_FIELDS = ("x", "y", "z", "pitch", "roll", "yaw")  # CARLA Leaderboard attribute order
+MAX_COORDINATE_M = 1.0e5  # 100 km from the map origin: far beyond any CARLA or OSM town
+MAX_ANGLE_DEG = 720.0  # CARLA writes yaw in [-180, 360]; more is a corrupt file
+WAYPOINT_LIMITS = {"x": MAX_COORDINATE_M, "y": MAX_COORDINATE_M, "z": MAX_COORDINATE_M,
+                   "pitch": MAX_ANGLE_DEG, "roll": MAX_ANGLE_DEG, "yaw": MAX_ANGLE_DEG}
 NET_OFFSET_HEAD_BYTES = 1 << 16  # <location> sits at the top of a SUMO net file
 
 NetOffsetFn = Callable[[str], tuple[float, float]]
@@ -63,6 +68,7 @@ def read_route_xml(path: str | os.PathLike[str]) -> list[RouteRecord]:
     path = Path(path)
     if not path.is_file():
         raise RouteError(f"{path}: route file not found")
+    refuse_xml_entities(path)
     lines = _route_tag_lines(path)
     try:
         root = ET.parse(path).getroot()
@@ -95,8 +101,8 @@ def _parse_route(path: Path, elem: ET.Element, line: int) -> RouteRecord:
     where = f"{path}:{line}"
     route_id = elem.get("id")
     town = elem.get("town")
-    if route_id is None or not town:
-        raise RouteError(f"{where}: <route> needs both 'id' and 'town' attributes")
+    if not route_id or not town:
+        raise RouteError(f"{where}: <route> needs a non-empty 'id' and 'town'")
     where = f"{where}: route {route_id!r}"
     rows = []
     for k, wp in enumerate(elem.iter("waypoint")):
@@ -111,6 +117,13 @@ def _parse_route(path: Path, elem: ET.Element, line: int) -> RouteRecord:
     waypoints = np.asarray(rows, dtype=np.float64)
     if not np.all(np.isfinite(waypoints)):
         raise RouteError(f"{where}: waypoint with a non-finite coordinate")
+    limits = np.array([WAYPOINT_LIMITS[name] for name in WAYPOINT_FIELDS])
+    bad = np.argwhere(np.abs(waypoints) > limits)
+    if len(bad):
+        k, f = (int(v) for v in bad[0])
+        name = WAYPOINT_FIELDS[f]
+        raise RouteError(f"{where}: waypoint {k} {name} = {waypoints[k, f]:.6g} is out of range "
+                         f"(|{name}| <= {limits[f]:g} {'m' if f < 3 else 'deg'})")
     weather_elem = elem.find("weather")
     weather = dict(weather_elem.attrib) if weather_elem is not None else None
     return RouteRecord(route_id, town, waypoints, weather, line)
@@ -132,13 +145,8 @@ def write_route_xml(path: str | os.PathLike[str], records: Iterable[RouteRecord]
     path = Path(path)
     if path.is_dir():
         raise RouteError(f"{path} is a directory, not a route file")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        ET.ElementTree(root).write(tmp, encoding="UTF-8", xml_declaration=True)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    atomic_write_bytes(path, lambda handle: ET.ElementTree(root).write(
+        handle, encoding="UTF-8", xml_declaration=True))
 
 
 def record_to_spec(record: RouteRecord, net_offset: tuple[float, float]) -> RouteSpec:

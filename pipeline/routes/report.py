@@ -57,6 +57,26 @@ def resolve_net(town: str, nets: Nets | None) -> str:
     return town_net_path(town)
 
 
+def id_problems(path: str | os.PathLike[str]) -> list[RouteProblem]:
+    """Route ids that cannot name files as they are (collection and evaluation name shards,
+    records and pictures after them through :func:`networks.files.safe_file_stem`), and ids
+    whose file names would clash on a case-insensitive file system."""
+    from networks.files import safe_file_stem
+
+    problems: list[RouteProblem] = []
+    seen: dict[str, str] = {}
+    for record in read_route_xml(path):
+        stem = safe_file_stem(record.route_id)
+        if stem != record.route_id:
+            problems.append(RouteProblem(record.route_id, record.town, record.line,
+                                         f"id is not a safe file name; files use {stem!r}"))
+        other = seen.setdefault(stem.lower(), record.route_id)
+        if other != record.route_id:
+            problems.append(RouteProblem(record.route_id, record.town, record.line,
+                                         f"id names the same files as route {other!r}"))
+    return problems
+
+
 def plan_file(path: str | os.PathLike[str], nets: Nets | None = None,
               max_snap_m: float = OFFROAD_M) -> tuple[list[DenseRoute], list[RouteProblem]]:
     """Plan every route of a file; returns the planned routes and the problems."""

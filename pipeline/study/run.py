@@ -25,6 +25,8 @@ from typing import Any
 import pandas as pd
 import yaml
 
+from networks.errors import one_line
+from networks.files import OutputLock, atomic_write_json, load_yaml
 from pipeline.errors import PipelineError
 
 log = logging.getLogger(__name__)
@@ -109,13 +111,13 @@ def load_study_config(scale: str, override: Path | None = None) -> StudyConfig:
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in PRESETS.glob("*.yaml")))
         raise PipelineError(f"unknown study scale {scale!r} (known: {known})")
-    raw = yaml.safe_load(path.read_text())
+    raw = load_yaml(path)
     if override is not None:
         try:
-            user = yaml.safe_load(Path(override).read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            reason = " ".join(str(exc).split())  # YAML's message spans lines
-            raise PipelineError(f"cannot read study config {override}: {reason}") from None
+            user = load_yaml(Path(override)) or {}
+        except (OSError, ValueError) as exc:
+            raise PipelineError(f"cannot read study config {override}: {one_line(exc)}"
+                                ) from None
         if not isinstance(user, dict):
             raise PipelineError(f"study config {override} is not a mapping of keys to values")
         unknown = sorted(set(user) - set(raw) - OPTIONAL_KEYS)
@@ -164,12 +166,13 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
         )
         test = raw["test"]
         return StudyConfig(
-            name=raw["name"], train_towns=tuple(raw["train_towns"]),
-            val_towns=tuple(raw["val_towns"]), test_town=raw["test_town"], model=raw["model"],
+            name=str(raw["name"]), train_towns=_names(raw, "train_towns"),
+            val_towns=_names(raw, "val_towns"), test_town=_name(raw, "test_town"),
+            model=_name(raw, "model"),
             epochs=int(raw["epochs"]), validate_every=int(raw["validate_every"]),
             batch_size=int(raw["batch_size"]),
             train_sets={k: int(v) for k, v in raw["train_sets"].items()},
-            route_kinds=tuple(raw["route_kinds"]), routes_per_town=int(raw["routes_per_town"]),
+            route_kinds=_names(raw, "route_kinds"), routes_per_town=int(raw["routes_per_town"]),
             middle=raw["middle"], middle_seeds=tuple(raw["middle_seeds"]), val_sets=val,
             test=EvalSetSpec("Test", int(test["count"]), test.get("kind", "long")),
             test_runs=int(test.get("runs", 3)), vehicles=raw.get("vehicles", DEFAULTS["vehicles"]),
@@ -184,6 +187,26 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
         raise PipelineError(f"study config has a section of the wrong shape: {exc}") from None
     except ValueError as exc:
         raise PipelineError(f"study config has a bad value: {exc}") from None
+
+
+MAX_NAMES = 64  # towns or route kinds one key of a study config may list
+
+
+def _name(raw: Mapping[str, Any], key: str) -> str:
+    value = raw[key]
+    if not isinstance(value, str) or not value:
+        raise PipelineError(f"study config: {key} must be a name, got {type(value).__name__}")
+    return value
+
+
+def _names(raw: Mapping[str, Any], key: str) -> tuple[str, ...]:
+    """A list of names (towns, route kinds): every item a non-empty string, at most
+    MAX_NAMES of them."""
+    value = raw[key]
+    if (not isinstance(value, list | tuple) or not 0 < len(value) <= MAX_NAMES
+            or not all(isinstance(v, str) and v for v in value)):
+        raise PipelineError(f"study config: {key} must list 1 to {MAX_NAMES} names")
+    return tuple(value)
 
 
 def eval_set_names(config: StudyConfig) -> list[str]:
@@ -283,7 +306,7 @@ def cut_dataset(pool: Path, dest: Path, frames: int) -> Path:
         link = dest / "shards" / shard["file"]
         if not link.exists():
             os.link(pool / "shards" / shard["file"], link)
-    shards.atomic_write_json(dest / "manifest.json", {**manifest, "shards": kept,
+    atomic_write_json(dest / "manifest.json", {**manifest, "shards": kept,
                                                        "cut_from": str(pool)})
     return dest
 
@@ -446,11 +469,16 @@ def _seeded_names(spec: EvalSetSpec) -> list[str]:
 
 
 def run_study(config: StudyConfig, out: Path, progress: Progress = log.info) -> Path:
-    """Run (or resume) the whole study into ``out``; returns the report's path."""
+    """Run (or resume) the whole study into ``out``; returns the report's path. One study
+    at a time holds ``out`` (networks.files.OutputLock)."""
+    with OutputLock(out, "study"):
+        return _run_study(config, out, progress)
+
+
+def _run_study(config: StudyConfig, out: Path, progress: Progress) -> Path:
     from pipeline.backends import cluster
     from pipeline.study.report import StudyTables, write_report
 
-    out.mkdir(parents=True, exist_ok=True)
     (out / "study.yaml").write_text(yaml.safe_dump(_to_raw(config), sort_keys=False))
     with cluster(config.backend, config.address, config.workers):
         routes = make_route_sets(config, out)
