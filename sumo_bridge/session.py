@@ -52,6 +52,19 @@ EGO_TYPE = "sumodrive_ego"
 EGO_SUMO_DECEL_MPS2 = 1000.0  # moveToXY jumps read as decelerations to SUMO
 _OPEN: list[Session] = []
 NO_CONTROL = Control()  # coast: no steer, throttle or brake
+# Gridlock: SUMO drivers that wait for each other at a junction (or for the ego, which waits
+# for them) never move again with teleporting off. Like CARLA's traffic manager, which
+# keeps traffic flowing, a background vehicle that has stood this long is taken out and a
+# fresh one starts elsewhere: longer than any red phase, shorter than the Leaderboard's
+# 180 s agent-blocked limit, so a jam the ego queues in dissolves before it counts. A
+# vehicle that has stood still that long cannot hide an infraction: any contact with it
+# began, and was recorded, while it stood there. A vehicle touching the ego stays: it
+# stands where the ego is in its way, and freeing its spot lets the next one drive into
+# the ego (CARLA's Town03 roundabout: 11 collisions on one route where one was recorded
+# before); one queued ahead of the ego, 3.5 m or more beyond its front, goes.
+JAM_WAIT_S = 90.0
+JAM_KEEP_M = 8.0  # front bumper this close to the ego's centre (touching it): not moved
+JAM_CHECK_TICKS = 20  # checked once a simulated second
 SPAWN_CLEAR_M = 8.0  # background vehicles whose front is this close to the ego start move
 
 
@@ -140,6 +153,7 @@ class Session:
         self._shadow: Shadow | None = None
         self._control = Control()
         self._tick = 0
+        self.jams_cleared = 0  # background vehicles moved out of a jam (JAM_WAIT_S)
         self._snapshot: Snapshot | None = None
         self.scenarios: ScenarioDirector | None = None
         try:
@@ -244,6 +258,21 @@ class Session:
                 self.traffic.move_elsewhere(vid)
                 self._reader.forget_ids()
 
+    def _clear_jams(self) -> None:
+        """Move every background vehicle that has stood JAM_WAIT_S, and is not near the ego,
+        elsewhere (in id order, so the draws of the new ones are the same on every run)."""
+        ego = None if self._ego is None else self._ego.position.tolist()
+        live = self.traffic.own.intersection(libsumo.vehicle.getIDList())
+        stuck = [vid for vid in sorted(live) if vid.startswith("bg.")
+                 and libsumo.vehicle.getWaitingTime(vid) >= JAM_WAIT_S
+                 and (ego is None or math.dist(libsumo.vehicle.getPosition(vid), ego)
+                      >= JAM_KEEP_M)]
+        for vid in stuck:
+            self.traffic.move_elsewhere(vid)
+        if stuck:
+            self.jams_cleared += len(stuck)
+            self._reader.forget_ids()
+
     def _push_ego(self) -> None:
         """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
         assert self._ego is not None
@@ -306,6 +335,8 @@ class Session:
                 self._clear_spawn(self._ego.position, self._reader.departed_vehicles)
             self.traffic.replace_arrived(self._reader.arrived_vehicles,
                                          self._reader.arrived_persons)
+            if self._tick % JAM_CHECK_TICKS == 0:
+                self._clear_jams()
             if self._shadow is not None and SHADOW_ID in self._reader.arrived_vehicles:
                 self._shadow.arrived()
             if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:

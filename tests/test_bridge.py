@@ -393,3 +393,35 @@ def test_actor_ids_between_departures_and_arrivals_match_fresh_lists() -> None:
                 swapped += 1
             before = fresh
         assert kept > 100 and swapped > 0 and removed > 20
+
+
+def test_a_jam_dissolves_and_the_count_stays(grid_net: Path) -> None:
+    """A background vehicle that stands for JAM_WAIT_S (here held at speed 0, as a
+    gridlocked driver that never gets its gap) is moved elsewhere; the one queued behind
+    it drives on, and the number of background vehicles stays the same."""
+    import libsumo
+
+    from sumo_bridge.session import JAM_WAIT_S
+
+    with Session(grid(grid_net, vehicles=2, pedestrians=0, seed=4)) as sim:
+        for vid, pos in (("bg.head", "60"), ("bg.queue", "40")):
+            libsumo.route.add(f"r.{vid}", ["A0A1", "A1A2"])
+            libsumo.vehicle.add(vid, f"r.{vid}", typeID="sumodrive_car", depart="now",
+                                departLane="1", departPos=pos, departSpeed="0")
+            sim.traffic._own.add(vid)
+        sim.step()
+        libsumo.vehicle.setSpeed("bg.head", 0.0)  # it never moves again
+        ticks = int((JAM_WAIT_S + 30.0) / sim.config.step_s)
+        seen_head, queue_speed = [], []
+        for _ in range(ticks):
+            snap = sim.step()
+            seen_head.append("bg.head" in snap.actors.ids)
+            ids = list(snap.actors.ids)
+            queue_speed.append(snap.actors.speed_mps[ids.index("bg.queue")]
+                               if "bg.queue" in ids else None)
+        half = int(JAM_WAIT_S / 2 / sim.config.step_s)
+        assert seen_head[half] and queue_speed[half] < 0.1  # both stand at 45 s
+        assert not seen_head[-1] and sim.jams_cleared == 1  # the head went after 90 s
+        after = [v for v in queue_speed[int(JAM_WAIT_S / sim.config.step_s):] if v is not None]
+        assert max(after) > 5.0  # and the queue drove on
+        assert len([a for a in snap.actors.ids if a.startswith("bg.")]) == 4

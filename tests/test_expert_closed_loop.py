@@ -25,13 +25,16 @@ class Spy:
 
     expert: ExpertAgent
     ticks: list[tuple[float, str]] = field(default_factory=list)
+    hazards: list[object] = field(default_factory=list)
 
     def on_start(self, *_: object) -> None:
         self.ticks.clear()
+        self.hazards.clear()
 
     def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
         assert snapshot.ego is not None
         self.ticks.append((snapshot.ego.speed_mps, self.expert.last_reason))
+        self.hazards.append(self.expert.last_hazard)
         return None
 
 
@@ -53,6 +56,14 @@ def test_expert_waits_at_red_lights_and_completes() -> None:
     assert InfractionKind.RED_LIGHT not in kinds, outcome.events
     waited = [speed for speed, why in spy.ticks if why == "red light"]
     assert waited and min(waited) < 0.1  # it came to a halt in front of a red light
+    # what it waited for, as a blocked route's record names it: the junction, at its line
+    from networks import registry
+
+    junctions = {j.id for j in registry.load_geometry("Town05").junctions}
+    halted = [h for (speed, why), h in zip(spy.ticks, spy.hazards, strict=True)
+              if why == "red light" and speed < 0.1]
+    assert halted and all(h.other_id in junctions for h in halted)
+    assert all(-1.0 <= h.distance_m < 6.0 for h in halted)  # from its front to the line
 
 
 @pytest.mark.sumo

@@ -53,6 +53,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=_run)
 
 
+def _blocked_text(what: dict | None) -> str:
+    if not what:
+        return "the agent stood still for 180 s (it names no hazard)"
+    if not what.get("kind"):
+        return "the agent stood still for 180 s with nothing ahead that it waited for"
+    return (f"waited for {what['kind']} {what['id']} {what['distance_m']:.1f} m ahead "
+            "for 180 s")
+
+
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -81,6 +90,9 @@ def _run(args: argparse.Namespace) -> int:
           f"{args.out / 'summary.json'}")
     for row in failed:
         print(f"  failed {row['key']}: {row['status']}: {row['error']}")
+    for row in summary["routes"]:
+        if row.get("end_reason") == "agent_blocked":
+            print(f"  blocked {row['key']}: {_blocked_text(row.get('blocked_by'))}")
     from networks.routing.road_graph import OFFROAD_M
 
     far = sorted({(row["route_id"], row["keypoint_offroad_m"]) for row in summary["routes"]

@@ -9,6 +9,7 @@ collection seed and the route's index, so the dataset is the same whatever ``wor
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -429,11 +430,33 @@ def _write_manifest(out: Path, config: CollectConfig, done: dict[int, shards.Sha
         "seed": config.seed,
         "routes_total": len(jobs),
         "versions": {"python": platform.python_version(), "numpy": np.__version__,
-                     "torch": _version("torch"), "sumo": _version("eclipse-sumo")},
+                     "torch": _version("torch"), "sumo": _version("eclipse-sumo"),
+                     "sumodrive": code_commit()},
         "shards": [s.to_json() for s in _kept(done, config.target_frames)],
     }
     atomic_write_json(out / "manifest.json", manifest)
     return manifest
+
+
+@functools.cache
+def code_commit() -> str | None:
+    """The git commit of the code that drives (the expert, the bridge, the sensors), with
+    "+dirty" when the work tree has changes; None outside a git checkout. Datasets keep it
+    (manifest versions.sumodrive), so a dataset says which expert recorded it."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=10)
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
+                                "networks", "sumo_bridge", "sensors", "model", "pipeline"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return head.stdout.strip() + ("+dirty" if dirty else "")
 
 
 def _version(distribution: str) -> str:

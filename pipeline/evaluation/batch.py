@@ -46,6 +46,7 @@ BASELINE_PREFIX = "baseline:"
 # routes' square corners lie up to ~8 m off the road); beyond this the route file is wrong.
 KEYPOINT_SNAP_M = 30.0
 TIMEOUT_SLACK_S = 1.0
+AGENT_BLOCKED = "agent_blocked"  # InfractionKind.AGENT_BLOCKED's value, the monitor's reason
 END_MAX_TIME = "max_time"  # the rollout's own time cap sits past the Leaderboard timeout
 
 
@@ -324,7 +325,7 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
         files = town_files(task.spec.town)
         export_sumo_scene(out / "sumo" / task.key, files.net_path.resolve(),
                           files.poly_path.resolve() if files.poly_path else None, route, outcome)
-    return _base_record(task) | {
+    return _base_record(task) | _blocked_by(agent, outcome) | {
         "status": "ok", "error": None, "length_m": route.length_m,
         "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),
         "progress_pct": outcome.progress_pct, "outside_m": outcome.outside_m,
@@ -335,6 +336,20 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
         "path": [[round(float(x), 2), round(float(y), 2)]
                  for x, y in outcome.path[::PATH_EVERY_TICKS]],
     }
+
+
+def _blocked_by(agent: Any, outcome: Any) -> dict[str, Any]:
+    """For a route the agent ended blocked: what it waited for at the end, when the agent
+    says (the expert's ``last_hazard``: kind, actor or junction id, distance ahead)."""
+    if outcome.end_reason != AGENT_BLOCKED:
+        return {}
+    if not hasattr(agent, "last_hazard"):
+        return {"blocked_by": None}  # the agent does not say
+    hazard = agent.last_hazard
+    if hazard is None:  # nothing limited its speed: it stood of its own accord
+        return {"blocked_by": {"kind": "", "id": "", "distance_m": None}}
+    return {"blocked_by": {"kind": hazard.kind, "id": hazard.other_id,
+                           "distance_m": round(float(hazard.distance_m), 2)}}
 
 
 def _keypoint_offset_m(spec: RouteSpec) -> float:

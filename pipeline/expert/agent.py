@@ -30,7 +30,7 @@ from networks.routing.plan import (
     RoutePlanner,
     downsample_indices,
 )
-from pipeline.expert.hazards import Hazards, RouteIndex
+from pipeline.expert.hazards import Hazard, Hazards, RouteIndex
 from pipeline.expert.nudge import Nudger
 from pipeline.expert.nudge import actor_radius_m as nudge_radius_m
 from sumo_bridge.snapshot import ActorRegion, Control, EgoState, Snapshot
@@ -79,11 +79,13 @@ class ExpertAgent:
         self.target_point_world: FloatArray = np.zeros(2)
         self.command: RoadOption = RoadOption.LANEFOLLOW
         self.last_reason = ""  # what limited the speed on the last tick ("" = nothing)
+        self.last_hazard: Hazard | None = None  # and which actor or junction, how far
         self.last_desired_mps = 0.0
 
     def reset(self, route: DenseRoute, rng: np.random.Generator) -> None:
         cfg = self.config
         self._route, self._rng = route, rng
+        self.last_reason, self.last_hazard = "", None
         self.controller.reset()
         self._index = RouteIndex(route)
         self._nudger = Nudger(self._index)
@@ -143,9 +145,10 @@ class ExpertAgent:
             self._hazards = Hazards(geometry, self._index)
         s_ego = self._index.progress(ego.position)
         speed = min(self._route_speed(ego, near, s_ego), self._hazards.lane_speed(s_ego))
-        limit, reason = self._hazards.stop_limit(snapshot, s_ego, self.config.decel_mps2)
-        self.last_reason = reason if limit < speed else ""
-        self.last_desired_mps = max(0.0, min(speed, limit))
+        hazard = self._hazards.stop_limit(snapshot, s_ego, self.config.decel_mps2)
+        self.last_hazard = hazard if hazard.limit_mps < speed else None
+        self.last_reason = self.last_hazard.kind if self.last_hazard else ""
+        self.last_desired_mps = max(0.0, min(speed, hazard.limit_mps))
         return self.last_desired_mps
 
     def _route_speed(self, ego: EgoState, near: FloatArray, s_ego: float) -> float:

@@ -136,6 +136,21 @@ class RouteIndex:
         return np.sqrt(d2[np.arange(len(xy)), j]), self.s_m[i0 + j]
 
 
+@dataclass(frozen=True, slots=True)
+class Hazard:
+    """What limits the expert's speed: the limit [m/s], its kind ("vehicle", "static",
+    "walker", "red light", "yellow light", "stop sign", "yield"), the actor or junction id
+    and its distance [m] along the route ahead of the ego's front."""
+
+    limit_mps: float
+    kind: str
+    other_id: str
+    distance_m: float
+
+
+NO_HAZARD = Hazard(math.inf, "", "", math.inf)
+
+
 def stop_speed(distance_m: float, decel_mps2: float, end_mps: float = 0.0) -> float:
     """Highest speed [m/s] from which braking at decel stops (or slows to end_mps) in d."""
     return math.sqrt(end_mps * end_mps + 2.0 * decel_mps2 * max(distance_m, 0.0)) \
@@ -240,30 +255,27 @@ class Hazards:
         lane = self.index.route.lane_ids[self.index.index_at(s_ego)]
         return self._speed.get(lane, math.inf)
 
-    def stop_limit(self, snap: Snapshot, s_ego: float, decel: float) -> tuple[float, str]:
-        """(speed limit [m/s], reason) from the nearest binding hazard."""
+    def stop_limit(self, snap: Snapshot, s_ego: float, decel: float) -> Hazard:
+        """The binding hazard: the lowest speed limit [m/s] any hazard sets, with what it is
+        (``limit`` inf and kind "" when nothing limits)."""
         assert snap.ego is not None
         front = s_ego + 0.5 * snap.ego.length_m
-        candidates = [
-            (*self._leader(snap, s_ego, front, decel), "vehicle"),
-            (self._walker(snap, s_ego, front, decel), math.inf, "walker"),
-            *self._junction_limits(snap, s_ego, front, decel),
-        ]
-        best, reason = math.inf, ""
-        for limit, _, why in candidates:
-            if limit < best:
-                best, reason = limit, why
-        return best, reason
+        best = NO_HAZARD
+        for hazard in (self._leader(snap, s_ego, front, decel),
+                       self._walker(snap, s_ego, front, decel),
+                       *self._junction_limits(snap, s_ego, front, decel)):
+            if hazard.limit_mps < best.limit_mps:
+                best = hazard
+        return best
 
-    def _leader(self, snap: Snapshot, s_ego: float, front: float, decel: float
-                ) -> tuple[float, float]:
+    def _leader(self, snap: Snapshot, s_ego: float, front: float, decel: float) -> Hazard:
         ego, actors = snap.ego, snap.actors
         assert ego is not None
         v = ego.speed_mps
         look = _leader_look(v, decel)
         cars = actors_near(snap, ~actors.of_kind(ActorKind.PEDESTRIAN), _leader_radius(look, ego))
         if not len(cars):
-            return math.inf, math.inf
+            return NO_HAZARD
         corridor = 0.5 * ego.width_m + CORRIDOR_MARGIN_M
         # Every point tested below lies within half a diagonal plus a second's travel of
         # the actor's centre: cars whose centre is farther than that beyond the corridor
@@ -272,7 +284,7 @@ class Hazards:
             + np.abs(actors.speed_mps[cars]) * PREDICT_S
         cars = cars[self._within(actors.position[cars], reach, corridor, s_ego, look)]
         if not len(cars):
-            return math.inf, math.inf
+            return NO_HAZARD
         heading = np.stack([np.cos(actors.yaw_rad[cars]), np.sin(actors.yaw_rad[cars])], axis=1)
         outline = _outline(actors.position[cars], heading, actors.size[cars])  # (C, P, 2)
         ahead = heading * (actors.speed_mps[cars] * PREDICT_S)[:, None]
@@ -281,7 +293,7 @@ class Hazards:
         lat, s = self.index.project(both.reshape(-1, 2), s_ego, s_ego + look)
         hit = ((lat < corridor) & (s > s_ego)).reshape(2, len(cars), -1)
         first_hit = np.where(hit, s.reshape(2, len(cars), -1), np.inf).min(axis=2)
-        best = math.inf
+        best, who, at = math.inf, -1, math.inf
         for s_hit, moving_away in ((first_hit[0], True), (first_hit[1], False)):
             for k in np.flatnonzero(np.isfinite(s_hit)):
                 gap = s_hit[k] - front - MIN_GAP_M
@@ -291,8 +303,13 @@ class Hazards:
                     if moving_away else 0.0
                 if along < 0.0:  # oncoming: it closes the gap while we stop
                     gap += along * (v / decel + ONCOMING_REACTION_S)
-                best = min(best, stop_speed(gap, decel, max(along, 0.0)) if gap > 0 else 0.0)
-        return best, math.inf
+                limit = stop_speed(gap, decel, max(along, 0.0)) if gap > 0 else 0.0
+                if limit < best:
+                    best, who, at = limit, int(cars[k]), float(s_hit[k]) - front
+        if who < 0:
+            return NO_HAZARD
+        kind = "static" if actors.kind[who] == ActorKind.STATIC else "vehicle"
+        return Hazard(best, kind, actors.ids[who], at)
 
     def _within(self, centre: FloatArray, reach: FloatArray, corridor: float | FloatArray,
                 s_ego: float, look: float) -> npt.NDArray[np.bool_]:
@@ -307,13 +324,13 @@ class Hazards:
         yaw = self.index.route.yaw_rad[self.index.index_at(s)]
         return float(actors.speed_mps[k] * math.cos(actors.yaw_rad[k] - yaw))
 
-    def _walker(self, snap: Snapshot, s_ego: float, front: float, decel: float) -> float:
+    def _walker(self, snap: Snapshot, s_ego: float, front: float, decel: float) -> Hazard:
         ego, actors = snap.ego, snap.actors
         assert ego is not None
         look = _walker_look(ego.speed_mps, decel)
         walkers = actors_near(snap, actors.of_kind(ActorKind.PEDESTRIAN), _walker_radius(look, ego))
         if not len(walkers):
-            return math.inf
+            return NO_HAZARD
         # a walker standing still (waiting at the kerb) only counts where it stands
         speed = actors.speed_mps[walkers]
         reach = np.where(speed > WALKER_STILL_MPS, np.maximum(speed * WALKER_HORIZON_S, 1.5), 0.0)
@@ -322,7 +339,7 @@ class Hazards:
         keep = self._within(actors.position[walkers], reach, corridor, s_ego, look)
         walkers, speed, reach = walkers[keep], speed[keep], reach[keep]
         if not len(walkers):
-            return math.inf
+            return NO_HAZARD
         heading = np.stack([np.cos(actors.yaw_rad[walkers]), np.sin(actors.yaw_rad[walkers])], 1)
         frac = np.linspace(0.0, 1.0, 5)
         # (W, 5, 2) samples along each walker's path segment, projected at once
@@ -333,32 +350,37 @@ class Hazards:
                           len(frac))
         hit = (lat < 0.5 * ego.width_m + clear) & (s > s_ego)
         if not hit.any():
-            return math.inf
-        return stop_speed(float(s[hit].min()) - front - WALKER_GAP_M, decel)
+            return NO_HAZARD
+        first = int(np.flatnonzero(hit)[np.argmin(s[hit])])
+        at = float(s[first]) - front
+        return Hazard(stop_speed(at - WALKER_GAP_M, decel), "walker",
+                      actors.ids[walkers[first // len(frac)]], at)
 
     def _junction_limits(self, snap: Snapshot, s_ego: float, front: float, decel: float
-                         ) -> list[tuple[float, float, str]]:
+                         ) -> list[Hazard]:
         assert snap.ego is not None
         v = snap.ego.speed_mps
         out = []
         for entry in self.index.entries:
-            d = self._line_s[entry.s_m] - front - STOP_LINE_MARGIN_M
+            line = self._line_s[entry.s_m] - front  # to the stop line [m]
+            d = line - STOP_LINE_MARGIN_M
             if entry.s_m <= s_ego or entry.s_m - s_ego > LIGHT_LOOKAHEAD_M:
                 continue
             light = self._light(snap, entry)
             if light == LightState.RED or (
                     light == LightState.YELLOW and v * v / (2 * max(d, 0.1)) < HARD_DECEL_MPS2):
-                out.append((stop_speed(d, decel), d, "red light" if light == LightState.RED
-                            else "yellow light"))
+                out.append(Hazard(stop_speed(d, decel), "red light" if light == LightState.RED
+                                  else "yellow light", entry.junction_id, line))
             zone = self._stops.get(entry.from_lane)
             if zone is not None and entry.from_lane not in self.cleared:
                 if v < STOP_SPEED_MPS and d < STOP_CLEAR_M:
                     self.cleared.add(entry.from_lane)
                 else:
-                    out.append((stop_speed(d, decel), d, "stop sign"))
+                    out.append(Hazard(stop_speed(d, decel), "stop sign", entry.junction_id,
+                                      line))
             if entry.s_m in self._minor and d < YIELD_LOOKAHEAD_M and self._priority_traffic(
                     snap, entry):
-                out.append((stop_speed(d, decel), d, "yield"))
+                out.append(Hazard(stop_speed(d, decel), "yield", entry.junction_id, line))
         return out
 
     def _light(self, snap: Snapshot, entry: JunctionEntry) -> LightState | None:
