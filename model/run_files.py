@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from networks.files import atomic_write_text, replace_into, temporary_sibling
+from networks.files import atomic_write_text
 
 COLUMNS = ("epoch", "train_loss", "val_loss", "val_ds", "val_rc", "val_is", "seconds")
 
@@ -39,16 +39,9 @@ def _cell(value: Any) -> str:
 
 def write_loss_plot(path: Path, history: Sequence[dict[str, Any]]) -> None:
     """Train and validation L1 loss per epoch; closed-loop DS on a second axis if any."""
-    import matplotlib.pyplot as plt
+    from networks.render import save_figure
 
-    fig = loss_figure(history)
-    tmp = temporary_sibling(path)
-    try:
-        fig.savefig(tmp)
-        replace_into(tmp, path)
-    finally:
-        plt.close(fig)
-        tmp.unlink(missing_ok=True)
+    save_figure(loss_figure(history), path)
 
 
 def loss_figure(history: Sequence[dict[str, Any]]) -> Any:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -13,6 +14,7 @@ from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from networks.files import replace_into, temporary_sibling  # noqa: E402
 from networks.geometry import JunctionKind, MapGeometry, MarkingKind, PropKind  # noqa: E402
 from networks.polylines import band_polygon  # noqa: E402
 
@@ -88,6 +90,21 @@ def image_path(path: str | Path) -> Path:
     return path if path.suffix else path.with_suffix(".png")
 
 
+def save_figure(fig: Any, path: Path, dpi: float | None = None) -> Path:
+    """Write a matplotlib figure to ``path`` atomically (a unique temporary name beside it,
+    then a rename: no reader sees half an image, two writers never share a temporary)
+    and close it. Returns ``path``."""
+    path = Path(path)
+    tmp = temporary_sibling(path)
+    try:
+        fig.savefig(tmp, dpi=dpi)
+        replace_into(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def render_map(geometry: MapGeometry, out: Path, dpi: int = 200,
                window: tuple[float, float, float, float] | None = None) -> Path:
     """Draw roads, sidewalks, crossings, junction kinds, markings, buildings and props.
@@ -108,7 +125,4 @@ def render_map(geometry: MapGeometry, out: Path, dpi: int = 200,
     ax.set_title(f"{geometry.name}: x east / y north [m]", fontsize=10)
     ax.tick_params(labelsize=7)
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi)

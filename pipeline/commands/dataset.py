@@ -88,7 +88,7 @@ def _show(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from networks.render import image_path
+    from networks.render import image_path, save_figure
     from sensors.shards import load_shard, read_manifest
 
     if args.frames < 1:
@@ -127,7 +127,6 @@ def _show(args: argparse.Namespace) -> int:
                  "(green low, red high) with waypoints (cyan) and target point (magenta)",
                  fontsize=9)
     fig.tight_layout()
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.output, dpi=100)
+    save_figure(fig, args.output, 100)
     print(f"wrote {args.output}")
     return 0

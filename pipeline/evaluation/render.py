@@ -13,7 +13,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from networks.files import replace_into, temporary_sibling
 from networks.geometry import MapGeometry
 from networks.routing.plan import DenseRoute
 from pipeline.evaluation.criteria import InfractionEvent, InfractionKind
@@ -76,6 +75,8 @@ def render_route_png(geometry: MapGeometry, route: DenseRoute, outcome: RouteOut
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from networks.render import save_figure
+
     box = _view_box(route, outcome.path)
     width_m, height_m = box[2] - box[0], box[3] - box[1]
     size_in = 8.0  # the longer side; the other follows the view's aspect (at least 4 in)
@@ -97,13 +98,7 @@ def render_route_png(geometry: MapGeometry, route: DenseRoute, outcome: RouteOut
     ax.set_title(title or f"route {outcome.route_id}", fontsize=10)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, borderaxespad=0.0)
     fig.tight_layout()
-    tmp = temporary_sibling(path)
-    try:
-        fig.savefig(tmp)
-        replace_into(tmp, path)
-    finally:
-        plt.close(fig)
-        tmp.unlink(missing_ok=True)
+    save_figure(fig, path)
 
 
 def _draw_path(ax, outcome: RouteOutcome) -> None:

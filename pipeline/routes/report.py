@@ -131,6 +131,8 @@ def draw_routes(routes: Sequence[DenseRoute], nets: Nets | None, out: str | os.P
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
 
+    from networks.render import save_figure
+
     towns = sorted({r.spec.town for r in routes})
     if not towns:
         raise RouteError("no planned routes to draw")
@@ -152,9 +154,7 @@ def draw_routes(routes: Sequence[DenseRoute], nets: Nets | None, out: str | os.P
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
     fig.tight_layout()
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, Path(out), 110)
 
 
 def specs_of(routes: Sequence[DenseRoute]) -> list[RouteSpec]:

@@ -150,6 +150,8 @@ def plot_curves(evals: pd.DataFrame, run: str, sets: Sequence[str], path: Path) 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from networks.render import save_figure
+
     fig, ax = plt.subplots(figsize=(7, 4))
     for name in sets:
         c = curve(evals, run, name)
@@ -162,8 +164,7 @@ def plot_curves(evals: pd.DataFrame, run: str, sets: Sequence[str], path: Path) 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, 120)
 
 
 def plot_correlations(matrix: pd.DataFrame, run: str, path: Path) -> None:
@@ -171,6 +172,8 @@ def plot_correlations(matrix: pd.DataFrame, run: str, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from networks.render import save_figure
 
     fig, ax = plt.subplots(figsize=(7, 6))
     values = matrix.to_numpy(dtype=float)
@@ -186,8 +189,7 @@ def plot_correlations(matrix: pd.DataFrame, run: str, path: Path) -> None:
     ax.set_title(f"Fig. 5: Pearson (upper) / Spearman (lower), {run}")
     fig.colorbar(image, ax=ax, shrink=0.8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, 120)
 
 
 def beyond_the_paper(t: StudyTables, runs: Sequence[str], middle: Sequence[str],
