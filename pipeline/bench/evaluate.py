@@ -46,7 +46,7 @@ def _agent_name() -> str:
 
 def run(args: argparse.Namespace) -> None:
     from networks.routing.planner import plan_route
-    from pipeline.evaluation.batch import make_agent
+    from pipeline.evaluation.agents import make_agent
     from pipeline.rollout import run_route
     from pipeline.routes.generate import generate_routes
 

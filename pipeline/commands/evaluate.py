@@ -25,8 +25,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "are not needed)")
     parser.add_argument("--agent",
                         help="'expert', 'baseline:constant-throttle' (straight ahead at a "
-                             "fixed throttle, a floor for learned agents) or the path of a "
-                             "training checkpoint (.pt)")
+                             "fixed throttle, a floor for learned agents), the path of a "
+                             "training checkpoint (.pt), or your own agent class as "
+                             "MODULE:CLASS or FILE.py:CLASS (see the README's 'Your own "
+                             "agent')")
+    parser.add_argument("--agent-config", default=None, metavar="FILE",
+                        help="a file your agent class is built with: CLASS(FILE)")
     parser.add_argument("--routes", type=Path, help="route file (CARLA XML)")
     parser.add_argument("--town", default=None,
                         help="run every route on this town instead of the one the file names "
@@ -77,7 +81,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.scenario_rate is not None:
             rollout = replace(rollout, scenario_rate_per_km=args.scenario_rate)
         summary = evaluate_routes(
-            args.agent, args.routes, out=args.out, seeds=tuple(args.seeds),
+            args.agent, args.routes, out=args.out, agent_config=args.agent_config,
+            seeds=tuple(args.seeds),
             workers=args.workers, town=args.town, video=args.video,
             export_sumo=args.export_sumo, rollout_config=rollout,
             progress=not args.no_progress, backend=args.backend, address=args.address)

@@ -25,6 +25,12 @@ from networks.errors import NetworkError, RouteError, SumodriveError
 from networks.files import OutputLock, safe_file_stem
 from networks.routing.plan import RouteSpec
 from pipeline.errors import PipelineError
+from pipeline.evaluation.agents import (
+    AgentError,
+    AgentSpecError,
+    check_spec,
+    make_agent,
+)
 from pipeline.evaluation.criteria import route_time_limit_s
 from pipeline.evaluation.files import (
     load_records,
@@ -40,8 +46,6 @@ log = logging.getLogger(__name__)
 RECORD_FORMAT = "sumodrive-eval-record/1"
 RUN_FILE = "run.json"
 PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
-EXPERT = "expert"
-BASELINE_PREFIX = "baseline:"
 # CARLA projects route keypoints onto the nearest lane at any distance (the TransFuser short
 # routes' square corners lie up to ~8 m off the road); beyond this the route file is wrong.
 KEYPOINT_SNAP_M = 30.0
@@ -54,7 +58,7 @@ END_MAX_TIME = "max_time"  # the rollout's own time cap sits past the Leaderboar
 class EvalTask:
     """One (route, seed) pair: everything a worker needs, picklable."""
 
-    agent: str
+    agent: Any  # a spec (pipeline.evaluation.agents) or, run in this process, an agent
     spec: RouteSpec
     index: int
     seed: int
@@ -62,6 +66,7 @@ class EvalTask:
     rollout: RolloutConfig
     video: bool
     export_sumo: bool
+    agent_config: str | None = None
 
     @property
     def key(self) -> str:
@@ -70,10 +75,11 @@ class EvalTask:
 
 
 def evaluate_routes(
-    agent: str,
+    agent: Any,
     routes: Path,
     *,
     out: Path,
+    agent_config: str | None = None,
     seeds: Sequence[int] = (0,),
     workers: int = 1,
     town: str | None = None,
@@ -84,37 +90,44 @@ def evaluate_routes(
     backend: str = "local",
     address: str | None = None,
 ) -> dict[str, Any]:
-    """Evaluate ``agent`` ("expert" or a checkpoint path) on every route of ``routes`` for
-    every seed; returns the summary (also written to OUT/summary.json): driving_score,
-    route_completion, infraction_score [%] (mean over routes and seeds), their *_std over
-    seeds, every run counted (a failed one as DS 0, RC 0: ``failed_runs``), pooled per-km
-    rates, and one row per (route, seed) under "routes"."""
+    """Evaluate ``agent`` on every route of ``routes`` for every seed: a spec ("expert",
+    "baseline:NAME", a checkpoint path, "module:Class" or "file.py:Class" built with
+    ``agent_config``; see :mod:`pipeline.evaluation.agents`) or an agent object (it must
+    pickle when ``workers`` > 1). Returns the summary (also written to OUT/summary.json):
+    driving_score, route_completion, infraction_score [%] (mean over routes and seeds),
+    their *_std over seeds, every run counted (a failed one as DS 0, RC 0:
+    ``failed_runs``), pooled per-km rates, and one row per (route, seed) under "routes"."""
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if not seeds:
         raise ValueError("at least one seed is needed")
     if min(seeds) < 0:
         raise ValueError(f"seeds must be >= 0 (SUMO's --seed), got {min(seeds)}")
-    _check_agent(agent)
+    check_spec(agent, agent_config)
     out = Path(out)
     specs = load_specs(Path(routes), town)
     with OutputLock(out, "evaluation"):
-        return _evaluate_into(agent, routes, out, specs, seeds, workers, town, video,
-                              export_sumo, rollout_config, progress, backend, address)
+        return _evaluate_into(agent, agent_config, routes, out, specs, seeds, workers, town,
+                              video, export_sumo, rollout_config, progress, backend, address)
 
 
-def _evaluate_into(agent: str, routes: Path, out: Path, specs: list[RouteSpec],
+def _evaluate_into(agent: Any, agent_config: str | None, routes: Path, out: Path,
+                   specs: list[RouteSpec],
                    seeds: Sequence[int], workers: int, town: str | None, video: bool,
                    export_sumo: bool, rollout_config: RolloutConfig | None, progress: bool,
                    backend: str, address: str | None) -> dict[str, Any]:
     rollout = rollout_config or RolloutConfig()
+    name = agent if isinstance(agent, str) else f"{type(agent).__module__}.{type(agent).__name__}"
     run: dict[str, Any] = {
-        "format": RECORD_FORMAT, "agent": agent, "routes": str(routes), "town": town,
+        "format": RECORD_FORMAT, "agent": name, "routes": str(routes), "town": town,
         "routes_sha1": hashlib.sha1(Path(routes).read_bytes()).hexdigest(),
         "rollout": dataclasses.asdict(rollout)}
+    if agent_config is not None:
+        run["agent_config"] = str(agent_config)
     _claim_out_dir(out, run)  # records are per (route, seed): more seeds may join later
     run["seeds"] = sorted(set(seeds))
-    tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo)
+    tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo,
+                      agent_config)
              for seed in sorted(set(seeds)) for i, spec in enumerate(specs)]
     done = finished_keys(out / "records")
     todo = [t for t in tasks if t.key not in done]
@@ -179,16 +192,6 @@ def load_specs(routes: Path, town: str | None) -> list[RouteSpec]:
     return specs
 
 
-def _check_agent(agent: str) -> None:
-    """Fail before the batch on an agent no route could run (loads a checkpoint once)."""
-    if agent == EXPERT:
-        return
-    if not agent.startswith(BASELINE_PREFIX) and not Path(agent).is_file():
-        raise CheckpointError(f"agent must be 'expert', '{BASELINE_PREFIX}NAME' or a "
-                              f"checkpoint file; {agent} not found")
-    make_agent(agent)
-
-
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
     """Record what this evaluation is; refuse to mix results of another one into OUT."""
     (out / "records").mkdir(parents=True, exist_ok=True)
@@ -235,6 +238,8 @@ def _record_lost(task: EvalTask) -> str:
 FAILURE_STATUS: tuple[tuple[type[BaseException], str], ...] = (
     (RouteError, "failed_planning"),
     (CheckpointError, "failed_agent"),
+    (AgentError, "failed_agent"),
+    (AgentSpecError, "failed_agent"),
     (NetworkError, "failed_town"),
     (BridgeError, "failed_simulation"),
     (SumodriveError, "failed"),
@@ -276,22 +281,6 @@ def _base_record(task: EvalTask) -> dict[str, Any]:
             "index": task.index, "town": task.spec.town, "seed": task.seed}
 
 
-def make_agent(agent: str) -> Any:
-    """The expert, a baseline ("baseline:constant-throttle", model.baselines) or a learned
-    agent loaded from a checkpoint path."""
-    if agent == EXPERT:
-        from pipeline.expert.agent import ExpertAgent
-
-        return ExpertAgent()
-    if agent.startswith(BASELINE_PREFIX):
-        from model.baselines import make_baseline
-
-        return make_baseline(agent[len(BASELINE_PREFIX):])
-    from model.agent import load_agent
-
-    return load_agent(Path(agent))
-
-
 def drive_task(task: EvalTask) -> dict[str, Any]:
     """Plan, drive and monitor one route; render its artefacts; return its record."""
     from networks.registry import load_geometry, town_files
@@ -301,7 +290,7 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
     from pipeline.rollout import run_route
 
     route = plan_route(task.spec, max_snap_m=KEYPOINT_SNAP_M)
-    agent = make_agent(task.agent)
+    agent = make_agent(task.agent, task.agent_config)
     monitor = RouteMonitor()
     observers: list[Any] = [monitor]
     video = _video_observer(task) if task.video else None

@@ -1,0 +1,107 @@
+"""Your own agent from the CLI and from Python: the README's example agent drives a real
+route as FILE.py:CLASS; a missing file or class is one line; an exception inside an agent
+fails its route, not the batch."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REPO
+
+QUIET = ["--vehicles", "10", "--pedestrians", "5", "--scenario-rate", "0", "--no-progress"]
+
+
+def _readme_agent(tmp_path: Path) -> Path:
+    """The README's example agent, written as the user would save it."""
+    text = (REPO / "README.md").read_text()
+    code = re.search(r"<!-- example-agent -->\n```python\n(.*?)```", text, re.S)
+    assert code is not None, "the README lost its example agent"
+    assert len(code.group(1).strip().splitlines()) <= 25
+    path = tmp_path / "my_agent.py"
+    path.write_text(code.group(1))
+    return path
+
+
+@pytest.fixture(scope="module")
+def routes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import write_routes
+
+    path = tmp_path_factory.mktemp("routes") / "tiny.xml"
+    write_routes(path, generate_routes("Town05", "tiny", 2, seed=6))
+    return path
+
+
+def _evaluate(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pipeline", "evaluate", *args, *QUIET],
+                          cwd=REPO, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.sumo
+def test_the_readme_agent_drives_its_routes_from_the_cli(routes: Path, tmp_path: Path) -> None:
+    agent = _readme_agent(tmp_path)
+    done = _evaluate("--agent", f"{agent}:FollowRoute", "--routes", str(routes),
+                     "--out", str(tmp_path / "eval"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert summary["failed_runs"]["count"] == 0
+    assert summary["route_completion"] > 50.0  # it follows the route, unlike driving blind
+
+
+@pytest.mark.sumo
+def test_an_agent_object_from_python(routes: Path, tmp_path: Path) -> None:
+    from pipeline.evaluation.agents import make_agent
+    from pipeline.evaluation.batch import evaluate_routes
+
+    sys.path.insert(0, str(_readme_agent(tmp_path).parent))
+    try:
+        agent = make_agent("my_agent:FollowRoute")
+        summary = evaluate_routes(agent, routes, out=tmp_path / "eval", progress=False)
+    finally:
+        sys.path.remove(str(tmp_path))
+    assert summary["routes_ok"] == 2 and summary["route_completion"] > 50.0
+
+
+def test_bad_agent_specs_are_one_line(routes: Path, tmp_path: Path) -> None:
+    agent = _readme_agent(tmp_path)
+    for spec, words in ((f"{tmp_path}/none.py:X", "not found"),
+                        (f"{agent}:NoSuchClass", "no class 'NoSuchClass'"),
+                        ("no_such_module_xyz:Agent", "cannot import"),
+                        (f"{agent}:FollowRoute", "not found")):
+        extra = ["--agent-config", str(tmp_path / "missing.yaml")] if words == "not found" \
+            and spec.endswith("FollowRoute") else []
+        done = _evaluate("--agent", spec, *extra, "--routes", str(routes),
+                         "--out", str(tmp_path / "o"))
+        assert done.returncode == 2, done.stderr[-2000:]
+        line = done.stderr.strip().splitlines()
+        assert len(line) == 1 and words in line[0] and "Traceback" not in done.stderr
+
+
+@pytest.mark.sumo
+def test_an_exception_inside_an_agent_fails_its_route_not_the_batch(routes: Path,
+                                                                    tmp_path: Path) -> None:
+    path = tmp_path / "crashing.py"
+    path.write_text(
+        "from sumo_bridge.snapshot import Control\n\n\n"
+        "class Crashes:\n"
+        "    privileged, needs_sensors = True, False\n\n"
+        "    def reset(self, route, rng):\n"
+        "        self.ticks = 0\n\n"
+        "    def act(self, observation):\n"
+        "        self.ticks += 1\n"
+        "        if self.ticks > 30:\n"
+        "            raise KeyError('lost my map')\n"
+        "        return Control(throttle=0.3)\n")
+    done = _evaluate("--agent", f"{path}:Crashes", "--routes", str(routes), "--workers", "2",
+                     "--out", str(tmp_path / "eval"))
+    assert done.returncode == 2  # every route failed: the summary says so in one line
+    assert "all 2 evaluated routes failed" in done.stderr and "Traceback" not in done.stderr
+    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
+    assert [r["status"] for r in records] == ["failed_agent", "failed_agent"]
+    assert all("KeyError" in r["error"] and "lost my map" in r["error"] for r in records)
