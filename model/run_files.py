@@ -73,7 +73,9 @@ def loss_figure(history: Sequence[dict[str, Any]]) -> Any:
         more = ax2.get_legend_handles_labels()
         handles, labels = handles + more[0], labels + more[1]
     ax.set_ylim(bottom=0.0)
-    ax.legend(handles, labels, loc="upper right")
+    # below the axes: inside them it covered the curves (the DS axis shares the space)
+    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.16),
+              ncol=len(labels), frameon=False)
     ax.set_title("TransFuser training")
     fig.tight_layout()
     return fig

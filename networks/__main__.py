@@ -101,16 +101,27 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     p = sub.add_parser("list", help="table of every town: km of road, lanes, junctions by "
                        "type (tls, all-way stop, priority stop, priority, dead end), crossings, "
-                       "buildings, props, source")
+                       "buildings, props, source",
+                       description="One row per built-in and imported town: km of road, "
+                       "lanes, junctions by type (traffic light, all-way stop, priority stop, "
+                       "priority, dead end), crossings, buildings, props and where it comes "
+                       "from. Builds built-in towns that are not cached yet.")
     p.set_defaults(handler=_list)
-    p = sub.add_parser("build", help="build (or verify the cache of) built-in towns")
+    p = sub.add_parser("build", help="build (or verify the cache of) built-in towns",
+                       description="Build a built-in town's SUMO net from its YAML spec "
+                       "with netconvert into the cache (SUMODRIVE_CACHE), or every one with "
+                       "--all; a cached town whose spec did not change is kept. --spec "
+                       "builds a spec file of your own into --out.")
     p.add_argument("name", nargs="?", help="town to build")
     p.add_argument("--all", action="store_true", help="build every built-in town")
     p.add_argument("--spec", metavar="F.yaml", help="build your own town spec instead "
                    "(format: networks/spec.py) into --out")
     p.add_argument("--out", metavar="DIR", help="output folder for --spec (default .)")
     p.set_defaults(handler=_build)
-    p = sub.add_parser("show", help="draw a town's map to a PNG")
+    p = sub.add_parser("show", help="draw a town's map to a PNG",
+                       description="Draw a town's map to a PNG: roads, sidewalks, "
+                       "crossings, junctions coloured by type, lane markings, buildings and "
+                       "props; --around X Y draws a window of the town.")
     p.add_argument("name", help="town name (see `list`)")
     p.add_argument("-o", "--output", default="map.png", help="PNG path (default map.png)")
     p.add_argument("--around", nargs=2, type=float, metavar=("X", "Y"),
@@ -118,7 +129,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radius", type=float, default=60.0,
                    help="half-size of the --around window [m] (default 60)")
     p.set_defaults(handler=_show)
-    p = sub.add_parser("import", help="register a user town from OpenDRIVE, a SUMO net or OSM")
+    p = sub.add_parser("import", help="register a user town from OpenDRIVE, a SUMO net or OSM",
+                       description="Register a map of your own as a town under --name "
+                       "(in SUMODRIVE_HOME): an OpenDRIVE or OSM file goes through netconvert, "
+                       "a SUMO net is checked and copied. Route files keep CARLA coordinates; "
+                       "evaluate --town NAME runs them on it.")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--opendrive", metavar="F.xodr", help="OpenDRIVE map")
     src.add_argument("--sumo-net", metavar="F.net.xml", help="SUMO network")

@@ -149,6 +149,7 @@ def plot_curves(evals: pd.DataFrame, run: str, sets: Sequence[str], path: Path) 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from networks.render import save_figure
 
@@ -158,6 +159,7 @@ def plot_curves(evals: pd.DataFrame, run: str, sets: Sequence[str], path: Path) 
         ax.plot(c.index, c.values, marker="o", ms=3, label=name)
     c = curve(evals, run, TEST)
     ax.plot(c.index, c.values, color="black", lw=2.5, marker="s", label=TEST)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # epochs are whole numbers
     ax.set_xlabel("epoch")
     ax.set_ylabel("driving score DS [%]")
     ax.set_title(f"Fig. 4: DS per epoch, trained on {run}")
