@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from networks.files import load_yaml
-from sensors.config import MAX_SENSOR_PX
+from sensors.config import check_sensor_sizes
 
 LEARNING_RATE = 1e-4  # TransFuser paper
 WEIGHT_DECAY = 0.01  # TransFuser paper
@@ -45,10 +45,7 @@ class SensorResolution:
     bev_px: int
 
     def __post_init__(self) -> None:
-        if not 32 <= min(self.camera_px, self.bev_px) <= max(self.camera_px,
-                                                              self.bev_px) <= MAX_SENSOR_PX:
-            raise ValueError(f"sensor resolution {self.camera_px}/{self.bev_px} px outside "
-                             f"32..{MAX_SENSOR_PX}")
+        check_sensor_sizes(self.camera_px, self.bev_px, minimum_px=32)
 
 
 @dataclass(frozen=True, slots=True)

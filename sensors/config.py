@@ -45,6 +45,14 @@ BEV_CLIP_COUNT = 5
 MAX_SENSOR_PX = 1024  # a camera crop or BEV side; 4x TransFuser's 256, 3 MB a frame
 
 
+def check_sensor_sizes(camera_px: int, bev_px: int, minimum_px: int = 8) -> None:
+    """ValueError unless both sizes lie in minimum_px..MAX_SENSOR_PX: checked where a size
+    is set (a preset, a collection), before any simulation starts."""
+    for name, px in (("camera", camera_px), ("BEV", bev_px)):
+        if not minimum_px <= px <= MAX_SENSOR_PX:
+            raise ValueError(f"{name} size {px} px outside {minimum_px}..{MAX_SENSOR_PX}")
+
+
 @dataclass(frozen=True, slots=True)
 class CameraConfig:
     """Pinhole front camera rendering the TransFuser centre crop.

@@ -70,14 +70,12 @@ def test_an_agent_object_from_python(routes: Path, tmp_path: Path) -> None:
 
 def test_bad_agent_specs_are_one_line(routes: Path, tmp_path: Path) -> None:
     agent = _readme_agent(tmp_path)
-    for spec, words in ((f"{tmp_path}/none.py:X", "not found"),
-                        (f"{agent}:NoSuchClass", "no class 'NoSuchClass'"),
-                        ("no_such_module_xyz:Agent", "cannot import"),
-                        (f"{agent}:FollowRoute", "not found")):
-        extra = ["--agent-config", str(tmp_path / "missing.yaml")] if words == "not found" \
-            and spec.endswith("FollowRoute") else []
-        done = _evaluate("--agent", spec, *extra, "--routes", str(routes),
-                         "--out", str(tmp_path / "o"))
+    missing_config = ["--agent-config", str(tmp_path / "missing.yaml")]
+    for args, words in (([f"{tmp_path}/none.py:X"], "not found"),
+                        ([f"{agent}:NoSuchClass"], "no class 'NoSuchClass'"),
+                        (["no_such_module_xyz:Agent"], "cannot import"),
+                        ([f"{agent}:FollowRoute", *missing_config], "missing.yaml not found")):
+        done = _evaluate("--agent", *args, "--routes", str(routes), "--out", str(tmp_path / "o"))
         assert done.returncode == 2, done.stderr[-2000:]
         line = done.stderr.strip().splitlines()
         assert len(line) == 1 and words in line[0] and "Traceback" not in done.stderr

@@ -30,7 +30,7 @@ from networks.routing.plan import DenseRoute, RouteSpec
 from pipeline.errors import PipelineError
 from pipeline.rollout import RolloutConfig, run_route
 from sensors import shards
-from sensors.config import MAX_SENSOR_PX
+from sensors.config import check_sensor_sizes
 from sensors.errors import DatasetError
 from sumo_bridge.snapshot import (
     EGO_TICK_MOTION_M,
@@ -87,10 +87,7 @@ class CollectConfig:
             raise ValueError("count and workers must be >= 1")
         if self.target_frames is not None and self.target_frames < 1:
             raise ValueError("target_frames must be >= 1")
-        if not 8 <= min(self.image_px, self.bev_px) <= max(self.image_px,
-                                                            self.bev_px) <= MAX_SENSOR_PX:
-            raise ValueError(f"sensor sizes must lie in 8..{MAX_SENSOR_PX} px, got camera "
-                             f"{self.image_px}, BEV {self.bev_px}")
+        check_sensor_sizes(self.image_px, self.bev_px)
         if not 0.0 <= self.shift_views <= 1.0:
             raise ValueError(f"shift_views is a share of frames in [0, 1], got {self.shift_views}")
 

@@ -31,7 +31,7 @@ from pipeline.evaluation.agents import (
     check_spec,
     make_agent,
 )
-from pipeline.evaluation.criteria import route_time_limit_s
+from pipeline.evaluation.criteria import InfractionKind, route_time_limit_s
 from pipeline.evaluation.files import (
     load_records,
     record_problem,
@@ -50,7 +50,6 @@ PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
 # routes' square corners lie up to ~8 m off the road); beyond this the route file is wrong.
 KEYPOINT_SNAP_M = 30.0
 TIMEOUT_SLACK_S = 1.0
-AGENT_BLOCKED = "agent_blocked"  # InfractionKind.AGENT_BLOCKED's value, the monitor's reason
 END_MAX_TIME = "max_time"  # the rollout's own time cap sits past the Leaderboard timeout
 
 
@@ -106,16 +105,6 @@ def evaluate_routes(
     check_spec(agent, agent_config)
     out = Path(out)
     specs = load_specs(Path(routes), town)
-    with OutputLock(out, "evaluation"):
-        return _evaluate_into(agent, agent_config, routes, out, specs, seeds, workers, town,
-                              video, export_sumo, rollout_config, progress, backend, address)
-
-
-def _evaluate_into(agent: Any, agent_config: str | None, routes: Path, out: Path,
-                   specs: list[RouteSpec],
-                   seeds: Sequence[int], workers: int, town: str | None, video: bool,
-                   export_sumo: bool, rollout_config: RolloutConfig | None, progress: bool,
-                   backend: str, address: str | None) -> dict[str, Any]:
     rollout = rollout_config or RolloutConfig()
     name = agent if isinstance(agent, str) else f"{type(agent).__module__}.{type(agent).__name__}"
     run: dict[str, Any] = {
@@ -124,19 +113,20 @@ def _evaluate_into(agent: Any, agent_config: str | None, routes: Path, out: Path
         "rollout": dataclasses.asdict(rollout)}
     if agent_config is not None:
         run["agent_config"] = str(agent_config)
-    _claim_out_dir(out, run)  # records are per (route, seed): more seeds may join later
-    run["seeds"] = sorted(set(seeds))
     tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo,
                       agent_config)
              for seed in sorted(set(seeds)) for i, spec in enumerate(specs)]
-    done = finished_keys(out / "records")
-    todo = [t for t in tasks if t.key not in done]
-    if len(todo) < len(tasks):
-        log.info("resuming: %d of %d (route, seed) pairs already done", len(tasks) - len(todo),
-                 len(tasks))
-    _run_all(todo, workers, progress, backend, address)
-    records = load_records(out / "records", [t.key for t in tasks])
-    return write_summary(out, run, records)
+    with OutputLock(out, "evaluation"):
+        _claim_out_dir(out, run)  # records are per (route, seed): more seeds may join later
+        run["seeds"] = sorted(set(seeds))
+        done = finished_keys(out / "records")
+        todo = [t for t in tasks if t.key not in done]
+        if len(todo) < len(tasks):
+            log.info("resuming: %d of %d (route, seed) pairs already done",
+                     len(tasks) - len(todo), len(tasks))
+        _run_all(todo, workers, progress, backend, address)
+        records = load_records(out / "records", [t.key for t in tasks])
+        return write_summary(out, run, records)
 
 
 def rescore(out: Path) -> dict[str, Any]:
@@ -146,16 +136,16 @@ def rescore(out: Path) -> dict[str, Any]:
     path = out / RUN_FILE
     if not path.is_file():
         raise PipelineError(f"{out} holds no evaluation (no {RUN_FILE})")
-    try:
-        run = json.loads(path.read_text())
-    except ValueError as exc:
-        raise PipelineError(f"{path} is corrupt: {exc}") from None
-    keys = sorted(p.stem for p in (out / "records").glob("*.json"))
-    records = load_records(out / "records", keys)
-    records.sort(key=lambda r: (int(r.get("seed", 0)), int(r.get("index", 0)), str(r.get("key"))))
-    if not records:
-        raise PipelineError(f"{out} holds no records to score")
-    with OutputLock(out, "evaluation"):
+    with OutputLock(out, "evaluation"):  # before reading: no run may write meanwhile
+        try:
+            run = json.loads(path.read_text())
+        except ValueError as exc:
+            raise PipelineError(f"{path} is corrupt: {exc}") from None
+        keys = sorted(p.stem for p in (out / "records").glob("*.json"))
+        records = load_records(out / "records", keys)
+        if not records:
+            raise PipelineError(f"{out} holds no records to score")
+        records.sort(key=lambda r: (int(r["seed"]), int(r.get("index", 0)), str(r["key"])))
         return write_summary(out, run, records)
 
 
@@ -330,7 +320,7 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
 def _blocked_by(agent: Any, outcome: Any) -> dict[str, Any]:
     """For a route the agent ended blocked: what it waited for at the end, when the agent
     says (the expert's ``last_hazard``: kind, actor or junction id, distance ahead)."""
-    if outcome.end_reason != AGENT_BLOCKED:
+    if outcome.end_reason != InfractionKind.AGENT_BLOCKED.value:
         return {}
     if not hasattr(agent, "last_hazard"):
         return {"blocked_by": None}  # the agent does not say
