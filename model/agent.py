@@ -10,12 +10,19 @@ One departure, behind its own option: a creep controller (TransFuser's 2022 agen
 ``CreepConfig.enabled``, on by default) breaks the standstill that imitation learns: after
 55 s standing it applies throttle for 1 s if nothing is right in front.
 ``sensor_resolution`` tells the rollout at which size to render.
+
+The network itself is a :class:`WaypointPredictor`: in this process a
+:class:`model.inference.WaypointNet` (a frozen graph at a fixed batch shape), or one that
+answers for several routes at once in another process (pipeline.evaluation.lockstep);
+both give a route the same waypoints to the bit.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -23,9 +30,9 @@ import torch
 
 from model.agents import AgentInput
 from model.checkpoint import load_model
-from model.config import SensorResolution
+from model.config import ModelConfig, SensorResolution
 from model.controller import ControllerConfig, WaypointController
-from model.inputs import batch_inputs, camera_to_input
+from model.inference import NetInput, WaypointNet
 from model.transfuser import TransFuser
 from networks.routing.plan import DenseRoute
 from sumo_bridge.snapshot import Control
@@ -83,16 +90,28 @@ def network_runs(tick: int) -> bool:
     return tick > 0 and (tick <= NETWORK_EVERY_TICK_UNTIL or tick % NETWORK_EVERY_TICKS == 0)
 
 
+class WaypointPredictor(Protocol):
+    """The network as the agent uses it: the model's config and waypoints (4, 2) [m] for
+    each of a list of samples."""
+
+    config: ModelConfig
+
+    def predict(self, samples: Sequence[NetInput]) -> list[npt.NDArray[np.float64]]: ...
+
+
 class TransFuserAgent:
-    """Agent protocol (model/agents.py): privileged=False, needs_sensors=True."""
+    """Agent protocol (model/agents.py): privileged=False, needs_sensors=True. ``model`` is
+    a TransFuser (run here through a WaypointNet) or any WaypointPredictor."""
 
     privileged = False
     needs_sensors = True
 
-    def __init__(self, model: TransFuser, controller: ControllerConfig | None = None,
+    def __init__(self, model: TransFuser | WaypointPredictor,
+                 controller: ControllerConfig | None = None,
                  creep: CreepConfig | None = None) -> None:
-        self.model = model.eval()
-        self.sensor_resolution: SensorResolution = model.config.sensors
+        self.net: WaypointPredictor = (WaypointNet(model) if isinstance(model, TransFuser)
+                                       else model)
+        self.sensor_resolution: SensorResolution = self.net.config.sensors
         self.controller = WaypointController(controller or ControllerConfig(
             brake_speed_mps=STUDENT_BRAKE_SPEED_MPS, cvpr2021_steering=True))
         self.creep = creep or CreepConfig()
@@ -141,7 +160,6 @@ class TransFuserAgent:
             return control
         return Control(steer=control.steer, throttle=cfg.throttle, brake=0.0)
 
-    @torch.no_grad()
     def predict(
         self,
         camera: npt.NDArray[np.uint8],
@@ -151,17 +169,7 @@ class TransFuserAgent:
     ) -> npt.NDArray[np.float64]:
         """Waypoints (4, 2) [m] ego frame from camera (H, W, 3) uint8, BEV (2, H, W) in
         [0, 1], target point (2,) [m] ego frame and speed [m/s]."""
-        res = self.sensor_resolution
-        if camera.shape != (res.camera_px, res.camera_px, 3):
-            raise ValueError(f"camera is {camera.shape}, the model expects "
-                             f"({res.camera_px}, {res.camera_px}, 3)")
-        if lidar_bev.shape[-2:] != (res.bev_px, res.bev_px):
-            raise ValueError(f"lidar_bev is {lidar_bev.shape}, the model expects "
-                             f"(2, {res.bev_px}, {res.bev_px})")
-        inputs = batch_inputs(camera_to_input(camera), lidar_bev, target_point, speed_mps)
-        out = self.model(inputs["image"], inputs["lidar"], inputs["target_point"],
-                         inputs["speed"])
-        return out[0].numpy().astype(np.float64)
+        return self.net.predict([NetInput(camera, lidar_bev, target_point, speed_mps)])[0]
 
 
 def load_agent(path: Path | str, *, threads: int | None = INFERENCE_THREADS) -> TransFuserAgent:

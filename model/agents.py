@@ -32,7 +32,10 @@ class AgentInput:
 
 
 class Agent(Protocol):
-    """``privileged`` agents get the snapshot; ``needs_sensors`` agents get rendered sensors."""
+    """``privileged`` agents get the snapshot; ``needs_sensors`` agents get rendered sensors.
+    ``reset`` starts each route, ``act`` runs every tick, and an agent may also have a
+    ``destroy()`` that the rollout calls when the route is over, however it ended (as the
+    Leaderboard calls its agents' ``destroy``)."""
 
     privileged: bool
     needs_sensors: bool

@@ -84,8 +84,9 @@ def bench_preset(name: str, seed: int = 0) -> BenchResult:
     return BenchResult(name, threads, count_parameters(model), size, train_rate, infer_ms)
 
 
-def run(args: argparse.Namespace) -> None:
+def run(args: argparse.Namespace) -> dict[str, float]:
     default_threads = torch.get_num_threads()
+    figures: dict[str, float] = {}
     print(f"model bench on CPU, torch {torch.__version__}, {os.cpu_count()} cores")
     print(f"{'preset':<8} {'input px':>9} {'params':>11} {'threads':>8} {'batch':>6} "
           f"{'train samples/s':>16} {'infer ms/step':>14}")
@@ -96,6 +97,10 @@ def run(args: argparse.Namespace) -> None:
             r = bench_preset(name, seed=getattr(args, "seed", 0))
             print(f"{r.preset:<8} {px:>9} {r.params:>11,} {r.threads:>8} {r.batch:>6} "
                   f"{r.train_samples_per_s:>16.1f} {r.infer_ms:>14.1f}", flush=True)
+            suffix = "" if threads == default_threads else f"_{threads}_thread"
+            figures[f"{name}_samples_per_s{suffix}"] = r.train_samples_per_s
+            figures[f"{name}_infer_ms{suffix}"] = r.infer_ms
     torch.set_num_threads(default_threads)
     print(f"(the paper trained at ~{PAPER_SAMPLES_PER_S:.0f} samples/s on a GPU; the agent "
           f"runs the network every 2nd tick, 10 Hz of simulated time)")
+    return figures

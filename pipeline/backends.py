@@ -53,7 +53,8 @@ RAY_INSTALL_HINT = "--backend ray needs Ray: pip install 'sumodrive[ray]' (or 'r
 # Environment the workers must see like the driver: user/town dirs, one BLAS thread per
 # worker (workers are the parallelism; more threads only oversubscribe the cores).
 FORWARDED_ENV = ("SUMODRIVE_HOME", "SUMODRIVE_CACHE")
-WORKER_THREADS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+WORKER_THREADS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                      "OPENBLAS_NUM_THREADS": "1"}
 # Finished ray results held for their turn, per worker: bounds the driver's memory when
 # one slow job holds up the ordered output.
 MAX_AHEAD = 4

@@ -104,32 +104,35 @@ def run_route(
                 np.random.default_rng([seed, 1, _stable_hash(route.spec.route_id)]),
             )
         agent.reset(route, rng)
-        for observer in observers:
-            observer.on_start(route, geometry, snapshot)
-        sensors = (
-            sensor_source_factory(route, geometry) if agent.needs_sensors and sensor_source_factory
-            else None
-        )
-        readers: list[object] = [*observers, *([sensors] if sensors else [])]
-        if agent.privileged:
-            readers.append(agent)
-        interest = snapshot_interest(readers) if config.actor_regions else None
-        end_reason = "route_timeout"
-        while snapshot.time_s < max_time_s:
-            observation = AgentInput(
-                tick=snapshot.tick,
-                time_s=snapshot.time_s,
-                sensors=sensors(snapshot, snapshot.tick) if sensors else None,
-                snapshot=snapshot if agent.privileged else None,
-                geometry=geometry if agent.privileged else None,
-                route=route if agent.privileged else None,
-            )
-            control = agent.act(observation)
-            snapshot = session.step(control, interest)
-            reasons = [r for r in (o.on_tick(snapshot, control) for o in observers) if r]
-            if reasons:
-                end_reason = reasons[0]
-                break
+        try:  # from here on the agent hears when the route is over
+            for observer in observers:
+                observer.on_start(route, geometry, snapshot)
+            sensors = (sensor_source_factory(route, geometry)
+                       if agent.needs_sensors and sensor_source_factory else None)
+            readers: list[object] = [*observers, *([sensors] if sensors else [])]
+            if agent.privileged:
+                readers.append(agent)
+            interest = snapshot_interest(readers) if config.actor_regions else None
+            end_reason = "route_timeout"
+            while snapshot.time_s < max_time_s:
+                observation = AgentInput(
+                    tick=snapshot.tick,
+                    time_s=snapshot.time_s,
+                    sensors=sensors(snapshot, snapshot.tick) if sensors else None,
+                    snapshot=snapshot if agent.privileged else None,
+                    geometry=geometry if agent.privileged else None,
+                    route=route if agent.privileged else None,
+                )
+                control = agent.act(observation)
+                snapshot = session.step(control, interest)
+                reasons = [r for r in (o.on_tick(snapshot, control) for o in observers) if r]
+                if reasons:
+                    end_reason = reasons[0]
+                    break
+        finally:
+            destroy = getattr(agent, "destroy", None)  # optional: the route is over
+            if destroy is not None:
+                destroy()
     return RolloutResult(
         route_id=route.spec.route_id,
         seed=seed,

@@ -141,8 +141,9 @@ def measure(config: SessionConfig, seconds: float) -> SimBench:
                     max(before, after), every[-1][1])
 
 
-def run(args: argparse.Namespace) -> None:
-    """Print bridge steps/s, bare libsumo steps/s and their ratio for ``args.town``."""
+def run(args: argparse.Namespace) -> dict[str, float]:
+    """Print bridge steps/s, bare libsumo steps/s and their ratio for ``args.town``;
+    returns them by name."""
     config = SessionConfig(town=args.town, seed=args.seed, vehicles=args.vehicles)
     resolve_net(config)  # an unknown town fails here, not inside the bare run's subprocess
     result = measure(config, args.seconds)
@@ -161,6 +162,9 @@ def run(args: argparse.Namespace) -> None:
           "us each, ~0.3 ms a tick at 180 actors; subscriptions measured slower "
           "(sumo_bridge/extract.py). Collection and evaluation read regions: each reader "
           "says which actors it looks at (sumo_bridge.snapshot.ActorRegion)")
+    return {"bridge_steps_per_s": result.bridge_sps, "region_steps_per_s": result.region_sps,
+            "bare_steps_per_s": result.bare_sps, "overhead": result.overhead,
+            "region_overhead": result.region_overhead}
 
 
 def main() -> None:

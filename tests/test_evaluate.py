@@ -265,3 +265,50 @@ def test_records_say_how_far_a_keypoint_was_snapped() -> None:
     moved = RouteSpec(spec.route_id, spec.town, np.vstack([start, spec.keypoints[1:]]),
                       spec.keypoint_yaw)
     assert OFFROAD_M < _keypoint_offset_m(moved) <= 12.0 + 1e-6
+
+
+def test_a_checkpoint_drives_the_same_alone_or_side_by_side(town05_routes, tmp_path):
+    # batch 1: one route per worker process; batch 2 with 2 workers: two groups of two
+    # routes side by side; batch 8: all four in one group (the off-map route fails in
+    # planning and leaves its place to none). Every record is the same, to the bit.
+    import torch
+
+    from model.checkpoint import save_checkpoint
+    from model.config import ModelConfig
+    from model.transfuser import build_model
+
+    torch.manual_seed(0)
+    tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
+            "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
+            "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+    model = build_model(ModelConfig.from_dict(tiny))
+    ckpt = tmp_path / "tiny.pt"
+    save_checkpoint(ckpt, {"model_config": model.config.to_dict(), "model": model.state_dict(),
+                           "epoch": 1})
+    capped = RolloutConfig(vehicles=30, pedestrians=10, scenario_rate_per_km=0.0, max_time_s=4.0)
+    runs = {}
+    for batch, workers in ((1, 1), (2, 2), (8, 1)):
+        out = tmp_path / f"b{batch}w{workers}"
+        evaluate_routes(str(ckpt), town05_routes, out=out, rollout_config=capped,
+                        batch=batch, workers=workers, progress=False)
+        runs[batch] = {k: _without_timing(r) for k, r in _records(out).items()}
+    statuses = sorted(r["status"] for r in runs[1].values())
+    assert statuses == ["failed_planning", "ok", "ok", "ok"]
+    assert all(r["ticks"] == 80 for r in runs[1].values() if r["status"] == "ok")
+    assert runs[2] == runs[1] and runs[8] == runs[1]
+
+
+def test_routes_are_grouped_to_keep_every_worker_busy() -> None:
+    from pipeline.evaluation.lockstep import GROUP_BATCHES_MAX, make_groups
+
+    tasks = list(range(100))
+    sizes = lambda workers, batch: [len(g.tasks) for g in make_groups(tasks[:n], workers, batch)]  # noqa: E731
+    n = 22
+    assert sizes(2, 8) == [11, 11]  # two workers, each drives 8 side by side, then 3
+    assert sizes(1, 8) == [22]
+    n = 5
+    assert sizes(4, 8) == [5]  # one batch holds them all: more routes side by side
+    n = 100
+    groups = make_groups(tasks, 2, 8)
+    assert len(groups) % 2 == 0 and max(len(g.tasks) for g in groups) <= GROUP_BATCHES_MAX * 8
+    assert [t for g in groups for t in g.tasks] == tasks

@@ -16,6 +16,7 @@ from model.checkpoint import save_checkpoint
 from model.config import ModelConfig
 from model.controller import WaypointController
 from model.errors import CheckpointError
+from model.inference import WaypointNet
 from model.transfuser import build_model
 from networks.routing.plan import RoadOption
 from sensors.frame import SensorFrame
@@ -55,22 +56,27 @@ def test_student_moves_off_on_cautious_start_up_waypoints(model: torch.nn.Module
 def test_tick_schedule_of_the_cvpr2021_agent(model: torch.nn.Module) -> None:
     # transfuser_agent.py: step 0 returns zero control (step < seq_len); the network runs
     # at `step % 2 == 0 or step <= 4`; control_pid runs on every later step.
-    agent = TransFuserAgent(model)
+    net = WaypointNet(model)
     ran: list[int] = []
-    handle = model.register_forward_hook(lambda *_: ran.append(tick))
+
+    class Counting:
+        config = net.config
+
+        def predict(self, samples):  # type: ignore[no-untyped-def]
+            ran.append(tick)
+            return net.predict(samples)
+
+    agent = TransFuserAgent(Counting())
     rng = np.random.default_rng(0)
     reference = WaypointController(agent.controller.config)
-    try:
-        agent.reset(route=None, rng=rng)  # type: ignore[arg-type]
-        for tick in range(10):
-            control = agent.act(_frame(rng, speed=1.0 + tick))
-            if tick == 0:
-                assert control == Control(steer=0.0, throttle=0.0, brake=0.0)
-                continue  # no PID step either
-            expected = reference.from_waypoints(agent.waypoints, 1.0 + tick)
-            assert control == expected  # the PID ran this tick on the latest waypoints
-    finally:
-        handle.remove()
+    agent.reset(route=None, rng=rng)  # type: ignore[arg-type]
+    for tick in range(10):
+        control = agent.act(_frame(rng, speed=1.0 + tick))
+        if tick == 0:
+            assert control == Control(steer=0.0, throttle=0.0, brake=0.0)
+            continue  # no PID step either
+        expected = reference.from_waypoints(agent.waypoints, 1.0 + tick)
+        assert control == expected  # the PID ran this tick on the latest waypoints
     assert ran == [1, 2, 3, 4, 6, 8]
     assert agent.controller.config.cvpr2021_steering  # control_pid's steering (test_controller)
     assert agent.controller.config.brake_speed_mps == 0.1  # cvpr2021's brake_speed

@@ -44,7 +44,7 @@ def _warm_up(town: str) -> None:
     road_graph(town_net_path(town))  # parsed once per process, for routes and the expert
 
 
-def run(args: argparse.Namespace) -> None:
+def run(args: argparse.Namespace) -> dict[str, float]:
     wall0, cpu0 = time.perf_counter(), time.process_time()
     _warm_up(args.town)
     start_wall, start_cpu = time.perf_counter() - wall0, time.process_time() - cpu0
@@ -82,3 +82,7 @@ def run(args: argparse.Namespace) -> None:
     print(f"  one-off worker start (imports, town geometry, sensor scene): {start_cpu:.1f} s "
           f"CPU ({start_wall:.1f} s wall), not in the figures above; with it, "
           f"{frames / (cpu_s + start_cpu):.1f} samples/s per core for these 2 routes")
+    return {"samples_per_s": frames / wall_s, "samples_per_s_per_core": frames / cpu_s,
+            "samples_per_s_per_core_median": statistics.median(rates),
+            "rtf_wall": sim_s / wall_s, "rtf_per_core": sim_s / cpu_s,
+            "worker_start_cpu_s": start_cpu}

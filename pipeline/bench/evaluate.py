@@ -1,22 +1,44 @@
-"""``python -m pipeline bench evaluate``: real-time factor of expert evaluation per core.
+"""``python -m pipeline bench evaluate``: real-time factor of evaluation per core.
 
-Drives the expert on a few generated short routes of the town in this process (one SUMO
-simulation at a time, as an evaluation worker does), with background traffic and the route
-monitor, and reports simulated seconds per wall second and per CPU second (the per-core
-figure), plus what the criteria cost per tick. Target: >= 20x real time per core.
+Expert (default): drives the expert on a few generated short routes of the town in this
+process (one SUMO simulation at a time, as an evaluation worker does), with background
+traffic and the route monitor, and reports simulated seconds per wall second and per CPU
+second (the per-core figure), plus what the criteria cost per tick. Target: >= 20x real
+time per core.
+
+``--agent learned`` measures the expert as above and then an untrained ``small``
+TransFuser student (seeded; its weights do not change the cost) as ``evaluate`` drives a
+checkpoint: BATCH routes side by side in one worker (pipeline.evaluation.lockstep), each
+cut at ``--seconds``. Its per-core figure is the simulated time over the CPU time of the
+worker and its route processes while they drive (planning, pictures, records and process
+start-up are left out and reported apart). Then the time to validate one checkpoint: 22
+short Town05 routes with 2 workers, as ``train --validate-every`` runs them, every route
+cut at VALIDATE_ROUTE_S (the untrained student would stand until the Leaderboard timeout;
+a student that drives needs 100-160 s for these routes). Target: >= 10x real time per
+core; validation <= 1 minute.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import resource
+import tempfile
 import time
+from pathlib import Path
 
 from pipeline.evaluation.monitor import RouteMonitor
 from pipeline.rollout import RolloutConfig
 from sumo_bridge.snapshot import Control, Snapshot
 
-BENCH_ROUTES = 3  # short routes per measurement
+BENCH_ROUTES = 3  # short routes per expert measurement
 TARGET_RTF = 20.0  # issue 5: >= 20x real time per core
+LEARNED_ROUTES = 8  # short routes of the learned measurement: one batch
+LEARNED_TARGET_RTF = 10.0  # issue 25
+VALIDATE_ROUTES = 22  # the paper's short validation set (22S)
+VALIDATE_WORKERS = 2
+VALIDATE_ROUTE_S = 60.0
+VALIDATE_TARGET_S = 60.0
 
 
 class _TimedMonitor(RouteMonitor):
@@ -44,7 +66,14 @@ def _agent_name() -> str:
     return "expert"
 
 
-def run(args: argparse.Namespace) -> None:
+def run(args: argparse.Namespace) -> dict[str, float]:
+    figures = _expert(args)
+    if getattr(args, "agent", "expert") == "learned":
+        figures |= _learned(args, figures["expert_rtf_per_core"])
+    return figures
+
+
+def _expert(args: argparse.Namespace) -> dict[str, float]:
     from networks.routing.planner import plan_route
     from pipeline.evaluation.agents import make_agent
     from pipeline.rollout import run_route
@@ -68,10 +97,81 @@ def run(args: argparse.Namespace) -> None:
     print(f"bench evaluate: {agent_name} on {len(specs)} short {args.town} routes, "
           f"{args.vehicles} background vehicles, {config.pedestrians} walkers, "
           f"{config.scenario_rate_per_km:g} scenarios/km, <= {args.seconds:.0f} s each, "
-          "1 process")
+          f"1 process, load average {os.getloadavg()[0]:.1f}")
     for route_id, reason, sim, wall in rows:
         print(f"  {route_id}: {sim:6.1f} s simulated in {wall:5.1f} s wall ({reason})")
     print(f"  real-time factor: {sim_s / wall_s:.1f}x wall, {sim_s / cpu_s:.1f}x per core "
           f"(CPU time; target >= {TARGET_RTF:.0f}x)")
     print(f"  per tick: {1e3 * cpu_s / max(ticks, 1):.2f} ms CPU in all, of which criteria "
           f"{1e3 * monitor_s / max(ticks, 1):.3f} ms ({100 * monitor_s / cpu_s:.1f} %)")
+    return {"expert_rtf_wall": sim_s / wall_s, "expert_rtf_per_core": sim_s / cpu_s,
+            "expert_ms_per_tick": 1e3 * cpu_s / max(ticks, 1),
+            "criteria_ms_per_tick": 1e3 * monitor_s / max(ticks, 1)}
+
+
+def _student(folder: Path, seed: int) -> Path:
+    """An untrained ``small`` student, saved as a checkpoint evaluate can load."""
+    import torch
+
+    from model.checkpoint import save_checkpoint
+    from model.config import load_preset
+    from model.transfuser import build_model
+
+    torch.manual_seed(seed)
+    model = build_model(load_preset("small"))
+    path = folder / "untrained_small.pt"
+    save_checkpoint(path, {"model_config": model.config.to_dict(),
+                           "model": model.state_dict(), "epoch": 0})
+    return path
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
+    from pipeline.evaluation.batch import EvalTask, evaluate_routes
+    from pipeline.evaluation.lockstep import EvalGroup, run_group
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import write_routes
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        checkpoint = str(_student(root, args.seed))
+        rollout = RolloutConfig(vehicles=args.vehicles, max_time_s=args.seconds)
+        specs = generate_routes(args.town, "short", LEARNED_ROUTES, args.seed)
+        tasks = tuple(EvalTask(checkpoint, spec, i, args.seed, str(root / "learned"), rollout,
+                               False, False) for i, spec in enumerate(specs))
+        stats: dict[str, float] = {}
+        wall0, own0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
+        run_group(EvalGroup(tasks, LEARNED_ROUTES), stats)
+        wall = time.perf_counter() - wall0
+        all_cpu = time.process_time() - own0 + _children_cpu_s() - kids0
+        driving_cpu = stats["network_cpu_s"] + stats["rollout_cpu_s"]
+        rtf = stats["sim_s"] / driving_cpu
+        print(f"learned: an untrained 'small' student on {LEARNED_ROUTES} short {args.town} "
+              f"routes side by side in 1 worker, <= {args.seconds:.0f} s each")
+        print(f"  real-time factor: {rtf:.1f}x per core while driving (target >= "
+              f"{LEARNED_TARGET_RTF:.0f}x; the expert above: {expert_rtf:.1f}x); of its CPU "
+              f"time the network {100 * stats['network_cpu_s'] / driving_cpu:.0f} %, the "
+              f"route processes {100 * stats['rollout_cpu_s'] / driving_cpu:.0f} %")
+        print(f"  with planning, pictures, records and process start-up: {all_cpu:.1f} s CPU "
+              f"for {stats['sim_s']:.0f} s simulated ({stats['sim_s'] / all_cpu:.1f}x per "
+              f"core), {wall:.1f} s wall")
+        routes = root / "validate.xml"
+        write_routes(routes, generate_routes("Town05", "short", VALIDATE_ROUTES, args.seed))
+        wall0, own0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
+        evaluate_routes(checkpoint, routes, out=root / "validate", workers=VALIDATE_WORKERS,
+                        rollout_config=RolloutConfig(max_time_s=VALIDATE_ROUTE_S),
+                        progress=False)
+        validate_wall = time.perf_counter() - wall0
+        validate_cpu = time.process_time() - own0 + _children_cpu_s() - kids0
+    print(f"  validating one checkpoint: {VALIDATE_ROUTES} short Town05 routes, "
+          f"{VALIDATE_WORKERS} workers, each cut at {VALIDATE_ROUTE_S:.0f} s simulated: "
+          f"{validate_wall:.1f} s wall (target <= {VALIDATE_TARGET_S:.0f} s), "
+          f"{validate_cpu / 60:.1f} CPU-minutes")
+    return {"learned_rtf_per_core": rtf, "learned_rtf_per_core_all_in": stats["sim_s"] / all_cpu,
+            "learned_network_share": stats["network_cpu_s"] / driving_cpu,
+            "validate_22_short_wall_s": validate_wall,
+            "validate_22_short_cpu_min": validate_cpu / 60}

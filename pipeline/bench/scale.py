@@ -98,7 +98,7 @@ def _report(runs: list[ScaleRun]) -> None:
               f"{100 * scaling_efficiency(one, two):.0f}%")
 
 
-def run(args: argparse.Namespace) -> None:
+def run(args: argparse.Namespace) -> dict[str, float]:
     backends = ["local"]
     has_ray = importlib.util.find_spec("ray") is not None
     if has_ray:
@@ -130,3 +130,4 @@ def run(args: argparse.Namespace) -> None:
                 ray.shutdown()
     _report(runs)
     print("  (fresh workers pay ~5 s start-up each; 1 local worker runs in this warm process)")
+    return {f"{r.backend}_{r.workers}_workers_samples_per_s": r.samples_per_s for r in runs}

@@ -118,7 +118,7 @@ def _stages(snap: Snapshot, geometry: MapGeometry, cc: CameraConfig, lc: LidarCo
     }
 
 
-def run(args: argparse.Namespace) -> None:
+def run(args: argparse.Namespace) -> dict[str, float]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
         geometry, snaps, where = _real_scene(args)
@@ -152,11 +152,15 @@ def run(args: argparse.Namespace) -> None:
         window_ms.append(_best_ms(functools.partial(lidar, w=window, reach=reach)))
     _report(where, snaps, geometry, build_s, np.array(cam_ms), np.array(lid_ms),
             _stages(snaps[len(snaps) // 2], geometry, cc, lc))
+    figures = {"camera_ms": float(np.median(cam_ms)), "lidar_bev_ms": float(np.median(lid_ms)),
+               "together_ms": float(np.median(np.array(cam_ms) + np.array(lid_ms)))}
     if window is not None:
+        figures["lidar_bev_window_ms"] = float(np.median(window_ms))
         print(f"LiDAR half sweep cast only within {math.degrees(window):.0f} deg of ahead "
               f"and {reach:.0f} m of the sensor (all the BEV can use, at this pose or the "
               f"next; what evaluation casts): median "
               f"{np.median(window_ms):.2f} ms")
+    return figures
 
 
 def _report(where: str, snaps: list[Snapshot], geometry: MapGeometry, build_s: float,

@@ -4,7 +4,11 @@ measured against."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import json
+import os
+import sys
 
 BENCHMARKS = {
     "sim": ("sumo_bridge.bench", "simulation steps/s through the bridge vs bare libsumo"),
@@ -27,6 +31,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="background vehicles (default 120, the Leaderboard's Town05)")
     parser.add_argument("--seed", type=int, default=0,
                         help="simulation and route seed (default 0)")
+    parser.add_argument("--agent", choices=["expert", "learned"], default="expert",
+                        help="bench evaluate: the expert, or an untrained 'small' TransFuser "
+                        "student beside it (its real-time factor and the time to validate "
+                        "one checkpoint)")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object of the named figures on stdout (the "
+                        "table goes to stderr), to track them across machines")
     parser.set_defaults(handler=_run)
 
 
@@ -40,5 +51,11 @@ def _run(args: argparse.Namespace) -> int:
         if exc.name != module_name:
             raise
         raise SystemExit(f"error: benchmark '{args.what}' is not built yet") from None
-    module.run(args)
+    if not args.json:
+        module.run(args)
+        return 0
+    with contextlib.redirect_stdout(sys.stderr):
+        figures = module.run(args)
+    print(json.dumps({"bench": args.what, "cpus": os.cpu_count(),
+                      "load_average": round(os.getloadavg()[0], 2), **figures}))
     return 0

@@ -39,6 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="simulation seeds; each route runs once per seed (default 0)")
     parser.add_argument("--workers", type=int, default=1,
                         help="parallel simulations, one process each (default 1)")
+    parser.add_argument("--batch", type=int, default=None, metavar="N",
+                        help="a checkpoint agent drives N routes side by side in each "
+                        "worker and runs its network once for all of them (default 8; 1: "
+                        "one route per worker); the results are the same for any N")
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     parser.add_argument("--vehicles", type=int, default=None,
                         help="background vehicles (default: the town's Leaderboard density)")
@@ -85,7 +89,8 @@ def _run(args: argparse.Namespace) -> int:
             seeds=tuple(args.seeds),
             workers=args.workers, town=args.town, video=args.video,
             export_sumo=args.export_sumo, rollout_config=rollout,
-            progress=not args.no_progress, backend=args.backend, address=args.address)
+            progress=not args.no_progress, backend=args.backend, address=args.address,
+            **({} if args.batch is None else {"batch": args.batch}))
     print(summary["table"])
     failed = summary["routes_failed"]
     failures = summary["failed_runs"]["count"]

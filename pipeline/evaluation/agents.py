@@ -40,6 +40,12 @@ def is_plugin(spec: str) -> bool:
     return ":" in spec and not spec.startswith(BASELINE_PREFIX)
 
 
+def is_checkpoint(spec: Any) -> bool:
+    """Whether ``spec`` names a training checkpoint (a path, not another kind of spec)."""
+    return (isinstance(spec, str) and spec != EXPERT and not spec.startswith(BASELINE_PREFIX)
+            and not is_plugin(spec))
+
+
 def check_spec(spec: Any, config: str | None = None) -> None:
     """Fail before a batch on an agent no route could run: builds it once here."""
     if not isinstance(spec, str) or spec == EXPERT:

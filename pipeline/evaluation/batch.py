@@ -29,6 +29,7 @@ from pipeline.evaluation.agents import (
     AgentError,
     AgentSpecError,
     check_spec,
+    is_checkpoint,
     make_agent,
 )
 from pipeline.evaluation.criteria import InfractionKind, route_time_limit_s
@@ -51,6 +52,7 @@ PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
 KEYPOINT_SNAP_M = 30.0
 TIMEOUT_SLACK_S = 1.0
 END_MAX_TIME = "max_time"  # the rollout's own time cap sits past the Leaderboard timeout
+DEFAULT_BATCH = 8  # routes a worker drives side by side (checkpoint agents)
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,6 +90,7 @@ def evaluate_routes(
     progress: bool = True,
     backend: str = "local",
     address: str | None = None,
+    batch: int = DEFAULT_BATCH,
 ) -> dict[str, Any]:
     """Evaluate ``agent`` on every route of ``routes`` for every seed: a spec ("expert",
     "baseline:NAME", a checkpoint path, "module:Class" or "file.py:Class" built with
@@ -95,9 +98,12 @@ def evaluate_routes(
     pickle when ``workers`` > 1). Returns the summary (also written to OUT/summary.json):
     driving_score, route_completion, infraction_score [%] (mean over routes and seeds),
     their *_std over seeds, every run counted (a failed one as DS 0, RC 0:
-    ``failed_runs``), pooled per-km rates, and one row per (route, seed) under "routes"."""
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+    ``failed_runs``), pooled per-km rates, and one row per (route, seed) under "routes".
+    A checkpoint drives ``batch`` routes side by side in each worker, its network run once
+    for all of them (pipeline.evaluation.lockstep); the records are the same for any
+    ``batch`` and ``workers``."""
+    if workers < 1 or batch < 1:
+        raise ValueError(f"workers and batch must be >= 1, got {workers} and {batch}")
     if not seeds:
         raise ValueError("at least one seed is needed")
     if min(seeds) < 0:
@@ -124,7 +130,7 @@ def evaluate_routes(
         if len(todo) < len(tasks):
             log.info("resuming: %d of %d (route, seed) pairs already done",
                      len(tasks) - len(todo), len(tasks))
-        _run_all(todo, workers, progress, backend, address)
+        _run_all(todo, workers, progress, backend, address, batch)
         records = load_records(out / "records", [t.key for t in tasks])
         return write_summary(out, run, records)
 
@@ -197,15 +203,26 @@ def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
 
 
 def _run_all(todo: list[EvalTask], workers: int, progress: bool, backend: str = "local",
-             address: str | None = None) -> None:
+             address: str | None = None, batch: int = 1) -> None:
     """Run every task in worker processes (pipeline.backends: a local spawn pool or Ray);
-    a worker that keeps dying costs only its own route, recorded as failed."""
+    a worker that keeps dying costs only its own route, recorded as failed. Checkpoint
+    agents with ``batch`` > 1 run in groups of routes driven side by side."""
     from tqdm import tqdm
 
     from pipeline.backends import run_ordered
 
     bar = tqdm(total=len(todo), desc="evaluate", unit="route", disable=not progress)
-    if todo:
+    if todo and batch > 1 and len(todo) > 1 and is_checkpoint(todo[0].agent):
+        from pipeline.evaluation.lockstep import lost_group, make_groups, run_group_into
+
+        groups = make_groups(todo, workers, batch)
+        statuses = run_ordered(run_group_into, groups, workers=min(workers, len(groups)),
+                               backend=backend, address=address, out=Path(todo[0].out),
+                               lost=lost_group, isolate=True)
+        for group, done in zip(groups, statuses, strict=True):
+            bar.set_postfix_str(f"{group.tasks[-1].spec.route_id}: {done[-1]}", refresh=False)
+            bar.update(len(group.tasks))
+    elif todo:
         results = run_ordered(run_task_into, todo, workers=min(workers, len(todo)),
                               backend=backend, address=address, out=Path(todo[0].out),
                               lost=_record_lost, isolate=True)
@@ -221,7 +238,7 @@ def run_task_into(task: EvalTask, out: Path) -> str:
 
 
 def _record_lost(task: EvalTask) -> str:
-    _write_failure(task, "failed_worker_died", "worker process died", 0.0)
+    write_failure(task, "failed_worker_died", "worker process died", 0.0)
     return "failed_worker_died"
 
 
@@ -244,24 +261,25 @@ FAILURE_STATUS: tuple[tuple[type[BaseException], str], ...] = (
 RETRY_STATUSES = frozenset({"failed_worker_died", "failed_simulation"})
 
 
-def run_task(task: EvalTask) -> str:
+def run_task(task: EvalTask, agent: Any = None) -> str:
     """Drive one (route, seed) pair and write its record; returns its status. Runs in a
-    worker process. Errors listed in FAILURE_STATUS are recorded, not raised."""
+    worker process. Errors listed in FAILURE_STATUS are recorded, not raised. ``agent``:
+    the agent to drive with (None: the one the task's spec names)."""
     started = time.perf_counter()
     try:
-        record = drive_task(task)
+        record = drive_task(task, agent)
     except tuple(cls for cls, _ in FAILURE_STATUS) as exc:
         status = next(s for cls, s in FAILURE_STATUS if isinstance(exc, cls))
         log.error("route %s seed %d %s: %s", task.spec.route_id, task.seed, status, exc,
                   exc_info=status == "failed_crash")
-        _write_failure(task, status, f"{type(exc).__name__}: {exc}",
+        write_failure(task, status, f"{type(exc).__name__}: {exc}",
                        time.perf_counter() - started)
         return status
     write_json_atomic(Path(task.out) / "records" / f"{task.key}.json", record)
     return "ok"
 
 
-def _write_failure(task: EvalTask, status: str, error: str, wall_s: float) -> None:
+def write_failure(task: EvalTask, status: str, error: str, wall_s: float) -> None:
     record = _base_record(task) | {"status": status, "error": error, "wall_s": wall_s}
     write_json_atomic(Path(task.out) / "records" / f"{task.key}.json", record)
 
@@ -271,7 +289,7 @@ def _base_record(task: EvalTask) -> dict[str, Any]:
             "index": task.index, "town": task.spec.town, "seed": task.seed}
 
 
-def drive_task(task: EvalTask) -> dict[str, Any]:
+def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     """Plan, drive and monitor one route; render its artefacts; return its record."""
     from networks.registry import load_geometry, town_files
     from networks.routing.planner import plan_route
@@ -280,7 +298,8 @@ def drive_task(task: EvalTask) -> dict[str, Any]:
     from pipeline.rollout import run_route
 
     route = plan_route(task.spec, max_snap_m=KEYPOINT_SNAP_M)
-    agent = make_agent(task.agent, task.agent_config)
+    if agent is None:
+        agent = make_agent(task.agent, task.agent_config)
     monitor = RouteMonitor()
     observers: list[Any] = [monitor]
     video = _video_observer(task) if task.video else None

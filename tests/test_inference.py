@@ -1,0 +1,66 @@
+"""The driving forward pass: a sample's waypoints do not depend on what else is in its
+batch, so a route drives the same alone or beside others; the frozen graph computes what
+the model does."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from model.config import ModelConfig
+from model.inference import FORWARD_ROWS, NetInput, WaypointNet
+from model.inputs import batch_inputs, camera_to_input
+from model.transfuser import build_model
+
+TINY = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
+        "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
+        "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+
+
+def _samples(n: int, seed: int) -> list[NetInput]:
+    rng = np.random.default_rng(seed)
+    return [NetInput(rng.integers(0, 256, (64, 64, 3), dtype=np.uint8),
+                     rng.random((2, 64, 64), dtype=np.float32),
+                     rng.normal(0.0, 10.0, 2), float(rng.uniform(0.0, 8.0)))
+            for _ in range(n)]
+
+
+@pytest.fixture(scope="module")
+def net() -> WaypointNet:
+    torch.manual_seed(0)
+    return WaypointNet(build_model(ModelConfig.from_dict(TINY)))
+
+
+def test_a_sample_gets_the_same_waypoints_in_any_batch(net: WaypointNet) -> None:
+    probe = _samples(1, 0)[0]
+    alone = net.predict([probe])[0]
+    others = _samples(2 * FORWARD_ROWS, 1)
+    for size in (2, 3, FORWARD_ROWS, FORWARD_ROWS + 3, 2 * FORWARD_ROWS):
+        for position in sorted({0, size // 2, size - 1}):
+            batch = others[:size - 1]
+            batch.insert(position, probe)
+            assert np.array_equal(net.predict(batch)[position], alone), (size, position)
+
+
+def test_the_frozen_graph_computes_what_the_model_does(net: WaypointNet) -> None:
+    model = net._model.eval()
+    for sample in _samples(3, 2):
+        with torch.no_grad():
+            inputs = batch_inputs(camera_to_input(sample.camera), sample.lidar_bev,
+                                  sample.target_point, sample.speed_mps)
+            eager = model(inputs["image"], inputs["lidar"], inputs["target_point"],
+                          inputs["speed"])[0].numpy()
+        frozen = net.predict([sample])[0]
+        assert frozen.shape == (4, 2)
+        np.testing.assert_allclose(frozen, eager, rtol=0, atol=1e-4)
+
+
+def test_wrong_sizes_are_named(net: WaypointNet) -> None:
+    good = _samples(1, 3)[0]
+    with pytest.raises(ValueError, match="camera is"):
+        net.predict([NetInput(np.zeros((32, 32, 3), np.uint8), good.lidar_bev,
+                              good.target_point, 0.0)])
+    with pytest.raises(ValueError, match="lidar_bev is"):
+        net.predict([NetInput(good.camera, np.zeros((2, 32, 32), np.float32),
+                              good.target_point, 0.0)])
