@@ -150,8 +150,12 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
     train_set = DrivingDataset(cfg.data, model_cfg.sensors, standing_keep=cfg.standing_keep)
     val_set = DrivingDataset(cfg.val_data, model_cfg.sensors) if cfg.val_data else None
     torch.manual_seed(cfg.seed)
-    model = build_model(model_cfg)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # channels-last: oneDNN's faster convolutions, forward and backward; AdamW over all
+    # parameters at once (foreach). Small preset, 2 threads, medians of 3 on this 2-core
+    # machine: batch 16 108 -> 128 (channels-last) -> 119-128; batch 32 131 -> 142 samples/s
+    model = build_model(model_cfg).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
+                                  foreach=True)
     return Trainer(cfg, model_cfg, model, optimizer, train_set, val_set)
 
 
@@ -281,7 +285,9 @@ def validation_loss(trainer: Trainer) -> float:
 
 
 def _forward(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-    return model(batch["image"], batch["lidar"], batch["target_point"], batch["speed"])
+    image, lidar = (batch[k].contiguous(memory_format=torch.channels_last)
+                    for k in ("image", "lidar"))
+    return model(image, lidar, batch["target_point"], batch["speed"])
 
 
 def _model_payload(trainer: Trainer, epoch: int, history: Sequence[dict]) -> dict[str, Any]:
