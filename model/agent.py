@@ -22,20 +22,19 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol, cast
 
 import numpy as np
 import numpy.typing as npt
-import torch
 
-from model.agents import AgentInput
-from model.checkpoint import load_model
+from model.agents import AgentInput, NetInput
 from model.config import ModelConfig, SensorResolution
 from model.controller import ControllerConfig, WaypointController
-from model.inference import NetInput, WaypointNet
-from model.transfuser import TransFuser
 from networks.routing.plan import DenseRoute
 from sumo_bridge.snapshot import Control
+
+if TYPE_CHECKING:  # torch loads only where a network runs: not in lockstep route processes
+    from model.transfuser import TransFuser
 
 NETWORK_EVERY_TICKS = 2  # TransFuser agent: inference every 2nd tick, PID every tick
 NETWORK_EVERY_TICK_UNTIL = 4  # cvpr2021 agent: `self.step % 2 == 0 or self.step <= 4`
@@ -109,8 +108,12 @@ class TransFuserAgent:
     def __init__(self, model: TransFuser | WaypointPredictor,
                  controller: ControllerConfig | None = None,
                  creep: CreepConfig | None = None) -> None:
-        self.net: WaypointPredictor = (WaypointNet(model) if isinstance(model, TransFuser)
-                                       else model)
+        if hasattr(model, "predict"):
+            self.net: WaypointPredictor = cast("WaypointPredictor", model)
+        else:
+            from model.inference import WaypointNet
+
+            self.net = WaypointNet(cast("TransFuser", model))
         self.sensor_resolution: SensorResolution = self.net.config.sensors
         self.controller = WaypointController(controller or ControllerConfig(
             brake_speed_mps=STUDENT_BRAKE_SPEED_MPS, cvpr2021_steering=True))
@@ -129,6 +132,15 @@ class TransFuserAgent:
         """Whether :meth:`act` looks at the camera at ``tick``: only when the network runs
         (the sensor source renders it then and hands the last image in between)."""
         return network_runs(tick)
+
+    def reads_lidar(self, tick: int) -> bool:
+        """Whether :meth:`act` looks at the LiDAR BEV at ``tick``: when the network runs,
+        and whenever the creep controller may run or runs (it checks the BEV for what is
+        right in front)."""
+        cfg = self.creep
+        creeping = cfg.enabled and (self._creep_left > 0
+                                    or self._stuck_ticks + 1 > cfg.after_ticks)
+        return network_runs(tick) or creeping
 
     def act(self, observation: AgentInput) -> Control:
         frame = observation.sensors
@@ -175,6 +187,10 @@ class TransFuserAgent:
 def load_agent(path: Path | str, *, threads: int | None = INFERENCE_THREADS) -> TransFuserAgent:
     """A TransFuserAgent from a checkpoint file (CheckpointError if it is bad). ``threads``
     sets torch's intra-op threads for this process (None leaves it)."""
+    import torch
+
+    from model.checkpoint import load_model
+
     if threads is not None:
         torch.set_num_threads(threads)
     model, _ = load_model(path)

@@ -22,8 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from model.agents import NetInput
 from model.config import ModelConfig, load_preset, preset_names
-from model.inference import FORWARD_ROWS, NetInput, WaypointNet
+from model.inference import FORWARD_ROWS, WaypointNet
 from model.train import LEARNING_RATE, WEIGHT_DECAY, l1_waypoint_loss
 from model.transfuser import TransFuser, build_model, count_parameters
 

@@ -19,39 +19,17 @@ from __future__ import annotations
 import copy
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 import torch
 
+from model.agents import NetInput, check_input
 from model.config import ModelConfig
 from model.inputs import camera_to_input
 from model.transfuser import TransFuser
 
 FORWARD_ROWS = 8  # rows of every driving forward pass (a batch is split or padded to it)
-
-
-@dataclass(frozen=True, slots=True)
-class NetInput:
-    """One sample as the agent has it: camera (H, W, 3) uint8 RGB, LiDAR BEV (C, H, W)
-    float32 in [0, 1], target point (2,) [m] ego frame, speed [m/s]."""
-
-    camera: npt.NDArray[np.uint8]
-    lidar_bev: npt.NDArray[np.float32]
-    target_point: npt.NDArray[np.floating]
-    speed_mps: float
-
-
-def check_input(sample: NetInput, config: ModelConfig) -> None:
-    """ValueError naming the sensor whose size is not the model's."""
-    res = config.sensors
-    if sample.camera.shape != (res.camera_px, res.camera_px, 3):
-        raise ValueError(f"camera is {sample.camera.shape}, the model expects "
-                         f"({res.camera_px}, {res.camera_px}, 3)")
-    if sample.lidar_bev.shape != (config.lidar_channels, res.bev_px, res.bev_px):
-        raise ValueError(f"lidar_bev is {sample.lidar_bev.shape}, the model expects "
-                         f"({config.lidar_channels}, {res.bev_px}, {res.bev_px})")
 
 
 class WaypointNet:

@@ -33,19 +33,25 @@ class SensorFrame:
 
 
 def make_sensor_frame(snapshot: Snapshot, geometry: MapGeometry, *, camera: CameraConfig,
-                      bev: BevConfig, lidar_points: npt.NDArray, target_point: npt.NDArray,
-                      command: RoadOption,
-                      camera_image: npt.NDArray[np.uint8] | None = None) -> SensorFrame:
+                      bev: BevConfig, target_point: npt.NDArray, command: RoadOption,
+                      lidar_points: npt.NDArray | None = None,
+                      camera_image: npt.NDArray[np.uint8] | None = None,
+                      bev_image: npt.NDArray[np.float32] | None = None) -> SensorFrame:
     """Camera crop, LiDAR BEV, speed, compass, target point (2,) [m] ego frame, command.
 
     ``lidar_points`` (N, 4) ego frame: the combined last revolution, e.g.
     :meth:`sensors.lidar.Lidar.points` after :meth:`sensors.lidar.Lidar.step` this tick.
-    ``camera_image`` reuses an image rendered earlier instead of rendering one."""
+    ``camera_image`` and ``bev_image`` reuse a camera image or BEV made earlier instead of
+    making them (then ``lidar_points`` may be None)."""
     m = measure(snapshot)
     image = camera_image if camera_image is not None else render_camera(snapshot, geometry,
                                                                         camera)
+    if bev_image is None:
+        if lidar_points is None:
+            raise ValueError("make_sensor_frame needs lidar_points or a bev_image")
+        bev_image = lidar_bev(lidar_points, bev)
     return SensorFrame(camera=image,
-                       lidar_bev=lidar_bev(lidar_points, bev), speed_mps=m.speed_mps,
+                       lidar_bev=bev_image, speed_mps=m.speed_mps,
                        compass_rad=m.compass_rad,
                        target_point=np.asarray(target_point, dtype=np.float64).reshape(2),
                        command=RoadOption(command))

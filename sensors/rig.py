@@ -27,6 +27,7 @@ from networks.routing.plan import DenseRoute, RoadOption, downsample_indices
 from sensors.bev import (
     bev_far_m,
     bev_window_rad,
+    lidar_bev,
     lidar_bev_counts,
     moving_reach_m,
     revolution_casts,
@@ -132,7 +133,8 @@ class RouteSensorSource:
 
     def __init__(self, route: DenseRoute, geometry: MapGeometry, rig: SensorRig,
                  rng: np.random.Generator,
-                 reads_camera: Callable[[int], bool] | None = None) -> None:
+                 reads_camera: Callable[[int], bool] | None = None,
+                 reads_lidar: Callable[[int], bool] | None = None) -> None:
         from networks.routing.plan import RoutePlanner  # the route planner TransFuser's agent uses
 
         self.route, self.geometry, self.rig = route, geometry, rig
@@ -145,6 +147,10 @@ class RouteSensorSource:
         # every 2nd tick) gets the last image in between instead of a new render.
         self._reads_camera, self._calls = reads_camera or _always, 0
         self._camera: npt.NDArray[np.uint8] | None = None
+        # Likewise the LiDAR BEV: the sweep runs every tick (each is half a revolution the
+        # next BEV uses), the histogram only where the agent reads it.
+        self._reads_lidar = reads_lidar or _always
+        self._bev: npt.NDArray[np.float32] | None = None
 
     def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
         """The actors the next call looks at: the LiDAR's (its half sweep is used again at
@@ -163,12 +169,13 @@ class RouteSensorSource:
         target = world_to_ego(self.route.points[k][None], ego.position, ego.yaw_rad)[0]
         if self._camera is None or self._reads_camera(self._calls):
             self._camera = self.rig.camera(snapshot, self.geometry)
+        if self._bev is None or self._reads_lidar(self._calls):
+            self._bev = lidar_bev(self._lidar.points(), self.rig.bev_config)
         self._calls += 1
         return make_sensor_frame(snapshot, self.geometry, camera=self.rig.camera_config,
-                                 bev=self.rig.bev_config, lidar_points=self._lidar.points(),
-                                 target_point=target,
+                                 bev=self.rig.bev_config, target_point=target,
                                  command=RoadOption(int(self.route.commands[k])),
-                                 camera_image=self._camera)
+                                 camera_image=self._camera, bev_image=self._bev)
 
 
 def sensor_source_factory(agent: Any) -> Callable[[DenseRoute, MapGeometry], RouteSensorSource]:
@@ -177,10 +184,11 @@ def sensor_source_factory(agent: Any) -> Callable[[DenseRoute, MapGeometry], Rou
     res = getattr(agent, "sensor_resolution", None)
     rig = SensorRig(getattr(res, "camera_px", 256), getattr(res, "bev_px", 256))
     reads_camera = getattr(agent, "reads_camera", None)  # tick -> bool; else every tick
+    reads_lidar = getattr(agent, "reads_lidar", None)
 
     def factory(route: DenseRoute, geometry: MapGeometry) -> RouteSensorSource:
         seed = zlib.crc32(route.spec.route_id.encode())
         return RouteSensorSource(route, geometry, rig, np.random.default_rng([seed, 3]),
-                                 reads_camera)
+                                 reads_camera, reads_lidar)
 
     return factory

@@ -175,3 +175,16 @@ def test_local_cluster_keeps_one_warm_pool_across_calls() -> None:
     assert second <= first and len(first) <= 2  # the same worker processes served both
     third = set(run_ordered(_pid, list(range(4)), workers=2))
     assert not third & first  # outside the context every call has its own pool
+
+
+def test_a_bench_prints_its_figures_as_one_json_object() -> None:
+    import json
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-m", "pipeline", "bench", "evaluate", "--seconds",
+                           "2", "--vehicles", "20", "--json"], capture_output=True, text=True,
+                          timeout=300, cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr[-2000:]
+    figures = json.loads(done.stdout)  # stdout holds the JSON object and nothing else
+    assert figures["bench"] == "evaluate" and figures["cpus"] >= 1
+    assert figures["expert_rtf_per_core"] > 0 and "real-time factor" in done.stderr

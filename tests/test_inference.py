@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from model.agents import NetInput
 from model.config import ModelConfig
-from model.inference import FORWARD_ROWS, NetInput, WaypointNet
+from model.inference import FORWARD_ROWS, WaypointNet
 from model.inputs import batch_inputs, camera_to_input
 from model.transfuser import build_model
 

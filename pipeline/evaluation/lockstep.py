@@ -31,9 +31,8 @@ import numpy as np
 import numpy.typing as npt
 
 from model.agent import TransFuserAgent
-from model.agents import AgentInput
+from model.agents import AgentInput, NetInput, check_input
 from model.config import ModelConfig
-from model.inference import NetInput, check_input
 from networks.routing.plan import DenseRoute
 from pipeline.evaluation.batch import EvalTask, run_task, write_failure
 from sumo_bridge.snapshot import SIM_STEP_S, Control
@@ -277,9 +276,6 @@ def _route_main(conn: Connection, parent: int) -> None:
     from pipeline.backends import _init_pool_worker, one_thread_per_job
 
     _init_pool_worker(parent)
-    import torch
-
-    torch.set_num_threads(1)
     with one_thread_per_job():
         while True:
             try:
