@@ -184,14 +184,37 @@ class TransFuserAgent:
         return self.net.predict([NetInput(camera, lidar_bev, target_point, speed_mps)])[0]
 
 
+CheckpointKey = tuple[str, int, int]
+_NETS: dict[CheckpointKey, WaypointPredictor] = {}  # the last checkpoint's network
+
+
 def load_agent(path: Path | str, *, threads: int | None = INFERENCE_THREADS) -> TransFuserAgent:
     """A TransFuserAgent from a checkpoint file (CheckpointError if it is bad). ``threads``
-    sets torch's intra-op threads for this process (None leaves it)."""
+    sets torch's intra-op threads for this process (None leaves it). The network of the
+    last checkpoint loaded is kept, so that a worker driving route after route with it
+    builds its graph once."""
     import torch
 
     from model.checkpoint import load_model
+    from model.inference import WaypointNet
 
     if threads is not None:
         torch.set_num_threads(threads)
-    model, _ = load_model(path)
-    return TransFuserAgent(model)
+    key = _checkpoint_key(Path(path))
+    net = _NETS.get(key) if key is not None else None
+    if net is None:
+        model, _ = load_model(path)
+        net = WaypointNet(model)
+        _NETS.clear()
+        if key is not None:
+            _NETS[key] = net
+    return TransFuserAgent(net)
+
+
+def _checkpoint_key(path: Path) -> CheckpointKey | None:
+    """Which file, as it is now: resolved path, modification time and size."""
+    try:
+        stat = path.stat()
+    except OSError:
+        return None  # load_model names the problem
+    return str(path.resolve()), stat.st_mtime_ns, stat.st_size

@@ -8,10 +8,12 @@ a row's result is the same whatever the other rows hold and wherever it sits (ch
 tests/test_inference.py). So every forward here runs on exactly FORWARD_ROWS rows, padded
 with zeros, and a route drives the same alone or in any batch.
 
-The graph is traced once per process (``torch.jit.trace`` + ``freeze``: batch norm folded
-into the convolutions, oneDNN's fused kernels) in channels-last layout. On this project's
-2-core CPU, the ``small`` preset at 8 rows: eager 43 ms, channels-last 30 ms, frozen
-channels-last 23 ms per forward (2.9 ms a sample); one row alone 11 ms eager.
+The graph is traced at the first forward (``torch.jit.trace`` + ``freeze``: batch norm
+folded into the convolutions, oneDNN's fused kernels; 0.5 s) in channels-last layout. On
+this project's 2-core CPU, one thread, the ``small`` preset: eager 10.9 ms for one row and
+42.9 ms for 8; frozen channels-last 6.5 ms for 1 row, 9.1 for 2, 14.0 for 4 (3.5 ms a
+row), 25.0 for 8 (3.1 ms a row). Four rows keep nearly all of the batching gain while a
+lone route pays 14 ms, not 25.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from model.config import ModelConfig
 from model.inputs import camera_to_input
 from model.transfuser import TransFuser
 
-FORWARD_ROWS = 8  # rows of every driving forward pass (a batch is split or padded to it)
+FORWARD_ROWS = 4  # rows of every driving forward pass (a batch is split or padded to it)
 
 
 class WaypointNet:
@@ -68,7 +70,7 @@ def _freeze(model: TransFuser, example: tuple[torch.Tensor, ...]) -> Callable[..
         warnings.simplefilter("ignore", torch.jit.TracerWarning)  # fixed shapes by design
         warnings.simplefilter("ignore", DeprecationWarning)
         try:
-            return torch.jit.freeze(torch.jit.trace(net, example))
+            return torch.jit.freeze(torch.jit.trace(net, example, check_trace=False))
         except (AttributeError, RuntimeError, NotImplementedError):
             return net
 

@@ -102,6 +102,7 @@ class TrainConfig:
     val_routes: str | None = None
     val_seeds: tuple[int, ...] = (0,)
     val_workers: int = 1
+    val_batch: int = 8  # routes each validation worker drives side by side (lockstep)
     val_town: str | None = None
     progress: bool = True
 
@@ -114,6 +115,8 @@ class TrainConfig:
             raise ValueError("standing-keep must be in [0, 1]")
         if self.validate_every < 0:
             raise ValueError("validate-every must be >= 0")
+        if self.val_workers < 1 or self.val_batch < 1:
+            raise ValueError("val-workers and val-batch must be >= 1")
         if self.validate_every and not self.val_routes:
             raise ValueError("--validate-every needs --val-routes F.xml")
 

@@ -132,7 +132,7 @@ def _children_cpu_s() -> float:
 
 def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
     from pipeline.evaluation.batch import EvalTask, evaluate_routes
-    from pipeline.evaluation.lockstep import EvalGroup, run_group
+    from pipeline.evaluation.lockstep import EvalGroup, close_route_processes, run_group
     from pipeline.routes.generate import generate_routes
     from pipeline.routes.leaderboard import write_routes
 
@@ -146,6 +146,7 @@ def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
         stats: dict[str, float] = {}
         wall0, own0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
         run_group(EvalGroup(tasks, LEARNED_ROUTES), stats)
+        close_route_processes()  # their CPU time counts once they have ended
         wall = time.perf_counter() - wall0
         all_cpu = time.process_time() - own0 + _children_cpu_s() - kids0
         driving_cpu = stats["network_cpu_s"] + stats["rollout_cpu_s"]

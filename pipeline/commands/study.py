@@ -22,6 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output directory (default runs/study)")
     p.add_argument("--workers", type=int, default=None,
                    help="parallel simulations (default: the scale's)")
+    p.add_argument("--batch", type=int, default=None, metavar="N",
+                   help="routes each evaluation worker drives side by side with a checkpoint, "
+                   "its network run once for all (default: the scale's, 8)")
     p.add_argument("--backend", choices=["local", "ray"], default="local",
                    help="where collection and evaluation run (default: local processes)")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
@@ -35,7 +38,8 @@ def _run(args: argparse.Namespace) -> int:
 
     config = load_study_config(args.scale, args.config)
     config = replace(config, backend=args.backend, address=args.address,
-                     workers=config.workers if args.workers is None else args.workers)
+                     workers=config.workers if args.workers is None else args.workers,
+                     eval_batch=config.eval_batch if args.batch is None else args.batch)
     report = run_study(config, args.out, progress=lambda msg: print(f"[study] {msg}", flush=True))
     print(f"wrote {report}")
     return 0

@@ -55,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "that are close)")
     parser.add_argument("--val-workers", type=int, default=1,
                         help="evaluation processes for closed-loop validation")
+    parser.add_argument("--val-batch", type=int, default=8, metavar="N",
+                        help="routes each validation process drives side by side, the "
+                        "network run once for all (default 8; the scores do not depend on it)")
     parser.add_argument("--val-town", help="override the town of the validation routes")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(handler=_handle)
@@ -72,7 +75,8 @@ def _handle(args: argparse.Namespace) -> int:
         lr=args.lr, weight_decay=args.weight_decay, standing_keep=args.standing_keep,
         resume=args.resume, init=args.init,
         validate_every=args.validate_every, val_routes=args.val_routes,
-        val_seeds=tuple(args.val_seeds), val_workers=args.val_workers, val_town=args.val_town,
+        val_seeds=tuple(args.val_seeds), val_workers=args.val_workers, val_batch=args.val_batch,
+        val_town=args.val_town,
         progress=not args.no_progress,
     )
     validate = closed_loop_validator(cfg) if cfg.validate_every else None

@@ -7,7 +7,9 @@ drives one route at a time from the group's list through :func:`run_task`, as a
 one-route worker would, with an agent whose network is a pipe to the group. At every tick
 where the network runs, each route sends its sample and waits; once every route that is
 under way has sent one, the group runs them in one forward pass and answers each. A route
-that ends leaves the batch and its process takes the next route of the list.
+that ends leaves the batch and its process takes the next route of the list. Route
+processes outlive their group: the next group the same worker runs (a study's next
+checkpoint) drives with them, warm.
 
 A route's waypoints do not depend on which routes share its forward pass (the forward
 always runs on FORWARD_ROWS rows, see model/inference.py), so every record is the one a
@@ -92,6 +94,9 @@ class _Route:
     ended: bool = False
 
 
+_IDLE: list[_Route] = []  # route processes kept between groups run by this process
+
+
 @dataclass(slots=True)
 class _Group:
     tasks: tuple[EvalTask, ...]
@@ -102,12 +107,19 @@ class _Group:
     stats: dict[str, float] = field(default_factory=dict)
 
     def start_route(self) -> None:
-        ours, theirs = _SPAWN.Pipe()
-        process = _SPAWN.Process(target=_route_main, args=(theirs, os.getpid()),
-                                 name="sumodrive-route", daemon=True)
-        process.start()
-        theirs.close()
-        route = _Route(process, ours)
+        """Put one more route process to work: an idle one this process kept from an
+        earlier group (its imports and town caches warm), else a new one."""
+        while _IDLE:
+            route = _IDLE.pop()
+            if route.process.is_alive():
+                break
+        else:
+            ours, theirs = _SPAWN.Pipe()
+            process = _SPAWN.Process(target=_route_main, args=(theirs, os.getpid()),
+                                     name="sumodrive-route", daemon=True)
+            process.start()
+            theirs.close()
+            route = _Route(process, ours)
         self.routes.append(route)
         self.assign(route)
 
@@ -167,9 +179,18 @@ def run_group(group: EvalGroup, stats: dict[str, float] | None = None) -> tuple[
         for _ in range(min(group.batch, len(group.tasks))):
             state.start_route()
         _serve(state, net)
-    finally:
+    except BaseException:
         _stop(state.routes)
+        raise
+    _IDLE.extend(r for r in state.routes if not r.ended)  # for this process's next group
     return tuple(s or "failed_worker_died" for s in state.statuses)
+
+
+def close_route_processes() -> None:
+    """Stop the route processes this process keeps idle between groups (they also end
+    with it: they are daemons and die with their parent)."""
+    _stop(_IDLE)
+    _IDLE.clear()
 
 
 def _serve(state: _Group, net: Any) -> None:

@@ -20,7 +20,8 @@ def closed_loop_validator(cfg: TrainConfig) -> Validator:
 
     def validate(checkpoint: Path, out: Path) -> dict[str, float]:
         summary = evaluate_routes(str(checkpoint), routes, out=out, seeds=cfg.val_seeds,
-                                  workers=cfg.val_workers, town=cfg.val_town,
+                                  workers=cfg.val_workers, batch=cfg.val_batch,
+                                  town=cfg.val_town,
                                   progress=cfg.progress)
         return {"val_ds": float(summary["driving_score"]),
                 "val_rc": float(summary.get("route_completion", math.nan)),

@@ -70,6 +70,7 @@ class StudyConfig:
     vehicles: int | None = None
     pedestrians: int = 40
     workers: int = 2
+    eval_batch: int = 8  # routes an evaluation worker drives side by side (checkpoints)
     seed: int = 0
     max_route_s: float | None = None  # cap on simulated seconds per route (smoke, cpu)
     backend: str = "local"
@@ -81,8 +82,9 @@ class StudyConfig:
             raise ValueError(f"middle set {self.middle!r} is not one of {list(self.train_sets)}")
         if self.epochs < 1 or not 1 <= self.validate_every <= self.epochs:
             raise ValueError("need epochs >= 1 and 1 <= validate_every <= epochs")
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if self.workers < 1 or self.eval_batch < 1:
+            raise ValueError(f"workers and eval_batch must be >= 1, got {self.workers} and "
+                             f"{self.eval_batch}")
         names = {s.name for s in self.val_sets}
         for s in self.val_sets:
             if s.subset_of is not None and s.subset_of not in names:
@@ -178,6 +180,7 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
             test_runs=int(test.get("runs", 3)), vehicles=raw.get("vehicles", DEFAULTS["vehicles"]),
             pedestrians=int(raw.get("pedestrians", DEFAULTS["pedestrians"])),
             workers=int(raw.get("workers", DEFAULTS["workers"])),
+            eval_batch=int(raw.get("eval_batch", DEFAULTS["eval_batch"])),
             seed=int(raw.get("seed", DEFAULTS["seed"])),
             max_route_s=raw.get("max_route_s", DEFAULTS["max_route_s"]),
         )
@@ -443,8 +446,8 @@ def _evaluate(agent: str, routes: Path, where: Path, sim_seeds: tuple[int, ...],
     rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians,
                             max_time_s=config.max_route_s)
     return evaluate_routes(agent, routes, out=where, seeds=sim_seeds, workers=config.workers,
-                           rollout_config=rollout, progress=False, backend=config.backend,
-                           address=config.address)
+                           batch=config.eval_batch, rollout_config=rollout, progress=False,
+                           backend=config.backend, address=config.address)
 
 
 def _scores(records: list[dict[str, Any]]) -> dict[str, float]:
