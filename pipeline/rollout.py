@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -73,6 +73,149 @@ class SensorSource(Protocol):
     def __call__(self, snapshot: Snapshot, tick: int) -> SensorFrame: ...
 
 
+class Rollout:
+    """One route driven tick by tick: the closed loop of :func:`run_route`, opened so that a
+    caller can step it with controls of its own (a Python agent, an RL loop).
+
+    ``agent`` (optional) is told about the route (``reset``, ``destroy``) and decides what
+    the observations hold (its ``privileged`` and ``needs_sensors`` flags, its sensor
+    resolution); without one the observations are privileged (snapshot, map, route) and
+    ``sensors`` asks for rendered sensors as well. Use it as a context manager::
+
+        with Rollout(route, seed=0) as rollout:
+            while not rollout.done:
+                rollout.step(my_control(rollout.observation))
+        rollout.result().end_reason
+
+    ``observation`` is the :class:`AgentInput` of the current tick (computed once, when
+    first read; a sensor source must see every tick, so it is computed at every step when
+    sensors are on). Observers (e.g. the route monitor) decide when the route ends; at
+    ``config.max_time_s`` (None: the Leaderboard timeout) it ends "route_timeout".
+    """
+
+    def __init__(self, route: DenseRoute, seed: int, config: RolloutConfig | None = None,
+                 observers: Sequence[TickObserver] = (), *, agent: Agent | None = None,
+                 sensors: bool = False,
+                 sensor_source_factory: Callable[[DenseRoute, MapGeometry], SensorSource]
+                 | None = None) -> None:
+        self.route, self.seed = route, seed
+        self.config = config or RolloutConfig()
+        self.observers = list(observers)
+        self.agent = agent
+        self.privileged = agent.privileged if agent is not None else True
+        self.needs_sensors = agent.needs_sensors if agent is not None else sensors
+        if self.needs_sensors and sensor_source_factory is None:
+            from sensors.rig import sensor_source_factory as default_factory
+
+            sensor_source_factory = default_factory(agent)
+        self._factory = sensor_source_factory
+        self.end_reason: str | None = None
+        self._session: Any = None
+        self._observation: AgentInput | None = None
+        self._agent_reset = False
+
+    def __enter__(self) -> Rollout:
+        try:
+            self.open()
+        except BaseException:
+            self.close()  # the agent hears the route is over; the session ends
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Start the session, place the ego and the scenario actors, reset the agent."""
+        from pipeline.evaluation.criteria import route_time_limit_s  # the LB timeout
+        from sumo_bridge.session import Session, SessionConfig
+
+        route, seed, config = self.route, self.seed, self.config
+        self.max_time_s = (config.max_time_s if config.max_time_s is not None
+                           else route_time_limit_s(route.length_m))
+        self._started = time.perf_counter()
+        self._session = Session(SessionConfig(town=route.spec.town, seed=seed,
+                                              vehicles=config.vehicles,
+                                              pedestrians=config.pedestrians))
+        self._session.__enter__()
+        self.geometry = self._session.geometry
+        self.snapshot = self._session.add_ego(
+            route.lane_ids[0], _start_offset(route, self.geometry), route.edges)
+        if config.scenario_rate_per_km > 0:
+            self._session.add_scenarios(
+                route.points, route.lane_ids, config.scenario_rate_per_km,
+                np.random.default_rng([seed, 1, _stable_hash(route.spec.route_id)]))
+        if self.agent is not None:
+            self._agent_reset = True  # from here on the agent hears when the route is over
+            rng = np.random.default_rng([seed, _stable_hash(route.spec.route_id)])
+            self.agent.reset(route, rng)
+        for observer in self.observers:
+            observer.on_start(route, self.geometry, self.snapshot)
+        self._sensors = (self._factory(route, self.geometry)
+                         if self.needs_sensors and self._factory else None)
+        readers: list[object] = [*self.observers, *([self._sensors] if self._sensors else [])]
+        if self.privileged:
+            readers.append(self.agent if self.agent is not None else _EveryActor())
+        self._interest = snapshot_interest(readers) if config.actor_regions else None
+        if self.snapshot.time_s >= self.max_time_s:
+            self.end_reason = "route_timeout"
+
+    @property
+    def done(self) -> bool:
+        return self.end_reason is not None
+
+    @property
+    def observation(self) -> AgentInput:
+        if self._observation is None:
+            snap, privileged = self.snapshot, self.privileged
+            self._observation = AgentInput(
+                tick=snap.tick, time_s=snap.time_s,
+                sensors=self._sensors(snap, snap.tick) if self._sensors else None,
+                snapshot=snap if privileged else None,
+                geometry=self.geometry if privileged else None,
+                route=self.route if privileged else None)
+        return self._observation
+
+    def step(self, control: Control) -> None:
+        """Apply ``control`` for one tick (0.05 s); afterwards ``observation`` is the next
+        tick's and ``done`` says whether the route is over."""
+        if self.done:
+            raise RuntimeError(f"the rollout is over ({self.end_reason})")
+        if self._sensors is not None:
+            self.observation  # noqa: B018  (the sensor source must see every tick)
+        self.snapshot = self._session.step(control, self._interest)
+        self._observation = None
+        reasons = [r for r in (o.on_tick(self.snapshot, control) for o in self.observers) if r]
+        if reasons:
+            self.end_reason = reasons[0]
+        elif self.snapshot.time_s >= self.max_time_s:
+            self.end_reason = "route_timeout"
+
+    def result(self) -> RolloutResult:
+        return RolloutResult(route_id=self.route.spec.route_id, seed=self.seed,
+                             ticks=self.snapshot.tick, sim_time_s=self.snapshot.time_s,
+                             end_reason=self.end_reason or "route_timeout",
+                             wall_s=time.perf_counter() - self._started)
+
+    def close(self) -> None:
+        """Tell the agent the route is over (its optional ``destroy``) and end the session."""
+        try:
+            if self.agent is not None and self._agent_reset:
+                self._agent_reset = False
+                destroy = getattr(self.agent, "destroy", None)  # optional: the route is over
+                if destroy is not None:
+                    destroy()
+        finally:
+            if self._session is not None:
+                session, self._session = self._session, None
+                session.__exit__(None, None, None)
+
+
+class _EveryActor:
+    """A reader without an actor region: the caller stepping a rollout may look at any
+    actor of the snapshot."""
+
+
 def run_route(
     route: DenseRoute,
     agent: Agent,
@@ -82,65 +225,12 @@ def run_route(
     sensor_source_factory: Callable[[DenseRoute, MapGeometry], SensorSource] | None = None,
 ) -> RolloutResult:
     """Drive ``agent`` along ``route`` in a new session seeded with ``seed``."""
-    from sumo_bridge.session import Session, SessionConfig
-
-    session_config = SessionConfig(
-        town=route.spec.town, seed=seed, vehicles=config.vehicles, pedestrians=config.pedestrians
-    )
-    from pipeline.evaluation.criteria import (
-        route_time_limit_s,
-    )  # the Leaderboard timeout, owned there
-
-    max_time_s = (config.max_time_s if config.max_time_s is not None
-                  else route_time_limit_s(route.length_m))
-    started = time.perf_counter()
-    rng = np.random.default_rng([seed, _stable_hash(route.spec.route_id)])
-    with Session(session_config) as session:
-        geometry = session.geometry
-        snapshot = session.add_ego(route.lane_ids[0], _start_offset(route, geometry), route.edges)
-        if config.scenario_rate_per_km > 0:
-            session.add_scenarios(
-                route.points, route.lane_ids, config.scenario_rate_per_km,
-                np.random.default_rng([seed, 1, _stable_hash(route.spec.route_id)]),
-            )
-        agent.reset(route, rng)
-        try:  # from here on the agent hears when the route is over
-            for observer in observers:
-                observer.on_start(route, geometry, snapshot)
-            sensors = (sensor_source_factory(route, geometry)
-                       if agent.needs_sensors and sensor_source_factory else None)
-            readers: list[object] = [*observers, *([sensors] if sensors else [])]
-            if agent.privileged:
-                readers.append(agent)
-            interest = snapshot_interest(readers) if config.actor_regions else None
-            end_reason = "route_timeout"
-            while snapshot.time_s < max_time_s:
-                observation = AgentInput(
-                    tick=snapshot.tick,
-                    time_s=snapshot.time_s,
-                    sensors=sensors(snapshot, snapshot.tick) if sensors else None,
-                    snapshot=snapshot if agent.privileged else None,
-                    geometry=geometry if agent.privileged else None,
-                    route=route if agent.privileged else None,
-                )
-                control = agent.act(observation)
-                snapshot = session.step(control, interest)
-                reasons = [r for r in (o.on_tick(snapshot, control) for o in observers) if r]
-                if reasons:
-                    end_reason = reasons[0]
-                    break
-        finally:
-            destroy = getattr(agent, "destroy", None)  # optional: the route is over
-            if destroy is not None:
-                destroy()
-    return RolloutResult(
-        route_id=route.spec.route_id,
-        seed=seed,
-        ticks=snapshot.tick,
-        sim_time_s=snapshot.time_s,
-        end_reason=end_reason,
-        wall_s=time.perf_counter() - started,
-    )
+    rollout = Rollout(route, seed, config, observers, agent=agent,
+                      sensor_source_factory=sensor_source_factory)
+    with rollout:
+        while not rollout.done:
+            rollout.step(agent.act(rollout.observation))
+    return rollout.result()
 
 
 def snapshot_interest(readers: Sequence[object]) -> Interest | None:
@@ -181,4 +271,5 @@ def _stable_hash(text: str) -> int:
     return value
 
 
-__all__ = ["RolloutConfig", "RolloutResult", "TickObserver", "run_route", "SIM_STEP_S"]
+__all__ = ["Rollout", "RolloutConfig", "RolloutResult", "TickObserver", "run_route",
+           "SIM_STEP_S"]

@@ -103,3 +103,41 @@ def test_an_exception_inside_an_agent_fails_its_route_not_the_batch(routes: Path
     records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
     assert [r["status"] for r in records] == ["failed_agent", "failed_agent"]
     assert all("KeyError" in r["error"] and "lost my map" in r["error"] for r in records)
+
+
+def test_the_readme_rollout_steps_a_real_route(tmp_path: Path) -> None:
+    text = (REPO / "README.md").read_text()
+    code = re.search(r"<!-- example-rollout -->\n```python\n(.*?)```", text, re.S)
+    assert code is not None, "the README lost its rollout example"
+    script = tmp_path / "step.py"
+    script.write_text(code.group(1))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          cwd=REPO, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    reason, rest = done.stdout.split(" ", 1)
+    assert reason in ("route_timeout", "route_deviation", "agent_blocked")
+    assert float(rest.split(" %")[0]) > 5.0  # it drove: 20 s at up to 5 m/s, straight ahead
+
+
+def test_a_rollout_stepped_by_hand_matches_the_agent_loop() -> None:
+    # The same agent driven through run_route and by stepping a Rollout with its controls
+    # gives the same drive: Rollout is the closed loop evaluate runs.
+    from networks.routing.planner import plan_route
+    from pipeline.evaluation.monitor import RouteMonitor
+    from pipeline.expert.agent import ExpertAgent
+    from pipeline.rollout import Rollout, RolloutConfig, run_route
+    from pipeline.routes.generate import generate_routes
+
+    route = plan_route(generate_routes("Town05", "short", 1, seed=3)[0])
+    config = RolloutConfig(vehicles=20, pedestrians=5, max_time_s=8.0)
+    looped = RouteMonitor()
+    result = run_route(route, ExpertAgent(), 1, config, [looped])
+    stepped, agent = RouteMonitor(), ExpertAgent()
+    with Rollout(route, 1, config, [stepped], agent=agent) as rollout:
+        while not rollout.done:
+            rollout.step(agent.act(rollout.observation))
+    assert rollout.result().ticks == result.ticks == 160
+    assert rollout.end_reason == result.end_reason == "route_timeout"
+    assert [tuple(p) for p in stepped.outcome().path] == [tuple(p) for p in looped.outcome().path]
+    with pytest.raises(RuntimeError, match="over"):
+        rollout.step(agent.act(rollout.observation))
