@@ -171,6 +171,27 @@ def test_other_settings_in_the_same_out_dir_are_refused(town05_routes, tmp_path)
 
 
 @pytest.mark.sumo
+def test_a_resume_knows_the_route_file_by_its_content_not_its_path(town05_routes, tmp_path):
+    from pipeline.errors import PipelineError
+
+    out = tmp_path / "eval"
+    evaluate_routes(BASELINE, town05_routes, out=out, seeds=(0,), workers=1,
+                    rollout_config=QUIET, progress=False)
+    stamps = {p.name: p.stat().st_mtime_ns for p in (out / "records").glob("*.json")}
+    same = tmp_path / "elsewhere" / "same.xml"
+    same.parent.mkdir()
+    same.write_bytes(town05_routes.read_bytes())
+    evaluate_routes(BASELINE, same, out=out, seeds=(0,), workers=1, rollout_config=QUIET,
+                    progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "records").glob("*.json")} == stamps
+    other = tmp_path / "other.xml"
+    other.write_text(town05_routes.read_text().replace("off_the_map", "off_the_map_2"))
+    with pytest.raises(PipelineError, match="routes_sha1"):
+        evaluate_routes(BASELINE, other, out=out, seeds=(0,), workers=1, rollout_config=QUIET,
+                        progress=False)
+
+
+@pytest.mark.sumo
 @needs_shared
 def test_town_override_runs_a_carla_route_file_on_an_imported_town(tmp_path):
     from networks import registry

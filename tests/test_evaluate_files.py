@@ -49,7 +49,9 @@ def test_summary_means_routes_per_seed_then_seeds_and_counts_failed_routes(tmp_p
     assert summary["failed_runs"]["count"] == 1
     assert summary["failed_runs"]["by_status"] == {"failed_planning": 1}
     assert "pooled" in summary["per_km_definition"]
-    assert "failed runs" in summary["table"]
+    table = summary["table"].splitlines()
+    assert table[0].rstrip().endswith("failed") and table[2].rstrip().endswith("1")
+    assert max(len(line) for line in table[:3]) <= 170  # the paper's columns, in a terminal
     # seed 0 drove 0.5 + 0.25 km with one vehicle collision, seed 1 drove 1.0 km
     assert summary["per_seed"]["0"]["collision_vehicle_per_km"] == pytest.approx(1 / 0.75)
     assert summary["per_km"]["red_light"] == pytest.approx(0.5)  # mean of 0 and 1 per km

@@ -112,12 +112,20 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_cli_bad_file_one_line_no_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "bad.xml"
-    bad.write_text("<routes>\n<route id='3' town='Town05'><waypoint x='0' y='0'/></route>"
-                   "</routes>")
+    bad.write_text("<routes>\n<route id='3' town='Town05'><waypoint x='0' y='0'/></route>\n"
+                   "<route id='4' town='Town05'><waypoint x='0' y='0'/></route>\n</routes>")
     proc = _cli("validate", str(bad))
-    assert proc.returncode == 2
-    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
-    assert f"{bad}:2: route '3': needs at least 2 waypoints" in proc.stderr
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    # validate names every bad route, not only the first one
+    assert f"{bad}:2: route '3' (Town05): needs at least 2 waypoints" in proc.stdout
+    assert f"{bad}:3: route '4' (Town05): needs at least 2 waypoints" in proc.stdout
+    assert "0 ok, 2 bad" in proc.stdout
+    # stats counts what planned, names each route that did not and exits non-zero
+    stats = _cli("stats", str(bad))
+    assert stats.returncode == 1 and "Traceback" not in stats.stderr
+    assert f"{bad}:3: route '4' (Town05): needs at least 2 waypoints" in stats.stderr
+    assert "0 routes planned (2 failed)" in stats.stdout
 
 
 def test_cli_validate_names_each_bad_route(tmp_path: Path) -> None:
@@ -129,6 +137,17 @@ def test_cli_validate_names_each_bad_route(tmp_path: Path) -> None:
     proc = _cli("validate", str(path))
     assert proc.returncode == 1, proc.stderr
     assert "unknown town 'Nowhere'" in proc.stdout and "1 ok, 1 bad" in proc.stdout
+
+
+def test_cli_town_plans_every_route_on_that_town(tmp_path: Path) -> None:
+    path = tmp_path / "elsewhere.xml"
+    write_routes(path, generate_routes("Town05", "tiny", 2, seed=0))
+    path.write_text(path.read_text().replace('town="Town05"', 'town="Nowhere"'))
+    assert _cli("validate", str(path)).returncode == 1  # the file's own town is unknown
+    proc = _cli("validate", "--town", "Town05", str(path))
+    assert proc.returncode == 0 and "2 ok, 0 bad" in proc.stdout, proc.stdout + proc.stderr
+    two = _cli("validate", "--town", "Town05", "Town03", str(path))
+    assert two.returncode == 2 and "Traceback" not in two.stderr
 
 
 def test_cli_generate_stats_show(tmp_path: Path) -> None:

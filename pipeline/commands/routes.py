@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -52,14 +52,34 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="route file(s), CARLA Leaderboard XML" + (
                            " (one)" if name == "show" else ""))
         p.add_argument("--town", nargs="+", default=[], metavar="TOWN",
-                       help="net files (or names) for the towns the files name; route "
-                       "files given after it count as FILE")
+                       help="net files for the towns the files name, or one town name to "
+                       "plan every route on instead (as evaluate --town, e.g. a CARLA map "
+                       "imported under another name); route files given after it count as FILE")
         p.add_argument("--carla-snap", action="store_true",
                        help="snap keypoints to the nearest lane at any distance, like CARLA's "
                        f"get_waypoint (default: off the road beyond {OFFROAD_M:g} m)")
         if name == "show":
             p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
         p.set_defaults(handler=fn)
+
+
+class _AnyTown(Mapping[str, str]):
+    """{any town: one net}: plan every route on the town --town names."""
+
+    def __init__(self, net: str) -> None:
+        self.net = net
+
+    def __getitem__(self, town: str) -> str:
+        return self.net
+
+    def __contains__(self, town: object) -> bool:
+        return True
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(())
+
+    def __len__(self) -> int:
+        return 0
 
 
 def _nets(towns: list[str]) -> dict[str, str]:
@@ -123,7 +143,14 @@ def _plan_files(args: argparse.Namespace):  # noqa: ANN202
     from pipeline.routes.report import plan_file
 
     _route_files(args, most=1 if args.routes_command == "show" else None)
-    nets = _nets(args.town) or None
+    nets: Mapping[str, str] | None = _nets(args.town) or None
+    names = [t for t in args.town if not (t.endswith(".net.xml") or Path(t).suffix == ".xml")]
+    if len(names) > 1:
+        raise RouteError(f"--town takes one town to plan every route on, got {', '.join(names)}")
+    if names:  # as evaluate --town: every route on this town, whichever its file names
+        from networks.registry import town_net_path
+
+        nets = _AnyTown(town_net_path(names[0]))
     snap = CARLA_SNAP_M if args.carla_snap else OFFROAD_M
     for path in tqdm(args.files, desc="files", unit="file", disable=len(args.files) < 2):
         planned, problems = plan_file(path, nets, snap)
@@ -133,10 +160,12 @@ def _plan_files(args: argparse.Namespace):  # noqa: ANN202
 def _stats(args: argparse.Namespace) -> int:
     from pipeline.routes.report import format_stats, route_stats
 
+    failed = 0
     for path, planned, problems, _ in _plan_files(args):
         _name_problems(path, problems, sys.stderr)
         print(format_stats(str(path), route_stats(planned), len(problems)))
-    return 0
+        failed += len(problems)
+    return 1 if failed else 0
 
 
 def _name_problems(path: Path, problems: Sequence[Any], stream: TextIO) -> None:

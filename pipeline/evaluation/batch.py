@@ -130,6 +130,11 @@ def evaluate_routes(
         if len(todo) < len(tasks):
             log.info("resuming: %d of %d (route, seed) pairs already done",
                      len(tasks) - len(todo), len(tasks))
+            if video or export_sumo:
+                log.warning("%d of %d (route, seed) pairs are already done in %s and are not "
+                            "driven again, so they get no %s; use a new --out for them",
+                            len(tasks) - len(todo), len(tasks), out,
+                            "video" if video else "sumo-gui scene")
         _run_all(todo, workers, progress, backend, address, batch)
         records = load_records(out / "records", [t.key for t in tasks])
         return write_summary(out, run, records)
@@ -194,8 +199,11 @@ def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
     path = out / RUN_FILE
     if path.is_file():
         previous = json.loads(path.read_text())
-        if previous != json.loads(json.dumps(run)):
-            changed = sorted(k for k in run if previous.get(k) != json.loads(json.dumps(run))[k])
+        now = json.loads(json.dumps(run))
+        # the route file counts by its content (routes_sha1), not by the path it was given by
+        changed = sorted(k for k in set(now) | set(previous)
+                         if k != "routes" and previous.get(k) != now.get(k))
+        if changed:
             raise PipelineError(f"{out} holds an evaluation with other settings (changed: "
                                 f"{', '.join(changed)}); use another --out")
         return

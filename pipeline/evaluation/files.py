@@ -144,7 +144,7 @@ def build_summary(run: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) 
     summary["mean"], summary["std"] = mean, std
     summary["per_seed"] = {str(k): v for k, v in stats["per_seed"].items()}
     summary["routes"] = [route_row(r) for r in records]
-    summary["table"] = format_table(stats, str(run.get("agent", "agent")))
+    summary["table"] = format_table(stats, table_label(str(run.get("agent", "agent"))))
     return summary
 
 
@@ -170,3 +170,15 @@ def _write_csv(path: Path, header: list[str], rows: Sequence[Mapping[str, Any]])
     writer.writeheader()
     writer.writerows(rows)
     atomic_write_text(path, buffer.getvalue())
+
+
+LABEL_MAX = 24  # characters of the agent's name in the result table's first column
+
+
+def table_label(agent: str) -> str:
+    """A short name for the table's first column: a checkpoint by its folder and file
+    (``run/last.pt``), anything longer than LABEL_MAX cut from the left (the summary keeps
+    the whole spec under "agent")."""
+    if "/" in agent and not agent.startswith("baseline:"):
+        agent = "/".join(agent.rstrip("/").split("/")[-2:])
+    return agent if len(agent) <= LABEL_MAX else "..." + agent[-(LABEL_MAX - 3):]

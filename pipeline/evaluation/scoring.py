@@ -39,12 +39,13 @@ PENALTIES: Mapping[InfractionKind, float] = MappingProxyType({
     K.COLLISION_PEDESTRIAN: 0.50, K.COLLISION_VEHICLE: 0.60, K.COLLISION_STATIC: 0.65,
     K.RED_LIGHT: 0.70, K.STOP_SIGN: 0.80,
 })
-# The per-km columns of the paper's Tab. 5, in its order, with the table's header.
+# The per-km columns of the paper's Tab. 5, in its order, with the table's header (short,
+# so that the table fits a terminal: the paper's "route deviation", "agent blocked", ...).
 RATE_COLUMNS: tuple[tuple[InfractionKind, str], ...] = (
-    (K.ROUTE_DEVIATION, "route deviation"), (K.AGENT_BLOCKED, "agent blocked"),
-    (K.ROUTE_TIMEOUT, "route timeout"), (K.OUTSIDE_LANES, "off-road driving"),
-    (K.COLLISION_PEDESTRIAN, "coll. pedestrians"), (K.COLLISION_VEHICLE, "coll. vehicles"),
-    (K.COLLISION_STATIC, "coll. static"), (K.RED_LIGHT, "red light"), (K.STOP_SIGN, "stop sign"),
+    (K.ROUTE_DEVIATION, "deviation"), (K.AGENT_BLOCKED, "blocked"),
+    (K.ROUTE_TIMEOUT, "timeout"), (K.OUTSIDE_LANES, "off-road"),
+    (K.COLLISION_PEDESTRIAN, "coll. ped."), (K.COLLISION_VEHICLE, "coll. veh."),
+    (K.COLLISION_STATIC, "coll. stat."), (K.RED_LIGHT, "red light"), (K.STOP_SIGN, "stop sign"),
 )
 SCORE_NAMES = ("driving_score", "route_completion", "infraction_score")
 PER_KM_DEFINITION = ("pooled: all events / all km driven, km = sum of route progress x route "
@@ -170,7 +171,7 @@ def format_table(summary: Mapping[str, Any], label: str = "agent") -> str:
     columns += [("IS %", "infraction_score")]
     columns += [(title, f"{kind.value}_per_km") for kind, title in RATE_COLUMNS[4:]]
     cells = [f"{mean[key]:.1f}+-{std[key]:.1f}" for _, key in columns]
-    columns += [("failed runs", "failed_runs")]
+    columns += [("failed", "failed_runs")]
     cells += [f"{sum(s['failed_runs'] for s in summary['per_seed'].values()):.0f}"]
     widths = [max(len(title), len(cell)) for (title, _), cell in zip(columns, cells, strict=True)]
     head = " | ".join(t.rjust(w) for (t, _), w in zip(columns, widths, strict=True))
@@ -178,5 +179,5 @@ def format_table(summary: Mapping[str, Any], label: str = "agent") -> str:
     lw = max(len(label), len("set"))
     return (f"{'set'.ljust(lw)} | {head}\n{'-' * (lw + 3 + len(head))}\n"
             f"{label.ljust(lw)} | {row}\n(rates: events per km driven, pooled; "
-            f"{len(summary['seeds'])} seed(s); mean +- std over seeds; failed runs count as "
-            f"DS 0, RC 0)")
+            f"{len(summary['seeds'])} seed(s); mean +- std over seeds; failed: runs that did "
+            f"not drive, each counted as DS 0, RC 0)")

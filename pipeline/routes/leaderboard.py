@@ -65,6 +65,27 @@ class RouteRecord:
 
 def read_route_xml(path: str | os.PathLike[str]) -> list[RouteRecord]:
     """Parse a route file. Raises RouteError naming file, route id and line on bad input."""
+    records, bad = parse_route_xml(path)
+    if bad:
+        raise bad[0].error
+    return records
+
+
+@dataclass(frozen=True, slots=True)
+class BadRoute:
+    """A <route> element that does not parse: its id and town as written, its line and
+    the RouteError that names the problem."""
+
+    route_id: str
+    town: str
+    line: int
+    error: RouteError
+
+
+def parse_route_xml(path: str | os.PathLike[str]) -> tuple[list[RouteRecord], list[BadRoute]]:
+    """Parse a route file, every route on its own: the routes that parse, and those that do
+    not with why (so that a checker can name all of them). RouteError when the file itself
+    is unreadable, not XML, not a route file or holds no routes."""
     path = Path(path)
     if not path.is_file():
         raise RouteError(f"{path}: route file not found")
@@ -76,18 +97,24 @@ def read_route_xml(path: str | os.PathLike[str]) -> list[RouteRecord]:
         raise RouteError(f"{path}: not valid XML ({exc})") from None
     if root.tag != "routes":
         raise RouteError(f"{path}: root element is <{root.tag}>, expected <routes>")
-    records = []
+    records, bad = [], []
     seen: set[tuple[str, str]] = set()
-    for i, elem in enumerate(root.iter("route")):
+    elements = list(root.iter("route"))
+    for i, elem in enumerate(elements):
         line = lines[i] if i < len(lines) else 0
-        record = _parse_route(path, elem, line)
-        if (record.town, record.route_id) in seen:
-            raise RouteError(f"{path}:{line}: duplicate route id {record.route_id!r}")
+        route_id, town = elem.get("id") or "", elem.get("town") or ""
+        try:
+            record = _parse_route(path, elem, line)
+            if (record.town, record.route_id) in seen:
+                raise RouteError(f"{path}:{line}: duplicate route id {record.route_id!r}")
+        except RouteError as exc:
+            bad.append(BadRoute(route_id, town, line, exc))
+            continue
         seen.add((record.town, record.route_id))
         records.append(record)
-    if not records:
+    if not elements:
         raise RouteError(f"{path}: no <route> elements")
-    return records
+    return records, bad
 
 
 def _route_tag_lines(path: Path) -> list[int]:

@@ -11,6 +11,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from networks.registry import town_net_path
 from networks.routing.plan import DenseRoute, RoadOption, RouteSpec
 from networks.routing.planner import plan_route
 from networks.routing.road_graph import OFFROAD_M, road_graph
-from pipeline.routes.leaderboard import RouteRecord, read_route_xml, record_to_spec
+from pipeline.routes.leaderboard import RouteRecord, parse_route_xml, record_to_spec
 
 SHARE_GROUPS = {  # Tab. 1 columns
     "follow lane": (RoadOption.LANEFOLLOW, RoadOption.CHANGELANELEFT, RoadOption.CHANGELANERIGHT),
@@ -65,7 +66,7 @@ def id_problems(path: str | os.PathLike[str]) -> list[RouteProblem]:
 
     problems: list[RouteProblem] = []
     seen: dict[str, str] = {}
-    for record in read_route_xml(path):
+    for record in parse_route_xml(path)[0]:  # the routes that parse; plan_file names the rest
         stem = safe_file_stem(record.route_id)
         if stem != record.route_id:
             problems.append(RouteProblem(record.route_id, record.town, record.line,
@@ -81,15 +82,25 @@ def plan_file(path: str | os.PathLike[str], nets: Nets | None = None,
               max_snap_m: float = OFFROAD_M) -> tuple[list[DenseRoute], list[RouteProblem]]:
     """Plan every route of a file; returns the planned routes and the problems."""
     from networks.errors import NetworkError
-
-    planned, problems = [], []
-    for record in read_route_xml(path):
+    records, bad = parse_route_xml(path)
+    planned: list[DenseRoute] = []
+    problems = [RouteProblem(b.route_id, b.town, b.line, _reason(str(b.error), path, b))
+                for b in bad]
+    for record in records:
         try:
             planned.append(_plan_record(record, nets, max_snap_m))
         except (RouteError, NetworkError) as exc:
             reason = str(exc).removeprefix(f"route {record.route_id!r} ({record.town}): ")
             problems.append(RouteProblem(record.route_id, record.town, record.line, reason))
+    problems.sort(key=lambda p: p.line)
     return planned, problems
+
+
+def _reason(message: str, path: str | os.PathLike[str], bad: Any) -> str:
+    """A parse error's message without the file, line and route it names (the caller
+    prints those)."""
+    message = message.removeprefix(f"{path}:{bad.line}: ")
+    return message.removeprefix(f"route {bad.route_id!r}: ")
 
 
 def _plan_record(record: RouteRecord, nets: Nets | None, max_snap_m: float) -> DenseRoute:
