@@ -16,6 +16,7 @@ from networks.frames import yaw_to_sumo_angle
 
 KEEP_ROUTE = 1  # moveToXY: map onto the vehicle's own route edges (SUMO bitset)
 FREE_PLACEMENT = 2  # moveToXY: map onto any lane (for a vehicle that has left its route)
+NAMED_LANE = 0  # moveToXY: prefer the lane named by edge and index; keep the route there
 
 
 def raw_libsumo(domain: str, name: str) -> Any:
@@ -35,8 +36,7 @@ def place_vehicle(vehicle_id: str, x: float, y: float, yaw_rad: float, length_m:
     converted here; ``edge_id`` and ``lane_index`` as moveToXY takes them ("" and -1 for
     any). With ``keep_route`` on its route's lanes where they are near, else (or without
     it) on any lane; SUMO's TraCIException when the vehicle is not there."""
-    half = 0.5 * length_m
-    fx, fy = x + half * math.cos(yaw_rad), y + half * math.sin(yaw_rad)
+    fx, fy = front_bumper(x, y, yaw_rad, length_m)
     angle = yaw_to_sumo_angle(yaw_rad)
     if keep_route:
         try:
@@ -45,3 +45,19 @@ def place_vehicle(vehicle_id: str, x: float, y: float, yaw_rad: float, length_m:
         except libsumo.TraCIException:
             pass
     _MOVE_TO_XY(vehicle_id, edge_id, lane_index, fx, fy, angle, FREE_PLACEMENT)
+
+
+def place_on_lane(vehicle_id: str, x: float, y: float, yaw_rad: float, length_m: float,
+                  lane_id: str) -> None:
+    """:func:`place_vehicle` on the lane ``lane_id`` (normal or internal): SUMO's lane
+    scoring takes a lane named by the call over any nearer one, and a vehicle whose route
+    runs over that lane keeps its route."""
+    fx, fy = front_bumper(x, y, yaw_rad, length_m)
+    edge_id, index = lane_id.rsplit("_", 1)
+    _MOVE_TO_XY(vehicle_id, edge_id, int(index), fx, fy, yaw_to_sumo_angle(yaw_rad), NAMED_LANE)
+
+
+def front_bumper(x: float, y: float, yaw_rad: float, length_m: float) -> tuple[float, float]:
+    """The front bumper's middle [m] of a footprint centred at (x, y) heading ``yaw_rad``."""
+    half = 0.5 * length_m
+    return x + half * math.cos(yaw_rad), y + half * math.sin(yaw_rad)

@@ -64,6 +64,7 @@ class _Getters:
     def __init__(self, domain: str) -> None:
         self.getIDList = raw_libsumo(domain, "getIDList")
         self.getPosition = raw_libsumo(domain, "getPosition")
+        self.getPosition3D = raw_libsumo(domain, "getPosition3D")
         self.getAngle = raw_libsumo(domain, "getAngle")
         self.getSpeed = raw_libsumo(domain, "getSpeed")
         self.getLaneID = raw_libsumo(domain, "getLaneID")
@@ -90,12 +91,12 @@ def _column(values: Iterable[float], n: int) -> npt.NDArray[np.float64]:
     return np.fromiter(values, dtype=np.float64, count=n) if n else np.zeros(0)
 
 
-def _xy(points: Iterable[tuple[float, float]], n: int) -> npt.NDArray[np.float64]:
-    """(n, 2) float64 of n (x, y) pairs (SUMO getter results)."""
+def _xyz(points: Iterable[tuple[float, float, float]], n: int) -> npt.NDArray[np.float64]:
+    """(n, 3) float64 of n (x, y, z) triples (SUMO getter results)."""
     if not n:
-        return np.zeros((0, 2))
+        return np.zeros((0, 3))
     return np.fromiter(chain.from_iterable(points), dtype=np.float64,
-                       count=2 * n).reshape(n, 2)
+                       count=3 * n).reshape(n, 3)
 
 
 class ActorReader:
@@ -279,7 +280,8 @@ class ActorReader:
 
     def _read_all(self, vehicles: list[str], persons: list[str], tick: int) -> Actors:
         n_veh, n = len(vehicles), len(vehicles) + len(persons)
-        pos = _xy(chain(map(_V.getPosition, vehicles), map(_P.getPosition, persons)), n)
+        xyz = _xyz(chain(map(_V.getPosition3D, vehicles), map(_P.getPosition3D, persons)), n)
+        pos, z = xyz[:, :2].copy(), xyz[:, 2].copy()
         self.positions_read += n
         self._seen_xy[:] = pos
         self._slack_base = self._allow - tick * self.tick_reach_m()
@@ -298,7 +300,7 @@ class ActorReader:
                 speed[self._index[aid]] = v
         return Actors(ids=self._static_for, kind=self._kind.copy(), position=pos,
                       yaw_rad=yaw, speed_mps=speed, size=self._size.copy(), lane_ids=lanes,
-                      signals=signals)
+                      signals=signals, z_m=z)
 
     def _read_region(self, vehicles: list[str], persons: list[str], tick: int,
                      region: ActorRegion) -> Actors:
@@ -319,18 +321,19 @@ class ActorReader:
         kinds: list[int] = []
         sizes: list[float] = []
         xy: list[float] = []
+        zs: list[float] = []
         yaws: list[float] = []
         speeds: list[float] = []
         signals: list[int] = []
         split = bisect.bisect_left(rows, n_veh)
         for group, names, offset, get in ((rows[:split], vehicles, 0, _V),
                                           (rows[split:], persons, n_veh, _P)):
-            position, angle, speed_of, lane_of = get.getPosition, get.getAngle, \
+            position, angle, speed_of, lane_of = get.getPosition3D, get.getAngle, \
                 get.getSpeed, get.getLaneID
             signals_of = get.getSignals
             for row in group:
                 aid = names[row - offset]
-                x, y = position(aid)
+                x, y, z = position(aid)
                 seen_z[row] = complex(x, y)
                 h = half[row]
                 slack_base[row] = allow[row] - spent
@@ -346,6 +349,7 @@ class ActorReader:
                 kinds.append(self._kind_list[row])
                 sizes += self._size_list[row]
                 xy += (x, y)
+                zs.append(z)
                 yaws.append(yaw)
                 speed = override.get(aid)
                 speeds.append(speed_of(aid) if speed is None else speed)
@@ -357,7 +361,8 @@ class ActorReader:
                       yaw_rad=np.array(yaws, dtype=np.float64),
                       speed_mps=np.array(speeds, dtype=np.float64),
                       size=np.array(sizes, dtype=np.float64).reshape(n, 3),
-                      lane_ids=tuple(lanes), signals=np.array(signals, dtype=np.int64))
+                      lane_ids=tuple(lanes), signals=np.array(signals, dtype=np.int64),
+                      z_m=np.array(zs, dtype=np.float64))
 
     def _maybe_in(self, region: ActorRegion, tick: int) -> npt.NDArray[np.int64]:
         """Indices of the actors that may be in ``region`` at ``tick``: those whose last

@@ -4,7 +4,10 @@ The ego is a SUMO vehicle of type ``sumodrive_ego`` whose motion the kinematic b
 model (sumo_bridge/dynamics.py) computes; each tick its new front-bumper position is
 pushed into SUMO with ``moveToXY`` before SUMO steps, so background traffic follows,
 stops behind and yields to it by SUMO's own rules; where the ego reaches into the
-neighbouring lane, its shadow stands there too (sumo_bridge/shadow.py). libsumo allows
+neighbouring lane, its shadow stands there too (sumo_bridge/shadow.py). SUMO is given
+the ego's route a window at a time (:meth:`Session._ego_window`): moveToXY maps the ego
+onto the nearest lane of its SUMO route, and a route that crosses its own path would
+otherwise let SUMO put the ego on the later pass where the two cross. libsumo allows
 one simulation per process: open one :class:`Session` at a time (closing and reopening
 works).
 
@@ -26,8 +29,9 @@ import libsumo
 import numpy as np
 
 from networks.geometry import MapGeometry
-from sumo_bridge.calls import place_vehicle
+from sumo_bridge.calls import front_bumper, place_on_lane, place_vehicle, raw_libsumo
 from sumo_bridge.dynamics import VehicleParams, VehicleState, step
+from sumo_bridge.ego_lane import EgoLanes
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.extract import ActorReader, SignalReader
 from sumo_bridge.scenario_actors import ScenarioDirector
@@ -51,6 +55,12 @@ EGO_ID = "ego"
 EGO_TYPE = "sumodrive_ego"
 EGO_SUMO_DECEL_MPS2 = 1000.0  # moveToXY jumps read as decelerations to SUMO
 _OPEN: list[Session] = []
+_ROUTE_ID = raw_libsumo("vehicle", "getRouteID")
+_ROUTE_INDEX = raw_libsumo("vehicle", "getRouteIndex")
+_POSITION_3D = raw_libsumo("vehicle", "getPosition3D")
+EGO_WINDOW_EDGES = 8  # ours: the ego's SUMO route holds at most this many edges ahead...
+EGO_WINDOW_M = 300.0  # ...and, past the first EGO_WINDOW_MIN, ends after this length [m]
+EGO_WINDOW_MIN = 3  # ours: the edge the ego is on, the next one and the one after
 NO_CONTROL = Control()  # coast: no steer, throttle or brake
 # Gridlock: SUMO drivers that wait for each other at a junction (or for the ego, which waits
 # for them) never move again with teleporting off. Like CARLA's traffic manager, which
@@ -147,7 +157,12 @@ class Session:
         self._geometry: MapGeometry | None = None
         self._ego: VehicleState | None = None
         self._ego_route: tuple[str, ...] = ()
-        self._ego_route_id = ""
+        self._ego_route_id = ""  # SUMO's route of the ego: a window of _ego_route
+        self._ego_start = 0  # index in _ego_route of the window's first edge
+        self._edge_end: dict[str, tuple[str, float]] = {}  # edge: its to-junction, length
+        self._windows: dict[str, tuple[str, ...]] = {}  # windows added to SUMO: their edges
+        self._ego_lanes: EgoLanes | None = None
+        self._ego_z = 0.0  # height [m] of the road under the ego at the last snapshot
         self._ego_attempts = 0
         self._ego_lane = ""  # the lane SUMO had the ego on after the last step
         self._shadow: Shadow | None = None
@@ -228,21 +243,75 @@ class Session:
             raise EgoPlacementError("the ego is already in the simulation")
         position, yaw = lane_pose(lane_id, s_m)
         self._ego_attempts += 1  # a rejected route keeps its id in SUMO: never reuse it
-        self._ego_route_id = f"ego.route.{self._ego_attempts}"
+        self._ego_route, self._ego_start = tuple(route_edges), 0
         try:
-            libsumo.route.add(self._ego_route_id, list(route_edges))
+            self._ego_route_id = self._add_window_route(0)
             libsumo.vehicle.add(EGO_ID, self._ego_route_id, typeID=EGO_TYPE, depart="now",
                                 departSpeed="0")
             libsumo.vehicle.setSpeedMode(EGO_ID, 0)
         except libsumo.TraCIException as exc:
             raise EgoPlacementError(f"SUMO rejects the ego route {route_edges}: {exc}") from None
         self._ego = VehicleState(position=position, yaw_rad=yaw, speed_mps=float(speed_mps))
-        self._ego_route = tuple(route_edges)
         self._shadow = Shadow(self.geometry, self.config.ego, WIDEST_VEHICLE_M, EGO_TYPE)
+        self._ego_lanes = EgoLanes(self.geometry)
         self._clear_spawn(position, libsumo.vehicle.getIDList())
         self._push_ego()
         self._snapshot = None
         return self.snapshot()
+
+    def _ego_window(self, start: int) -> list[str]:
+        """The edges of the ego's route that SUMO is given from edge ``start`` on: at most
+        EGO_WINDOW_EDGES of them, at least EGO_WINDOW_MIN and then about EGO_WINDOW_M
+        long, always ending before the first edge that leads into a junction the window
+        already passes (so no two parts of the window cross each other there)."""
+        edges, out, seen, length = self._ego_route, list[str](), set[str](), 0.0
+        for edge in edges[start:start + EGO_WINDOW_EDGES]:
+            if edge not in self._edge_end:
+                self._edge_end[edge] = (libsumo.edge.getToJunction(edge),
+                                        libsumo.lane.getLength(f"{edge}_0"))
+            junction, edge_m = self._edge_end[edge]
+            long_enough = len(out) >= EGO_WINDOW_MIN and length >= EGO_WINDOW_M
+            if out and (junction in seen or long_enough):
+                break
+            out.append(edge)
+            seen.add(junction)
+            length += edge_m
+        return out
+
+    def _add_window_route(self, start: int) -> str:
+        """Add the window of the ego's route from edge ``start`` to SUMO; its route id."""
+        route_id = f"ego.route.{self._ego_attempts}.{start}"
+        if route_id not in self._windows:  # SUMO keeps a route id for good
+            window = self._ego_window(start)
+            libsumo.route.add(route_id, window)
+            self._windows[route_id] = tuple(window)
+        return route_id
+
+    def _follow_ego_route(self) -> None:
+        """After a step: once SUMO has the ego past the first edge of its window, the
+        window starts at the ego's edge. If a free placement gave the ego a route of its
+        own (it was off its route), it gets its window back when SUMO has it on one of
+        its route's next edges again."""
+        if self._ego is None or EGO_ID in self._reader.arrived_vehicles:
+            return
+        if _ROUTE_ID(EGO_ID) == self._ego_route_id:
+            k = _ROUTE_INDEX(EGO_ID)
+            if k <= 0:
+                return
+            start = self._ego_start + k
+        else:
+            index = _ROUTE_INDEX(EGO_ID)
+            edges = libsumo.vehicle.getRoute(EGO_ID)
+            ahead = self._ego_route[self._ego_start:self._ego_start + EGO_WINDOW_EDGES]
+            if not 0 <= index < len(edges) or edges[index] not in ahead:
+                return
+            start = self._ego_start + ahead.index(edges[index])
+        route_id = self._add_window_route(start)
+        try:
+            libsumo.vehicle.setRouteID(EGO_ID, route_id)
+        except libsumo.TraCIException:
+            return  # SUMO has the ego elsewhere than its route says: try again next tick
+        self._ego_route_id, self._ego_start = route_id, start
 
     def _clear_spawn(self, position: np.ndarray, ids: Sequence[str]) -> None:
         """Move the background vehicles among ``ids`` whose front is within SPAWN_CLEAR_M
@@ -277,7 +346,15 @@ class Session:
         """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
         assert self._ego is not None
         x, y = self._ego.position.tolist()
-        place_vehicle(EGO_ID, x, y, self._ego.yaw_rad, self.config.ego.length_m)
+        yaw, length = self._ego.yaw_rad, self.config.ego.length_m
+        lane = None
+        if self._ego_lanes is not None and _ROUTE_ID(EGO_ID) == self._ego_route_id:
+            window = self._windows[self._ego_route_id]
+            lane = self._ego_lanes.pick(window[:3], *front_bumper(x, y, yaw, length), yaw)
+        if lane is not None:
+            place_on_lane(EGO_ID, x, y, yaw, length, lane)
+        else:  # off its route (or on a route SUMO gave it): SUMO's own matching
+            place_vehicle(EGO_ID, x, y, yaw, length)
         if self._shadow is not None:  # drivers in a lane the ego reaches into see it there
             self._shadow.update(self._ego, self._ego_lane, self._ego_route_id)
 
@@ -331,6 +408,7 @@ class Session:
             libsumo.simulationStep()
             self._tick += 1
             self._reader.after_step()
+            self._follow_ego_route()
             if self._ego is not None:
                 self._clear_spawn(self._ego.position, self._reader.departed_vehicles)
             self.traffic.replace_arrived(self._reader.arrived_vehicles,
@@ -374,11 +452,13 @@ class Session:
         if self._ego is None:
             return None
         p = self.config.ego
+        if lane_id:  # the height of the road SUMO has the ego on (kept while it has none)
+            self._ego_z = float(_POSITION_3D(EGO_ID)[2])
         return EgoState(position=self._ego.position.copy(), yaw_rad=self._ego.yaw_rad,
                         speed_mps=self._ego.speed_mps, accel_mps2=self._ego.accel_mps2,
                         steer_angle_rad=self._ego.steer_angle_rad, length_m=p.length_m,
                         width_m=p.width_m, height_m=p.height_m,
-                        lane_id=lane_id, control=self._control)
+                        lane_id=lane_id, control=self._control, z_m=self._ego_z)
 
 
 def lane_pose(lane_id: str, s_m: float) -> tuple[np.ndarray, float]:

@@ -23,6 +23,10 @@ SIM_STEP_S = 0.05  # 20 Hz, as the CARLA Leaderboard
 # half diagonal is 2.6 m; tests/test_region.py checks every type): regions add it where
 # a reader looks at what an actor's box touches rather than at its centre.
 ACTOR_REACH_M = 10.0
+# Actors whose height differs from the ego's by more than this [m] are on another level
+# (a bridge over the road, the road under it): no contact, no hazard (ours; the tallest
+# vehicle type is 3.5 m, a bridge's clearance at least 4.5 m).
+LEVEL_CLEAR_M = 4.0
 # The ego moves less than this in one tick [m] (100 m/s): regions add it where a reader
 # looks at one tick's snapshot from the next tick's pose.
 EGO_TICK_MOTION_M = 5.0
@@ -52,7 +56,8 @@ class Control:
 
 @dataclass(frozen=True, slots=True)
 class EgoState:
-    """The ego vehicle. position (2,) [m] footprint centre; yaw [rad]; speed [m/s] >= 0."""
+    """The ego vehicle. position (2,) [m] footprint centre; yaw [rad]; speed [m/s] >= 0;
+    z_m the height [m] of the road under it (0 on a flat map)."""
 
     position: FloatArray
     yaw_rad: float
@@ -64,6 +69,7 @@ class EgoState:
     height_m: float
     lane_id: str  # SUMO lane the ego was mapped onto this tick ("" if none)
     control: Control  # the command applied in the tick that produced this state
+    z_m: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,7 +79,7 @@ class Actors:
     ids (N,), kind (N,) ActorKind values, position (N, 2) [m] footprint centre,
     yaw_rad (N,), speed_mps (N,), size (N, 3) [m] length, width, height,
     lane_ids (N,) SUMO lane or edge id ("" for none), signals (N,) SUMO signal bits
-    (bit 3 = brake light).
+    (bit 3 = brake light), z_m (N,) height [m] of the ground under each (None: all at 0).
     """
 
     ids: tuple[str, ...]
@@ -84,9 +90,17 @@ class Actors:
     size: FloatArray
     lane_ids: tuple[str, ...]
     signals: IntArray
+    z_m: FloatArray | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
+
+    def on_level(self, z_m: float) -> npt.NDArray[np.bool_]:
+        """(N,) whether each actor is on the level of height ``z_m`` [m]: within
+        LEVEL_CLEAR_M of it (every actor when the actors have no heights)."""
+        if self.z_m is None:
+            return np.ones(len(self.ids), dtype=bool)
+        return np.abs(self.z_m - z_m) <= LEVEL_CLEAR_M
 
     def of_kind(self, kind: ActorKind) -> npt.NDArray[np.bool_]:
         """(N,) whether each actor is a ``kind``. Compared as a plain int: numpy converts an
@@ -104,6 +118,7 @@ class Actors:
             size=np.zeros((0, 3)),
             lane_ids=(),
             signals=np.zeros(0, np.int64),
+            z_m=np.zeros(0),
         )
 
 

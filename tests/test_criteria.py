@@ -8,6 +8,7 @@ The ego is 4.5 m x 2.0 m, so its front bumper is 2.25 m ahead of its centre.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -153,6 +154,23 @@ def test_driving_into_a_parked_car_counts_once_even_when_pushing_against_it():
     assert event.position[0] == pytest.approx(45.5, abs=0.26)  # first tick in contact
     clear, _ = run(geo, route, drive(30.0, 45.0), actor_fn=lambda t: actors(car))
     assert kinds(clear) == []
+
+
+def test_a_car_on_a_bridge_above_touches_nothing_and_one_on_the_ramp_does():
+    """Overlapping footprints collide only on the same level: a car 6 m above the ego (a
+    bridge over its road) is no collision, one 1 m above (the ramp up) is."""
+    geo, route = make_geometry(), make_route()
+    car = ("bg.1", ActorKind.VEHICLE, 50.0, LANE_Y, math.pi / 2, 4.5, 1.8)
+
+    def at_height(z: float):
+        def fn(t: float) -> Actors:
+            return dataclasses.replace(actors(car), z_m=np.array([z]))
+        return fn
+
+    above, _ = run(geo, route, drive(30.0, 60.0), actor_fn=at_height(6.0))
+    assert kinds(above) == []
+    ramp, _ = run(geo, route, drive(30.0, 60.0), actor_fn=at_height(1.0))
+    assert kinds(ramp) == [InfractionKind.COLLISION_VEHICLE]
 
 
 def test_pedestrian_in_the_lane_is_a_pedestrian_collision():

@@ -123,6 +123,16 @@ def test_red_light_far_away_does_not_brake() -> None:
     assert control.brake == 0.0 and control.throttle > 0.0
 
 
+def test_a_car_on_a_bridge_over_the_road_is_no_hazard() -> None:
+    geometry = _geometry(light=False)
+    xs = [float(x) for x in range(0, 41)]
+    across = _actors([(ActorKind.VEHICLE, 45.0, 0.0, math.pi / 2, 0.0)])  # across the road
+    assert _drive(_expert(), geometry, xs, 3.0, actors=across).brake == 1.0
+    bridge = dataclasses.replace(across, z_m=np.array([7.0]))  # the same car, 7 m up
+    control = _drive(_expert(), geometry, xs, 3.0, actors=bridge)
+    assert control.brake == 0.0 and control.throttle > 0.0
+
+
 def test_vehicle_ahead_at_5m_brakes_and_clear_road_goes() -> None:
     geometry = _geometry(light=False)
     xs = [float(x) for x in range(0, 41)]

@@ -47,7 +47,7 @@ def test_actor_reach_covers_every_actor_type() -> None:
 
 def _same_actors(got: Actors, want: Actors) -> None:
     assert got.ids == want.ids
-    for field in ("kind", "position", "yaw_rad", "speed_mps", "size", "signals"):
+    for field in ("kind", "position", "yaw_rad", "speed_mps", "size", "signals", "z_m"):
         np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
     assert got.lane_ids == want.lane_ids
 
@@ -109,7 +109,8 @@ def test_region_read_matches_the_full_read_filtered(discs: int) -> None:
             want = Actors(tuple(every.ids[i] for i in inside), every.kind[inside],
                           every.position[inside], every.yaw_rad[inside],
                           every.speed_mps[inside], every.size[inside],
-                          tuple(every.lane_ids[i] for i in inside), every.signals[inside])
+                          tuple(every.lane_ids[i] for i in inside), every.signals[inside],
+                          every.z_m[inside])
             _same_actors(got, want)
         assert skipped > 600 * 50, "far actors' positions should mostly go unread"
 

@@ -169,7 +169,8 @@ def contact_region(ego: EgoState) -> ActorRegion:
 
 def touching_actors(snapshot: Snapshot, footprint: FloatArray) -> npt.NDArray[np.int64]:
     """Indices (K,) of the snapshot actors whose boxes overlap the ego footprint (4, 2):
-    centre distance below the sum of half diagonals first, then the separating-axis test."""
+    centre distance below the sum of half diagonals first, then the separating-axis test.
+    Actors on another level (a bridge above the ego, the road below it) touch nothing."""
     actors = snapshot.actors
     if len(actors) == 0:
         return np.zeros(0, np.int64)
@@ -178,7 +179,10 @@ def touching_actors(snapshot: Snapshot, footprint: FloatArray) -> npt.NDArray[np
     reach = 0.5 * math.hypot(diag[0], diag[1])
     d = actors.position - centre
     half_diag = 0.5 * np.hypot(actors.size[:, 0], actors.size[:, 1])
-    idx = np.flatnonzero(d[:, 0] ** 2 + d[:, 1] ** 2 <= (half_diag + reach) ** 2)
+    near = d[:, 0] ** 2 + d[:, 1] ** 2 <= (half_diag + reach) ** 2
+    if snapshot.ego is not None:
+        near &= actors.on_level(snapshot.ego.z_m)
+    idx = np.flatnonzero(near)
     if len(idx) == 0:
         return idx
     boxes = box_corners(actors.position[idx], actors.yaw_rad[idx], actors.size[idx, 0],

@@ -167,10 +167,11 @@ def _outline(centre: FloatArray, heading: FloatArray, size: FloatArray) -> Float
 
 def actors_near(snap: Snapshot, mask: npt.NDArray[np.bool_], radius_m: float
                 ) -> npt.NDArray[np.int64]:
-    """Indices of actors selected by mask within radius_m of the ego (cheap pre-filter)."""
+    """Indices of actors selected by mask within radius_m of the ego and on its level
+    (cheap pre-filter: a car on a bridge above is no hazard)."""
     assert snap.ego is not None
     d2 = squared_distances(snap.actors.position, snap.ego.position)
-    return np.flatnonzero(mask & (d2 < radius_m * radius_m))
+    return np.flatnonzero(mask & (d2 < radius_m * radius_m) & snap.actors.on_level(snap.ego.z_m))
 
 
 def _leader_look(v: float, decel: float) -> float:
@@ -395,8 +396,9 @@ class Hazards:
             return False
         centre, _ = self._centres[entry.junction_id]
         actors = snap.actors
-        cars = [k for k in np.flatnonzero(actors.of_kind(ActorKind.VEHICLE))
-                if actors.lane_ids[k] != entry.from_lane]
+        assert snap.ego is not None
+        level = actors.of_kind(ActorKind.VEHICLE) & actors.on_level(snap.ego.z_m)
+        cars = [k for k in np.flatnonzero(level) if actors.lane_ids[k] != entry.from_lane]
         if not cars:
             return False
         cars_arr = np.asarray(cars)

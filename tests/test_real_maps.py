@@ -1,0 +1,121 @@
+"""The ego on real CARLA maps (imported from ../shared/carla): SUMO holds it on the lane it
+drives, also where its route later crosses the same junction and where a junction has
+one internal edge per lane (CARLA's maps import so), and cars on a bridge above it are
+neither hazards nor collisions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from networks import registry
+from networks.routing.plan import DenseRoute
+from networks.routing.planner import plan_route
+from pipeline.evaluation.batch import KEYPOINT_SNAP_M, load_specs
+from pipeline.evaluation.criteria import touching_actors
+from pipeline.evaluation.criteria_geometry import box_corners
+from pipeline.evaluation.monitor import RouteMonitor
+from pipeline.expert.agent import ExpertAgent
+from pipeline.rollout import Rollout
+from sumo_bridge.session import Session, SessionConfig
+from sumo_bridge.snapshot import LEVEL_CLEAR_M, Control, Snapshot
+from tests.conftest import CARLA_MAPS, CARLA_ROUTES, needs_shared
+
+pytestmark = [pytest.mark.sumo, needs_shared]
+
+
+@pytest.fixture(scope="module")
+def towns() -> dict[str, str]:
+    out = {}
+    for number in ("03", "04"):
+        name = f"RealMap{number}"
+        registry.import_town(name, sumo_net=CARLA_MAPS / f"Town{number}.net.xml")
+        out[number] = name
+    return out
+
+
+def _carla_route(file: str, town: str, route_id: str) -> DenseRoute:
+    spec = next(s for s in load_specs(Path(CARLA_ROUTES / file), town) if s.route_id == route_id)
+    return plan_route(spec, max_snap_m=KEYPOINT_SNAP_M)
+
+
+class _Progress:
+    """The index of the route point nearest the ego, searched a little ahead each tick (a
+    search of the whole route could land on a later pass over the same place)."""
+
+    def __init__(self, route: DenseRoute) -> None:
+        self.route, self.i = route, 0
+
+    def lanes_near(self, xy: np.ndarray, around: int = 12) -> set[str]:
+        pts = self.route.points[self.i:self.i + 40]
+        self.i += int(np.argmin(np.hypot(*(pts - xy).T)))
+        return set(self.route.lane_ids[max(self.i - around, 0):self.i + around])
+
+
+def test_sumo_holds_the_ego_on_the_lane_it_drives_where_its_route_crosses_itself(towns):
+    """Town03 long route 22 passes junction 238 twice, first north (-69 -> 4, at 54 s),
+    later west (24 -> 23), whose lanes cross the first pass; SUMO's own matching put the
+    ego onto the later pass at 54 s (and it stood there later, facing a car that SUMO
+    thought was behind it)."""
+    route = _carla_route("routes_town03_long.xml", towns["03"], "22")
+    expert, progress, wrong = ExpertAgent(), _Progress(route), []
+    with Rollout(route, seed=0, agent=expert) as rollout:
+        while not rollout.done and rollout.snapshot.time_s < 70.0:
+            rollout.step(expert.act(rollout.observation))
+            ego = rollout.snapshot.ego
+            assert ego is not None
+            planned = progress.lanes_near(ego.position)
+            if ego.lane_id and ego.lane_id not in planned:
+                wrong.append((round(rollout.snapshot.time_s, 2), ego.lane_id))
+    assert rollout.snapshot.time_s >= 70.0 and not wrong, wrong[:5]
+
+
+def test_sumo_holds_the_ego_on_the_internal_lane_of_its_own_lane(towns):
+    """Junction 238 of CARLA's Town03 has one internal edge per lane: 24 -> 23 runs over
+    :238_0 from lane 0 and over :238_2 from lane 1. An ego going straight from lane 1 is
+    on :238_2_0 (SUMO's route matching knows only the first, :238_0_0, 3.5 m off)."""
+    with Session(SessionConfig(town=towns["03"], seed=0, vehicles=0, pedestrians=0)) as sim:
+        import libsumo
+
+        length = libsumo.lane.getLength("24_1")
+        snap: Snapshot = sim.add_ego("24_1", length - 12.0, ("24", "23"))
+        lanes = []
+        for _ in range(200):
+            snap = sim.step(Control(throttle=0.4))
+            assert snap.ego is not None
+            lanes.append(snap.ego.lane_id)
+    assert ":238_2_0" in lanes and "23_1" in lanes
+    assert set(lanes) <= {"24_1", ":238_2_0", "23_1"}, sorted(set(lanes))
+
+
+def test_cars_on_a_bridge_above_are_no_hazard_and_no_collision(towns):
+    """Town04 long route 9 drives under the highway (39, 10 m up) at 73 s: cars up there
+    overlap the ego's footprint on the map but on another level; the expert drives on
+    and the route has no collision (it had dozens: the ego braked for each car above and
+    SUMO's drivers behind it ran into it)."""
+    route = _carla_route("routes_town04_long.xml", towns["04"], "9")
+    expert, monitor = ExpertAgent(), RouteMonitor()
+    under = 0
+    with Rollout(route, seed=0, agent=expert, observers=[monitor]) as rollout:
+        while not rollout.done and rollout.snapshot.time_s < 80.0:
+            rollout.step(expert.act(rollout.observation))
+            snap = rollout.snapshot
+            assert snap.ego is not None and snap.actors.z_m is not None
+            ego = snap.ego
+            footprint = box_corners(ego.position[None], np.array([ego.yaw_rad]),
+                                    np.array([ego.length_m]), np.array([ego.width_m]))[0]
+            flat = touching_actors(_flat(snap), footprint)
+            under += int(np.any(np.abs(snap.actors.z_m[flat] - ego.z_m) > LEVEL_CLEAR_M))
+    assert under > 0, "the route should pass under cars on the bridge"
+    assert [e.kind.value for e in monitor.outcome().events] == []
+
+
+def _flat(snap: Snapshot) -> Snapshot:
+    """The snapshot as if every actor were at the ego's height."""
+    import dataclasses
+
+    assert snap.ego is not None
+    actors = dataclasses.replace(snap.actors, z_m=np.full(len(snap.actors), snap.ego.z_m))
+    return dataclasses.replace(snap, actors=actors)
