@@ -113,6 +113,7 @@ class Rollout:
         self._session: Any = None
         self._observation: AgentInput | None = None
         self._agent_reset = False
+        self._traffic: dict[str, float] = {}
 
     def __enter__(self) -> Rollout:
         try:
@@ -192,10 +193,14 @@ class Rollout:
             self.end_reason = "route_timeout"
 
     def result(self) -> RolloutResult:
+        """The route's outcome; ``extra`` counts what the traffic did for it: background
+        vehicles moved out of a jam and those that took their turn in a mutual wait with
+        the ego (sumo_bridge/session.py)."""
         return RolloutResult(route_id=self.route.spec.route_id, seed=self.seed,
                              ticks=self.snapshot.tick, sim_time_s=self.snapshot.time_s,
                              end_reason=self.end_reason or "route_timeout",
-                             wall_s=time.perf_counter() - self._started)
+                             wall_s=time.perf_counter() - self._started,
+                             extra=dict(self._traffic))
 
     def close(self) -> None:
         """Tell the agent the route is over (its optional ``destroy``) and end the session."""
@@ -208,6 +213,8 @@ class Rollout:
         finally:
             if self._session is not None:
                 session, self._session = self._session, None
+                self._traffic = {"jams_cleared": float(session.jams_cleared),
+                                 "turns_given": float(len(session.turns_given))}
                 session.__exit__(None, None, None)
 
 

@@ -10,8 +10,10 @@ held on that lane: SUMO's drivers then see the ego where it is not, and drive in
 where it is.
 
 :class:`EgoLanes` picks the lane the ego's front bumper is on itself, among the lanes its
-route can use from SUMO's current route edge to the next two: the lanes of those edges
-that lead on along the route, and every internal lane of the connections between them.
+route can use on SUMO's current route edge and the next one: the lanes of the current
+edge that lead on to the next, every internal lane of those connections, and the lanes
+of the next edge. No farther: a route may come back over or under the ego's road on a
+bridge (CARLA's Town04), and its lanes there lie near the ego on the map.
 The nearest centreline wins, among lanes heading within 90 degrees of the ego. The
 session hands that lane to moveToXY, which keeps a vehicle's route where the lane lies
 on it.
@@ -56,7 +58,7 @@ class EgoLanes:
 
     def pick(self, edges: tuple[str, ...], x: float, y: float, yaw_rad: float) -> str | None:
         """The lane (id) the point (x, y) heading ``yaw_rad`` lies on, among the lanes that
-        ``edges`` (SUMO's current route edge and the next two) can use: the nearest
+        ``edges`` (SUMO's current route edge and the next one) can use: the nearest
         centreline segment heading within 90 degrees of the ego; None when none is within
         ON_LANE_M (the ego is off its route)."""
         table = self._tables.get(edges)

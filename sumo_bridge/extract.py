@@ -56,6 +56,8 @@ ROUNDING_M = 1e-6  # ours: covers float rounding in the region prefilter (ActorR
 _LUT = np.full(256, LightState.OFF, dtype=np.int64)
 for _char in "rsyugGoO":
     _LUT[ord(_char)] = LightState.from_sumo(_char)
+_YIELDS = np.zeros(256, dtype=bool)  # SUMO's states that let traffic go but must yield
+_YIELDS[[ord("g"), ord("o")]] = True
 
 
 class _Getters:
@@ -414,19 +416,25 @@ class SignalReader:
         self._index = np.array([offsets[t] + i for t, i in keys], dtype=np.int64)
         self._static = all(logic.type == _STATIC_PROGRAM for tls in tls_ids
                            for logic in libsumo.trafficlight.getAllProgramLogics(tls))
-        self._last: npt.NDArray[np.int64] | None = None
+        self._last: tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]] | None = None
         self._valid_until = -math.inf  # simulation time [s] of the earliest next switch
 
     def state(self) -> npt.NDArray[np.int64]:
         """(L,) LightState values in ``keys`` order (do not write to it)."""
+        return self.read()[0]
+
+    def read(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
+        """(L,) LightState values and (L,) whether each link must yield (SUMO's 'g' and
+        'o'), in ``keys`` order (do not write to them)."""
         if self._last is not None and _TIME() < self._valid_until:
             return self._last
         joined = "".join(map(libsumo.trafficlight.getRedYellowGreenState, self._tls_ids))
-        codes = np.frombuffer(joined.encode("ascii"), dtype=np.uint8)
-        state = _LUT[codes[self._index]] if len(self._index) else np.zeros(0, np.int64)
+        codes = np.frombuffer(joined.encode("ascii"), dtype=np.uint8)[self._index] \
+            if len(self._index) else np.zeros(0, np.uint8)
+        state, yields = _LUT[codes], _YIELDS[codes]
         if self._static:
-            state.flags.writeable = False
-            self._last = state
+            state.flags.writeable = yields.flags.writeable = False
+            self._last = state, yields
             self._valid_until = min(map(libsumo.trafficlight.getNextSwitch, self._tls_ids),
                                     default=math.inf)
-        return state
+        return state, yields

@@ -75,6 +75,19 @@ NO_CONTROL = Control()  # coast: no steer, throttle or brake
 JAM_WAIT_S = 90.0
 JAM_KEEP_M = 8.0  # front bumper this close to the ego's centre (touching it): not moved
 JAM_CHECK_TICKS = 20  # checked once a simulated second
+# Mutual waits: where SUMO's view of a junction or a merge differs from the map (CARLA's
+# internal lanes of unequal lengths, a turn that reaches into a crossing lane), a SUMO
+# driver can wait for the ego while the ego waits for it, both for good. When the ego has
+# stood MUTUAL_WAIT_S and a background vehicle ahead of it, within MUTUAL_NEAR_M, has
+# stood as long waiting for the ego (the ego its leader, or a junction foe it yields to),
+# that vehicle takes its turn: it ignores the ego (SUMO's carFollowModel.ignoreIDs and
+# junctionModel.ignoreIDs) until it is MUTUAL_DONE_M away. It is ahead of the ego, so it
+# drives away from it; the ego, waiting for it, follows once it has gone.
+MUTUAL_WAIT_S = 20.0
+MUTUAL_NEAR_M = 15.0
+MUTUAL_DONE_M = 30.0
+STILL_MPS = 0.1  # the Leaderboard's standing speed (agent blocked)
+IGNORE_EGO_KEYS = ("carFollowModel.ignoreIDs", "junctionModel.ignoreIDs")
 SPAWN_CLEAR_M = 8.0  # background vehicles whose front is this close to the ego start move
 
 
@@ -169,6 +182,9 @@ class Session:
         self._control = Control()
         self._tick = 0
         self.jams_cleared = 0  # background vehicles moved out of a jam (JAM_WAIT_S)
+        self.turns_given: list[str] = []  # vehicles that took their turn in a mutual wait
+        self._taking_turn: set[str] = set()  # ... and ignore the ego now
+        self._ego_still_s = 0.0  # how long the ego has stood (below STILL_MPS)
         self._snapshot: Snapshot | None = None
         self.scenarios: ScenarioDirector | None = None
         try:
@@ -342,6 +358,33 @@ class Session:
             self.jams_cleared += len(stuck)
             self._reader.forget_ids()
 
+    def _take_turns(self) -> None:
+        """Let the background vehicles in a mutual wait with the ego go first (see
+        MUTUAL_WAIT_S), in id order; those far enough away heed the ego again."""
+        live = set(libsumo.vehicle.getIDList())
+        ego = None if self._ego is None else self._ego.position.tolist()
+        for vid in sorted(self._taking_turn):
+            if vid not in live or ego is None or math.dist(
+                    libsumo.vehicle.getPosition(vid), ego) > MUTUAL_DONE_M:
+                if vid in live:
+                    for key in IGNORE_EGO_KEYS:
+                        libsumo.vehicle.setParameter(vid, key, "")
+                self._taking_turn.discard(vid)
+        if ego is None or self._ego is None or self._ego_still_s < MUTUAL_WAIT_S:
+            return
+        heading = (math.cos(self._ego.yaw_rad), math.sin(self._ego.yaw_rad))
+        for vid in sorted(self.traffic.own.intersection(live) - self._taking_turn):
+            x, y = libsumo.vehicle.getPosition(vid)
+            dx, dy = x - ego[0], y - ego[1]
+            if (dx * dx + dy * dy > MUTUAL_NEAR_M ** 2 or dx * heading[0] + dy * heading[1] <= 0
+                    or libsumo.vehicle.getWaitingTime(vid) < MUTUAL_WAIT_S
+                    or not _waits_for_ego(vid)):
+                continue
+            for key in IGNORE_EGO_KEYS:
+                libsumo.vehicle.setParameter(vid, key, EGO_ID)
+            self._taking_turn.add(vid)
+            self.turns_given.append(vid)
+
     def _push_ego(self) -> None:
         """Hand the ego's pose to SUMO (front bumper); takes effect in the next step."""
         assert self._ego is not None
@@ -350,7 +393,7 @@ class Session:
         lane = None
         if self._ego_lanes is not None and _ROUTE_ID(EGO_ID) == self._ego_route_id:
             window = self._windows[self._ego_route_id]
-            lane = self._ego_lanes.pick(window[:3], *front_bumper(x, y, yaw, length), yaw)
+            lane = self._ego_lanes.pick(window[:2], *front_bumper(x, y, yaw, length), yaw)
         if lane is not None:
             place_on_lane(EGO_ID, x, y, yaw, length, lane)
         else:  # off its route (or on a route SUMO gave it): SUMO's own matching
@@ -413,8 +456,12 @@ class Session:
                 self._clear_spawn(self._ego.position, self._reader.departed_vehicles)
             self.traffic.replace_arrived(self._reader.arrived_vehicles,
                                          self._reader.arrived_persons)
+            if self._ego is not None:
+                still = self._ego.speed_mps < STILL_MPS
+                self._ego_still_s = self._ego_still_s + self.config.step_s if still else 0.0
             if self._tick % JAM_CHECK_TICKS == 0:
                 self._clear_jams()
+                self._take_turns()
             if self._shadow is not None and SHADOW_ID in self._reader.arrived_vehicles:
                 self._shadow.arrived()
             if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:
@@ -443,9 +490,10 @@ class Session:
                 self._reader.forget_ids()
                 vehicles, persons, self._ego_lane = self._reader.ids()
                 actors = self._reader.read(vehicles, persons, self._tick, region)
+            state, yields = self._signals.read()
             self._snapshot = Snapshot(
                 tick=self._tick, time_s=self._tick * self.config.step_s, ego=ego,
-                actors=actors, signal_state=self._signals.state(), region=region)
+                actors=actors, signal_state=state, region=region, signal_yield=yields)
         return self._snapshot
 
     def _ego_snapshot(self, lane_id: str) -> EgoState | None:
@@ -459,6 +507,16 @@ class Session:
                         steer_angle_rad=self._ego.steer_angle_rad, length_m=p.length_m,
                         width_m=p.width_m, height_m=p.height_m,
                         lane_id=lane_id, control=self._control, z_m=self._ego_z)
+
+
+def _waits_for_ego(vehicle_id: str) -> bool:
+    """Whether SUMO has a vehicle wait for the ego: the ego is its leader within
+    MUTUAL_NEAR_M, or a foe at the junction ahead that it must let pass."""
+    leader = libsumo.vehicle.getLeader(vehicle_id, MUTUAL_NEAR_M)
+    if leader and leader[0] == EGO_ID:
+        return True
+    return any(foe[0] == EGO_ID for foe in libsumo.vehicle.getJunctionFoes(
+        vehicle_id, MUTUAL_NEAR_M))
 
 
 def lane_pose(lane_id: str, s_m: float) -> tuple[np.ndarray, float]:

@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
 
 SIM_STEP_S = 0.05  # 20 Hz, as the CARLA Leaderboard
 # No actor's footprint reaches farther than this from its centre [m] (the largest type's
@@ -210,6 +211,9 @@ class Snapshot:
     signal_state (L,) LightState values, one per entry of ``MapGeometry.signal_links``
     (same order). Stop-sign zones are static and live in ``MapGeometry.stop_zones``.
     region: the :class:`ActorRegion` the actors were read for (None: every actor).
+    signal_yield (L,) whether a link that lets traffic go must yield to its foes on the
+    way (SUMO's 'g', a green without priority such as a left turn across oncoming
+    traffic, and 'o', a light off and blinking); None: no link must.
     """
 
     tick: int
@@ -218,3 +222,4 @@ class Snapshot:
     actors: Actors
     signal_state: IntArray
     region: ActorRegion | None = None
+    signal_yield: BoolArray | None = None

@@ -117,6 +117,27 @@ def test_red_light_ahead_brakes_green_goes() -> None:
     assert green.brake == 0.0 and green.throttle > 0.0
 
 
+def test_a_green_without_priority_yields_to_crossing_traffic_and_a_full_green_does_not():
+    """SUMO's 'g' (a green that must yield, e.g. a left turn across oncoming traffic):
+    the expert waits at the line for a car that reaches the junction within 4 s; on 'G'
+    it drives on."""
+    geometry = _geometry()
+    crossing = _actors([(ActorKind.VEHICLE, 105.0, 30.0, -math.pi / 2, 8.0)])
+
+    def last_control(must_yield: bool) -> Control:
+        expert, control = _expert(), Control()
+        for tick, x in enumerate(APPROACH):
+            snap = Snapshot(tick, tick * 0.05, _ego(x, 4.0), crossing,
+                            np.array([int(LightState.GREEN)], np.int64),
+                            signal_yield=np.array([must_yield]))
+            control = expert.act(AgentInput(tick, tick * 0.05, None, snap, geometry,
+                                            _route()))
+        return control
+
+    assert last_control(True).brake == 1.0
+    assert last_control(False).brake == 0.0
+
+
 def test_red_light_far_away_does_not_brake() -> None:
     control = _drive(_expert(), _geometry(), [float(x) for x in range(0, 40)], speed=5.0,
                      light=LightState.RED)

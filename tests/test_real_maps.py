@@ -5,6 +5,7 @@ neither hazards nor collisions."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -112,6 +113,24 @@ def test_cars_on_a_bridge_above_are_no_hazard_and_no_collision(towns):
     assert [e.kind.value for e in monitor.outcome().events] == []
 
 
+def test_a_mutual_wait_with_a_sumo_driver_ends_with_the_driver_going_first():
+    """CARLA's Town01 with guessed sidewalks, short route 4: turning left at junction 110
+    the ego merges beside a car from the other approach; SUMO's merge puts the ego 0.1 m
+    ahead of it (the internal lanes differ in length), so the car waits for the ego, while
+    the ego waits for the car's body across its path. Both stood until agent_blocked; now
+    the car takes its turn after 20 s and the route drives to its end."""
+    name = "RealMap01Walks"
+    registry.import_town(name, sumo_net=CARLA_MAPS / "Town01.net.xml", guess_sidewalks=True)
+    route = _carla_route("routes_town01_short.xml", name, "4")
+    expert, monitor = ExpertAgent(), RouteMonitor()
+    with Rollout(route, seed=0, agent=expert, observers=[monitor]) as rollout:
+        while not rollout.done:
+            rollout.step(expert.act(rollout.observation))
+    assert rollout.end_reason == "completed", monitor.outcome().events
+    assert rollout.result().extra["turns_given"] >= 1
+    assert [e.kind.value for e in monitor.outcome().events] == []
+
+
 def _flat(snap: Snapshot) -> Snapshot:
     """The snapshot as if every actor were at the ego's height."""
     import dataclasses
@@ -119,3 +138,29 @@ def _flat(snap: Snapshot) -> Snapshot:
     assert snap.ego is not None
     actors = dataclasses.replace(snap.actors, z_m=np.full(len(snap.actors), snap.ego.z_m))
     return dataclasses.replace(snap, actors=actors)
+
+
+TARGET_FILES = [("01", "long"), ("02", "long"), ("03", "long"), ("04", "long"), ("06", "long"),
+                ("07", "short"), ("10", "short")]
+
+
+@pytest.mark.slow  # 3-30 min each on 2 cores
+@pytest.mark.parametrize(("number", "kind"), TARGET_FILES)
+def test_the_expert_is_never_blocked_on_transfuser_route_files(number, kind, tmp_path):
+    """Issue 29's target set: every route of the file that lies on the imported map drives
+    to its end without agent_blocked. Routes whose keypoints lie off the map (the shared
+    Town07 and Town10HD nets lack roads some routes start on) fail planning, as they
+    must."""
+    from pipeline.evaluation.batch import evaluate_routes
+
+    name = f"RealMapE2E{number}"
+    net = CARLA_MAPS / ("Town10HD.net.xml" if number == "10" else f"Town{number}.net.xml")
+    registry.import_town(name, sumo_net=net)
+    out = tmp_path / "eval"
+    summary = evaluate_routes("expert", CARLA_ROUTES / f"routes_town{number}_{kind}.xml",
+                              out=out, town=name, seeds=(0,), workers=2, progress=False)
+    records = [json.loads(p.read_text()) for p in sorted((out / "records").glob("*.json"))]
+    driven = [r for r in records if r["status"] == "ok"]
+    assert driven, summary
+    assert [r["route_id"] for r in driven if r["end_reason"] == "agent_blocked"] == []
+    assert all(r["status"] in ("ok", "failed_planning") for r in records)

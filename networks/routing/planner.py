@@ -42,6 +42,9 @@ JUNCTION_LEAD_M = 8.0  # junction command starts this far before the junction (C
 LANE_CHANGE_M = 12.0  # length of one lane change manoeuvre [m]
 TAIL_TRIM_M = 60.0  # how far back from the route end the goal keypoint is searched
 LANE_CHANGE_COST_M = 50.0  # DP cost of one lane change, in metres of detour
+# ours: a change squeezed into a too short edge costs this much more (below 2, so a route
+# never takes two changes instead of one)
+SHORT_CHANGE_FACTOR = 1.9
 
 DIRECTION_COMMAND = {
     "s": RoadOption.STRAIGHT, "l": RoadOption.LEFT, "L": RoadOption.LEFT,
@@ -136,10 +139,11 @@ def _choose_lanes(graph: RoadGraph, edges: list[str], start: LanePosition,
         exits: dict[int, float] = {}
         back: dict[int, int] = {}
         targets = [end.lane_index] if k == n - 1 else lanes
+        room = polyline_length(graph.lane_shape(edges[k], lanes[0])) if lanes else 0.0
         for b in targets:
             best, arg = inf, -1
             for a, c in sorted(entry_cost[k].items()):
-                cost = c + LANE_CHANGE_COST_M * abs(a - b)
+                cost = c + _lane_change_cost(abs(a - b), room)
                 if cost < best:
                     best, arg = cost, a
             exits[b], back[b] = best, arg
@@ -164,6 +168,17 @@ def _choose_lanes(graph: RoadGraph, edges: list[str], start: LanePosition,
         if k:
             b = entry_back[k][a]
     return choice[::-1]
+
+
+def _lane_change_cost(lanes: int, room_m: float) -> float:
+    """DP cost of changing ``lanes`` lanes on an edge ``room_m`` long: LANE_CHANGE_COST_M
+    a lane, SHORT_CHANGE_FACTOR times that where the edge is too short for the manoeuvre
+    (a connector a few metres long before a junction): among routes with as few changes,
+    the change then happens on a road long enough for it, not squeezed before a stop line."""
+    if not lanes:
+        return 0.0
+    factor = 1.0 if room_m >= LANE_CHANGE_M * lanes else SHORT_CHANGE_FACTOR
+    return LANE_CHANGE_COST_M * lanes * factor
 
 
 def _build_pieces(graph: RoadGraph, edges: list[str], lanes: list[tuple[int, int]],

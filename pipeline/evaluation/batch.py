@@ -338,6 +338,7 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
         # the monitor's reason; without one the rollout stopped at a configured max_time_s
         "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,
         "sim_time_s": result.sim_time_s, "wall_s": result.wall_s,
+        "traffic": {k: int(v) for k, v in sorted(result.extra.items())},
         "events": [e.to_dict() for e in outcome.events],
         "path": [[round(float(x), 2), round(float(y), 2)]
                  for x, y in outcome.path[::PATH_EVERY_TICKS]],

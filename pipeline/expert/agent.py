@@ -6,7 +6,8 @@ gives the command. Target speed 7 m/s, 4 m/s in turns, capped by the lane limit 
 route curvature, and by a stopping profile v = sqrt(2 a d) in front of every hazard:
 leaders in the route corridor (within max(10, 3 v) m), walkers crossing the path, red
 and yellow lights on the links the route uses, stop signs (until halted below 0.1 m/s)
-and, at unsignalised junctions where the route has a minor link, vehicles that have
+and, where the route's link must yield (a minor link of an unsignalised junction, a green
+without priority, SUMO's 'g', or a light off and blinking), vehicles that have
 priority. A parked obstacle partly in the lane is passed by nudging the path sideways
 (pipeline/expert/nudge.py). Drives through :class:`model.controller.WaypointController`;
 steering noise N(0, 0.01) from the rng given in ``reset``. Pure function of its inputs and that rng.

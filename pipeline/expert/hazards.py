@@ -47,6 +47,7 @@ STOP_CLEAR_M = 6.0  # ours: a halt this close to the stop line clears the stop s
 YIELD_LOOKAHEAD_M = 20.0  # ours: minor links closer than this are checked for priority traffic
 YIELD_RADIUS_M = 35.0  # ours: priority vehicles within this of the junction centre
 YIELD_TIME_S = 4.0  # ours: ... that reach it within this time
+YIELD_NEAR_M = 80.0  # ours: the actor region covers yield junctions this close to the ego
 MINOR_STATES = frozenset("m=sw")  # SUMO link states that must yield (minor, equal, stop)
 
 
@@ -210,11 +211,12 @@ class Hazards:
         self.cleared: set[str] = set()
         self._minor = self._minor_entries()
         self._line_s = {e.s_m: self._stop_line_s(e) for e in index.entries}
+        # junctions where the route may have to yield: minor links, and signalised links
+        # whose green may be one without priority ('g') or a light off and blinking
         yield_at = sorted({e.junction_id for e in index.entries
-                           if e.s_m in self._minor and e.junction_id in self._centres})
-        self._yield_discs = ActorRegion(tuple(
-            (float(self._centres[j][0][0]), float(self._centres[j][0][1]),
-             YIELD_RADIUS_M + REGION_SLACK_M) for j in yield_at))
+                           if (e.s_m in self._minor or e.via_lane in self._links)
+                           and e.junction_id in self._centres})
+        self._yield_centres = np.array([self._centres[j][0] for j in yield_at]).reshape(-1, 2)
 
     def actor_region(self, ego: EgoState, decel: float, other_m: float) -> ActorRegion:
         """Every actor these checks may look at when the ego is ``ego``: those within the
@@ -223,7 +225,10 @@ class Hazards:
         v = ego.speed_mps
         radius = max(_leader_radius(_leader_look(v, decel), ego),
                      _walker_radius(_walker_look(v, decel), ego), other_m)
-        return ActorRegion.disc(ego.position, radius + REGION_SLACK_M) | self._yield_discs
+        near = squared_distances(self._yield_centres, ego.position) < YIELD_NEAR_M ** 2
+        return ActorRegion.disc(ego.position, radius + REGION_SLACK_M) | ActorRegion(tuple(
+            (float(x), float(y), YIELD_RADIUS_M + REGION_SLACK_M)
+            for x, y in self._yield_centres[near]))
 
     def _stop_line_s(self, entry: JunctionEntry) -> float:
         """Arc length [m] of the painted stop line of an entry (the dense route's first
@@ -379,8 +384,9 @@ class Hazards:
                 else:
                     out.append(Hazard(stop_speed(d, decel), "stop sign", entry.junction_id,
                                       line))
-            if entry.s_m in self._minor and d < YIELD_LOOKAHEAD_M and self._priority_traffic(
-                    snap, entry):
+            minor = entry.s_m in self._minor or (
+                light in (LightState.GREEN, LightState.OFF) and self._must_yield(snap, entry))
+            if minor and d < YIELD_LOOKAHEAD_M and self._priority_traffic(snap, entry):
                 out.append(Hazard(stop_speed(d, decel), "yield", entry.junction_id, line))
         return out
 
@@ -389,6 +395,14 @@ class Hazards:
         if not links or len(snap.signal_state) <= max(links):
             return None
         return LightState(int(min(snap.signal_state[k] for k in links)))
+
+    def _must_yield(self, snap: Snapshot, entry: JunctionEntry) -> bool:
+        """Whether a signalised entry's link lets the route go only after its foes (SUMO's
+        'g', a green without priority, or a light off and blinking)."""
+        links = self._links.get(entry.via_lane)
+        yields = snap.signal_yield
+        return bool(links and yields is not None and len(yields) > max(links)
+                    and any(yields[k] for k in links))
 
     def _priority_traffic(self, snap: Snapshot, entry: JunctionEntry) -> bool:
         """Vehicles on other approaches that reach the junction within YIELD_TIME_S."""
