@@ -9,6 +9,7 @@ netconvert version, so editing a spec rebuilds it. User towns are imported once 
 
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import hashlib
 import json
@@ -165,7 +166,10 @@ def load_geometry(name: str) -> MapGeometry:
     geometry = None
     if stored.is_file():
         try:
-            geometry = load_geometry_file(stored)
+            # the store is keyed by the net's content: a copy of the same net elsewhere
+            # (another SUMODRIVE_HOME) shares it, so the net is where this town's is now
+            geometry = dataclasses.replace(load_geometry_file(stored),
+                                           net_path=str(files.net_path))
         except GeometryStoreError as exc:
             log.warning("%s; building the geometry again", exc)
     if geometry is None:

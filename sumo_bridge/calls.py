@@ -17,6 +17,9 @@ from networks.frames import yaw_to_sumo_angle
 KEEP_ROUTE = 1  # moveToXY: map onto the vehicle's own route edges (SUMO bitset)
 FREE_PLACEMENT = 2  # moveToXY: map onto any lane (for a vehicle that has left its route)
 NAMED_LANE = 0  # moveToXY: prefer the lane named by edge and index; keep the route there
+# moveToXY scores every lane within its match threshold (100 m by default: 330 us a call
+# on CARLA's Town03, against 17 us within 10 m); a named lane lies within a few metres
+NAMED_LANE_MATCH_M = 10.0
 
 
 def raw_libsumo(domain: str, name: str) -> Any:
@@ -54,7 +57,8 @@ def place_on_lane(vehicle_id: str, x: float, y: float, yaw_rad: float, length_m:
     runs over that lane keeps its route."""
     fx, fy = front_bumper(x, y, yaw_rad, length_m)
     edge_id, index = lane_id.rsplit("_", 1)
-    _MOVE_TO_XY(vehicle_id, edge_id, int(index), fx, fy, yaw_to_sumo_angle(yaw_rad), NAMED_LANE)
+    _MOVE_TO_XY(vehicle_id, edge_id, int(index), fx, fy, yaw_to_sumo_angle(yaw_rad), NAMED_LANE,
+                NAMED_LANE_MATCH_M)
 
 
 def front_bumper(x: float, y: float, yaw_rad: float, length_m: float) -> tuple[float, float]:

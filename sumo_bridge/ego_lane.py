@@ -14,7 +14,8 @@ route can use on SUMO's current route edge and the next one: the lanes of the cu
 edge that lead on to the next, every internal lane of those connections, and the lanes
 of the next edge. No farther: a route may come back over or under the ego's road on a
 bridge (CARLA's Town04), and its lanes there lie near the ego on the map.
-The nearest centreline wins, among lanes heading within 90 degrees of the ego. The
+The nearest centreline wins, among lanes heading within 90 degrees of the ego, each
+radian of heading off the ego's counting a metre (lanes fanning out of one lane). The
 session hands that lane to moveToXY, which keeps a vehicle's route where the lane lies
 on it.
 """
@@ -32,6 +33,7 @@ from networks.geometry import MapGeometry
 FloatArray = npt.NDArray[np.float64]
 ON_LANE_M = 4.0  # ours: a front farther than this from every candidate is off its route
 MAX_TURN_RAD = 0.5 * math.pi  # ours: lanes heading further from the ego's yaw do not count
+HEADING_WEIGHT_M = 1.0  # ours: a lane heading 1 rad off the ego's yaw counts 1 m farther
 
 
 class _Table:
@@ -70,11 +72,13 @@ class EgoLanes:
         rx, ry = x - table.start[:, 0], y - table.start[:, 1]
         t = np.clip((rx * table.delta[:, 0] + ry * table.delta[:, 1]) / table.len2, 0.0, 1.0)
         dx, dy = rx - t * table.delta[:, 0], ry - t * table.delta[:, 1]
-        d2 = dx * dx + dy * dy
+        dist = np.sqrt(dx * dx + dy * dy)
         turn = np.abs((yaw_rad - table.heading + np.pi) % (2.0 * np.pi) - np.pi)
-        d2[turn >= MAX_TURN_RAD] = np.inf
-        k = int(np.argmin(d2))  # the first of equals: lanes in route order
-        return table.lane_ids[table.lane_of[k]] if d2[k] < ON_LANE_M * ON_LANE_M else None
+        # the nearest, and of lanes about as near (a junction's lanes fanning out of one
+        # lane) the one heading most nearly as the ego does
+        score = np.where(turn < MAX_TURN_RAD, dist + HEADING_WEIGHT_M * turn, np.inf)
+        k = int(np.argmin(score))  # the first of equals: lanes in route order
+        return table.lane_ids[table.lane_of[k]] if dist[k] < ON_LANE_M else None
 
     def candidates(self, edges: tuple[str, ...]) -> tuple[str, ...]:
         """The lanes of ``edges`` that lead on to the next of them (all lanes of the last),

@@ -17,7 +17,7 @@ from networks.errors import UnknownTownError
 from networks.geometry import JunctionKind, PropKind
 from networks.polylines import signed_area
 from networks.stats import town_stats
-from tests.conftest import CARLA_MAPS, REPO, needs_shared
+from tests.conftest import CARLA_MAPS, REPO, needs_shared, netgenerate_grid
 
 BUILTIN = ["Town01", "Town02", "Town03", "Town04", "Town05", "Town06", "Town07", "Town10"]
 MIN_KM = {"Town04": 8.0, "Town06": 8.0}  # highway towns (issue 2); others 3 km
@@ -99,6 +99,23 @@ def test_import_carla_sumo_net() -> None:
 
 
 @needs_shared
+def test_a_stored_geometry_names_the_net_where_the_town_is_now(tmp_path, monkeypatch):
+    """The geometry store is keyed by the net's content, so the same net imported in
+    another home shares a stored geometry; it must name that home's net (the expert reads
+    the net's link states through it), not the one it was first built from."""
+    net = tmp_path / "grid.net.xml"
+    netgenerate_grid(net, 1)
+    monkeypatch.setenv("SUMODRIVE_HOME", str(tmp_path / "first"))
+    registry.import_town("MovedGrid", sumo_net=net)
+    first = registry.load_geometry("MovedGrid")
+    monkeypatch.setenv("SUMODRIVE_HOME", str(tmp_path / "second"))
+    registry._GEOMETRY.clear()  # a new process
+    files = registry.import_town("MovedGrid", sumo_net=net)
+    again = registry.load_geometry("MovedGrid")
+    assert first.net_path != again.net_path == str(files.net_path)
+    assert Path(again.net_path).is_file()
+
+
 def test_import_carla_opendrive_with_sidewalks() -> None:
     files = registry.import_town("XodrT01", opendrive=CARLA_MAPS / "Town01.xodr",
                                  guess_sidewalks=True)

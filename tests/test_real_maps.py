@@ -113,12 +113,16 @@ def test_cars_on_a_bridge_above_are_no_hazard_and_no_collision(towns):
     assert [e.kind.value for e in monitor.outcome().events] == []
 
 
-def test_a_mutual_wait_with_a_sumo_driver_ends_with_the_driver_going_first():
+def test_a_mutual_wait_with_a_sumo_driver_ends_with_the_driver_going_first(monkeypatch):
     """CARLA's Town01 with guessed sidewalks, short route 4: turning left at junction 110
-    the ego merges beside a car from the other approach; SUMO's merge puts the ego 0.1 m
-    ahead of it (the internal lanes differ in length), so the car waits for the ego, while
-    the ego waits for the car's body across its path. Both stood until agent_blocked; now
-    the car takes its turn after 20 s and the route drives to its end."""
+    the ego merges beside a car from the other approach. Mapped by distance alone (no
+    heading preference: SUMO's own matching), the ego sits on the merging lane that puts
+    it 0.1 m ahead of the car in SUMO's merge, so the car waits for the ego while the ego
+    waits for the car's body across its path. Both stood until agent_blocked; with turn
+    taking the car goes first after 20 s and the route drives to its end."""
+    import sumo_bridge.ego_lane
+
+    monkeypatch.setattr(sumo_bridge.ego_lane, "HEADING_WEIGHT_M", 0.0)
     name = "RealMap01Walks"
     registry.import_town(name, sumo_net=CARLA_MAPS / "Town01.net.xml", guess_sidewalks=True)
     route = _carla_route("routes_town01_short.xml", name, "4")
