@@ -44,8 +44,9 @@ def test_collect_writes_shards_manifest_and_labels(collected: Path) -> None:
     assert len(shards) == len(manifest["shards"]) >= 1
     for arrays in shards.values():
         t = len(arrays["camera"])
-        assert arrays["camera"].shape == (t, 256, 256, 3) and arrays["camera"].dtype == np.uint8
-        assert arrays["lidar_bev"].shape == (t, 2, 256, 256) and arrays["lidar_bev"].max() <= 5
+        # recorded at the small preset's 128 px, what train takes by default
+        assert arrays["camera"].shape == (t, 128, 128, 3) and arrays["camera"].dtype == np.uint8
+        assert arrays["lidar_bev"].shape == (t, 2, 128, 128) and arrays["lidar_bev"].max() <= 5
         assert arrays["waypoints"].shape == (t, 4, 2)
         # The expert drives forward: waypoints of moving frames lie ahead of the car.
         moving = arrays["speed"] > 2.0
@@ -54,6 +55,13 @@ def test_collect_writes_shards_manifest_and_labels(collected: Path) -> None:
         # Consecutive recorded positions are 0.5 s apart: |dp| <= 0.5 s * 20 m/s.
         steps = np.linalg.norm(np.diff(arrays["position"], axis=0), axis=1)
         assert steps.max() < 10.0
+
+
+def test_a_default_collection_trains_with_the_default_train(collected: Path,
+                                                            tmp_path: Path) -> None:
+    done = _pipeline("train", "--data", str(collected), "--epochs", "1", "--out",
+                     str(tmp_path / "run"))
+    assert (tmp_path / "run" / "checkpoints" / "epoch_001.pt").is_file(), done.stdout
 
 
 def test_dataset_stats_and_show(collected: Path, tmp_path: Path) -> None:
@@ -97,6 +105,22 @@ def test_a_route_file_with_a_bad_route_fails_before_driving_and_leaves_nothing(
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "'off'" in proc.stderr and "off the road" in proc.stderr
     assert not out.exists()  # no shard of the good route, no folder
+
+
+def test_town_drives_a_route_file_on_that_town(tmp_path: Path) -> None:
+    from pipeline.routes.generate import generate_routes
+    from pipeline.routes.leaderboard import read_route_xml, write_routes
+
+    routes, out = tmp_path / "elsewhere.xml", tmp_path / "data"
+    write_routes(routes, generate_routes("Town05", "tiny", 1, seed=0))
+    routes.write_text(routes.read_text().replace('town="Town05"', 'town="Nowhere"'))
+    two = _pipeline("collect", "--routes", str(routes), "--town", "Town05", "Town03",
+                    "--out", str(out), check=False)
+    assert two.returncode == 2 and "one town" in two.stderr and "Traceback" not in two.stderr
+    _pipeline("collect", "--routes", str(routes), "--town", "Town05", "--vehicles", "5",
+              "--pedestrians", "0", "--out", str(out))
+    assert {r.town for r in read_route_xml(out / "routes.xml")} == {"Town05"}
+    assert json.loads((out / "manifest.json").read_text())["shards"]
 
 
 def test_a_fresh_collection_ignores_the_routes_a_failed_one_left(tmp_path: Path) -> None:

@@ -14,12 +14,13 @@ import pytest
 from networks import registry
 from networks.routing.plan import DenseRoute
 from networks.routing.planner import plan_route
-from pipeline.evaluation.batch import KEYPOINT_SNAP_M, load_specs
+from pipeline.evaluation.batch import KEYPOINT_SNAP_M
 from pipeline.evaluation.criteria import touching_actors
 from pipeline.evaluation.criteria_geometry import box_corners
 from pipeline.evaluation.monitor import RouteMonitor
 from pipeline.expert.agent import ExpertAgent
 from pipeline.rollout import Rollout
+from pipeline.routes.leaderboard import load_specs
 from sumo_bridge.session import Session, SessionConfig
 from sumo_bridge.snapshot import LEVEL_CLEAR_M, Control, Snapshot
 from tests.conftest import CARLA_MAPS, CARLA_ROUTES, needs_shared

@@ -17,8 +17,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "scenario actors, recording camera, LiDAR BEV, measurements and waypoint labels at 2 Hz. "
         "Without --routes a small route set is generated per town. One route = one shard.",
     )
-    p.add_argument("--town", nargs="+", default=["Town05"], metavar="TOWN",
-                   help="town(s) to generate routes in (default Town05)")
+    p.add_argument("--town", nargs="+", default=None, metavar="TOWN",
+                   help="town(s) to generate routes in (default Town05); with --routes, the "
+                   "one town to drive the file's routes on instead of their own (as "
+                   "evaluate --town)")
     p.add_argument("--routes", help="CARLA-format route XML to drive instead of generated routes")
     p.add_argument("--kind", nargs="+", default=["short"], choices=["tiny", "short", "long"],
                    help="route kinds to generate (default short)")
@@ -42,9 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pedestrians", type=int, default=40, help="walkers (default 40)")
     p.add_argument("--scenario-rate", type=float, default=1.0,
                    help="scenario actors per km of route (default 1)")
-    p.add_argument("--config", default=None, metavar="PRESET",
+    p.add_argument("--config", default="small", metavar="PRESET",
                    help="model preset (small, paper or a YAML path) whose sensor resolution "
-                   "to record at; default 256 px camera and BEV (the paper's)")
+                   "to record at (default small, train's default preset: 128 px camera and "
+                   "BEV; paper: 256 px, the paper's)")
     p.add_argument("--image-px", type=int, default=None, help="camera crop size [px]")
     p.add_argument("--bev-px", type=int, default=None, help="LiDAR BEV size [px]")
     p.add_argument("--shift-views", type=float, default=0.0, metavar="SHARE",
@@ -60,14 +63,13 @@ def _run(args: argparse.Namespace) -> int:
     from pipeline.data.collect import CollectConfig, collect
     from pipeline.data.stats import dataset_stats
 
-    image_px, bev_px = 256, 256
-    if args.config:
-        from model.config import load_preset
+    from model.config import load_preset
 
-        sensors = load_preset(args.config).sensors
-        image_px, bev_px = sensors.camera_px, sensors.bev_px
+    sensors = load_preset(args.config).sensors
+    image_px, bev_px = sensors.camera_px, sensors.bev_px
+    towns = tuple(args.town or (() if args.routes else ("Town05",)))
     config = CollectConfig(
-        towns=tuple(args.town), kinds=tuple(args.kind), count=args.count,
+        towns=towns, kinds=tuple(args.kind), count=args.count,
         routes_file=args.routes, seed=args.seed, workers=args.workers,
         target_frames=args.frames,
         image_px=image_px if args.image_px is None else args.image_px,

@@ -58,7 +58,9 @@ VIEW_SHIFT_MIN_SPEED_MPS = 1.0
 @dataclass(frozen=True, slots=True)
 class CollectConfig:
     """What to collect. Without ``routes_file``, ``count`` routes of each kind are generated
-    per town. ``target_frames`` stops once the dataset holds at least that many frames."""
+    per town; with it, its routes are driven, on their own towns or, when ``towns`` names
+    one, on that town (a CARLA route file on an imported CARLA town). ``target_frames``
+    stops once the dataset holds at least that many frames."""
 
     towns: tuple[str, ...]
     kinds: tuple[str, ...] = ("short",)
@@ -83,6 +85,9 @@ class CollectConfig:
             require_ray()
         if not self.towns and not self.routes_file:
             raise ValueError("name at least one town or a routes file")
+        if self.routes_file and len(self.towns) > 1:
+            raise ValueError(f"a routes file is driven on one town, got {len(self.towns)}: "
+                             f"{' '.join(self.towns)}")
         if self.count < 1 or self.workers < 1:
             raise ValueError("count and workers must be >= 1")
         if self.target_frames is not None and self.target_frames < 1:
@@ -257,7 +262,7 @@ def make_jobs(config: CollectConfig, out: Path, resume: bool = False) -> list[Jo
     ``out/routes.xml`` so a resumed run drives exactly the same routes. A fresh run
     replaces a routes.xml that a failed run left behind."""
     from pipeline.routes.generate import generate_routes
-    from pipeline.routes.leaderboard import load_routes, write_routes
+    from pipeline.routes.leaderboard import load_routes, load_specs, write_routes
 
     routes_path = out / "routes.xml"
     if resume and routes_path.is_file():
@@ -265,7 +270,7 @@ def make_jobs(config: CollectConfig, out: Path, resume: bool = False) -> list[Jo
     elif config.routes_file:
         from networks.routing.planner import plan_route
 
-        specs = load_routes(Path(config.routes_file))
+        specs = load_specs(Path(config.routes_file), config.towns[0] if config.towns else None)
         for spec in specs:  # a bad route fails here (~3 ms each), not after the good ones ran
             plan_route(spec)
         write_routes(routes_path, specs)

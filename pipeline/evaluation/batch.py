@@ -40,6 +40,7 @@ from pipeline.evaluation.files import (
     write_summary,
 )
 from pipeline.rollout import RolloutConfig
+from pipeline.routes.leaderboard import load_specs
 from sumo_bridge.errors import BridgeError
 
 log = logging.getLogger(__name__)
@@ -172,25 +173,6 @@ def finished_keys(records_dir: Path) -> set[str]:
         if record_problem(record) is None and record["status"] not in RETRY_STATUSES:
             keys.add(path.stem)
     return keys
-
-
-def load_specs(routes: Path, town: str | None) -> list[RouteSpec]:
-    """Route specs of a route file; ``town`` replaces every route's town (and its net's
-    netOffset is used to convert the file's CARLA coordinates)."""
-    from networks.registry import town_net_path
-    from pipeline.routes.leaderboard import load_routes, read_route_xml
-
-    if not routes.is_file():
-        raise FileNotFoundError(f"route file {routes} not found")
-    if town is None:
-        specs = load_routes(routes)
-    else:
-        net = town_net_path(town)
-        specs = [dataclasses.replace(s, town=town) for s in load_routes(
-            routes, {r.town: net for r in read_route_xml(routes)})]
-    if not specs:
-        raise RouteError(f"{routes}: no routes")
-    return specs
 
 
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:

@@ -18,6 +18,7 @@ town net's ``netOffset`` (:func:`networks.frames.carla_to_world`), so a
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import re
@@ -236,3 +237,20 @@ def write_routes(
     """Write world-frame specs as a CARLA-coordinate route file (towns may differ)."""
     offset_of = offsets_from(nets)
     write_route_xml(path, [spec_to_record(s, offset_of(s.town)) for s in specs])
+
+
+def load_specs(routes: Path, town: str | None) -> list[RouteSpec]:
+    """Route specs of a route file; ``town`` (None: each route's own) replaces every
+    route's town, and its net's netOffset converts the file's CARLA coordinates (a CARLA
+    route file driven on an imported CARLA town)."""
+    if not routes.is_file():
+        raise FileNotFoundError(f"route file {routes} not found")
+    if town is None:
+        specs = load_routes(routes)
+    else:
+        net = town_net_path(town)
+        specs = [dataclasses.replace(s, town=town) for s in load_routes(
+            routes, {r.town: net for r in read_route_xml(routes)})]
+    if not specs:
+        raise RouteError(f"{routes}: no routes")
+    return specs
