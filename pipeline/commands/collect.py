@@ -60,10 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from model.config import load_preset
     from pipeline.data.collect import CollectConfig, collect
     from pipeline.data.stats import dataset_stats
-
-    from model.config import load_preset
 
     sensors = load_preset(args.config).sensors
     image_px, bev_px = sensors.camera_px, sensors.bev_px
