@@ -305,9 +305,9 @@ class Session:
 
     def _follow_ego_route(self) -> None:
         """After a step: once SUMO has the ego past the first edge of its window, the
-        window starts at the ego's edge. If a free placement gave the ego a route of its
-        own (it was off its route), it gets its window back when SUMO has it on one of
-        its route's next edges again."""
+        window starts at the ego's edge. If SUMO gave the ego a route of its own (a free
+        placement off its route, or a lane SUMO preferred to the one named), it gets its
+        window back when SUMO has it on an edge of that window again."""
         if self._ego is None or EGO_ID in self._reader.arrived_vehicles:
             return
         if _ROUTE_ID(EGO_ID) == self._ego_route_id:
@@ -318,7 +318,9 @@ class Session:
         else:
             index = _ROUTE_INDEX(EGO_ID)
             edges = libsumo.vehicle.getRoute(EGO_ID)
-            ahead = self._ego_route[self._ego_start:self._ego_start + EGO_WINDOW_EDGES]
+            # back on an edge of the current window (never further along the route: the
+            # route may pass the same edges again later)
+            ahead = self._windows[self._ego_route_id]
             if not 0 <= index < len(edges) or edges[index] not in ahead:
                 return
             start = self._ego_start + ahead.index(edges[index])
