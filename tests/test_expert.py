@@ -154,6 +154,18 @@ def test_a_car_on_a_bridge_over_the_road_is_no_hazard() -> None:
     assert control.brake == 0.0 and control.throttle > 0.0
 
 
+def test_a_queue_beyond_the_junction_holds_the_expert_at_the_stop_line() -> None:
+    """Keep the junction clear: a car standing just past the junction's exit (x = 114,
+    its rear 1.75 m past it) stops the expert at the stop line, not inside the junction
+    behind it; the same car driving off does not."""
+    geometry = _geometry()
+    xs = [float(x) for x in range(0, 96)]  # front 1.75 m before the stop line at x = 100
+    standing = _actors([(ActorKind.VEHICLE, 114.0, 0.0, 0.0, 0.0)])
+    assert _drive(_expert(), geometry, xs, 5.0, actors=standing).brake == 1.0
+    leaving = _actors([(ActorKind.VEHICLE, 114.0, 0.0, 0.0, 8.0)])
+    assert _drive(_expert(), geometry, xs, 5.0, actors=leaving).brake == 0.0
+
+
 def test_vehicle_ahead_at_5m_brakes_and_clear_road_goes() -> None:
     geometry = _geometry(light=False)
     xs = [float(x) for x in range(0, 41)]

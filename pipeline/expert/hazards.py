@@ -27,6 +27,7 @@ FloatArray = npt.NDArray[np.float64]
 VEHICLE_MIN_M = 10.0  # auto_pilot.py: vehicles within max(10, 3 v) m
 VEHICLE_SPEED_FACTOR_S = 3.0  # auto_pilot.py: the 3 v of max(10, 3 v)
 MIN_GAP_M = 4.0  # ours: bumper-to-bumper gap kept to a leader
+QUEUE_MPS = 2.0  # ours: a leader slower than this beyond a junction is a queue to wait out
 STATIC_EXTRA_GAP_M = 5.0  # ours: wait farther back behind a parked obstacle (room to nudge)
 CORRIDOR_MARGIN_M = 0.4  # ours: lateral slack of the route corridor
 PREDICT_S = 1.0  # ours: actors are also checked where they will be in 1 s
@@ -54,12 +55,13 @@ MINOR_STATES = frozenset("m=sw")  # SUMO link states that must yield (minor, equ
 @dataclass(frozen=True, slots=True)
 class JunctionEntry:
     """Where the route enters a junction: s_m [m] at the stop line, the approach lane, the
-    first internal lane, the junction id."""
+    first internal lane, the junction id, and exit_s_m [m] where the route leaves it."""
 
     s_m: float
     from_lane: str
     via_lane: str
     junction_id: str
+    exit_s_m: float = math.inf
 
 
 class RouteIndex:
@@ -80,9 +82,12 @@ class RouteIndex:
         self.kappa = np.convolve(kappa, np.ones(3) / 3.0, mode="same")  # 3 m smoothing
         internal = np.array([lane.startswith(":") for lane in route.lane_ids])
         starts = np.flatnonzero(internal[1:] & ~internal[:-1]) + 1
+        ends = np.flatnonzero(internal[:-1] & ~internal[1:]) + 1  # first point past one
         self.entries = tuple(
             JunctionEntry(float(route.s_m[i]), route.lane_ids[i - 1], route.lane_ids[i],
-                          route.lane_ids[i][1:].rsplit("_", 2)[0]) for i in starts)
+                          route.lane_ids[i][1:].rsplit("_", 2)[0],
+                          float(route.s_m[ends[ends > i][0]]) if np.any(ends > i)
+                          else math.inf) for i in starts)
 
     def progress(self, xy: FloatArray) -> float:
         """Arc length [m] of the ego's projection; never moves backwards.
@@ -300,6 +305,7 @@ class Hazards:
         hit = ((lat < corridor) & (s > s_ego)).reshape(2, len(cars), -1)
         first_hit = np.where(hit, s.reshape(2, len(cars), -1), np.inf).min(axis=2)
         best, who, at = math.inf, -1, math.inf
+        clear = self._clear_box(front, ego.length_m)
         for s_hit, moving_away in ((first_hit[0], True), (first_hit[1], False)):
             for k in np.flatnonzero(np.isfinite(s_hit)):
                 gap = s_hit[k] - front - MIN_GAP_M
@@ -309,6 +315,9 @@ class Hazards:
                     if moving_away else 0.0
                 if along < 0.0:  # oncoming: it closes the gap while we stop
                     gap += along * (v / decel + ONCOMING_REACTION_S)
+                if clear is not None and clear[0] < s_hit[k] < clear[1] and \
+                        along < QUEUE_MPS:  # a queue the ego would wait for in the junction
+                    gap = min(gap, clear[0] - front - STOP_LINE_MARGIN_M)
                 limit = stop_speed(gap, decel, max(along, 0.0)) if gap > 0 else 0.0
                 if limit < best:
                     best, who, at = limit, int(cars[k]), float(s_hit[k]) - front
@@ -316,6 +325,20 @@ class Hazards:
             return NO_HAZARD
         kind = "static" if actors.kind[who] == ActorKind.STATIC else "vehicle"
         return Hazard(best, kind, actors.ids[who], at)
+
+    def _clear_box(self, front: float, ego_length_m: float) -> tuple[float, float] | None:
+        """Keep the junction clear: for the next junction whose stop line the ego's front
+        has not passed, the stop line's arc length and the point beyond the junction's
+        exit up to which a queue would leave the ego standing inside it (its length and
+        the gap kept to a leader); None when no such junction lies within the leader
+        look-ahead."""
+        for entry in self.index.entries:
+            line = self._line_s[entry.s_m]
+            if line - STOP_LINE_MARGIN_M > front:
+                if line - front > LIGHT_LOOKAHEAD_M:
+                    return None
+                return line, entry.exit_s_m + ego_length_m + MIN_GAP_M
+        return None
 
     def _within(self, centre: FloatArray, reach: FloatArray, corridor: float | FloatArray,
                 s_ego: float, look: float) -> npt.NDArray[np.bool_]:
