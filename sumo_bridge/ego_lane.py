@@ -34,6 +34,9 @@ FloatArray = npt.NDArray[np.float64]
 ON_LANE_M = 4.0  # ours: a front farther than this from every candidate is off its route
 MAX_TURN_RAD = 0.5 * math.pi  # ours: lanes heading further from the ego's yaw do not count
 HEADING_WEIGHT_M = 1.0  # ours: a lane heading 1 rad off the ego's yaw counts 1 m farther
+FAST_OFFSET_M = 1.0  # ours: the fast path keeps a lane within this of its centreline...
+FAST_TURN_RAD = 0.3  # ...heading within this of it...
+FAST_END_M = 6.0  # ...and farther than this from its end
 
 
 class _Table:
@@ -47,6 +50,20 @@ class _Table:
         self.len2 = np.maximum(np.einsum("ij,ij->i", self.delta, self.delta), 1e-12)
         self.heading = np.arctan2(self.delta[:, 1], self.delta[:, 0])
         self.lane_of = np.repeat(np.arange(len(lines)), [len(line) - 1 for line in lines])
+        # per segment, as plain floats for the fast path: start, delta, length^2, heading,
+        # the lane's next segment (-1 at its end) and the lane's length after the segment
+        self.segments = [(float(a[0]), float(a[1]), float(d[0]), float(d[1]), float(n), float(h))
+                         for a, d, n, h in zip(starts, self.delta, self.len2, self.heading,
+                                               strict=True)]
+        self.next_of: list[int] = []
+        self.after_m: list[float] = []
+        k = 0
+        for line in lines:
+            lengths = np.hypot(*np.diff(line, axis=0).T).tolist()
+            for i in range(len(lengths)):
+                self.next_of.append(k + 1 if i + 1 < len(lengths) else -1)
+                self.after_m.append(float(sum(lengths[i + 1:])))
+                k += 1
 
 
 class EgoLanes:
@@ -57,6 +74,9 @@ class EgoLanes:
                        if len(lane.centreline) >= 2}
         self._links: dict[str, tuple[tuple[str, str], ...]] = {}  # lane: (to lane, via lane)
         self._tables: dict[tuple[str, ...], _Table] = {}
+        self._last: tuple[_Table, int] | None = None  # the last pick's table and segment
+        self._last_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self._last_lane: str | None = None
 
     def pick(self, edges: tuple[str, ...], x: float, y: float, yaw_rad: float) -> str | None:
         """The lane (id) the point (x, y) heading ``yaw_rad`` lies on, among the lanes that
@@ -69,6 +89,15 @@ class EgoLanes:
             table = self._tables[edges] = _Table(ids, [self._lines[lane] for lane in ids])
         if not len(table.len2):
             return None
+        pose = (x, y, yaw_rad)
+        if self._last is not None and self._last[0] is table:
+            if pose == self._last_pose:  # standing still (at a light, in a queue)
+                return self._last_lane
+            still = self._same_lane(table, self._last[1], x, y, yaw_rad)
+            if still >= 0:
+                self._last = (table, still)
+                self._last_pose, self._last_lane = pose, table.lane_ids[table.lane_of[still]]
+                return self._last_lane
         rx, ry = x - table.start[:, 0], y - table.start[:, 1]
         t = np.clip((rx * table.delta[:, 0] + ry * table.delta[:, 1]) / table.len2, 0.0, 1.0)
         dx, dy = rx - t * table.delta[:, 0], ry - t * table.delta[:, 1]
@@ -78,7 +107,35 @@ class EgoLanes:
         # lane) the one heading most nearly as the ego does
         score = np.where(turn < MAX_TURN_RAD, dist + HEADING_WEIGHT_M * turn, np.inf)
         k = int(np.argmin(score))  # the first of equals: lanes in route order
-        return table.lane_ids[table.lane_of[k]] if dist[k] < ON_LANE_M else None
+        self._last, self._last_pose = (table, k), pose
+        self._last_lane = table.lane_ids[table.lane_of[k]] if dist[k] < ON_LANE_M else None
+        return self._last_lane
+
+    def _same_lane(self, table: _Table, k: int, x: float, y: float, yaw_rad: float) -> int:
+        """The fast path, most ticks: the segment (k or the next of its lane) the point
+        lies on when it is still well inside the normal lane of the last pick: within
+        FAST_OFFSET_M of its centreline, heading within FAST_TURN_RAD of it and more than
+        FAST_END_M before its end. Every other candidate lies a lane's width away there
+        (lanes of the same edge) or beyond the lane's end (the junction's and the next
+        edge's), so the full search would pick the same lane. -1 otherwise."""
+        if table.lane_ids[table.lane_of[k]].startswith(":"):
+            return -1
+        for j in (k, table.next_of[k]):
+            if j < 0:
+                return -1
+            x0, y0, dx, dy, len2, heading = table.segments[j]
+            t = ((x - x0) * dx + (y - y0) * dy) / len2
+            if t > 1.0:
+                continue  # beyond this segment: try the next
+            t = max(t, 0.0)
+            ox, oy = x - x0 - t * dx, y - y0 - t * dy
+            turn = abs((yaw_rad - heading + math.pi) % (2.0 * math.pi) - math.pi)
+            remaining = (1.0 - t) * math.sqrt(len2) + table.after_m[j]
+            if ox * ox + oy * oy < FAST_OFFSET_M ** 2 and turn < FAST_TURN_RAD \
+                    and remaining > FAST_END_M:
+                return j
+            return -1
+        return -1
 
     def candidates(self, edges: tuple[str, ...]) -> tuple[str, ...]:
         """The lanes of ``edges`` that lead on to the next of them (all lanes of the last),

@@ -222,6 +222,7 @@ class Hazards:
                            if (e.s_m in self._minor or e.via_lane in self._links)
                            and e.junction_id in self._centres})
         self._yield_centres = np.array([self._centres[j][0] for j in yield_at]).reshape(-1, 2)
+        self._near_key, self._near_discs = b"", ActorRegion()
 
     def actor_region(self, ego: EgoState, decel: float, other_m: float) -> ActorRegion:
         """Every actor these checks may look at when the ego is ``ego``: those within the
@@ -230,10 +231,17 @@ class Hazards:
         v = ego.speed_mps
         radius = max(_leader_radius(_leader_look(v, decel), ego),
                      _walker_radius(_walker_look(v, decel), ego), other_m)
+        region = ActorRegion.disc(ego.position, radius + REGION_SLACK_M)
+        if not len(self._yield_centres):
+            return region
         near = squared_distances(self._yield_centres, ego.position) < YIELD_NEAR_M ** 2
-        return ActorRegion.disc(ego.position, radius + REGION_SLACK_M) | ActorRegion(tuple(
-            (float(x), float(y), YIELD_RADIUS_M + REGION_SLACK_M)
-            for x, y in self._yield_centres[near]))
+        key = near.tobytes()
+        if key != self._near_key:  # the near yield junctions change a few times a route
+            self._near_key = key
+            self._near_discs = ActorRegion(tuple(
+                (float(x), float(y), YIELD_RADIUS_M + REGION_SLACK_M)
+                for x, y in self._yield_centres[near]))
+        return region | self._near_discs
 
     def _stop_line_s(self, entry: JunctionEntry) -> float:
         """Arc length [m] of the painted stop line of an entry (the dense route's first
