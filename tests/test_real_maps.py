@@ -169,3 +169,43 @@ def test_the_expert_is_never_blocked_on_transfuser_route_files(number, kind, tmp
     assert driven, summary
     assert [r["route_id"] for r in driven if r["end_reason"] == "agent_blocked"] == []
     assert all(r["status"] in ("ok", "failed_planning") for r in records)
+
+
+def test_the_lane_picks_fast_path_gives_the_full_searchs_lane(towns, monkeypatch):
+    """EgoLanes.pick keeps the last lane while the front is well inside it; on every tick
+    of 60 s of Town03 route 22 (lane changes, junctions, standing at lights) that is the
+    lane the search over every candidate finds."""
+    from sumo_bridge import ego_lane
+
+    picks, differ = 0, []
+    fast_pick = ego_lane.EgoLanes.pick
+
+    def checked(self, edges, x, y, yaw):
+        got = fast_pick(self, edges, x, y, yaw)
+        saved = self._last, self._last_pose, self._last_lane
+        self._last = None  # the full search
+        full = fast_pick(self, edges, x, y, yaw)
+        self._last, self._last_pose, self._last_lane = saved
+        nonlocal picks
+        picks += 1
+        if full != got:
+            differ.append((x, y, got, full))
+        return got
+
+    kept = []
+    same_lane = ego_lane.EgoLanes._same_lane
+
+    def counted(self, *args):
+        k = same_lane(self, *args)
+        kept.append(k >= 0)
+        return k
+
+    monkeypatch.setattr(ego_lane.EgoLanes, "pick", checked)
+    monkeypatch.setattr(ego_lane.EgoLanes, "_same_lane", counted)
+    route = _carla_route("routes_town03_long.xml", towns["03"], "22")
+    expert = ExpertAgent()
+    with Rollout(route, seed=0, agent=expert) as rollout:
+        while not rollout.done and rollout.snapshot.time_s < 60.0:
+            rollout.step(expert.act(rollout.observation))
+    assert picks > 1000 and differ == []
+    assert sum(kept) > 100  # the fast path did keep lanes
