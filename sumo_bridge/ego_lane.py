@@ -57,13 +57,11 @@ class _Table:
                                                strict=True)]
         self.next_of: list[int] = []
         self.after_m: list[float] = []
-        k = 0
         for line in lines:
-            lengths = np.hypot(*np.diff(line, axis=0).T).tolist()
-            for i in range(len(lengths)):
-                self.next_of.append(k + 1 if i + 1 < len(lengths) else -1)
-                self.after_m.append(float(sum(lengths[i + 1:])))
-                k += 1
+            lengths = np.hypot(*np.diff(line, axis=0).T)
+            first = len(self.next_of)
+            self.next_of += [*range(first + 1, first + len(lengths)), -1]
+            self.after_m += (lengths[::-1].cumsum()[::-1] - lengths).tolist()
 
 
 class EgoLanes:

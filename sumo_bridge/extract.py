@@ -419,10 +419,6 @@ class SignalReader:
         self._last: tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]] | None = None
         self._valid_until = -math.inf  # simulation time [s] of the earliest next switch
 
-    def state(self) -> npt.NDArray[np.int64]:
-        """(L,) LightState values in ``keys`` order (do not write to it)."""
-        return self.read()[0]
-
     def read(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
         """(L,) LightState values and (L,) whether each link must yield (SUMO's 'g' and
         'o'), in ``keys`` order (do not write to them)."""

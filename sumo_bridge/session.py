@@ -174,6 +174,7 @@ class Session:
         self._ego_start = 0  # index in _ego_route of the window's first edge
         self._edge_end: dict[str, tuple[str, float]] = {}  # edge: its to-junction, length
         self._windows: dict[str, tuple[str, ...]] = {}  # windows added to SUMO: their edges
+        self._on_window = False  # whether SUMO drives the ego on its window (after a step)
         self._ego_lanes: EgoLanes | None = None
         self._ego_z = 0.0  # height [m] of the road under the ego at the last snapshot
         self._ego_attempts = 0
@@ -265,6 +266,7 @@ class Session:
             libsumo.vehicle.add(EGO_ID, self._ego_route_id, typeID=EGO_TYPE, depart="now",
                                 departSpeed="0")
             libsumo.vehicle.setSpeedMode(EGO_ID, 0)
+            self._on_window = True
         except libsumo.TraCIException as exc:
             raise EgoPlacementError(f"SUMO rejects the ego route {route_edges}: {exc}") from None
         self._ego = VehicleState(position=position, yaw_rad=yaw, speed_mps=float(speed_mps))
@@ -310,7 +312,8 @@ class Session:
         window back when SUMO has it on an edge of that window again."""
         if self._ego is None or EGO_ID in self._reader.arrived_vehicles:
             return
-        if _ROUTE_ID(EGO_ID) == self._ego_route_id:
+        self._on_window = _ROUTE_ID(EGO_ID) == self._ego_route_id
+        if self._on_window:
             k = _ROUTE_INDEX(EGO_ID)
             if k <= 0:
                 return
@@ -329,7 +332,7 @@ class Session:
             libsumo.vehicle.setRouteID(EGO_ID, route_id)
         except libsumo.TraCIException:
             return  # SUMO has the ego elsewhere than its route says: try again next tick
-        self._ego_route_id, self._ego_start = route_id, start
+        self._ego_route_id, self._ego_start, self._on_window = route_id, start, True
 
     def _clear_spawn(self, position: np.ndarray, ids: Sequence[str]) -> None:
         """Move the background vehicles among ``ids`` whose front is within SPAWN_CLEAR_M
@@ -363,6 +366,8 @@ class Session:
     def _take_turns(self) -> None:
         """Let the background vehicles in a mutual wait with the ego go first (see
         MUTUAL_WAIT_S), in id order; those far enough away heed the ego again."""
+        if not self._taking_turn and self._ego_still_s < MUTUAL_WAIT_S:
+            return  # nothing to undo, nobody to let go (most seconds)
         live = set(libsumo.vehicle.getIDList())
         ego = None if self._ego is None else self._ego.position.tolist()
         for vid in sorted(self._taking_turn):
@@ -393,7 +398,7 @@ class Session:
         x, y = self._ego.position.tolist()
         yaw, length = self._ego.yaw_rad, self.config.ego.length_m
         lane = None
-        if self._ego_lanes is not None and _ROUTE_ID(EGO_ID) == self._ego_route_id:
+        if self._ego_lanes is not None and self._on_window:
             window = self._windows[self._ego_route_id]
             lane = self._ego_lanes.pick(window[:2], *front_bumper(x, y, yaw, length), yaw)
         if lane is not None:
@@ -478,6 +483,7 @@ class Session:
         """SUMO lets the ego arrive at its route's end; keep it in the network."""
         libsumo.vehicle.add(EGO_ID, self._ego_route_id, typeID=EGO_TYPE, depart="now")
         libsumo.vehicle.setSpeedMode(EGO_ID, 0)
+        self._on_window = True
         self._push_ego()
 
     def snapshot(self, interest: Interest | None = None) -> Snapshot:

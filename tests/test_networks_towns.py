@@ -98,7 +98,6 @@ def test_import_carla_sumo_net() -> None:
     assert geometry.sidewalks == ()  # the CARLA nets have none (shared/carla/README.md)
 
 
-@needs_shared
 def test_a_stored_geometry_names_the_net_where_the_town_is_now(tmp_path, monkeypatch):
     """The geometry store is keyed by the net's content, so the same net imported in
     another home shares a stored geometry; it must name that home's net (the expert reads
@@ -116,6 +115,7 @@ def test_a_stored_geometry_names_the_net_where_the_town_is_now(tmp_path, monkeyp
     assert Path(again.net_path).is_file()
 
 
+@needs_shared
 def test_import_carla_opendrive_with_sidewalks() -> None:
     files = registry.import_town("XodrT01", opendrive=CARLA_MAPS / "Town01.xodr",
                                  guess_sidewalks=True)

@@ -82,12 +82,17 @@ class _AnyTown(Mapping[str, str]):
         return 0
 
 
+def _is_net_file(value: str) -> bool:
+    """Whether a --town value names a net file (NAME.net.xml or NAME.xml), not a town."""
+    return Path(value).suffix == ".xml"
+
+
 def _nets(towns: list[str]) -> dict[str, str]:
     """{town name: net path} for the --town values that are net files."""
     out = {}
     for value in towns:
         path = Path(value)
-        if value.endswith(".net.xml") or path.suffix == ".xml":
+        if _is_net_file(value):
             if not path.is_file():
                 raise RouteError(f"net file not found: {path}")
             out[path.name.removesuffix(".xml").removesuffix(".net")] = str(path)
@@ -144,7 +149,7 @@ def _plan_files(args: argparse.Namespace):  # noqa: ANN202
 
     _route_files(args, most=1 if args.routes_command == "show" else None)
     nets: Mapping[str, str] | None = _nets(args.town) or None
-    names = [t for t in args.town if not (t.endswith(".net.xml") or Path(t).suffix == ".xml")]
+    names = [t for t in args.town if not _is_net_file(t)]
     if len(names) > 1:
         raise RouteError(f"--town takes one town to plan every route on, got {', '.join(names)}")
     if names:  # as evaluate --town: every route on this town, whichever its file names

@@ -61,7 +61,7 @@ class JunctionEntry:
     from_lane: str
     via_lane: str
     junction_id: str
-    exit_s_m: float = math.inf
+    exit_s_m: float
 
 
 class RouteIndex:
@@ -83,11 +83,11 @@ class RouteIndex:
         internal = np.array([lane.startswith(":") for lane in route.lane_ids])
         starts = np.flatnonzero(internal[1:] & ~internal[:-1]) + 1
         ends = np.flatnonzero(internal[:-1] & ~internal[1:]) + 1  # first point past one
+        exit_s = np.append(route.s_m[ends], math.inf)[np.searchsorted(ends, starts)]
         self.entries = tuple(
             JunctionEntry(float(route.s_m[i]), route.lane_ids[i - 1], route.lane_ids[i],
-                          route.lane_ids[i][1:].rsplit("_", 2)[0],
-                          float(route.s_m[ends[ends > i][0]]) if np.any(ends > i)
-                          else math.inf) for i in starts)
+                          route.lane_ids[i][1:].rsplit("_", 2)[0], float(out))
+            for i, out in zip(starts, exit_s, strict=True))
 
     def progress(self, xy: FloatArray) -> float:
         """Arc length [m] of the ego's projection; never moves backwards.
@@ -216,6 +216,9 @@ class Hazards:
         self.cleared: set[str] = set()
         self._minor = self._minor_entries()
         self._line_s = {e.s_m: self._stop_line_s(e) for e in index.entries}
+        # for _clear_box: where the ego's front halts before each entry's line, ascending
+        # (each line lies on the approach after the previous junction's exit)
+        self._halt_s = [self._line_s[e.s_m] - STOP_LINE_MARGIN_M for e in index.entries]
         # junctions where the route may have to yield: minor links, and signalised links
         # whose green may be one without priority ('g') or a light off and blinking
         yield_at = sorted({e.junction_id for e in index.entries
@@ -340,13 +343,14 @@ class Hazards:
         exit up to which a queue would leave the ego standing inside it (its length and
         the gap kept to a leader); None when no such junction lies within the leader
         look-ahead."""
-        for entry in self.index.entries:
-            line = self._line_s[entry.s_m]
-            if line - STOP_LINE_MARGIN_M > front:
-                if line - front > LIGHT_LOOKAHEAD_M:
-                    return None
-                return line, entry.exit_s_m + ego_length_m + MIN_GAP_M
-        return None
+        i = bisect.bisect_right(self._halt_s, front)
+        if i == len(self._halt_s):
+            return None
+        entry = self.index.entries[i]
+        line = self._line_s[entry.s_m]
+        if line - front > LIGHT_LOOKAHEAD_M:
+            return None
+        return line, entry.exit_s_m + ego_length_m + MIN_GAP_M
 
     def _within(self, centre: FloatArray, reach: FloatArray, corridor: float | FloatArray,
                 s_ego: float, look: float) -> npt.NDArray[np.bool_]:
@@ -421,19 +425,20 @@ class Hazards:
                 out.append(Hazard(stop_speed(d, decel), "yield", entry.junction_id, line))
         return out
 
-    def _light(self, snap: Snapshot, entry: JunctionEntry) -> LightState | None:
+    def _signal_links(self, snap: Snapshot, entry: JunctionEntry) -> list[int]:
+        """The snapshot's signal entries of the links an entry uses ([] unsignalised)."""
         links = self._links.get(entry.via_lane)
-        if not links or len(snap.signal_state) <= max(links):
-            return None
-        return LightState(int(min(snap.signal_state[k] for k in links)))
+        return links if links and len(snap.signal_state) > max(links) else []
+
+    def _light(self, snap: Snapshot, entry: JunctionEntry) -> LightState | None:
+        links = self._signal_links(snap, entry)
+        return LightState(int(min(snap.signal_state[k] for k in links))) if links else None
 
     def _must_yield(self, snap: Snapshot, entry: JunctionEntry) -> bool:
         """Whether a signalised entry's link lets the route go only after its foes (SUMO's
         'g', a green without priority, or a light off and blinking)."""
-        links = self._links.get(entry.via_lane)
         yields = snap.signal_yield
-        return bool(links and yields is not None and len(yields) > max(links)
-                    and any(yields[k] for k in links))
+        return yields is not None and any(yields[k] for k in self._signal_links(snap, entry))
 
     def _priority_traffic(self, snap: Snapshot, entry: JunctionEntry) -> bool:
         """Vehicles on other approaches that reach the junction within YIELD_TIME_S."""

@@ -11,7 +11,6 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -20,7 +19,7 @@ from networks.registry import town_net_path
 from networks.routing.plan import DenseRoute, RoadOption, RouteSpec
 from networks.routing.planner import plan_route
 from networks.routing.road_graph import OFFROAD_M, road_graph
-from pipeline.routes.leaderboard import RouteRecord, parse_route_xml, record_to_spec
+from pipeline.routes.leaderboard import BadRoute, RouteRecord, parse_route_xml, record_to_spec
 
 SHARE_GROUPS = {  # Tab. 1 columns
     "follow lane": (RoadOption.LANEFOLLOW, RoadOption.CHANGELANELEFT, RoadOption.CHANGELANERIGHT),
@@ -96,7 +95,7 @@ def plan_file(path: str | os.PathLike[str], nets: Nets | None = None,
     return planned, problems
 
 
-def _reason(message: str, path: str | os.PathLike[str], bad: Any) -> str:
+def _reason(message: str, path: str | os.PathLike[str], bad: BadRoute) -> str:
     """A parse error's message without the file, line and route it names (the caller
     prints those)."""
     message = message.removeprefix(f"{path}:{bad.line}: ")
