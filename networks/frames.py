@@ -16,6 +16,9 @@ Conversions
     SUMO angle (degrees, clockwise from north) <-> yaw:  yaw = radians(90 - angle).
     CARLA world (left-handed, y south, yaw degrees clockwise from +x) -> world:
         x = x_carla + net_offset_x,  y = -y_carla + net_offset_y,  yaw = -radians(yaw_carla).
+    CARLA world -> GPS (latitude, longitude [deg]): the Leaderboard's Mercator formula
+        around the map's reference (lat_ref, lon_ref), :func:`carla_to_gps`.
+    Yaw -> CARLA compass (radians clockwise from north, [0, 2 pi)): pi/2 - yaw.
 """
 
 from __future__ import annotations
@@ -71,6 +74,29 @@ def world_to_carla(
 ) -> tuple[float, float, float]:
     """Inverse of :func:`carla_to_world`; CARLA yaw in degrees."""
     return x - net_offset[0], -(y - net_offset[1]), -math.degrees(yaw_rad)
+
+
+EARTH_RADIUS_EQUATOR_M = 6378137.0  # WGS84, as the Leaderboard's _location_to_gps
+
+
+def carla_to_gps(lat_ref: float, lon_ref: float, x_carla: float, y_carla: float,
+                 z: float = 0.0) -> tuple[float, float, float]:
+    """Latitude and longitude [deg] and altitude [m] of a CARLA location, as the
+    Leaderboard converts the route and CARLA's GNSS reports it: a Mercator projection
+    scaled at the reference latitude, x east and CARLA's y south."""
+    r = EARTH_RADIUS_EQUATOR_M
+    scale = math.cos(math.radians(lat_ref))
+    mx = scale * math.radians(lon_ref) * r + x_carla
+    my = scale * r * math.log(math.tan(math.radians(90.0 + lat_ref) / 2.0)) - y_carla
+    lon = math.degrees(mx / (r * scale))
+    lat = 2.0 * math.degrees(math.atan(math.exp(my / (r * scale)))) - 90.0
+    return lat, lon, z
+
+
+def yaw_to_compass(yaw_rad: float) -> float:
+    """Yaw (radians CCW from east) to CARLA's IMU compass (radians clockwise from north,
+    [0, 2 pi)): north 0, east pi/2."""
+    return (math.pi / 2.0 - yaw_rad) % _TWO_PI
 
 
 def world_to_ego(

@@ -12,7 +12,8 @@ How it draws (all in numpy + cv2, no GPU):
    ``cv2.fillConvexPoly``; inside a box group faces do not overlap (convex, back-culled).
 
 Camera frame: x right, y down, z forward; the camera sits ``mount_x_m`` ahead of the ego
-centre at ``mount_z_m`` height, level with the ground, looking along the ego's yaw.
+centre (``mount_y_m`` to its left) at ``mount_z_m`` height, looking along the ego's yaw
+turned by ``yaw_deg`` and tilted by ``pitch_deg`` (TransFuser's camera: level, ahead).
 """
 
 from __future__ import annotations
@@ -79,13 +80,30 @@ def camera_pose(snapshot: Snapshot, config: CameraConfig) -> tuple[FloatArray, f
     c, s = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
     x = float(ego.position[0]) + config.mount_x_m * c
     y = float(ego.position[1]) + config.mount_x_m * s
-    return np.array([x, y, config.mount_z_m]), float(ego.yaw_rad)
+    if config.mount_y_m:
+        x, y = x - config.mount_y_m * s, y + config.mount_y_m * c
+    yaw = float(ego.yaw_rad)
+    if config.yaw_deg:
+        yaw += math.radians(config.yaw_deg)
+    return np.array([x, y, config.mount_z_m]), yaw
 
 
-def world_to_camera_matrix(yaw: float) -> FloatArray:
-    """Rotation (3, 3) whose rows are the camera's right, down and forward axes in the world."""
+def world_to_camera_matrix(yaw: float, pitch: float = 0.0) -> FloatArray:
+    """Rotation (3, 3) whose rows are the camera's right, down and forward axes in the
+    world, for a camera turned ``yaw`` [rad] and tilted ``pitch`` [rad] (positive: up)."""
     c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[s, -c, 0.0], [0.0, 0.0, -1.0], [c, s, 0.0]])
+    if not pitch:
+        return np.array([[s, -c, 0.0], [0.0, 0.0, -1.0], [c, s, 0.0]])
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    return np.array([[s, -c, 0.0], [sp * c, sp * s, -cp], [cp * c, cp * s, sp]])
+
+
+def horizon_row(config: CameraConfig) -> float:
+    """The output row [px] where the level horizon images (pitch up moves it down)."""
+    row = config.principal_px[1]
+    if config.pitch_deg:
+        row += config.focal_px * math.tan(math.radians(config.pitch_deg))
+    return row
 
 
 def intrinsics(config: CameraConfig) -> FloatArray:
@@ -98,7 +116,7 @@ def intrinsics(config: CameraConfig) -> FloatArray:
 @functools.lru_cache(maxsize=8)
 def _sky(config: CameraConfig) -> UInt8Array:
     n = config.output_px
-    horizon = config.principal_px[1]
+    horizon = horizon_row(config)
     t = np.clip(np.arange(n) / max(horizon, 1.0), 0.0, 1.0)[:, None]
     rows = SKY_TOP * (1.0 - t) + SKY_HORIZON * t
     return np.ascontiguousarray(np.broadcast_to(rows[:, None, :], (n, n, 3))).astype(np.uint8)
@@ -127,12 +145,19 @@ def _ground(img: UInt8Array, scene: StaticScene, cam: FloatArray, yaw: float,
     """Far ground (beyond FAR_BAND_M) from the town raster (half resolution when that is
     still >= MIN_FAR_PPM), near ground from the 10 px/m tile around the camera."""
     ground = scene.ground
-    rot = world_to_camera_matrix(yaw)
+    pitch = math.radians(config.pitch_deg)
+    rot = world_to_camera_matrix(yaw, pitch)
     proj = intrinsics(config) @ np.column_stack([rot[:, 0], rot[:, 1], -rot @ cam])
     n = config.output_px
-    horizon = config.principal_px[1]
+    horizon = horizon_row(config)
     first = min(n, max(0, math.floor(horizon) + 1))
-    split = min(n, max(first, math.ceil(horizon + config.focal_px * cam[2] / FAR_BAND_M)))
+    if pitch:  # the row of the ground FAR_BAND_M ahead
+        down = math.sin(pitch) * FAR_BAND_M + math.cos(pitch) * cam[2]
+        ahead = max(math.cos(pitch) * FAR_BAND_M - math.sin(pitch) * cam[2], 1e-6)
+        far_row = config.principal_px[1] + config.focal_px * down / ahead
+    else:
+        far_row = horizon + config.focal_px * cam[2] / FAR_BAND_M
+    split = min(n, max(first, math.ceil(far_row)))
     if ground.pixels_per_m / 2.0 >= MIN_FAR_PPM:
         _warp_band(img, ground.rgb_half, ground.pixels_per_m / 2.0, ground.origin, proj,
                    (first, split))
@@ -145,23 +170,28 @@ def _ground(img: UInt8Array, scene: StaticScene, cam: FloatArray, yaw: float,
 @dataclass(frozen=True, slots=True)
 class _View:
     """The camera for culling: position cam (3,) [m], yaw [rad], tan of the half
-    horizontal field of view of the output, draw distance [m], focal length [output px]."""
+    horizontal field of view of the output, draw distance [m], focal length [output px];
+    a tilted camera (``level`` False) culls by distance only."""
 
     cam: FloatArray
     yaw: float
     tan_half: float
     draw_m: float
     focal_px: float
+    level: bool = True
 
     @staticmethod
     def of(cam: FloatArray, yaw: float, config: CameraConfig) -> _View:
         cu = config.principal_px[0]
         half = max(cu + 0.5, config.output_px - 0.5 - cu) / config.focal_px
-        return _View(cam, yaw, half, config.draw_distance_m, config.focal_px)
+        return _View(cam, yaw, half, config.draw_distance_m, config.focal_px,
+                     not config.pitch_deg)
 
     def sees(self, centre: FloatArray, radius: FloatArray) -> npt.NDArray[np.bool_]:
         """Which objects (centres (N, 2), bounding radii (N,) [m]) may be in view."""
         rel = centre - self.cam[:2]
+        if not self.level:
+            return np.hypot(rel[:, 0], rel[:, 1]) < self.draw_m + radius
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         z = rel[:, 0] * c + rel[:, 1] * s
         x = rel[:, 0] * s - rel[:, 1] * c
@@ -316,7 +346,7 @@ def _project(quads: FloatArray, cam: FloatArray, yaw: float, config: CameraConfi
     """Quads (F, 4, 3) world -> face indices (P,) and their int32 fixed-point pixel
     polygons (P entries, (K, 2) each) of the faces that reach the image; faces crossing
     the near plane are clipped."""
-    pc = (quads - cam) @ world_to_camera_matrix(yaw).T
+    pc = (quads - cam) @ world_to_camera_matrix(yaw, math.radians(config.pitch_deg)).T
     f = config.focal_px
     cu, cv = config.principal_px
     near = config.near_m

@@ -61,8 +61,12 @@ class CameraConfig:
     ``hfov_deg`` and the principal point at its centre; the output is the
     ``crop_px`` x ``crop_px`` window at (``crop_top_px``, ``crop_left_px``), rendered
     directly at ``output_px`` x ``output_px`` (the crop scaled by output_px / crop_px).
-    Mount in the ego frame [m]: ``mount_x_m`` forward of the centre, ``mount_z_m`` above
-    ground. ``draw_distance_m`` culls objects; ``ground_far_m`` limits the ground raster.
+    Mount in the ego frame [m]: ``mount_x_m`` forward of the centre, ``mount_y_m`` to its
+    left, ``mount_z_m`` above ground, turned ``yaw_deg`` from the ego's heading
+    (counter-clockwise) and tilted ``pitch_deg`` (positive: up). A crop window either lies
+    inside the sensor image or holds all of it (negative offsets: a square render that
+    covers a wide or tall sensor, which a caller then cuts to the sensor's rectangle).
+    ``draw_distance_m`` culls objects.
     """
 
     width_px: int = CAMERA_WIDTH_PX
@@ -76,6 +80,9 @@ class CameraConfig:
     output_px: int = CROP_PX
     draw_distance_m: float = 90.0
     near_m: float = 0.1
+    mount_y_m: float = 0.0
+    yaw_deg: float = 0.0
+    pitch_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.hfov_deg < 180.0:
@@ -83,10 +90,16 @@ class CameraConfig:
         if not 8 <= self.output_px <= MAX_SENSOR_PX or not 8 <= self.crop_px <= MAX_SENSOR_PX:
             raise ValueError(f"camera output_px {self.output_px} and crop_px {self.crop_px} "
                              f"must lie in 8..{MAX_SENSOR_PX}")
-        if (self.crop_top_px < 0 or self.crop_left_px < 0
-                or self.crop_top_px + self.crop_px > self.height_px
-                or self.crop_left_px + self.crop_px > self.width_px):
-            raise ValueError("the crop window must lie inside the sensor image")
+        inside = (self.crop_top_px >= 0 and self.crop_left_px >= 0
+                  and self.crop_top_px + self.crop_px <= self.height_px
+                  and self.crop_left_px + self.crop_px <= self.width_px)
+        holds = (self.crop_top_px <= 0 and self.crop_left_px <= 0
+                 and self.crop_top_px + self.crop_px >= self.height_px
+                 and self.crop_left_px + self.crop_px >= self.width_px)
+        if not (inside or holds):
+            raise ValueError("the crop window must lie inside the sensor image or hold it")
+        if not -80.0 <= self.pitch_deg <= 80.0:
+            raise ValueError(f"camera pitch {self.pitch_deg} deg outside [-80, 80]")
         if self.mount_z_m <= 0.0 or self.near_m <= 0.0 or self.draw_distance_m <= self.near_m:
             raise ValueError("mount_z_m, near_m must be positive and draw_distance_m > near_m")
 

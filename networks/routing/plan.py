@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,14 +71,18 @@ PLAN_SAMPLE_M = 50.0  # Leaderboard 1.0 AutonomousAgent.set_global_plan: downsam
 def downsample_indices(route: DenseRoute, sample_m: float = PLAN_SAMPLE_M) -> IntArray:
     """Dense-route indices of the global plan an agent receives, as the Leaderboard's
     ``downsample_route`` picks them (the expert's far node and the learned agent's target
-    point both come from it). Walking the route, a point is kept when its command is a
-    lane change; else when its command differs from the previous point's and that one was
-    no lane change (so the point where a lane change ends is not kept); else when more than
-    ``sample_m`` metres were travelled since the last kept point; else when it is the last
-    point. Every kept point resets the distance, and the step onto a kept point is not
-    counted."""
-    commands = route.commands.tolist()
-    points = route.points
+    point both come from it); see :func:`downsample_plan`."""
+    return downsample_plan(route.points, route.commands.tolist(), sample_m)
+
+
+def downsample_plan(points: FloatArray, commands: Sequence[int],
+                    sample_m: float = PLAN_SAMPLE_M) -> IntArray:
+    """Indices kept of a plan of points (N, 2+) [m] and their RoadOption values. Walking
+    the plan, a point is kept when its command is a lane change; else when its command
+    differs from the previous point's and that one was no lane change (so the point where a
+    lane change ends is not kept); else when more than ``sample_m`` metres were travelled
+    since the last kept point; else when it is the last point. Every kept point resets the
+    distance, and the step onto a kept point is not counted."""
     keep: list[int] = []
     previous: int | None = None
     travelled = 0.0

@@ -26,11 +26,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--agent",
                         help="'expert', 'baseline:constant-throttle' (straight ahead at a "
                              "fixed throttle, a floor for learned agents), the path of a "
-                             "training checkpoint (.pt), or your own agent class as "
-                             "MODULE:CLASS or FILE.py:CLASS (see the README's 'Your own "
-                             "agent')")
+                             "training checkpoint (.pt), your own agent class as "
+                             "MODULE:CLASS or FILE.py:CLASS, or a CARLA Leaderboard 1.0 "
+                             "agent as leaderboard:FILE.py[:CLASS] (see the README's 'Your "
+                             "own agent')")
     parser.add_argument("--agent-config", default=None, metavar="FILE",
-                        help="a file your agent class is built with: CLASS(FILE)")
+                        help="a file your agent class is built with: CLASS(FILE); a "
+                             "Leaderboard agent's path_to_conf_file")
     parser.add_argument("--routes", type=Path, help="route file (CARLA XML)")
     parser.add_argument("--town", default=None,
                         help="run every route on this town instead of the one the file names "

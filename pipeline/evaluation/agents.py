@@ -1,9 +1,10 @@
 """Agents by spec: the expert, a baseline, a training checkpoint, or your own class.
 
 A spec is ``"expert"``, ``"baseline:NAME"``, the path of a checkpoint (``.pt``),
-``"package.module:ClassName"`` or ``"path/to/file.py:ClassName"``. A class of your own is
-built as ``ClassName(config)`` with the ``--agent-config`` path, or ``ClassName()``
-without one, and must follow :class:`model.agents.Agent`: ``privileged`` and
+``"package.module:ClassName"``, ``"path/to/file.py:ClassName"`` or a CARLA Leaderboard
+agent, ``"leaderboard:path/to/agent.py[:ClassName]"`` (:mod:`pipeline.leaderboard`).
+A class of your own is built as ``ClassName(config)`` with the ``--agent-config`` path,
+or ``ClassName()`` without one, and must follow :class:`model.agents.Agent`: ``privileged`` and
 ``needs_sensors`` flags, ``reset(route, rng)`` per route, ``act(observation) -> Control``
 per tick. Its exceptions become :class:`AgentError` (the run is recorded as
 ``failed_agent`` with the exception's type and message), never a dead batch.
@@ -26,6 +27,7 @@ from sumo_bridge.snapshot import Control
 
 EXPERT = "expert"
 BASELINE_PREFIX = "baseline:"
+LEADERBOARD_PREFIX = "leaderboard:"
 
 
 class AgentSpecError(PipelineError):
@@ -37,7 +39,12 @@ class AgentError(PipelineError):
 
 
 def is_plugin(spec: str) -> bool:
+    """A class of the user's own (MODULE:CLASS, FILE.py:CLASS or a Leaderboard agent)."""
     return ":" in spec and not spec.startswith(BASELINE_PREFIX)
+
+
+def is_leaderboard(spec: Any) -> bool:
+    return isinstance(spec, str) and spec.startswith(LEADERBOARD_PREFIX)
 
 
 def is_checkpoint(spec: Any) -> bool:
@@ -52,7 +59,15 @@ def check_spec(spec: Any, config: str | None = None) -> None:
         return
     if not spec.startswith(BASELINE_PREFIX) and not is_plugin(spec) and not Path(spec).is_file():
         raise CheckpointError(f"agent must be 'expert', '{BASELINE_PREFIX}NAME', a checkpoint "
-                              f"file or MODULE:CLASS / FILE.py:CLASS; {spec} not found")
+                              f"file, MODULE:CLASS / FILE.py:CLASS or "
+                              f"{LEADERBOARD_PREFIX}FILE.py; {spec} not found")
+    if config is not None and not Path(config).is_file():
+        raise AgentSpecError(f"agent {spec}: --agent-config {config} not found")
+    if is_leaderboard(spec):
+        from pipeline.leaderboard.adapter import check
+
+        check(spec)  # without importing it: the Leaderboard builds agents per route
+        return
     make_agent(spec, config)
 
 
@@ -68,6 +83,10 @@ def make_agent(spec: Any, config: str | None = None) -> Any:
         from model.baselines import make_baseline
 
         return make_baseline(spec[len(BASELINE_PREFIX):])
+    if is_leaderboard(spec):
+        from pipeline.leaderboard.adapter import LeaderboardAgent
+
+        return LeaderboardAgent(spec, config)
     if is_plugin(spec):
         return GuardedAgent(_build(spec, config))
     from model.agent import load_agent
@@ -77,7 +96,7 @@ def make_agent(spec: Any, config: str | None = None) -> Any:
 
 def _build(spec: str, config: str | None) -> Any:
     target, _, name = spec.rpartition(":")
-    cls = getattr(_module(target, spec), name, None)
+    cls = getattr(load_module(target, spec), name, None)
     if not isinstance(cls, type):
         raise AgentSpecError(f"agent {spec}: {target} has no class {name!r}")
     if config is not None and not Path(config).is_file():
@@ -94,7 +113,9 @@ def _build(spec: str, config: str | None) -> Any:
     return agent
 
 
-def _module(target: str, spec: str) -> Any:
+def load_module(target: str, spec: str) -> Any:
+    """The module a spec's target names: a .py file (loaded once per process) or an
+    importable module; failures are one-line AgentSpecErrors."""
     if target.endswith(".py"):
         path = Path(target).resolve()
         if not path.is_file():

@@ -197,15 +197,33 @@ def spec_to_record(spec: RouteSpec, net_offset: tuple[float, float]) -> RouteRec
 @functools.lru_cache(maxsize=64)
 def net_offset_of(net_path: str) -> tuple[float, float]:
     """The ``netOffset`` of a SUMO net file's ``<location>`` element (read from its head)."""
+    match = re.search(r'netOffset="([-0-9.eE+]+),([-0-9.eE+]+)"', _location_of(net_path))
+    if match is None:
+        raise RouteError(f"{net_path}: no <location netOffset=...> in the net file")
+    return float(match.group(1)), float(match.group(2))
+
+
+def georeference_of(net_path: str) -> tuple[float, float]:
+    """The GPS reference (lat_0, lon_0) [deg] of a net's ``projParameter``, which netconvert
+    keeps from an OpenDRIVE file's geoReference; (0, 0) where it names none, as CARLA's own
+    towns have it (the Leaderboard converts the route and the GNSS around it)."""
+    location = _location_of(net_path)
+    refs = []
+    for key in ("lat_0", "lon_0"):
+        match = re.search(r'projParameter="[^"]*\+' + key + r"=([-0-9.eE+]+)", location)
+        refs.append(float(match.group(1)) if match else 0.0)
+    return refs[0], refs[1]
+
+
+def _location_of(net_path: str) -> str:
+    """The ``<location .../>`` element in the head of a SUMO net file ("" if none)."""
     try:
         with open(net_path, "rb") as fh:
             head = fh.read(NET_OFFSET_HEAD_BYTES).decode("utf-8", errors="replace")
     except OSError as exc:
         raise RouteError(f"{net_path}: cannot read net file ({exc.strerror})") from None
-    match = re.search(r'<location[^>]*netOffset="([-0-9.eE+]+),([-0-9.eE+]+)"', head)
-    if match is None:
-        raise RouteError(f"{net_path}: no <location netOffset=...> in the net file")
-    return float(match.group(1)), float(match.group(2))
+    match = re.search(r"<location[^>]*>", head)
+    return match.group(0) if match else ""
 
 
 def offsets_from(nets: Mapping[str, str | os.PathLike[str]] | None) -> NetOffsetFn:
