@@ -35,13 +35,17 @@ class RolloutConfig:
     density; scenario_rate_per_km scenario actors per km of route; max_time_s None = the
     Leaderboard timeout (observers may end a route sooner); actor_regions: each tick read
     only the actors that the agent, observers and sensors say they look at (see
-    :func:`snapshot_interest`)."""
+    :func:`snapshot_interest`). scenario_file: a Leaderboard 1.0 scenario JSON whose
+    triggers on the route place the scenario actors instead of the rate; scenario_town the
+    town it is read for (None: the route's own; an imported CARLA town reads CARLA's name)."""
 
     vehicles: int | None = None
     pedestrians: int = 40
     scenario_rate_per_km: float = 1.0
     max_time_s: float | None = None
     actor_regions: bool = True  # False: read every actor every tick (what regions must match)
+    scenario_file: str | None = None
+    scenario_town: str | None = None
 
     def __post_init__(self) -> None:
         if self.vehicles is not None and self.vehicles < 0:
@@ -65,6 +69,7 @@ class RolloutResult:
     end_reason: str
     wall_s: float
     extra: dict[str, float] = field(default_factory=dict)
+    scenarios: tuple[dict[str, Any], ...] = ()  # a scenario file's triggers on the route
 
 
 class SensorSource(Protocol):
@@ -114,6 +119,7 @@ class Rollout:
         self._observation: AgentInput | None = None
         self._agent_reset = False
         self._traffic: dict[str, float] = {}
+        self.scenarios: list[dict[str, Any]] = []  # a scenario file's triggers on the route
 
     def __enter__(self) -> Rollout:
         try:
@@ -142,7 +148,10 @@ class Rollout:
         self.geometry = self._session.geometry
         self.snapshot = self._session.add_ego(
             route.lane_ids[0], _start_offset(route, self.geometry), route.edges)
-        if config.scenario_rate_per_km > 0:
+        if config.scenario_file is not None:
+            self.scenarios = self._file_scenarios(config.scenario_file,
+                                                  config.scenario_town or route.spec.town)
+        elif config.scenario_rate_per_km > 0:
             self._session.add_scenarios(
                 route.points, route.lane_ids, config.scenario_rate_per_km,
                 np.random.default_rng([seed, 1, _stable_hash(route.spec.route_id)]))
@@ -160,6 +169,25 @@ class Rollout:
         self._interest = snapshot_interest(readers) if config.actor_regions else None
         if self.snapshot.time_s >= self.max_time_s:
             self.end_reason = "route_timeout"
+
+    def _file_scenarios(self, path: str, town: str) -> list[dict[str, Any]]:
+        """Place the scenario file's actors for this route; the report of its triggers."""
+        from networks.registry import town_files
+        from pipeline.leaderboard.scenarios import load_scenarios, scenario_sites
+        from pipeline.routes.leaderboard import net_offset_of
+
+        offset = net_offset_of(str(town_files(self.route.spec.town).net_path))
+        placements = scenario_sites(load_scenarios(path).get(town, ()), self.route,
+                                    self.geometry, offset)
+        sites = tuple(sorted((site for _, site in placements if site is not None),
+                             key=lambda site: site.route_s_m))
+        placed = {id(site) for site in self._session.add_scenario_sites(self.route.points,
+                                                                        sites)}
+        for entry, site in placements:
+            if site is not None and id(site) not in placed:
+                entry["skipped"] = "the town has no walkways for a jaywalker"
+                del entry["kind"], entry["site_s_m"]
+        return [entry for entry, _ in placements]
 
     @property
     def done(self) -> bool:
@@ -200,7 +228,7 @@ class Rollout:
                              ticks=self.snapshot.tick, sim_time_s=self.snapshot.time_s,
                              end_reason=self.end_reason or "route_timeout",
                              wall_s=time.perf_counter() - self._started,
-                             extra=dict(self._traffic))
+                             extra=dict(self._traffic), scenarios=tuple(self.scenarios))
 
     def close(self) -> None:
         """Tell the agent the route is over (its optional ``destroy``) and end the session."""

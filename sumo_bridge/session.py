@@ -421,7 +421,17 @@ class Session:
             kinds = tuple(k for k in kinds if k is not ScenarioKind.JAYWALKER)
         sites = plan_scenarios(np.asarray(route_points, dtype=np.float64),
                                tuple(route_lane_ids), self.geometry, rate_per_km, rng, kinds)
+        return self.add_scenario_sites(route_points, sites)
+
+    def add_scenario_sites(self, route_points: np.ndarray, sites: tuple[ScenarioSite, ...]
+                           ) -> tuple[ScenarioSite, ...]:
+        """Run the given scenario sites (a scenario file's triggers) from the next tick on;
+        returns those placed: all but jaywalkers in a town without walkways."""
+        if self._ego is None:
+            raise EgoPlacementError("add the ego before its scenarios")
         walk = self.traffic.walkways.ids
+        if not walk:
+            sites = tuple(site for site in sites if site.kind is not ScenarioKind.JAYWALKER)
         self.scenarios = ScenarioDirector(sites, route_points, self._reader, self._ego_route[0],
                                           walk[0] if walk else self._ego_route[0],
                                           self.config.step_s)

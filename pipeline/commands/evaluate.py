@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,6 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--pedestrians", type=int, default=40, help="walkers (default 40)")
     parser.add_argument("--scenario-rate", type=float, default=None,
                         help="scenario actors per km of route (default: the rollout's)")
+    parser.add_argument("--scenarios", type=Path, default=None, metavar="FILE.json",
+                        help="a Leaderboard 1.0 scenario file: its trigger points on each "
+                             "route place the scenario actors (instead of --scenario-rate); "
+                             "each record lists the triggers met and what they became")
     parser.add_argument("--video", action="store_true",
                         help="also write OUT/videos/*.mp4 of camera + top-down view")
     parser.add_argument("--export-sumo", action="store_true",
@@ -72,6 +79,30 @@ def _blocked_text(what: dict | None) -> str:
             "for 180 s")
 
 
+def _scenario_fields(args: argparse.Namespace) -> tuple[str, str | None]:
+    """RolloutConfig fields of --scenarios: the file, checked now, and with --town the town
+    the route file names (whose entries an imported CARLA town reads)."""
+    from pipeline.leaderboard.scenarios import load_scenarios
+    from pipeline.routes.leaderboard import read_route_xml
+
+    if args.scenario_rate is not None:
+        raise ValueError("give --scenarios or --scenario-rate, not both")
+    path = args.scenarios.resolve()
+    towns = load_scenarios(str(path))
+    named = None
+    if args.town is not None and args.routes is not None and args.routes.is_file():
+        file_towns = sorted({r.town for r in read_route_xml(args.routes)})
+        if len(file_towns) > 1:
+            raise ValueError(f"--scenarios with --town needs routes of one town; "
+                             f"{args.routes} names {', '.join(file_towns)}")
+        named = file_towns[0] if file_towns else None
+    town = named or args.town
+    if town is not None and town not in towns:
+        log.warning("%s has no scenarios for %s (it has %s)", args.scenarios, town,
+                    ", ".join(sorted(towns)) or "none")
+    return str(path), named
+
+
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -86,6 +117,9 @@ def _run(args: argparse.Namespace) -> int:
         rollout = RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians)
         if args.scenario_rate is not None:
             rollout = replace(rollout, scenario_rate_per_km=args.scenario_rate)
+        if args.scenarios is not None:
+            scenario_file, scenario_town = _scenario_fields(args)
+            rollout = replace(rollout, scenario_file=scenario_file, scenario_town=scenario_town)
         summary = evaluate_routes(
             args.agent, args.routes, out=args.out, agent_config=args.agent_config,
             seeds=tuple(args.seeds),

@@ -117,7 +117,9 @@ def evaluate_routes(
     run: dict[str, Any] = {
         "format": RECORD_FORMAT, "agent": name, "routes": str(routes), "town": town,
         "routes_sha1": hashlib.sha1(Path(routes).read_bytes()).hexdigest(),
-        "rollout": dataclasses.asdict(rollout)}
+        # fields added later appear only when set: earlier evaluations still resume
+        "rollout": {k: v for k, v in dataclasses.asdict(rollout).items()
+                    if v is not None or k not in LATER_ROLLOUT_FIELDS}}
     if agent_config is not None:
         run["agent_config"] = str(agent_config)
     tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo,
@@ -173,6 +175,9 @@ def finished_keys(records_dir: Path) -> set[str]:
         if record_problem(record) is None and record["status"] not in RETRY_STATUSES:
             keys.add(path.stem)
     return keys
+
+
+LATER_ROLLOUT_FIELDS = ("scenario_file", "scenario_town")
 
 
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
@@ -321,6 +326,7 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
         "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,
         "sim_time_s": result.sim_time_s, "wall_s": result.wall_s,
         "traffic": {k: int(v) for k, v in sorted(result.extra.items())},
+        **({"scenarios": list(result.scenarios)} if rollout.scenario_file else {}),
         "events": [e.to_dict() for e in outcome.events],
         "path": [[round(float(x), 2), round(float(y), 2)]
                  for x, y in outcome.path[::PATH_EVERY_TICKS]],
