@@ -178,6 +178,21 @@ class RouteMonitor:
                 return event.kind.value
         return ""
 
+    @property
+    def progress_pct(self) -> float:
+        """Route completion so far [%]."""
+        return self._progress.completion_pct
+
+    @property
+    def events(self) -> tuple[InfractionEvent, ...]:
+        """The events so far (those a criterion reports only at the end not yet)."""
+        return tuple(self._events)
+
+    @property
+    def outside_m(self) -> float:
+        """Route progress made outside the route's lanes so far [m]."""
+        return self._outside[0].outside_m if self._outside else 0.0
+
     def outcome(self) -> RouteOutcome:
         """Finish the criteria (once) and return the route's result."""
         events = list(self._events)
