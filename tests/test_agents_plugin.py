@@ -141,3 +141,64 @@ def test_a_rollout_stepped_by_hand_matches_the_agent_loop() -> None:
     assert [tuple(p) for p in stepped.outcome().path] == [tuple(p) for p in looped.outcome().path]
     with pytest.raises(RuntimeError, match="over"):
         rollout.step(agent.act(rollout.observation))
+
+
+def _collect(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pipeline", "collect", *args, "--vehicles",
+                           "10", "--pedestrians", "5", "--scenario-rate", "0"],
+                          cwd=REPO, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.sumo
+def test_your_privileged_agent_collects_a_dataset(routes: Path, tmp_path: Path) -> None:
+    """The README's agent records a dataset: it states no target point or command, so
+    those labels come from the route as the learned agent's planner has them."""
+    import numpy as np
+
+    from tests.conftest import shard_arrays
+
+    agent = _readme_agent(tmp_path)
+    done = _collect("--agent", f"{agent}:FollowRoute", "--routes", str(routes), "--out",
+                    str(tmp_path / "data"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    manifest = json.loads((tmp_path / "data" / "manifest.json").read_text())
+    assert manifest["config"]["agent"] == f"{agent}:FollowRoute"
+    arrays = shard_arrays(tmp_path / "data")
+    assert arrays, "no shard written"
+    for shard in arrays.values():
+        assert np.all(shard["throttle"] <= 0.5)  # its own controls, not the expert's
+        assert np.all(np.isin(shard["command"], [1, 2, 3, 4, 5, 6]))
+        ahead = shard["target_point"][:, 0]
+        assert np.all(ahead > -5.0) and np.median(ahead) > 2.0  # ahead of the ego
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("baseline:constant-throttle", "collect needs a privileged agent"),
+    ("{agent}:Blind", "has privileged = False"),
+])
+def test_collect_refuses_agents_that_do_not_see_the_world(routes: Path, tmp_path: Path,
+                                                         spec: str, message: str) -> None:
+    agent = tmp_path / "blind.py"
+    agent.write_text("class Blind:\n    privileged, needs_sensors = False, True\n"
+                     "    def reset(self, route, rng): pass\n"
+                     "    def act(self, observation): pass\n")
+    done = _collect("--agent", spec.format(agent=agent), "--routes", str(routes), "--out",
+                    str(tmp_path / "data"))
+    assert done.returncode != 0 and message in done.stderr
+    assert "Traceback" not in done.stderr and not (tmp_path / "data").exists()
+
+
+def test_a_study_takes_your_privileged_agent_as_its_teacher(tmp_path: Path) -> None:
+    from pipeline.study.run import _to_raw, load_study_config
+
+    agent = _readme_agent(tmp_path)
+    override = tmp_path / "study.yaml"
+    override.write_text(f"teacher: {agent}:FollowRoute\n")
+    config = load_study_config("smoke", override)
+    assert config.teacher == f"{agent}:FollowRoute"
+    assert _to_raw(config)["teacher"] == config.teacher  # study.yaml says who taught
+    done = subprocess.run([sys.executable, "-m", "pipeline", "study", "--agent",
+                           "baseline:constant-throttle", "--out", str(tmp_path / "study")],
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0 and "collect needs a privileged agent" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "study").exists()

@@ -13,7 +13,8 @@ from pipeline.rollout import RolloutConfig
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "collect", help="collect an expert dataset",
-        description="Drive the privileged expert along routes through background traffic and "
+        description="Drive the privileged expert (or your own privileged agent, --agent) along "
+        "routes through background traffic and "
         "scenario actors, recording camera, LiDAR BEV, measurements and waypoint labels at 2 Hz. "
         "Without --routes a small route set is generated per town. One route = one shard.",
     )
@@ -55,6 +56,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "viewpoint shifted up to 3 m sideways and turned up to 20 deg, "
                         "with labels leading back to the expert's path: recovery examples "
                         "for the student (default 0, the paper's data)")
+    p.add_argument("--agent", default="expert",
+                   help="the privileged agent that drives: 'expert' (default) or your own "
+                        "class as MODULE:CLASS or FILE.py:CLASS with privileged = True "
+                        "(see the README's 'Your own agent'); target point and command labels "
+                        "are its target_point_world and command, else the route's")
+    p.add_argument("--agent-config", default=None, metavar="FILE",
+                   help="a file your agent class is built with: CLASS(FILE)")
     p.add_argument("--resume", action="store_true", help="continue a killed collection in --out")
     p.set_defaults(handler=_run)
 
@@ -73,7 +81,8 @@ def _run(args: argparse.Namespace) -> int:
         target_frames=args.frames,
         image_px=image_px if args.image_px is None else args.image_px,
         bev_px=bev_px if args.bev_px is None else args.bev_px, shift_views=args.shift_views,
-        backend=args.backend, address=args.address,
+        backend=args.backend, address=args.address, agent=args.agent,
+        agent_config=args.agent_config,
         rollout=RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
                               scenario_rate_per_km=args.scenario_rate),
     )

@@ -25,6 +25,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch", type=int, default=None, metavar="N",
                    help="routes each evaluation worker drives side by side with a checkpoint, "
                    "its network run once for all (default: the scale's, 8)")
+    p.add_argument("--agent", default=None, metavar="SPEC",
+                   help="the privileged teacher that collects the data and drives the expert "
+                        "row: 'expert' (default) or your own class, MODULE:CLASS or "
+                        "FILE.py:CLASS with privileged = True (see the README's 'Your own "
+                        "agent')")
+    p.add_argument("--agent-config", default=None, metavar="FILE",
+                   help="a file the teacher class is built with: CLASS(FILE)")
     p.add_argument("--backend", choices=["local", "ray"], default="local",
                    help="where collection and evaluation run (default: local processes)")
     p.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
@@ -37,6 +44,12 @@ def _run(args: argparse.Namespace) -> int:
     from pipeline.study.run import load_study_config, run_study
 
     config = load_study_config(args.scale, args.config)
+    if args.agent is not None or args.agent_config is not None:
+        from pipeline.data.collect import check_collector
+
+        config = replace(config, teacher=args.agent or config.teacher,
+                         teacher_config=args.agent_config)
+        check_collector(config.teacher, config.teacher_config)
     config = replace(config, backend=args.backend, address=args.address,
                      workers=config.workers if args.workers is None else args.workers,
                      eval_batch=config.eval_batch if args.batch is None else args.batch)

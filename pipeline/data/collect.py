@@ -75,6 +75,8 @@ class CollectConfig:
     shift_views: float = 0.0
     backend: str = "local"
     address: str | None = None
+    agent: str = "expert"  # a privileged agent's spec (pipeline.evaluation.agents)
+    agent_config: str | None = None
 
     def __post_init__(self) -> None:
         if self.backend not in ("local", "ray"):
@@ -95,6 +97,22 @@ class CollectConfig:
         check_sensor_sizes(self.image_px, self.bev_px)
         if not 0.0 <= self.shift_views <= 1.0:
             raise ValueError(f"shift_views is a share of frames in [0, 1], got {self.shift_views}")
+        if self.agent != "expert":
+            check_collector(self.agent, self.agent_config)
+
+
+def check_collector(spec: str, config: str | None) -> None:
+    """PipelineError unless ``spec`` builds a privileged agent: labels come from the world,
+    so a dataset is recorded by an agent that sees it (the expert, or your own)."""
+    from pipeline.evaluation.agents import check_spec, is_checkpoint, make_agent
+
+    if is_checkpoint(spec) or spec.startswith("baseline:") or spec.startswith("leaderboard:"):
+        raise DatasetError(f"collect needs a privileged agent (the expert or a class of your "
+                           f"own with privileged = True); {spec} is not one")
+    check_spec(spec, config)
+    if not getattr(make_agent(spec, config), "privileged", False):
+        raise DatasetError(f"collect needs a privileged agent: {spec} has privileged = False "
+                           "(it would see only sensors, and labels come from the world)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,7 +149,11 @@ class Recorder:
     def __init__(self, expert: Any, rig: Any, rng: np.random.Generator,
                  shift_views: float = 0.0, view_rng: np.random.Generator | None = None
                  ) -> None:
-        self.expert, self.rig, self.rng = expert, rig, rng
+        # the target point and command labels: the agent's own (the expert's far node), or
+        # for an agent without them the learned agent's planner over the route
+        self.expert: Any = (expert if hasattr(expert, "target_point_world")
+                            and hasattr(expert, "command") else None)
+        self.rig, self.rng = rig, rng
         self.shift_views = shift_views
         self.view_rng = view_rng or np.random.default_rng(0)
         self.frames: dict[str, list[Any]] = {k: [] for k in shards.SHARD_KEYS if k != "waypoints"}
@@ -141,6 +163,8 @@ class Recorder:
 
     def on_start(self, route: DenseRoute, geometry: MapGeometry, first: Snapshot) -> None:
         self._geometry, self._previous = geometry, first
+        if self.expert is None:
+            self.expert = RouteLabels(route)
 
     def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
         """What the sensors see on a recorded tick and the LiDAR on the tick before it
@@ -156,6 +180,8 @@ class Recorder:
 
     def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
         previous, self._previous = self._previous, snapshot
+        if isinstance(self.expert, RouteLabels) and snapshot.ego is not None:
+            self.expert.update(snapshot.ego.position)
         if snapshot.tick % RECORD_EVERY_TICKS or snapshot.ego is None or previous is None:
             return None
         assert self._geometry is not None
@@ -480,6 +506,27 @@ def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
     yield from zip(todo, results, strict=True)
 
 
+class RouteLabels:
+    """Target point and command labels from the route alone, as the learned agent gets
+    them (sensors.rig: TransFuser's RoutePlanner(4 m, 50 m) over the global plan), for a
+    collecting agent that does not state its own."""
+
+    def __init__(self, route: DenseRoute) -> None:
+        from networks.routing.plan import RoadOption, RoutePlanner, downsample_indices
+        from sensors.rig import AGENT_PLANNER_MAX_M, AGENT_PLANNER_MIN_M
+
+        self._route, self._plan = route, downsample_indices(route)
+        self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
+                                     AGENT_PLANNER_MAX_M)
+        self._option = RoadOption
+        self.update(route.points[0])
+
+    def update(self, position: Any) -> None:
+        k = int(self._plan[self._planner.step(np.asarray(position, dtype=np.float64))])
+        self.target_point_world = self._route.points[k]
+        self.command = self._option(int(self._route.commands[k]))
+
+
 def collect_route(job: Job, config: CollectConfig, out: Path) -> shards.ShardInfo:
     """Plan, drive and record one route; write its shard. Runs in a worker process."""
     from networks.routing.planner import plan_route
@@ -489,7 +536,12 @@ def collect_route(job: Job, config: CollectConfig, out: Path) -> shards.ShardInf
     from sensors.rig import SensorRig
 
     route = plan_route(job.spec)
-    expert = ExpertAgent()
+    if config.agent == "expert":
+        expert: Any = ExpertAgent()
+    else:
+        from pipeline.evaluation.agents import make_agent
+
+        expert = make_agent(config.agent, config.agent_config)
     rig = SensorRig(image_px=config.image_px, bev_px=config.bev_px)
     recorder = Recorder(expert, rig, np.random.default_rng([job.seed, 2]),
                         config.shift_views, np.random.default_rng([job.seed, 3]))

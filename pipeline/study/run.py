@@ -75,6 +75,8 @@ class StudyConfig:
     max_route_s: float | None = None  # cap on simulated seconds per route (smoke, cpu)
     backend: str = "local"
     address: str | None = None
+    teacher: str = "expert"  # the privileged agent that collects the data and is the expert row
+    teacher_config: str | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -183,6 +185,8 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
             eval_batch=int(raw.get("eval_batch", DEFAULTS["eval_batch"])),
             seed=int(raw.get("seed", DEFAULTS["seed"])),
             max_route_s=raw.get("max_route_s", DEFAULTS["max_route_s"]),
+            teacher=str(raw.get("teacher", DEFAULTS["teacher"])),
+            teacher_config=raw.get("teacher_config", DEFAULTS["teacher_config"]),
         )
     except (KeyError, TypeError) as exc:
         raise PipelineError(f"study config is missing or mistypes {exc}") from None
@@ -270,7 +274,8 @@ def make_datasets(config: StudyConfig, out: Path, progress: Progress) -> dict[st
         towns=config.train_towns, kinds=config.route_kinds, count=config.routes_per_town,
         seed=config.seed, workers=config.workers, image_px=_preset_px(config)[0],
         bev_px=_preset_px(config)[1], target_frames=max(config.train_sets.values()),
-        rollout=rollout, backend=config.backend, address=config.address), pool, resume=True)
+        rollout=rollout, backend=config.backend, address=config.address,
+        agent=config.teacher, agent_config=config.teacher_config), pool, resume=True)
     sets = {name: cut_dataset(pool, out / "data" / name, frames)
             for name, frames in config.train_sets.items()}
     short = next((s for s in config.val_sets if s.kind == "short" and s.subset_of is None),
@@ -280,7 +285,8 @@ def make_datasets(config: StudyConfig, out: Path, progress: Progress) -> dict[st
         towns=config.val_towns, routes_file=str(out / "routes" / f"{short.name}.xml"),
         seed=config.seed + 1, workers=config.workers, image_px=_preset_px(config)[0],
         bev_px=_preset_px(config)[1], rollout=rollout, backend=config.backend,
-        address=config.address), out / "data" / "val", resume=True)
+        address=config.address, agent=config.teacher, agent_config=config.teacher_config),
+        out / "data" / "val", resume=True)
     sets["val"] = out / "data" / "val"
     return sets
 
@@ -382,7 +388,7 @@ def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[
     agents = [(run, train_set, seed, epoch,
                str(runs[run] / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt"))
               for run, train_set, seed in config.runs for epoch in config.validated_epochs]
-    agents.append(("expert", "expert", 0, -1, "expert"))
+    agents.append(("expert", "expert", 0, -1, config.teacher))  # the teacher's row
     routes = {**routes, TEST_SET: routes[config.test.name]}
     evals: list[dict] = []
     per_route: list[dict] = []
@@ -393,7 +399,8 @@ def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[
                 continue
             progress(f"evaluating {run} epoch {epoch} on {', '.join(batch.sets)}")
             where = out / "evals" / run / f"epoch{epoch:03d}" / batch.name
-            _evaluate(agent, combined_routes(routes, batch, out), where, batch.seeds, config)
+            _evaluate(agent, combined_routes(routes, batch, out), where, batch.seeds, config,
+                      config.teacher_config if run == "expert" else None)
             records = _records(where)
             for name, spec, sim_seed in _set_seeds(config, batch):
                 parent = TEST_SET if spec is config.test else (spec.subset_of or spec.name)
@@ -439,13 +446,14 @@ def _route_ds(record: Mapping[str, Any]) -> float:
 
 
 def _evaluate(agent: str, routes: Path, where: Path, sim_seeds: tuple[int, ...],
-              config: StudyConfig) -> dict[str, Any]:
+              config: StudyConfig, agent_config: str | None = None) -> dict[str, Any]:
     from pipeline.evaluation.batch import evaluate_routes
     from pipeline.rollout import RolloutConfig
 
     rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians,
                             max_time_s=config.max_route_s)
-    return evaluate_routes(agent, routes, out=where, seeds=sim_seeds, workers=config.workers,
+    return evaluate_routes(agent, routes, out=where, seeds=sim_seeds, agent_config=agent_config,
+                           workers=config.workers,
                            batch=config.eval_batch, rollout_config=rollout, progress=False,
                            backend=config.backend, address=config.address)
 
@@ -517,6 +525,7 @@ def _to_raw(config: StudyConfig) -> dict[str, Any]:
         "test": {"kind": config.test.kind, "count": config.test.count, "runs": config.test_runs},
         "vehicles": config.vehicles, "pedestrians": config.pedestrians,
         "workers": config.workers, "seed": config.seed, "max_route_s": config.max_route_s,
+        "teacher": config.teacher, "teacher_config": config.teacher_config,
     }))
 
 
