@@ -72,7 +72,11 @@ class StudyConfig:
     workers: int = 2
     eval_batch: int = 8  # routes an evaluation worker drives side by side (checkpoints)
     seed: int = 0
-    max_route_s: float | None = None  # cap on simulated seconds per route (smoke, cpu)
+    max_route_s: float | None = None  # cap on simulated seconds per validation route
+    test_max_route_s: float | None = None  # cap on the test's routes (smoke only)
+    shift_views: float = 0.0  # share of training frames seen from shifted views (recovery)
+    standing_keep: float | None = None  # train --standing-keep (None: train's default)
+    train_threads: int = 1  # torch threads per training run
     backend: str = "local"
     address: str | None = None
     teacher: str = "expert"  # the privileged agent that collects the data and is the expert row
@@ -185,6 +189,10 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
             eval_batch=int(raw.get("eval_batch", DEFAULTS["eval_batch"])),
             seed=int(raw.get("seed", DEFAULTS["seed"])),
             max_route_s=raw.get("max_route_s", DEFAULTS["max_route_s"]),
+            test_max_route_s=raw.get("test_max_route_s", DEFAULTS["test_max_route_s"]),
+            shift_views=float(raw.get("shift_views", DEFAULTS["shift_views"])),
+            standing_keep=raw.get("standing_keep", DEFAULTS["standing_keep"]),
+            train_threads=int(raw.get("train_threads", DEFAULTS["train_threads"])),
             teacher=str(raw.get("teacher", DEFAULTS["teacher"])),
             teacher_config=raw.get("teacher_config", DEFAULTS["teacher_config"]),
         )
@@ -275,7 +283,8 @@ def make_datasets(config: StudyConfig, out: Path, progress: Progress) -> dict[st
         seed=config.seed, workers=config.workers, image_px=_preset_px(config)[0],
         bev_px=_preset_px(config)[1], target_frames=max(config.train_sets.values()),
         rollout=rollout, backend=config.backend, address=config.address,
-        agent=config.teacher, agent_config=config.teacher_config), pool, resume=True)
+        shift_views=config.shift_views, agent=config.teacher,
+        agent_config=config.teacher_config), pool, resume=True)
     sets = {name: cut_dataset(pool, out / "data" / name, frames)
             for name, frames in config.train_sets.items()}
     short = next((s for s in config.val_sets if s.kind == "short" and s.subset_of is None),
@@ -332,7 +341,9 @@ def train_runs(config: StudyConfig, data: Mapping[str, Path], out: Path,
         argv = ["train", "--data", str(data[train_set]), "--val-data", str(data["val"]),
                 "--config", config.model, "--epochs", str(config.epochs),
                 "--batch-size", str(config.batch_size), "--seed", str(seed),
-                "--out", str(run_dir)]
+                "--threads", str(config.train_threads), "--out", str(run_dir)]
+        if config.standing_keep is not None:
+            argv += ["--standing-keep", str(config.standing_keep)]
         if (run_dir / "metrics.csv").is_file():
             argv.append("--resume")
         if pipeline_main(argv) != 0:
@@ -399,8 +410,9 @@ def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[
                 continue
             progress(f"evaluating {run} epoch {epoch} on {', '.join(batch.sets)}")
             where = out / "evals" / run / f"epoch{epoch:03d}" / batch.name
+            cap = config.test_max_route_s if batch.name == "test" else config.max_route_s
             _evaluate(agent, combined_routes(routes, batch, out), where, batch.seeds, config,
-                      config.teacher_config if run == "expert" else None)
+                      config.teacher_config if run == "expert" else None, cap)
             records = _records(where)
             for name, spec, sim_seed in _set_seeds(config, batch):
                 parent = TEST_SET if spec is config.test else (spec.subset_of or spec.name)
@@ -411,9 +423,13 @@ def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[
                               **_scores(rows)})
                 per_route += [{"run": run, "epoch": epoch, "eval_set": name,
                                "sim_seed": sim_seed, "route_id": r["route_id"],
-                               "driving_score": _route_ds(r)} for r in rows]
+                               "driving_score": _route_ds(r), "cpu_s": r.get("wall_s", 0.0)}
+                              for r in rows]
                 if run != "expert" and name != TEST_SET:
                     cost.setdefault(name, []).append(sum(r["wall_s"] for r in rows) / 60.0)
+        # evals.csv grows as the study goes: a killed or running study shows what it has
+        pd.DataFrame(evals).to_csv(out / "evals.csv", index=False)
+        pd.DataFrame(per_route).to_csv(out / "routes.csv", index=False)
     return evals, per_route, {k: sum(v) / len(v) for k, v in cost.items()}
 
 
@@ -446,12 +462,13 @@ def _route_ds(record: Mapping[str, Any]) -> float:
 
 
 def _evaluate(agent: str, routes: Path, where: Path, sim_seeds: tuple[int, ...],
-              config: StudyConfig, agent_config: str | None = None) -> dict[str, Any]:
+              config: StudyConfig, agent_config: str | None = None,
+              max_route_s: float | None = None) -> dict[str, Any]:
     from pipeline.evaluation.batch import evaluate_routes
     from pipeline.rollout import RolloutConfig
 
     rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians,
-                            max_time_s=config.max_route_s)
+                            max_time_s=max_route_s)
     return evaluate_routes(agent, routes, out=where, seeds=sim_seeds, agent_config=agent_config,
                            workers=config.workers,
                            batch=config.eval_batch, rollout_config=rollout, progress=False,
@@ -505,9 +522,13 @@ def _run_study(config: StudyConfig, out: Path, progress: Progress) -> Path:
     runs_in_order = [run for run, _, _ in config.runs]
     middle = [run for run, name, _ in config.runs if name == config.middle]
     preamble = [] if config.max_route_s is None else [
-        f"Every evaluation stopped after {config.max_route_s:g} simulated seconds "
-        "(`max_route_s`): routes longer than that are scored on their first part, the "
-        "expert's included."]
+        f"Validation routes stopped after {config.max_route_s:g} simulated seconds "
+        "(`max_route_s`): longer ones are scored on their first part."]
+    preamble += [] if config.test_max_route_s is None else [
+        f"Test routes stopped after {config.test_max_route_s:g} simulated seconds "
+        "(`test_max_route_s`), the expert's included: the test is not the whole route."]
+    if config.test_max_route_s is None:
+        preamble += ["The test routes ran to their end or to the Leaderboard's timeout."]
     return write_report(tables, out, runs_in_order, middle, eval_set_names(config),
                         config.seed, f"sumodrive study, scale '{config.name}'", preamble)
 
@@ -525,6 +546,8 @@ def _to_raw(config: StudyConfig) -> dict[str, Any]:
         "test": {"kind": config.test.kind, "count": config.test.count, "runs": config.test_runs},
         "vehicles": config.vehicles, "pedestrians": config.pedestrians,
         "workers": config.workers, "seed": config.seed, "max_route_s": config.max_route_s,
+        "test_max_route_s": config.test_max_route_s, "shift_views": config.shift_views,
+        "standing_keep": config.standing_keep, "train_threads": config.train_threads,
         "teacher": config.teacher, "teacher_config": config.teacher_config,
     }))
 

@@ -26,3 +26,4 @@ vehicles: 10
 pedestrians: 5
 workers: 2
 max_route_s: 10  # evaluations stop after 10 simulated seconds: untrained agents idle
+test_max_route_s: 10
