@@ -30,9 +30,10 @@ def _tables() -> sr.StudyTables:
                                   "route_completion": 90.0, "infraction_score": ds / 0.9,
                                   "per_km.collisions_vehicle": 1.0})
                     for k in range(4):
+                        route = str(k) if name == sr.TEST else f"{name.split(' ')[0]}::{k}"
                         routes.append({"run": run, "epoch": epoch, "eval_set": name,
-                                       "sim_seed": sim_seed, "route_id": str(k),
-                                       "driving_score": ds + rng.normal()})
+                                       "sim_seed": sim_seed, "route_id": route,
+                                       "driving_score": ds + rng.normal(), "cpu_s": 6.0 + k})
     for sim_seed in (0, 1, 2):
         evals.append({"run": "expert", "train_set": "expert", "train_seed": 0, "epoch": -1,
                       "eval_set": sr.TEST, "sim_seed": sim_seed, "driving_score": 70.0 + sim_seed,
@@ -44,7 +45,9 @@ def _tables() -> sr.StudyTables:
     props = pd.DataFrame({"images": [10, 20]}, index=["D100K", "D160K"])
     return sr.StudyTables(pd.DataFrame(evals), pd.DataFrame(routes), pd.DataFrame(losses),
                           pd.DataFrame({"eval_set": SETS, "cpu_minutes": [3.0, 2.0, 4.0]}),
-                          props, pd.DataFrame({"routes": [160, 22, 12]}, index=SETS))
+                          props, pd.DataFrame({"routes": [160, 22, 12],
+                                               "type": ["tiny", "short", "long"]},
+                                              index=["160T", "22S1", "12L"]))
 
 
 def test_selection_picks_the_best_validation_epoch_and_the_lowest_loss() -> None:
@@ -68,11 +71,13 @@ def test_correlation_matrix_has_pearson_above_and_spearman_below() -> None:
 def test_report_is_complete(tmp_path) -> None:
     path = sr.write_report(_tables(), tmp_path, RUNS, ["D160K-s0", "D160K-s1"], SETS, 0, "Smoke")
     text = path.read_text()
-    for heading in ("Tab. 1", "Tab. 2", "Fig. 4", "Fig. 5", "Tab. 3", "Tab. 4", "Tab. 5",
-                    "Beyond the paper", "Variance of test DS"):
+    for heading in ("Tab. 1", "Tab. 2", "Fig. 4", "Fig. 5", "Tab. 3", "Spearman rank",
+                    "Does the short set rank", "Tab. 4", "Regret", "Tab. 5",
+                    "Beyond the paper", "Variance of test DS", "Validation signal per CPU"):
         assert heading in text
     for name in ("fig4_ds_per_epoch.png", "fig5_correlations.png", "tab3.csv", "tab4.csv",
-                 "tab5.csv", "evals.csv"):
+                 "tab5.csv", "evals.csv", "tab3_spearman.csv", "tab3_tests.csv",
+                 "tab4_regret.csv", "frontier.csv", "frontier.png"):
         assert (tmp_path / name).stat().st_size > 0
     tab4 = pd.read_csv(tmp_path / "tab4.csv", index_col=0)
     assert tab4.loc["expert", "D100K-s0"] == pytest.approx(71.0)
@@ -117,3 +122,64 @@ def test_study_config_names_unknown_keys_and_bad_values(tmp_path) -> None:
     ok = tmp_path / "ok.yaml"
     ok.write_text("epochs: 4\nworkers: 1\n")
     assert load_study_config("smoke", ok).epochs == 4
+
+
+def test_regret_is_the_best_test_ds_minus_the_selected_one() -> None:
+    t = _tables()
+    table4 = sr.tab4(t.evals, t.losses, RUNS, SETS)
+    regret = sr.regret(t.evals, table4, RUNS)
+    # run 0: best test DS 41 at epoch 10; the last epoch (15) has 31; 22S1 picks epoch 10
+    assert regret.loc["naive (last epoch)", "D100K-s0"] == pytest.approx(10.0)
+    assert regret.loc["22S1 (R1)", "D100K-s0"] == pytest.approx(0.0)
+    assert regret.loc["160T", "mean over runs"] == pytest.approx(10.0)
+
+
+def test_the_short_set_is_tested_against_its_rivals() -> None:
+    t = _tables()
+    versus = sr.set_comparisons(t.evals, RUNS, SETS, np.random.default_rng(0))
+    assert list(versus.index) == ["22S1 (R1) vs 160T", "22S1 (R1) vs 12L"]
+    # 22S1 follows the test's shape, 160T grows with the epoch: the short set wins
+    assert versus.loc["22S1 (R1) vs 160T", "Spearman difference [95% CI]"].startswith("0.")
+    assert float(versus.loc["22S1 (R1) vs 160T", "p (the first no better)"]) < 0.1
+
+
+def test_frontier_and_advice_from_the_drives_of_a_study() -> None:
+    from pipeline.study.frontier import advise, frontier
+
+    t = _tables()
+    kinds = dict(t.eval_sets["type"])
+    table = frontier(t.routes, t.evals, kinds, np.random.default_rng(0), draws=50)
+    assert set(table.kind) == {"tiny", "short", "long"}
+    short = table[table.kind == "short"].set_index("routes")
+    tiny = table[table.kind == "tiny"].set_index("routes")
+    assert short.loc[4, "spearman"] > tiny.loc[4, "spearman"] + 0.3
+    # cost: route k costs 6 + k CPU-seconds, all four 30 s
+    assert short.loc[4, "cpu_minutes"] == pytest.approx(0.5)
+    assert short.loc[1, "cpu_minutes"] == pytest.approx(7.5 / 60.0, abs=0.02)
+    best = advise(table, 1.0)
+    assert best is not None and best.spearman == table.spearman.max()
+    assert advise(table, 0.05) is None  # the cheapest design costs 0.1 CPU-minutes
+
+
+def test_study_advise_prints_the_best_design_within_the_budget(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    sr.write_report(_tables(), tmp_path, RUNS, ["D160K-s0", "D160K-s1"], SETS, 0, "Smoke")
+
+    def advise(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "pipeline", "study", "advise", *args],
+                              capture_output=True, text=True, cwd=REPO, timeout=120)
+
+    done = advise(str(tmp_path), "--budget-cpu-min", "1")
+    assert done.returncode == 0, done.stderr
+    assert "expected Spearman with the test" in done.stdout and "CPU-minutes" in done.stdout
+    for args, message in (((str(tmp_path), "--budget-cpu-min", "0.01"), "the cheapest costs"),
+                          ((str(tmp_path / "nowhere"), "--budget-cpu-min", "1"),
+                           "has no frontier.csv"),
+                          ((str(tmp_path),), "needs the study's folder and --budget-cpu-min")):
+        done = advise(*args)
+        assert done.returncode != 0 and message in done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1

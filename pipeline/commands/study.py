@@ -15,6 +15,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "bootstrap intervals, significance tests and the seed-variance split. Resumable: "
         "rerun the same command to continue.",
     )
+    p.add_argument("action", nargs="?", default="run", choices=["run", "advise"],
+                   help="run (default): run or resume the study; advise DIR: the validation "
+                        "design (route kind, routes, seeds) with the best expected rank "
+                        "correlation with the test within --budget-cpu-min, from a finished "
+                        "study's frontier.csv")
+    p.add_argument("dir", nargs="?", type=Path, default=None,
+                   help="the finished study's folder (advise)")
+    p.add_argument("--budget-cpu-min", type=float, default=None, metavar="X",
+                   help="advise: CPU-minutes of validation you can spend per checkpoint")
     p.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "paper"],
                    help="smoke: minutes (CI); cpu: ~2 h on 2 cores; paper: the paper's sizes")
     p.add_argument("--config", type=Path, help="YAML overriding fields of the scale preset")
@@ -38,8 +47,38 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_run)
 
 
+def _advise(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from pipeline.errors import PipelineError
+    from pipeline.study.frontier import FRONTIER_FILE, advise
+
+    if args.dir is None or args.budget_cpu_min is None:
+        raise PipelineError("study advise needs the study's folder and --budget-cpu-min X")
+    if not args.budget_cpu_min > 0:
+        raise PipelineError(f"--budget-cpu-min must be positive, got {args.budget_cpu_min:g}")
+    path = args.dir / FRONTIER_FILE
+    if not path.is_file():
+        raise PipelineError(f"{args.dir} has no {FRONTIER_FILE}: run the study (to its report) "
+                            "first")
+    table = pd.read_csv(path)
+    best = advise(table, args.budget_cpu_min)
+    if best is None:
+        cheapest = table.cpu_minutes.min()
+        raise PipelineError(f"no validation design costs {args.budget_cpu_min:g} CPU-minutes "
+                            f"per checkpoint or less; the cheapest costs {cheapest:.2f}")
+    print(f"{int(best.routes)} {best.kind} route(s) x {int(best.seeds)} seed(s): expected "
+          f"Spearman with the test {best.spearman:.2f} (90% of draws "
+          f"{best.spearman_p05:.2f}..{best.spearman_p95:.2f}), {best.cpu_minutes:.2f} "
+          f"CPU-minutes per checkpoint (from {int(best.checkpoints)} checkpoints of {args.dir})")
+    return 0
+
+
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
+
+    if args.action == "advise":
+        return _advise(args)
 
     from pipeline.study.run import load_study_config, run_study
 

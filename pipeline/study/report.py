@@ -20,10 +20,12 @@ import numpy as np
 import pandas as pd
 
 from pipeline.study import stats as st
+from pipeline.study.frontier import DRAWS, FRONTIER_FILE, frontier, plot_frontier
 
 TEST = "Test"
 EXPERT = "expert"
 SELECTION_SET = "22S1 (R1)"  # the paper selects Tab. 5's checkpoints on 22S,1 (Sec. 5.3)
+PAPER_RIVALS = ("160T", "12L", "11S")  # the sets the paper finds the short set beats
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,16 +97,36 @@ def correlation_matrix(evals: pd.DataFrame, losses: pd.DataFrame, runs: Sequence
 
 
 def tab3(evals: pd.DataFrame, runs: Sequence[str], sets: Sequence[str],
-         rng: np.random.Generator) -> pd.DataFrame:
-    """Pearson of each validation set's DS with the test DS over the checkpoints of each
-    run, and of all runs pooled (the only column with power when each run has few
-    validated epochs), with bootstrap CIs."""
+         rng: np.random.Generator, method: str = "pearson") -> pd.DataFrame:
+    """Correlation (``method``) of each validation set's DS with the test DS over the
+    checkpoints of each run, and of all runs pooled (the column with the most power), with
+    95 % bootstrap CIs."""
     points = checkpoint_table(evals, runs, sets)
     groups = {**{run: points[points.run == run] for run in runs}, "all runs pooled": points}
     return pd.DataFrame({
-        label: {s: str(st.bootstrap_correlation(g[s].to_numpy(), g[TEST].to_numpy(), rng))
+        label: {s: str(st.bootstrap_correlation(g[s].to_numpy(), g[TEST].to_numpy(), rng,
+                                                method))
                 for s in sets}
         for label, g in groups.items()})
+
+
+def set_comparisons(evals: pd.DataFrame, runs: Sequence[str], sets: Sequence[str],
+                    rng: np.random.Generator) -> pd.DataFrame:
+    """The paper's claims as paired tests over the pooled checkpoints: does the short set
+    it selects by (22S, R1) rank the checkpoints closer to the test than the tiny, the long
+    and the smaller short set? Spearman difference, bootstrap CI, one-sided p."""
+    points = checkpoint_table(evals, runs, sets)
+    others = [s for s in sets if s != SELECTION_SET and s.split(" ")[0] in PAPER_RIVALS]
+    rows = {}
+    for other in others:
+        if SELECTION_SET not in points:
+            break
+        c = st.compare_correlations(points[SELECTION_SET].to_numpy(),
+                                    points[other].to_numpy(), points[TEST].to_numpy(), rng)
+        rows[f"{SELECTION_SET} vs {other}"] = {
+            "Spearman difference [95% CI]": str(c.difference),
+            "p (the first no better)": "n/a" if np.isnan(c.p_value) else f"{c.p_value:.3f}"}
+    return pd.DataFrame(rows).T
 
 
 def tab4(evals: pd.DataFrame, losses: pd.DataFrame, runs: Sequence[str],
@@ -118,6 +140,15 @@ def tab4(evals: pd.DataFrame, losses: pd.DataFrame, runs: Sequence[str],
     frame = pd.DataFrame(table)
     expert = evals[(evals.run == EXPERT) & (evals.eval_set == TEST)].driving_score.mean()
     frame.loc["expert"] = expert
+    return frame
+
+
+def regret(evals: pd.DataFrame, table4: pd.DataFrame, runs: Sequence[str]) -> pd.DataFrame:
+    """Tab. 4 as regret: the test DS of each run's best checkpoint minus that of the one a
+    rule selects (0: the rule found the best), with the mean over runs."""
+    best = {run: float(curve(evals, run, TEST).max()) for run in runs}
+    frame = pd.DataFrame({run: best[run] - table4[run].drop("expert") for run in runs})
+    frame["mean over runs"] = frame.mean(axis=1)
     return frame
 
 
@@ -235,6 +266,22 @@ def beyond_the_paper(t: StudyTables, runs: Sequence[str], middle: Sequence[str],
     return lines
 
 
+def _frontier_lines(designs: pd.DataFrame) -> list[str]:
+    lines = ["## Validation signal per CPU-minute", "",
+             "Each design draws its routes and seeds from those the study drove "
+             f"({DRAWS} draws) and correlates the checkpoints' mean DS on them with their "
+             "test DS (Spearman); `python -m pipeline study advise DIR --budget-cpu-min X` "
+             "picks the best design within a budget.", ""]
+    if designs.empty:
+        return [*lines, "n/a: fewer than 3 checkpoints were driven on the test.", ""]
+    shown = designs.assign(**{"spearman [90% of draws]": [
+        f"{r.spearman:.2f} [{r.spearman_p05:.2f}, {r.spearman_p95:.2f}]"
+        for r in designs.itertuples()]})[["kind", "routes", "seeds", "spearman [90% of draws]",
+                                          "cpu_minutes"]]
+    return [*lines, "![frontier](frontier.png)", "",
+            _md(shown.set_index("kind").rename(columns={"cpu_minutes": "CPU-min"}), ".2f"), ""]
+
+
 def _md(frame: pd.DataFrame, floatfmt: str = ".1f") -> str:
     shown = frame.map(lambda v: format(v, floatfmt) if isinstance(v, float) else str(v))
     shown = shown.replace("nan", "n/a")
@@ -269,8 +316,18 @@ def write_report(t: StudyTables, out: Path, runs: Sequence[str], middle: Sequenc
     table3.insert(0, "CPU-min / checkpoint",
                   [f"{t.cost.set_index('eval_set').cpu_minutes.get(s, float('nan')):.1f}"
                    for s in table3.index])
+    table3s = tab3(t.evals, runs, val_sets, rng, "spearman")
+    versus = set_comparisons(t.evals, runs, val_sets, rng)
     table4, table5 = tab4(t.evals, t.losses, runs, val_sets), tab5(t.evals, t.losses, runs)
-    for name, frame in (("tab3", table3), ("tab4", table4), ("tab5", table5),
+    table4r = regret(t.evals, table4, runs)
+    kinds = {str(k): str(v) for k, v in t.eval_sets["type"].items()} \
+        if "type" in t.eval_sets else {}
+    designs = frontier(t.routes, t.evals, kinds, rng)
+    designs.to_csv(out / FRONTIER_FILE, index=False)
+    if not designs.empty:
+        plot_frontier(designs, out / "frontier.png", "Validation signal per CPU-minute")
+    for name, frame in (("tab3", table3), ("tab3_spearman", table3s), ("tab3_tests", versus),
+                        ("tab4", table4), ("tab4_regret", table4r), ("tab5", table5),
                         ("tab1", t.train_sets), ("tab2", t.eval_sets)):
         frame.to_csv(out / f"{name}.csv")
     lines = [
@@ -281,10 +338,18 @@ def write_report(t: StudyTables, out: Path, runs: Sequence[str], middle: Sequenc
         f"## Fig. 5: correlations ({fig5_label})", "", "![Fig. 5](fig5_correlations.png)", "",
         "## Tab. 3: Pearson correlation of validation DS with test DS (95% bootstrap CI)", "",
         _md(table3), "",
+        "Spearman rank correlation, the same checkpoints (95% bootstrap CI):", "",
+        _md(table3s), "",
+        "Does the short set rank the checkpoints better? Paired bootstrap over the pooled "
+        "checkpoints of the Spearman difference (one-sided p that the first set is no "
+        "better):", "", _md(versus) if not versus.empty else "n/a", "",
         "## Tab. 4: test DS of the checkpoint each criterion selects", "", _md(table4), "",
+        "Regret: the test DS of the run's best checkpoint minus that of the selected one "
+        "(0 is a perfect pick):", "", _md(table4r), "",
         f"## Tab. 5: test performance (checkpoint selected on {SELECTION_SET}), mean ± std "
         "over test runs", "", _md(table5.T), "",
         *beyond_the_paper(t, runs, middle, rng), "",
+        *_frontier_lines(designs),
     ]
     path = out / "report.md"
     path.write_text("\n".join(lines))

@@ -290,8 +290,8 @@ def make_datasets(config: StudyConfig, out: Path, progress: Progress) -> dict[st
     short = next((s for s in config.val_sets if s.kind == "short" and s.subset_of is None),
                  config.val_sets[0])
     progress("collecting the offline validation data")
-    collect(CollectConfig(
-        towns=config.val_towns, routes_file=str(out / "routes" / f"{short.name}.xml"),
+    collect(CollectConfig(  # the routes file names each route's town (the val towns)
+        towns=(), routes_file=str(out / "routes" / f"{short.name}.xml"),
         seed=config.seed + 1, workers=config.workers, image_px=_preset_px(config)[0],
         bev_px=_preset_px(config)[1], rollout=rollout, backend=config.backend,
         address=config.address, agent=config.teacher, agent_config=config.teacher_config),

@@ -2,7 +2,7 @@
 # set), so CI can check that the report is complete and its numbers consistent.
 name: smoke
 train_towns: [Town01, Town02]
-val_towns: [Town01]
+val_towns: [Town01, Town02]  # two: the offline validation collect drives a routes file of several towns
 test_town: Town05
 model: small
 epochs: 3
