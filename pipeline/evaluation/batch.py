@@ -328,6 +328,7 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
         "traffic": {k: int(v) for k, v in sorted(result.extra.items())},
         **({"scenarios": list(result.scenarios)} if rollout.scenario_file else {}),
         "events": [e.to_dict() for e in outcome.events],
+        "scenes": list(outcome.scenes),  # the actors around the ego at its infractions
         "path": [[round(float(x), 2), round(float(y), 2)]
                  for x, y in outcome.path[::PATH_EVERY_TICKS]],
     }

@@ -161,6 +161,9 @@ def write_summary(out: Path, run: Mapping[str, Any],
     route_rows = summary["routes"]
     header = list(dict.fromkeys(k for row in route_rows for k in row))
     _write_csv(out / "routes.csv", header, route_rows)
+    from pipeline.evaluation.page import write_page
+
+    write_page(out, summary, run)
     return summary
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -27,12 +28,13 @@ from pipeline.evaluation.criteria import (
     Criterion,
     EgoTick,
     InfractionEvent,
+    InfractionKind,
     OutsideLanes,
     contact_region,
     ego_footprint,
     touching_actors,
 )
-from sumo_bridge.snapshot import NOTHING, ActorRegion, Control, EgoState, Snapshot
+from sumo_bridge.snapshot import NOTHING, ActorKind, ActorRegion, Control, EgoState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -107,6 +109,7 @@ class RouteOutcome:
     sim_time_s: float
     path: FloatArray
     path_outside: BoolArray
+    scenes: tuple[dict[str, Any], ...] = ()  # the world around the ego at events (scene_of)
 
 
 class RouteMonitor:
@@ -134,6 +137,7 @@ class RouteMonitor:
         self._prev_pos: FloatArray | None = None
         self._prev_front: FloatArray | None = None
         self._events, self._path, self._outside_flags = [], [], []
+        self._scenes: list[dict[str, Any]] = []
         self._last_tick = None
         self.end_reason = ""
         if first.ego is not None:
@@ -161,8 +165,12 @@ class RouteMonitor:
         tick = EgoTick(snapshot, ego, pos, front, self._prev_front, step,
                        snapshot.time_s - self._start_s, self._progress.index, distance,
                        footprint, touching)
+        before = len(self._events)
         for criterion in self._criteria:
             self._events.extend(criterion.update(tick))
+        for index in range(before, len(self._events)):
+            if len(self._scenes) < MAX_SCENES and self._events[index].kind in SCENE_KINDS:
+                self._scenes.append(scene_of(snapshot, ego, index))
         self._remember(pos, front)
         self._last_tick = tick
         self._path.append((float(pos[0]), float(pos[1])))
@@ -212,7 +220,35 @@ class RouteMonitor:
             sim_time_s=0.0 if last is None else last.elapsed_s,
             path=np.asarray(self._path, np.float64).reshape(-1, 2),
             path_outside=np.asarray(self._outside_flags, bool),
+            scenes=tuple(self._scenes),
         )
+
+
+MAX_SCENES = 8  # events per route whose surroundings the record keeps
+SCENE_RADIUS_M = 30.0
+SCENE_KINDS = frozenset({InfractionKind.COLLISION_PEDESTRIAN, InfractionKind.COLLISION_VEHICLE,
+                         InfractionKind.COLLISION_STATIC, InfractionKind.RED_LIGHT,
+                         InfractionKind.STOP_SIGN, InfractionKind.ROUTE_DEVIATION,
+                         InfractionKind.AGENT_BLOCKED})
+
+
+def scene_of(snapshot: Snapshot, ego: EgoState, event: int) -> dict[str, Any]:
+    """The ego and the actors of the snapshot within SCENE_RADIUS_M of it at an event's
+    tick, rounded for a record: {"event": index, "tick", "ego": [x, y, yaw, length, width],
+    "actors": [[id, kind, x, y, yaw, length, width], ...]} (the actors the tick read: those
+    the agent, the sensors and the criteria look at)."""
+    actors = snapshot.actors
+    rows = []
+    if len(actors):
+        near = np.flatnonzero(np.hypot(*(actors.position - ego.position).T) < SCENE_RADIUS_M)
+        for i in near.tolist():
+            rows.append([actors.ids[i], ActorKind(int(actors.kind[i])).name.lower(),
+                         *(round(float(v), 2) for v in (*actors.position[i], actors.yaw_rad[i],
+                                                         actors.size[i][0], actors.size[i][1]))])
+    return {"event": event, "tick": snapshot.tick,
+            "ego": [round(float(v), 2) for v in (*ego.position, ego.yaw_rad, ego.length_m,
+                                                 ego.width_m)],
+            "actors": rows}
 
 
 def _front(ego: EgoState) -> FloatArray:

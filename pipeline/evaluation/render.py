@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from networks.geometry import MapGeometry
+from networks.geometry import MapGeometry, MarkingKind
 from networks.routing.plan import DenseRoute
 from pipeline.evaluation.criteria import InfractionEvent, InfractionKind
 from pipeline.evaluation.monitor import RouteOutcome
@@ -21,7 +21,7 @@ from sumo_bridge.snapshot import Control, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
 
-MARGIN_M = 40.0  # map shown around the route and the driven path
+MARGIN_M = 15.0  # map shown around the route and the driven path
 EVENT_STYLE: dict[InfractionKind, tuple[str, str]] = {  # marker, colour
     InfractionKind.COLLISION_PEDESTRIAN: ("X", "#d62728"),
     InfractionKind.COLLISION_VEHICLE: ("X", "#ff7f0e"),
@@ -33,6 +33,11 @@ EVENT_STYLE: dict[InfractionKind, tuple[str, str]] = {  # marker, colour
     InfractionKind.AGENT_BLOCKED: ("P", "#7f7f7f"),
     InfractionKind.ROUTE_TIMEOUT: ("v", "#17becf"),
 }
+ACTOR_COLOURS = {"vehicle": "#ff7f0e", "pedestrian": "#d62728", "bicycle": "#9467bd",
+                 "static": "#8c564b"}
+MAX_INSETS = 4  # infractions drawn up close, each with the actors around the ego then
+INSET_HALF_M = 15.0
+ROUTE_BAND_M = 3.0  # the planned route is drawn as a band this wide under the driven path
 
 
 def _view_box(route: DenseRoute, path: FloatArray) -> tuple[float, float, float, float]:
@@ -43,8 +48,9 @@ def _view_box(route: DenseRoute, path: FloatArray) -> tuple[float, float, float,
 
 def _draw_map(ax, geometry: MapGeometry, box: tuple[float, float, float, float],
               m_to_pt: float) -> None:
-    """Buildings, sidewalks, lanes (drawn at their width; m_to_pt points per metre) and
-    junctions that fall inside box."""
+    """Buildings, sidewalks, lanes (drawn at their width; m_to_pt points per metre),
+    junctions, lane markings (dashed between lanes of one direction, solid edges and
+    centre lines, stop lines) and the stop lines of traffic lights, inside box."""
     from matplotlib.collections import LineCollection, PolyCollection
 
     x0, y0, x1, y1 = box
@@ -58,18 +64,34 @@ def _draw_map(ax, geometry: MapGeometry, box: tuple[float, float, float, float],
     walks = [p for p in geometry.sidewalks if len(p) >= 3 and visible(p)]
     ax.add_collection(PolyCollection(walks, facecolors="#e4e4e4", edgecolors="none"))
     lanes = [lane for lane in geometry.lanes if visible(lane.centreline)]
-    ax.add_collection(LineCollection([lane.centreline for lane in lanes], colors="#9a9a9a",
+    ax.add_collection(LineCollection([lane.centreline for lane in lanes], colors="#8f8f8f",
                                      linewidths=[max(lane.width_m, 2.0) * m_to_pt
                                                  for lane in lanes], capstyle="butt"))
     junctions = [j.polygon for j in geometry.junctions if len(j.polygon) >= 3
                  and visible(j.polygon)]
-    ax.add_collection(PolyCollection(junctions, facecolors="#9a9a9a", edgecolors="none"))
+    ax.add_collection(PolyCollection(junctions, facecolors="#8f8f8f", edgecolors="none"))
+    line_pt = max(0.3, 0.15 * m_to_pt)
+    for kind, style in ((MarkingKind.SOLID, "solid"), (MarkingKind.DASHED, (0, (4, 4))),
+                        (MarkingKind.STOP, "solid")):
+        lines = [m.polyline for m in geometry.markings if m.kind == kind and visible(m.polyline)]
+        if lines:
+            ax.add_collection(LineCollection(
+                lines, colors="white", linestyles=style,
+                linewidths=line_pt * (2.5 if kind == MarkingKind.STOP else 1.0)))
+    lights = [link.stop_line for link in geometry.signal_links if visible(link.stop_line)]
+    if lights:
+        ax.add_collection(LineCollection(lights, colors="#c0392b",
+                                         linewidths=max(1.0, 0.4 * m_to_pt), zorder=2.5))
+        ax.plot([], [], color="#c0392b", lw=2, label="traffic-light stop line")
 
 
 def render_route_png(geometry: MapGeometry, route: DenseRoute, outcome: RouteOutcome,
                      path: Path, title: str = "") -> None:
-    """Top-down PNG: map, planned route (blue), driven path (green; magenta where outside
-    lanes), one marker per infraction (legend), start and end."""
+    """Top-down PNG: the map with lane markings and traffic-light stop lines, the planned
+    route (a wide blue band) under the driven path (green; magenta where outside lanes),
+    numbered infraction markers (legend), start and end; below it, up to MAX_INSETS
+    infractions up close with the ego and the actors around it at that tick (from the
+    record's scenes)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -80,16 +102,23 @@ def render_route_png(geometry: MapGeometry, route: DenseRoute, outcome: RouteOut
     box = _view_box(route, outcome.path)
     width_m, height_m = box[2] - box[0], box[3] - box[1]
     size_in = 8.0  # the longer side; the other follows the view's aspect (at least 4 in)
-    fig_w = size_in if width_m >= height_m else max(4.0, size_in * width_m / height_m)
-    fig_h = size_in if height_m > width_m else max(4.0, size_in * height_m / width_m)
-    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
-    _draw_map(ax, geometry, box, m_to_pt=0.8 * size_in * 72.0 / max(width_m, height_m))
-    ax.plot(route.points[:, 0], route.points[:, 1], color="#1f77b4", lw=1.2, ls="--",
-            label="planned route")
+    map_w = size_in if width_m >= height_m else max(4.0, size_in * width_m / height_m)
+    map_h = size_in if height_m > width_m else max(4.0, size_in * height_m / width_m)
+    scenes = {scene["event"]: scene for scene in outcome.scenes}
+    close = [i for i in scenes if i < len(outcome.events)][:MAX_INSETS]
+    inset_h = 2.6 if close else 0.0
+    fig = plt.figure(figsize=(max(map_w + 2.2, 2.4 * len(close)), map_h + inset_h), dpi=110)
+    grid = fig.add_gridspec(2 if close else 1, max(1, len(close)),
+                            height_ratios=[map_h, inset_h] if close else [1])
+    ax = fig.add_subplot(grid[0, :])
+    m_to_pt = 0.8 * size_in * 72.0 / max(width_m, height_m)
+    _draw_map(ax, geometry, box, m_to_pt)
+    ax.plot(route.points[:, 0], route.points[:, 1], color="#1f77b4", alpha=0.35,
+            lw=max(2.0, ROUTE_BAND_M * m_to_pt), solid_capstyle="butt", label="planned route")
     _draw_path(ax, outcome)
-    ax.plot(*route.points[0], marker="^", color="#1f77b4", ms=9, ls="none", label="start")
-    ax.plot(*route.points[-1], marker="h", color="#1f77b4", ms=9, ls="none", label="end")
-    _draw_events(ax, outcome.events)
+    ax.plot(*route.points[0], marker="^", color="#1f77b4", ms=10, ls="none", label="start")
+    ax.plot(*route.points[-1], marker="h", color="#1f77b4", ms=10, ls="none", label="end")
+    _draw_events(ax, outcome.events, close)
     ax.set_xlim(box[0], box[2])
     ax.set_ylim(box[1], box[3])
     ax.set_aspect("equal", adjustable="box")
@@ -97,6 +126,9 @@ def render_route_png(geometry: MapGeometry, route: DenseRoute, outcome: RouteOut
     ax.set_ylabel("y [m]")
     ax.set_title(title or f"route {outcome.route_id}", fontsize=10)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, borderaxespad=0.0)
+    for k, index in enumerate(close):
+        _draw_inset(fig.add_subplot(grid[1, k]), geometry, outcome, outcome.events[index],
+                    scenes[index], k + 1)
     fig.tight_layout()
     save_figure(fig, path)
 
@@ -105,11 +137,11 @@ def _draw_path(ax, outcome: RouteOutcome) -> None:
     p = outcome.path
     if len(p) < 2:
         return
-    ax.plot(p[:, 0], p[:, 1], color="#2ca02c", lw=2.0, label="driven")
+    ax.plot(p[:, 0], p[:, 1], color="#2ca02c", lw=1.6, label="driven")
     out = outcome.path_outside
     if out.any():
         masked = np.where(out[:, None], p, np.nan)
-        ax.plot(masked[:, 0], masked[:, 1], color="#e377c2", lw=3.0, label="outside lanes")
+        ax.plot(masked[:, 0], masked[:, 1], color="#e377c2", lw=2.5, label="outside lanes")
 
 
 INFRACTION_FIRST = frozenset({  # drawn above route-level markers that may share a spot
@@ -117,15 +149,62 @@ INFRACTION_FIRST = frozenset({  # drawn above route-level markers that may share
     InfractionKind.COLLISION_STATIC, InfractionKind.RED_LIGHT, InfractionKind.STOP_SIGN})
 
 
-def _draw_events(ax, events: tuple[InfractionEvent, ...]) -> None:
+def _draw_events(ax, events: tuple[InfractionEvent, ...], close: list[int]) -> None:
+    """A marker per event (a legend entry per kind); those drawn up close are numbered."""
     seen: set[InfractionKind] = set()
-    for event in events:
+    for i, event in enumerate(events):
         marker, colour = EVENT_STYLE[event.kind]
         label = None if event.kind in seen else event.kind.value.replace("_", " ")
         seen.add(event.kind)
-        ax.plot(*event.position, marker=marker, color=colour, ms=9, mec="white", mew=1.0,
+        ax.plot(*event.position, marker=marker, color=colour, ms=13, mec="white", mew=1.2,
                 ls="none", label=label, zorder=5 if event.kind in INFRACTION_FIRST else 4,
                 alpha=0.9)
+        if i in close:
+            ax.annotate(str(close.index(i) + 1), event.position, xytext=(7, 7),
+                        textcoords="offset points", fontsize=9, fontweight="bold", zorder=6,
+                        bbox={"boxstyle": "circle,pad=0.2", "fc": "white", "ec": colour})
+
+
+def _box(x: float, y: float, yaw: float, length: float, width: float) -> FloatArray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    corners = np.array([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]]) * [length, width]
+    return corners @ np.array([[c, s], [-s, c]]) + [x, y]
+
+
+def _draw_inset(ax, geometry: MapGeometry, outcome: RouteOutcome, event: InfractionEvent,
+                scene: dict[str, Any], number: int) -> None:
+    """One infraction up close: INSET_HALF_M around the ego, its box (blue, an arrow
+    ahead) and the actors' boxes at that tick, the driven path to there."""
+    from matplotlib.patches import Circle, Polygon
+
+    x, y, yaw, length, width = scene["ego"]
+    box = (x - INSET_HALF_M, y - INSET_HALF_M, x + INSET_HALF_M, y + INSET_HALF_M)
+    m_to_pt = 2.2 * 72.0 / (2 * INSET_HALF_M)
+    _draw_map(ax, geometry, box, m_to_pt)
+    path = outcome.path
+    ax.plot(path[:, 0], path[:, 1], color="#2ca02c", lw=1.0)
+    for actor_id, kind, ax_x, ax_y, ax_yaw, ax_len, ax_wid in scene["actors"]:
+        hit = actor_id == event.other_id  # the actor the ego hit: outlined
+        colour = ACTOR_COLOURS.get(kind, "#7f7f7f")
+        if kind == "pedestrian":  # a dot big enough to see at this scale
+            ax.add_patch(Circle((ax_x, ax_y), 0.7, fc=colour, ec="black" if hit else "white",
+                                lw=1.5 if hit else 0.5, zorder=4))
+            continue
+        ax.add_patch(Polygon(_box(ax_x, ax_y, ax_yaw, max(ax_len, 0.6), max(ax_wid, 0.6)),
+                             closed=True, fc=colour, ec="black" if hit else "none", lw=1.5,
+                             zorder=4))
+    ax.add_patch(Polygon(_box(x, y, yaw, length, width), closed=True, fc="#1f77b4",
+                         ec="white", lw=0.8, zorder=5))
+    ax.annotate("", (x + 0.6 * length * np.cos(yaw), y + 0.6 * length * np.sin(yaw)), (x, y),
+                arrowprops={"arrowstyle": "->", "color": "white", "lw": 1.2}, zorder=6)
+    ax.set_xlim(box[0], box[2])
+    ax.set_ylim(box[1], box[3])
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    _, colour = EVENT_STYLE[event.kind]
+    ax.set_title(f"{number}: {event.kind.value.replace('_', ' ')}, t = {event.time_s:.1f} s",
+                 fontsize=8, color=colour)
 
 
 def export_sumo_scene(out_dir: Path, net_path: Path, poly_path: Path | None, route: DenseRoute,

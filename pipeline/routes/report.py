@@ -132,9 +132,13 @@ def format_stats(name: str, stats: RouteStats, problems: int) -> str:
             f"total {lengths.sum() / 1000:.2f} km\n  {shares}")
 
 
+LEGEND_ROUTES = 30  # routes named in a panel's legend
+
+
 def draw_routes(routes: Sequence[DenseRoute], nets: Nets | None, out: str | os.PathLike[str],
                 title: str = "") -> None:
-    """One panel per town: drivable lanes in grey, each route coloured, start o, end x."""
+    """One panel per town: drivable lanes in grey, each route coloured, start o, end x,
+    and a legend naming each route's colour (the first LEGEND_ROUTES of a town)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -155,9 +159,17 @@ def draw_routes(routes: Sequence[DenseRoute], nets: Nets | None, out: str | os.P
         mine = [r for r in routes if r.spec.town == town]
         for i, route in enumerate(mine):
             colour = cmap(i % 20)
-            ax.plot(route.points[:, 0], route.points[:, 1], color=colour, lw=1.6, alpha=0.85)
+            label = route.spec.route_id if i < LEGEND_ROUTES else None
+            ax.plot(route.points[:, 0], route.points[:, 1], color=colour, lw=1.6, alpha=0.85,
+                    label=label)
             ax.plot(*route.points[0], "o", color=colour, ms=5)
             ax.plot(*route.points[-1], "x", color=colour, ms=7, mew=2)
+        ax.plot([], [], "o", color="0.3", ms=5, label="start")
+        ax.plot([], [], "x", color="0.3", ms=7, mew=2, label="end")
+        more = len(mine) - LEGEND_ROUTES
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                  title=f"+{more} more (colours repeat every 20)" if more > 0 else None,
+                  title_fontsize=7)
         ax.set_aspect("equal")
         ax.autoscale_view()
         ax.set_title(f"{town}: {len(mine)} routes {title}".strip())
