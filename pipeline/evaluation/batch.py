@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -133,14 +134,59 @@ def evaluate_routes(
         if len(todo) < len(tasks):
             log.info("resuming: %d of %d (route, seed) pairs already done",
                      len(tasks) - len(todo), len(tasks))
-            if video or export_sumo:
+            if export_sumo:
                 log.warning("%d of %d (route, seed) pairs are already done in %s and are not "
-                            "driven again, so they get no %s; use a new --out for them",
-                            len(tasks) - len(todo), len(tasks), out,
-                            "video" if video else "sumo-gui scene")
+                            "driven again, so they get no sumo-gui scene; use a new --out "
+                            "for them", len(tasks) - len(todo), len(tasks), out)
         _run_all(todo, workers, progress, backend, address, batch)
+        if video:
+            _redrive_for_videos([t for t in tasks if t.key in done], out, workers, progress,
+                                backend, address, batch)
         records = load_records(out / "records", [t.key for t in tasks])
         return write_summary(out, run, records)
+
+
+REDRIVE_DIR = ".redrive"
+# What a re-drive must reproduce of a record for its video to be that run's
+REDRIVE_FIELDS = ("status", "end_reason", "ticks", "progress_pct", "events")
+
+
+def _redrive_for_videos(finished: list[EvalTask], out: Path, workers: int, progress: bool,
+                        backend: str, address: str | None, batch: int) -> None:
+    """Videos for runs finished without one: drive them again (the simulation is
+    deterministic) into OUT/.redrive, keep a video where the new record matches the
+    kept one, and warn (keeping the video as KEY.redrive.mp4) where it does not."""
+    lacking = [t for t in finished if not (out / "videos" / f"{t.key}.mp4").is_file()]
+    if not lacking:
+        return
+    scratch = out / REDRIVE_DIR
+    shutil.rmtree(scratch, ignore_errors=True)
+    log.info("driving %d finished run(s) again for their videos", len(lacking))
+    again = [dataclasses.replace(t, out=str(scratch), video=True, export_sumo=False)
+             for t in lacking]
+    _run_all(again, workers, progress, backend, address, batch)
+    (out / "videos").mkdir(exist_ok=True)
+    for task in lacking:
+        clip = scratch / "videos" / f"{task.key}.mp4"
+        try:
+            kept = json.loads((out / "records" / f"{task.key}.json").read_text())
+            new = json.loads((scratch / "records" / f"{task.key}.json").read_text())
+        except (OSError, ValueError):
+            log.warning("run %s could not be driven again for its video", task.key)
+            continue
+        if not clip.is_file():
+            log.warning("run %s was driven again but made no video (%s)", task.key,
+                        new.get("status"))
+            continue
+        differs = [k for k in REDRIVE_FIELDS if kept.get(k) != new.get(k)]
+        if differs:
+            clip.replace(out / "videos" / f"{task.key}.redrive.mp4")
+            log.warning("run %s driven again differs from its record (%s): the code or the "
+                        "agent changed since; its video is videos/%s.redrive.mp4", task.key,
+                        ", ".join(differs), task.key)
+        else:
+            clip.replace(out / "videos" / f"{task.key}.mp4")
+    shutil.rmtree(scratch, ignore_errors=True)
 
 
 def rescore(out: Path) -> dict[str, Any]:
@@ -297,7 +343,7 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
         agent = make_agent(task.agent, task.agent_config)
     monitor = RouteMonitor()
     observers: list[Any] = [monitor]
-    video = _video_observer(task) if task.video else None
+    video = _video_observer(task, monitor) if task.video else None
     if video is not None:
         observers.append(video)
     rollout = task.rollout
@@ -366,7 +412,7 @@ def _sensor_factory(agent: Any) -> Any:
     return sensor_source_factory(agent)
 
 
-def _video_observer(task: EvalTask) -> Any:
+def _video_observer(task: EvalTask, monitor: Any) -> Any:
     from pipeline.evaluation.render import VideoObserver
 
-    return VideoObserver(Path(task.out) / "videos" / f"{task.key}.mp4")
+    return VideoObserver(Path(task.out) / "videos" / f"{task.key}.mp4", monitor)

@@ -63,10 +63,22 @@ if (wanted) {
 window.addEventListener("load", function () {
   var images = Array.prototype.slice.call(document.images);
   var missing = images.filter(function (img) { return !img.complete || img.naturalWidth === 0; });
-  var videos = document.querySelectorAll("video").length;
-  document.getElementById("media-status").textContent = missing.length
-    ? missing.length + " of " + images.length + " pictures did not load"
-    : "all " + images.length + " pictures loaded" + (videos ? ", " + videos + " videos" : "");
+  var videos = Array.prototype.slice.call(document.querySelectorAll("video"));
+  function show() {
+    var playable = videos.filter(function (v) { return v.readyState >= 1 && v.duration > 0; });
+    var failed = videos.filter(function (v) { return v.error; });
+    var text = missing.length ? missing.length + " of " + images.length + " pictures did not load"
+                              : "all " + images.length + " pictures loaded";
+    if (videos.length) {
+      text += "; " + playable.length + " of " + videos.length + " videos playable";
+      if (failed.length) { text += " (" + failed.length + " failed)"; }
+    }
+    document.getElementById("media-status").textContent = text;
+  }
+  videos.forEach(function (v) {
+    v.addEventListener("loadedmetadata", show); v.addEventListener("error", show, true);
+  });
+  show();
 });
 """
 

@@ -248,49 +248,92 @@ def _poly_xml(poly_id: str, points: FloatArray, colour: str, width: float) -> st
 
 VIDEO_EVERY_TICKS = 2  # 10 fps video of the 20 Hz simulation
 VIDEO_FPS = 10.0
+VIDEO_PANEL_PX = 256
+OVERLAY_PX = 64  # text band under the pictures (frame sides stay multiples of 16 for H.264)
+EVENT_SHOWN_S = 3.0  # an infraction's name stays on screen this long
 
 
 class VideoObserver:
-    """A TickObserver that writes an MP4 of the front camera beside a top-down BEV of the
-    ego's surroundings, every VIDEO_EVERY_TICKS ticks (never ends a route)."""
+    """A TickObserver that writes an H.264 MP4 (yuv420p, browsers play it; the encoder is
+    imageio-ffmpeg's ffmpeg) of the front camera beside the top-down view, every
+    VIDEO_EVERY_TICKS ticks, with a band of text: time, speed, control, the command and
+    target point the learned agent would get (drawn as a dot in the top-down view) and each
+    infraction as it happens (from the route monitor). It never ends a route."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, monitor: Any = None) -> None:
         self.path = path
+        self.monitor = monitor
         self._writer: Any = None
 
     def on_start(self, route: DenseRoute, geometry: MapGeometry, first: Snapshot) -> None:
+        from pipeline.data.collect import RouteLabels
         from sensors.config import CameraConfig, TopDownConfig
 
         self._geometry = geometry
         self._route = route
-        self._camera = CameraConfig()
-        self._topdown = TopDownConfig(pixels=self._camera.output_px)
-        self._frame(first)
+        self._labels = RouteLabels(route)
+        self._camera = CameraConfig(output_px=VIDEO_PANEL_PX)
+        self._topdown = TopDownConfig(pixels=VIDEO_PANEL_PX)
+        self._start_s = first.time_s
+        self._frame(first, Control())
 
     def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
+        if snapshot.ego is not None:
+            self._labels.update(snapshot.ego.position)
         if snapshot.tick % VIDEO_EVERY_TICKS == 0:
-            self._frame(snapshot)
+            self._frame(snapshot, control)
         return None
 
-    def _frame(self, snapshot: Snapshot) -> None:
-        import cv2
-
+    def _frame(self, snapshot: Snapshot, control: Control) -> None:
+        from networks.frames import world_to_ego
         from sensors.camera import render_camera
         from sensors.topdown import render_topdown
 
-        if snapshot.ego is None:
+        ego = snapshot.ego
+        if ego is None:
             return
         camera = render_camera(snapshot, self._geometry, self._camera)
-        bev = render_topdown(snapshot, self._geometry, self._topdown, route=self._route)
-        frame = np.concatenate([camera, bev], axis=1)[:, :, ::-1]  # RGB -> BGR for OpenCV
+        top = render_topdown(snapshot, self._geometry, self._topdown, route=self._route).copy()
+        target = world_to_ego(np.asarray(self._labels.target_point_world)[None], ego.position,
+                              ego.yaw_rad)[0]
+        cfg = self._topdown
+        col = cfg.pixels / 2.0 - target[1] * cfg.pixels_per_m
+        row = cfg.pixels * (1.0 - cfg.ego_row_frac) - target[0] * cfg.pixels_per_m
+        import cv2
+
+        if 0 <= col < cfg.pixels and 0 <= row < cfg.pixels:
+            cv2.circle(top, (int(col), int(row)), 5, (255, 0, 255), -1, cv2.LINE_AA)
+        band = np.full((OVERLAY_PX, 2 * VIDEO_PANEL_PX, 3), 24, np.uint8)
+        elapsed = snapshot.time_s - self._start_s
+        lines = [f"t {elapsed:6.1f} s   {ego.speed_mps * 3.6:5.1f} km/h   steer "
+                 f"{control.steer:+.2f}  throttle {control.throttle:.2f}  brake "
+                 f"{control.brake:.2f}",
+                 f"command {self._labels.command.name.lower()}   target "
+                 f"({target[0]:.1f}, {target[1]:.1f}) m"]
+        for k, text in enumerate(lines):
+            cv2.putText(band, text, (8, 20 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                        (235, 235, 235), 1, cv2.LINE_AA)
+        recent = [e for e in (self.monitor.events if self.monitor is not None else ())
+                  if 0.0 <= snapshot.time_s - e.time_s < EVENT_SHOWN_S]
+        if recent:
+            names = ", ".join(dict.fromkeys(e.kind.value.replace("_", " ") for e in recent))
+            cv2.putText(band, names.upper(), (8, 58), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                        (255, 70, 60), 1, cv2.LINE_AA)
+        frame = np.ascontiguousarray(np.concatenate([np.concatenate([camera, top], axis=1),
+                                                     band]))
         if self._writer is None:
+            import imageio_ffmpeg
+
             self.path.parent.mkdir(parents=True, exist_ok=True)
             h, w = frame.shape[:2]
-            fourcc = cv2.VideoWriter_fourcc(*"mp4v")  # type: ignore[attr-defined]
-            self._writer = cv2.VideoWriter(str(self.path), fourcc, VIDEO_FPS, (w, h))
-        self._writer.write(np.ascontiguousarray(frame))
+            self._writer = imageio_ffmpeg.write_frames(
+                str(self.path), (w, h), fps=VIDEO_FPS, codec="libx264", pix_fmt_in="rgb24",
+                pix_fmt_out="yuv420p", macro_block_size=16, quality=7,
+                output_params=["-movflags", "+faststart"], ffmpeg_log_level="error")
+            self._writer.send(None)  # start the encoder
+        self._writer.send(frame)
 
     def close(self) -> None:
         if self._writer is not None:
-            self._writer.release()
+            self._writer.close()
             self._writer = None
