@@ -10,7 +10,8 @@ import logging
 import sys
 
 COMMAND_MODULES = (
-    "routes", "collect", "dataset", "evaluate", "train", "select", "study", "render", "bench",
+    "routes", "collect", "dataset", "evaluate", "replay", "train", "select", "study", "render",
+    "bench",
 )
 
 

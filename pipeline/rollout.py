@@ -102,8 +102,9 @@ class Rollout:
                  observers: Sequence[TickObserver] = (), *, agent: Agent | None = None,
                  sensors: bool = False,
                  sensor_source_factory: Callable[[DenseRoute, MapGeometry], SensorSource]
-                 | None = None) -> None:
+                 | None = None, fcd_path: str | None = None) -> None:
         self.route, self.seed = route, seed
+        self.fcd_path = fcd_path  # SUMO's trace of every actor (a replay), None: none
         self.config = config or RolloutConfig()
         self.observers = list(observers)
         self.agent = agent
@@ -143,7 +144,8 @@ class Rollout:
         self._started = time.perf_counter()
         self._session = Session(SessionConfig(town=route.spec.town, seed=seed,
                                               vehicles=config.vehicles,
-                                              pedestrians=config.pedestrians))
+                                              pedestrians=config.pedestrians,
+                                              fcd_path=self.fcd_path))
         self._session.__enter__()
         self.geometry = self._session.geometry
         self.snapshot = self._session.add_ego(
@@ -258,10 +260,12 @@ def run_route(
     config: RolloutConfig,
     observers: Sequence[TickObserver] = (),
     sensor_source_factory: Callable[[DenseRoute, MapGeometry], SensorSource] | None = None,
+    fcd_path: str | None = None,
 ) -> RolloutResult:
-    """Drive ``agent`` along ``route`` in a new session seeded with ``seed``."""
+    """Drive ``agent`` along ``route`` in a new session seeded with ``seed`` (``fcd_path``:
+    also write SUMO's trace of every actor there)."""
     rollout = Rollout(route, seed, config, observers, agent=agent,
-                      sensor_source_factory=sensor_source_factory)
+                      sensor_source_factory=sensor_source_factory, fcd_path=fcd_path)
     with rollout:
         while not rollout.done:
             rollout.step(agent.act(rollout.observation))

@@ -97,7 +97,9 @@ class SessionConfig:
     vehicles / pedestrians: background counts (None = the town's Leaderboard density, and
     half as many walkers); step_s [s]; net_path: explicit SUMO net instead of the registry;
     ego: the ego's limits; error_log: file for SUMO's warnings and errors (without one,
-    warnings are off and errors go to stderr)."""
+    warnings are off and errors go to stderr); fcd_path: a file (.xml or .xml.gz) for
+    SUMO's floating-car data of every vehicle and walker every FCD_PERIOD_S, the trace a
+    replay moves the actors along (it changes nothing in the simulation)."""
 
     town: str
     seed: int = 0
@@ -107,6 +109,7 @@ class SessionConfig:
     net_path: str | None = None
     ego: VehicleParams = VehicleParams()
     error_log: str | None = None
+    fcd_path: str | None = None  # SUMO's FCD trace of every vehicle and walker (replays)
 
     def __post_init__(self) -> None:
         if self.step_s <= 0.0:
@@ -141,12 +144,19 @@ def resolve_net(config: SessionConfig) -> Path:
     return registry.town_files(config.town).net_path
 
 
+FCD_PERIOD_S = 0.1  # the replay trace: every second tick
+
+
 def sumo_args(net: Path, config: SessionConfig) -> list[str]:
     """Command line of the headless simulation (teleports and SUMO's collision handling off)."""
     args = ["sumo", "-n", str(net), "--step-length", str(config.step_s),
             "--seed", str(config.seed), "--time-to-teleport", "-1",
             "--collision.action", "none", "--no-step-log", "true",
             "--duration-log.disable", "true", "--pedestrian.model", "striping"]
+    if config.fcd_path:
+        period = str(FCD_PERIOD_S)
+        args += ["--fcd-output", config.fcd_path, "--device.fcd.period", period,
+                 "--person-device.fcd.period", period]
     if config.error_log:
         args += ["--error-log", config.error_log]
     else:  # SUMO's warnings (emergency braking, walkers jammed) would bury progress bars

@@ -14,7 +14,8 @@ from pipeline.errors import PipelineError
 from pipeline.evaluation.criteria import InfractionEvent, InfractionKind
 from pipeline.evaluation.files import build_summary, write_summary
 from pipeline.evaluation.monitor import RouteOutcome
-from pipeline.evaluation.render import export_sumo_scene, render_route_png
+from pipeline.evaluation.render import render_route_png
+from pipeline.evaluation.replay import export_scene
 from tests.test_criteria import make_geometry, make_route
 
 
@@ -86,16 +87,18 @@ def test_route_png_is_written(tmp_path):
     assert not list(png.parent.glob("*.tmp*"))
 
 
-def test_sumo_scene_export_is_valid_xml_with_route_path_and_events(tmp_path):
+def test_sumo_scene_export_is_relocatable_xml_with_route_path_and_events(tmp_path):
     net = tmp_path / "town.net.xml"
     net.write_text("<net/>")
-    cfg = export_sumo_scene(tmp_path / "scene", net, None, make_route(), _outcome())
+    cfg = export_scene(tmp_path / "scene", net, None, make_route(), _outcome())
     root = ET.parse(cfg).getroot()
-    assert root.find("input/net-file").get("value") == str(net)
+    assert root.find("input/net-file").get("value") == "net.net.xml"  # copied beside it
+    assert (tmp_path / "scene" / "net.net.xml").read_text() == "<net/>"
     add = ET.parse(tmp_path / "scene" / "evaluation.add.xml").getroot()
     assert {p.get("id") for p in add.iter("poly")} == {"planned_route", "driven_path"}
     pois = list(add.iter("poi"))
     assert [p.get("type") for p in pois] == ["collision_static", "outside_lanes"]
     assert pois[1].find("param").get("value") == '10 m "outside" <lanes>'
-    route = ET.parse(tmp_path / "scene" / "ego.rou.xml").getroot()
-    assert route.find("vehicle/route").get("edges") == "E0 E1"
+    route = ET.parse(tmp_path / "scene" / "replay.rou.xml").getroot()
+    assert route.find("route").get("edges") == "E0"
+    assert (tmp_path / "scene" / "replay.py").is_file()

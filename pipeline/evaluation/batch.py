@@ -134,59 +134,73 @@ def evaluate_routes(
         if len(todo) < len(tasks):
             log.info("resuming: %d of %d (route, seed) pairs already done",
                      len(tasks) - len(todo), len(tasks))
-            if export_sumo:
-                log.warning("%d of %d (route, seed) pairs are already done in %s and are not "
-                            "driven again, so they get no sumo-gui scene; use a new --out "
-                            "for them", len(tasks) - len(todo), len(tasks), out)
         _run_all(todo, workers, progress, backend, address, batch)
-        if video:
-            _redrive_for_videos([t for t in tasks if t.key in done], out, workers, progress,
-                                backend, address, batch)
+        if video or export_sumo:
+            redrive([t for t in tasks if t.key in done], out, video=video, export=export_sumo,
+                    workers=workers, progress=progress, backend=backend, address=address,
+                    batch=batch)
         records = load_records(out / "records", [t.key for t in tasks])
         return write_summary(out, run, records)
 
 
 REDRIVE_DIR = ".redrive"
-# What a re-drive must reproduce of a record for its video to be that run's
+# What a re-drive must reproduce of a record for its artefacts to be that run's
 REDRIVE_FIELDS = ("status", "end_reason", "ticks", "progress_pct", "events")
 
 
-def _redrive_for_videos(finished: list[EvalTask], out: Path, workers: int, progress: bool,
-                        backend: str, address: str | None, batch: int) -> None:
-    """Videos for runs finished without one: drive them again (the simulation is
-    deterministic) into OUT/.redrive, keep a video where the new record matches the
-    kept one, and warn (keeping the video as KEY.redrive.mp4) where it does not."""
-    lacking = [t for t in finished if not (out / "videos" / f"{t.key}.mp4").is_file()]
+def _lacks(task: EvalTask, out: Path, video: bool, export: bool) -> bool:
+    from pipeline.evaluation.replay import SCENE_FILE
+
+    return ((video and not (out / "videos" / f"{task.key}.mp4").is_file())
+            or (export and not (out / "sumo" / task.key / SCENE_FILE).is_file()))
+
+
+def redrive(finished: Sequence[EvalTask], out: Path, *, video: bool, export: bool,
+            workers: int = 1, progress: bool = False, backend: str = "local",
+            address: str | None = None, batch: int = 1) -> list[str]:
+    """Videos and sumo-gui scenes for runs finished without them: drive them again (the
+    simulation is deterministic) into OUT/.redrive and keep what they made where the new
+    record matches the kept one; where it does not, warn and keep them apart
+    (videos/KEY.redrive.mp4, sumo/KEY.redrive). Returns the keys that matched."""
+    lacking = [t for t in finished if _lacks(t, out, video, export)]
     if not lacking:
-        return
+        return []
     scratch = out / REDRIVE_DIR
     shutil.rmtree(scratch, ignore_errors=True)
-    log.info("driving %d finished run(s) again for their videos", len(lacking))
-    again = [dataclasses.replace(t, out=str(scratch), video=True, export_sumo=False)
+    log.info("driving %d finished run(s) again for their %s", len(lacking),
+             " and ".join(w for w, on in (("videos", video), ("sumo-gui scenes", export)) if on))
+    again = [dataclasses.replace(t, out=str(scratch), video=video, export_sumo=export)
              for t in lacking]
     _run_all(again, workers, progress, backend, address, batch)
-    (out / "videos").mkdir(exist_ok=True)
+    matched = []
     for task in lacking:
-        clip = scratch / "videos" / f"{task.key}.mp4"
         try:
             kept = json.loads((out / "records" / f"{task.key}.json").read_text())
             new = json.loads((scratch / "records" / f"{task.key}.json").read_text())
         except (OSError, ValueError):
-            log.warning("run %s could not be driven again for its video", task.key)
-            continue
-        if not clip.is_file():
-            log.warning("run %s was driven again but made no video (%s)", task.key,
-                        new.get("status"))
+            log.warning("run %s could not be driven again", task.key)
             continue
         differs = [k for k in REDRIVE_FIELDS if kept.get(k) != new.get(k)]
+        suffix = ".redrive" if differs else ""
+        made = [(scratch / "videos" / f"{task.key}.mp4",
+                 out / "videos" / f"{task.key}{suffix}.mp4")] if video else []
+        if export:
+            made.append((scratch / "sumo" / task.key, out / "sumo" / f"{task.key}{suffix}"))
+        for source, target in made:
+            if not source.exists():
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if target.is_dir():
+                shutil.rmtree(target)
+            source.replace(target)
         if differs:
-            clip.replace(out / "videos" / f"{task.key}.redrive.mp4")
             log.warning("run %s driven again differs from its record (%s): the code or the "
-                        "agent changed since; its video is videos/%s.redrive.mp4", task.key,
+                        "agent changed since; what it made is kept as %s.redrive", task.key,
                         ", ".join(differs), task.key)
         else:
-            clip.replace(out / "videos" / f"{task.key}.mp4")
+            matched.append(task.key)
     shutil.rmtree(scratch, ignore_errors=True)
+    return matched
 
 
 def rescore(out: Path) -> dict[str, Any]:
@@ -335,7 +349,8 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     from networks.registry import load_geometry, town_files
     from networks.routing.planner import plan_route
     from pipeline.evaluation.monitor import RouteMonitor
-    from pipeline.evaluation.render import export_sumo_scene, render_route_png
+    from pipeline.evaluation.render import render_route_png
+    from pipeline.evaluation.replay import FCD_FILE, export_scene
     from pipeline.rollout import run_route
 
     route = plan_route(task.spec, max_snap_m=KEYPOINT_SNAP_M)
@@ -350,8 +365,13 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     if rollout.max_time_s is None:  # let the route monitor's timeout criterion end it
         rollout = dataclasses.replace(
             rollout, max_time_s=route_time_limit_s(route.length_m) + TIMEOUT_SLACK_S)
+    scene = Path(task.out) / "sumo" / task.key
+    if task.export_sumo:  # SUMO writes the trace of every actor as it drives
+        shutil.rmtree(scene, ignore_errors=True)
+        scene.mkdir(parents=True)
     result = run_route(route, agent, task.seed, rollout, observers,
-                       sensor_source_factory=_sensor_factory(agent))
+                       sensor_source_factory=_sensor_factory(agent),
+                       fcd_path=str(scene / FCD_FILE) if task.export_sumo else None)
     outcome = monitor.outcome()
     out = Path(task.out)
     geometry = load_geometry(task.spec.town)
@@ -362,8 +382,8 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
         video.close()
     if task.export_sumo:
         files = town_files(task.spec.town)
-        export_sumo_scene(out / "sumo" / task.key, files.net_path.resolve(),
-                          files.poly_path.resolve() if files.poly_path else None, route, outcome)
+        export_scene(scene, files.net_path.resolve(),
+                     files.poly_path.resolve() if files.poly_path else None, route, outcome)
     return _base_record(task) | _blocked_by(agent, outcome) | {
         "status": "ok", "error": None, "length_m": route.length_m,
         "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),

@@ -6,7 +6,6 @@ Pure functions of (geometry, route, outcome); matplotlib with the Agg backend, n
 
 from __future__ import annotations
 
-import html
 from pathlib import Path
 from typing import Any
 
@@ -205,45 +204,6 @@ def _draw_inset(ax, geometry: MapGeometry, outcome: RouteOutcome, event: Infract
     _, colour = EVENT_STYLE[event.kind]
     ax.set_title(f"{number}: {event.kind.value.replace('_', ' ')}, t = {event.time_s:.1f} s",
                  fontsize=8, color=colour)
-
-
-def export_sumo_scene(out_dir: Path, net_path: Path, poly_path: Path | None, route: DenseRoute,
-                      outcome: RouteOutcome) -> Path:
-    """Write OUT_DIR/scene.sumocfg (+ route and additional files) showing the town, the ego
-    on its SUMO route, the planned route and the driven path as polygons and each infraction
-    as a POI; open it with ``sumo-gui -c scene.sumocfg``. Returns the .sumocfg path."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "ego.rou.xml").write_text(
-        '<routes>\n  <vType id="sumodrive_ego" color="1,0,0"/>\n'
-        f'  <vehicle id="ego" type="sumodrive_ego" depart="0">\n'
-        f'    <route edges="{" ".join(route.edges)}"/>\n  </vehicle>\n</routes>\n')
-    shapes = [_poly_xml("planned_route", route.points, "0,0,1", 2.0)]
-    if len(outcome.path) >= 2:
-        shapes.append(_poly_xml("driven_path", outcome.path[::5], "0,0.6,0", 1.5))
-    for i, event in enumerate(outcome.events):
-        x, y = event.position
-        shapes.append(f'  <poi id="{i:03d}_{event.kind.value}" type="{event.kind.value}" '
-                      f'x="{x:.2f}" y="{y:.2f}" color="1,0,1" layer="10">\n'
-                      f'    <param key="message" value="{html.escape(event.message)}"/>\n'
-                      f'    <param key="time_s" value="{event.time_s:.2f}"/>\n  </poi>')
-    (out_dir / "evaluation.add.xml").write_text(
-        "<additional>\n" + "\n".join(shapes) + "\n</additional>\n")
-    additional = [str(poly_path)] if poly_path is not None else []
-    additional.append("evaluation.add.xml")
-    cfg = out_dir / "scene.sumocfg"
-    cfg.write_text(
-        "<configuration>\n  <input>\n"
-        f'    <net-file value="{net_path}"/>\n'
-        '    <route-files value="ego.rou.xml"/>\n'
-        f'    <additional-files value="{",".join(additional)}"/>\n'
-        "  </input>\n  <time><step-length value=\"0.05\"/></time>\n</configuration>\n")
-    return cfg
-
-
-def _poly_xml(poly_id: str, points: FloatArray, colour: str, width: float) -> str:
-    shape = " ".join(f"{x:.2f},{y:.2f}" for x, y in points)
-    return (f'  <poly id="{poly_id}" type="{poly_id}" color="{colour}" fill="0" '
-            f'lineWidth="{width}" layer="9" shape="{shape}"/>')
 
 
 VIDEO_EVERY_TICKS = 2  # 10 fps video of the 20 Hz simulation
