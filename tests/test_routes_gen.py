@@ -184,3 +184,24 @@ def test_cli_validate_carla_file_off_road_waypoint() -> None:
     assert proc.returncode == 1
     assert "route '35' (Town04): waypoint 30" in proc.stdout and "off the road" in proc.stdout
     assert "19 ok, 1 bad" in proc.stdout
+
+
+def test_a_keypoint_on_the_oncoming_lane_is_warned_of_as_a_detour(tmp_path) -> None:
+    """The last keypoint of a 33 m route moved onto the oncoming lane and turned with it:
+    the planner must go round the block (405 m) to reach it, which validate warns of."""
+    import dataclasses
+
+    from pipeline.routes.report import detour_warning
+
+    spec = generate_routes("Town05", "tiny", 1, 4)[0]
+    keys, yaw = spec.keypoints.copy(), spec.keypoint_yaw
+    keys[-1] += 3.5 * np.array([-np.sin(yaw[-1]), np.cos(yaw[-1])])
+    wrong = dataclasses.replace(spec, keypoints=keys, keypoint_yaw=yaw + [0.0, np.pi],
+                                route_id="wrong_side")
+    assert detour_warning(plan_route(spec)) is None
+    assert "planned 405 m for keypoints 33 m apart" in detour_warning(plan_route(wrong))
+    write_routes(tmp_path / "r.xml", [spec, wrong])
+    done = subprocess.run([sys.executable, "-m", "pipeline", "routes", "validate",
+                           str(tmp_path / "r.xml")], capture_output=True, text=True, cwd=REPO)
+    assert done.returncode == 0  # a warning, not an error: CARLA drives such routes too
+    assert "warning: route wrong_side: planned 405 m" in done.stdout

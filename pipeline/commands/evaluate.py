@@ -143,6 +143,8 @@ def _run(args: argparse.Namespace) -> int:
 
     far = sorted({(row["route_id"], row["keypoint_offroad_m"]) for row in summary["routes"]
                   if (row.get("keypoint_offroad_m") or 0.0) > OFFROAD_M})
+    for warning in sorted({row["detour"] for row in summary["routes"] if row.get("detour")}):
+        print(f"  warning: {warning}", file=sys.stderr)
     for route_id, dist in far:
         print(f"  warning: route {route_id}: a keypoint lay {dist:.1f} m from the lane it was "
               f"snapped to, as CARLA snaps (routes validate and collect refuse more than "

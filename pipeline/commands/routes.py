@@ -180,12 +180,16 @@ def _name_problems(path: Path, problems: Sequence[Any], stream: TextIO) -> None:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from pipeline.routes.report import id_problems
+    from pipeline.routes.report import detour_warning, id_problems
 
     bad = 0
     for path, planned, problems, _ in _plan_files(args):
         named = id_problems(path)
         _name_problems(path, [*named, *problems], sys.stdout)
+        for route in planned:
+            warning = detour_warning(route)
+            if warning:
+                print(f"{path}: warning: {warning}")
         unsafe = f", {len(named)} unsafe ids" if named else ""
         print(f"{path}: {len(planned)} ok, {len(problems)} bad{unsafe}")
         bad += len(problems) + len(named)

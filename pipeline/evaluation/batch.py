@@ -351,6 +351,7 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     from pipeline.evaluation.monitor import RouteMonitor
     from pipeline.evaluation.render import render_route_png
     from pipeline.evaluation.replay import FCD_FILE, export_scene
+    from pipeline.routes.report import detour_warning
     from pipeline.rollout import run_route
 
     route = plan_route(task.spec, max_snap_m=KEYPOINT_SNAP_M)
@@ -387,6 +388,7 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     return _base_record(task) | _blocked_by(agent, outcome) | {
         "status": "ok", "error": None, "length_m": route.length_m,
         "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),
+        **({"detour": warning} if (warning := detour_warning(route)) else {}),
         "progress_pct": outcome.progress_pct, "outside_m": outcome.outside_m,
         # the monitor's reason; without one the rollout stopped at a configured max_time_s
         "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,

@@ -103,7 +103,7 @@ def route_row(record: Mapping[str, Any]) -> dict[str, Any]:
     """One row of the per-route table: identity, status, scores [%] and counts."""
     row = {k: record.get(k) for k in ("key", "route_id", "town", "seed", "status", "error",
                                       "length_m", "end_reason", "sim_time_s", "wall_s",
-                                      "keypoint_offroad_m", "blocked_by")}
+                                      "keypoint_offroad_m", "blocked_by", "detour")}
     score = score_route(record_tally(record))
     row |= {name: getattr(score, name) for name in SCORE_NAMES}
     if record.get("status") == "ok":

@@ -109,6 +109,22 @@ def _plan_record(record: RouteRecord, nets: Nets | None, max_snap_m: float) -> D
     return plan_route(spec, graph, max_snap_m=max_snap_m)
 
 
+DETOUR_FACTOR = 3.0  # a planned route this many times its keypoints' straight path ...
+DETOUR_MIN_M = 100.0  # ... and this much longer is likely a keypoint facing the wrong way
+
+
+def detour_warning(route: DenseRoute) -> str | None:
+    """A line when the planned route is far longer than its keypoints call for (a keypoint
+    whose yaw points against the lane sends the planner round the block), else None."""
+    keys = np.asarray(route.spec.keypoints, float)
+    straight = float(np.sum(np.hypot(*np.diff(keys, axis=0).T))) if len(keys) > 1 else 0.0
+    if route.length_m > DETOUR_FACTOR * straight + DETOUR_MIN_M:
+        return (f"route {route.spec.route_id}: planned {route.length_m:.0f} m for keypoints "
+                f"{straight:.0f} m apart: a keypoint may lie on or face the oncoming lane "
+                "(the route loops round to match it)")
+    return None
+
+
 def route_stats(routes: Sequence[DenseRoute]) -> RouteStats:
     lengths = np.array([r.length_m for r in routes], dtype=np.float64)
     metres = dict.fromkeys(SHARE_GROUPS, 0.0)

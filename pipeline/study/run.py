@@ -404,11 +404,14 @@ def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[
     evals: list[dict] = []
     per_route: list[dict] = []
     cost: dict[str, list[float]] = {}
-    for run, train_set, train_seed, epoch, agent in agents:
+    for k, (run, train_set, train_seed, epoch, agent) in enumerate(agents, 1):
         for batch in eval_batches(config):
             if run == "expert" and batch.name != "test":
                 continue
-            progress(f"evaluating {run} epoch {epoch} on {', '.join(batch.sets)}")
+            who = "the expert" if run == "expert" else f"{run}, epoch {epoch}"
+            seeds = ", ".join(str(s) for s in batch.seeds)
+            progress(f"checkpoint {k} of {len(agents)}: {who} on {', '.join(batch.sets)} "
+                     f"(simulation seed{'s' if len(batch.seeds) > 1 else ''} {seeds})")
             where = out / "evals" / run / f"epoch{epoch:03d}" / batch.name
             cap = config.test_max_route_s if batch.name == "test" else config.max_route_s
             _evaluate(agent, combined_routes(routes, batch, out), where, batch.seeds, config,
@@ -470,8 +473,8 @@ def _evaluate(agent: str, routes: Path, where: Path, sim_seeds: tuple[int, ...],
     rollout = RolloutConfig(vehicles=config.vehicles, pedestrians=config.pedestrians,
                             max_time_s=max_route_s)
     return evaluate_routes(agent, routes, out=where, seeds=sim_seeds, agent_config=agent_config,
-                           workers=config.workers,
-                           batch=config.eval_batch, rollout_config=rollout, progress=False,
+                           workers=config.workers,  # a bar per evaluation, on stderr
+                           batch=config.eval_batch, rollout_config=rollout, progress=True,
                            backend=config.backend, address=config.address)
 
 
