@@ -351,8 +351,8 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     from pipeline.evaluation.monitor import RouteMonitor
     from pipeline.evaluation.render import render_route_png
     from pipeline.evaluation.replay import FCD_FILE, export_scene
-    from pipeline.routes.report import detour_warning
     from pipeline.rollout import run_route
+    from pipeline.routes.report import detour_warning
 
     route = plan_route(task.spec, max_snap_m=KEYPOINT_SNAP_M)
     if agent is None:
