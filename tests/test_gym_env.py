@@ -24,7 +24,7 @@ def _steer_to_target(obs) -> np.ndarray:
 def test_the_default_environment_passes_gymnasiums_checker():
     from gymnasium.utils.env_checker import check_env
 
-    import pipeline.gym_env  # noqa: F401  (registers sumodrive/Route-v0)
+    import pipeline.gym  # noqa: F401  (registers sumodrive/Route-v0)
 
     env = gymnasium.make("sumodrive/Route-v0", privileged=True, render_mode="rgb_array")
     check_env(env.unwrapped)
@@ -38,7 +38,7 @@ def test_the_default_environment_passes_gymnasiums_checker():
 
 
 def test_reset_with_a_seed_replays_the_episode_and_the_reward_is_route_progress():
-    from pipeline.gym_env import RouteEnv
+    from pipeline.gym.env import RouteEnv
 
     env = RouteEnv(agent_sensors=(), vehicles=0, pedestrians=0, scenario_rate=0.0)
 
@@ -67,7 +67,7 @@ def test_reset_with_a_seed_replays_the_episode_and_the_reward_is_route_progress(
 
 
 def test_penalties_are_charged_per_infraction_and_configurable():
-    from pipeline.gym_env import DEFAULT_PENALTIES, RouteEnv
+    from pipeline.gym.env import DEFAULT_PENALTIES, RouteEnv
 
     assert DEFAULT_PENALTIES["collision_pedestrian"] == 50.0
     assert DEFAULT_PENALTIES["red_light"] == 30.0
@@ -89,7 +89,7 @@ def test_penalties_are_charged_per_infraction_and_configurable():
 
 
 def test_waypoint_actions_drive_through_the_pid_controllers():
-    from pipeline.gym_env import RouteEnv
+    from pipeline.gym.env import RouteEnv
 
     env = RouteEnv(agent_sensors=("lidar_bev",), action_type="waypoints", vehicles=0,
                    pedestrians=0, scenario_rate=0.0)
@@ -103,7 +103,7 @@ def test_waypoint_actions_drive_through_the_pid_controllers():
 
 
 def test_it_runs_in_async_vector_env_workers():
-    envs = gymnasium.make_vec("pipeline.gym_env:sumodrive/Route-v0", num_envs=2,
+    envs = gymnasium.make_vec("pipeline.gym:sumodrive/Route-v0", num_envs=2,
                               vectorization_mode="async",
                               vector_kwargs={"context": "spawn"}, agent_sensors=())
     try:

@@ -3,12 +3,12 @@
 Install the extra (``pip install -e '.[gym]'``), then::
 
     import gymnasium
-    import pipeline.gym_env  # registers sumodrive/Route-v0
+    import pipeline.gym  # registers sumodrive/Route-v0
 
     env = gymnasium.make("sumodrive/Route-v0")  # Town05, one generated short route
     obs, info = env.reset(seed=0)
 
-or ``gymnasium.make("pipeline.gym_env:sumodrive/Route-v0")`` without the import (also what
+or ``gymnasium.make("pipeline.gym:sumodrive/Route-v0")`` without the import (also what
 ``gymnasium.make_vec(..., vectorization_mode="async")`` needs in its worker processes).
 
 Observation (a ``Dict``): ``camera`` (px, px, 3) uint8 RGB and ``lidar_bev`` (2, px, px)
@@ -321,9 +321,6 @@ class RouteEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
 
 
 def register() -> None:
-    """Register sumodrive/Route-v0 with Gymnasium (done on importing this module)."""
+    """Register sumodrive/Route-v0 with Gymnasium (done on importing pipeline.gym)."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="pipeline.gym_env:RouteEnv")
-
-
-register()
+        gymnasium.register(id=ENV_ID, entry_point="pipeline.gym.env:RouteEnv")
