@@ -61,3 +61,27 @@ def test_train_sets_grow_in_the_papers_proportions(study: Path) -> None:
     tab1 = pd.read_csv(study / "tab1.csv", index_col=0)
     images = tab1["# images"]
     assert images["D100K"] <= images["D160K"] <= images["D220K"]
+
+
+def test_a_running_study_writes_a_partial_report(study: Path, tmp_path: Path) -> None:
+    """The report over what a study has so far: the expert and one run's checkpoints."""
+    import shutil
+
+    from pipeline.study.run import _report, load_study_config
+
+    config = load_study_config("smoke")
+    assert "Partial report" not in (study / "report.md").read_text()  # the final one
+    evals = pd.read_csv(study / "evals.csv")
+    routes = pd.read_csv(study / "routes.csv")
+    first = evals[evals.run.isin(["expert", "D100K-s0"])]
+    out = tmp_path / "partial"
+    shutil.copytree(study / "routes", out / "routes")
+    report = _report(config, out, {s.name: out / "routes" / f"{s.name}.xml"
+                                   for s in [*config.val_sets, config.test]},
+                     {name: study / "data" / name for name in [*config.train_sets, "val"]},
+                     {run: study / "runs" / run for run, _, _ in config.runs},
+                     first.to_dict("records"), routes[routes.run.isin(first.run)].to_dict(
+                         "records"), {}, partial=(4, 13))
+    text = report.read_text()
+    assert "**Partial report**: 4 of 13 checkpoints" in text and "D100K-s0" in text
+    assert "D220K-s0" not in text  # runs without a test result yet are left out

@@ -391,15 +391,18 @@ def combined_routes(routes: Mapping[str, Path], batch: EvalBatch, out: Path) -> 
 
 
 def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[str, Path],
-                 out: Path, progress: Progress) -> tuple[list[dict], list[dict], dict[str, float]]:
+                 out: Path, progress: Progress, partial: Callable[..., None] | None = None
+                 ) -> tuple[list[dict], list[dict], dict[str, float]]:
     """Every validated checkpoint of every run on every set, and the expert on the test
-    set; returns (eval rows, per-route rows, CPU-minutes per checkpoint per set)."""
+    set (first, so that a partial report has its row); returns (eval rows, per-route rows,
+    CPU-minutes per checkpoint per set). ``partial(evals, per_route, cost, done, total)``
+    hears after each checkpoint."""
     from model.select import CHECKPOINT_DIR
 
     agents = [(run, train_set, seed, epoch,
                str(runs[run] / CHECKPOINT_DIR / f"epoch_{epoch:03d}.pt"))
               for run, train_set, seed in config.runs for epoch in config.validated_epochs]
-    agents.append(("expert", "expert", 0, -1, config.teacher))  # the teacher's row
+    agents.insert(0, ("expert", "expert", 0, -1, config.teacher))  # the teacher's row
     routes = {**routes, TEST_SET: routes[config.test.name]}
     evals: list[dict] = []
     per_route: list[dict] = []
@@ -433,6 +436,9 @@ def evaluate_all(config: StudyConfig, routes: Mapping[str, Path], runs: Mapping[
         # evals.csv grows as the study goes: a killed or running study shows what it has
         pd.DataFrame(evals).to_csv(out / "evals.csv", index=False)
         pd.DataFrame(per_route).to_csv(out / "routes.csv", index=False)
+        if partial is not None and k < len(agents) and k % max(1, len(agents) // 4) == 0:
+            partial(evals, per_route, {n: sum(v) / len(v) for n, v in cost.items()}, k,
+                    len(agents))  # about four partial reports in a study
     return evals, per_route, {k: sum(v) / len(v) for k, v in cost.items()}
 
 
@@ -508,23 +514,49 @@ def run_study(config: StudyConfig, out: Path, progress: Progress = log.info) -> 
 
 def _run_study(config: StudyConfig, out: Path, progress: Progress) -> Path:
     from pipeline.backends import cluster
-    from pipeline.study.report import StudyTables, write_report
 
     (out / "study.yaml").write_text(yaml.safe_dump(_to_raw(config), sort_keys=False))
     with cluster(config.backend, config.address, config.workers):
         routes = make_route_sets(config, out)
         data = make_datasets(config, out, progress)
         runs = train_runs(config, data, out, progress)
-        evals, per_route, cost = evaluate_all(config, routes, runs, out, progress)
-    losses = pd.concat([_losses(run, path) for run, path in runs.items()], ignore_index=True)
+
+        def partial(evals: list[dict], per_route: list[dict], cost: dict[str, float],
+                    done: int, total: int) -> None:
+            _report(config, out, routes, data, runs, evals, per_route, cost,
+                    partial=(done, total))
+
+        evals, per_route, cost = evaluate_all(config, routes, runs, out, progress, partial)
+    return _report(config, out, routes, data, runs, evals, per_route, cost)
+
+
+def _report(config: StudyConfig, out: Path, routes: Mapping[str, Path],
+            data: Mapping[str, Path], runs: Mapping[str, Path], evals: list[dict],
+            per_route: list[dict], cost: Mapping[str, float],
+            partial: tuple[int, int] | None = None) -> Path:
+    """Write the report; ``partial`` (done, total checkpoints): one over the runs with a
+    test result so far, headed as partial (skipped while no run has one)."""
+    from pipeline.study.report import TEST, StudyTables, write_report
+
+    frame = pd.DataFrame(evals)
+    runs_in_order = [run for run, _, _ in config.runs]
+    middle = [run for run, name, _ in config.runs if name == config.middle]
+    if partial is not None:
+        tested = set(frame[frame.eval_set == TEST].run) if len(frame) else set()
+        runs_in_order = [r for r in runs_in_order if r in tested]
+        middle = [r for r in middle if r in tested] or runs_in_order[:1]
+        if not runs_in_order or "expert" not in tested:
+            return out / "report.md"
+    losses = pd.concat([_losses(run, runs[run]) for run in runs_in_order], ignore_index=True)
     tables = StudyTables(
-        evals=pd.DataFrame(evals), routes=pd.DataFrame(per_route), losses=losses,
+        evals=frame, routes=pd.DataFrame(per_route), losses=losses,
         cost=pd.DataFrame({"eval_set": list(cost), "cpu_minutes": list(cost.values())}),
         train_sets=_train_set_table(data, config), eval_sets=_eval_set_table(routes, config),
     )
-    runs_in_order = [run for run, _, _ in config.runs]
-    middle = [run for run, name, _ in config.runs if name == config.middle]
-    preamble = [] if config.max_route_s is None else [
+    preamble = [] if partial is None else [
+        f"**Partial report**: {partial[0]} of {partial[1]} checkpoints evaluated so far "
+        f"(runs {', '.join(runs_in_order)}); the study is still running."]
+    preamble += [] if config.max_route_s is None else [
         f"Validation routes stopped after {config.max_route_s:g} simulated seconds "
         "(`max_route_s`): longer ones are scored on their first part."]
     preamble += [] if config.test_max_route_s is None else [
