@@ -128,6 +128,30 @@ def _always(tick: int) -> bool:
     return True
 
 
+class RouteTarget:
+    """The target point and command TransFuser's agent takes from its route:
+    RoutePlanner(AGENT_PLANNER_MIN_M, AGENT_PLANNER_MAX_M) over the global plan (the
+    Leaderboard's downsampled route). :meth:`update` steps it to the ego's position; until
+    the first update they are the plan's second point's."""
+
+    def __init__(self, route: DenseRoute) -> None:
+        from networks.routing.plan import RoutePlanner
+
+        self.route = route
+        self._plan = downsample_indices(route)
+        self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
+                                     AGENT_PLANNER_MAX_M)
+        self._set(int(self._plan[min(1, len(self._plan) - 1)]))
+
+    def _set(self, k: int) -> None:
+        self.index = k
+        self.target_point_world = self.route.points[k]
+        self.command = RoadOption(int(self.route.commands[k]))
+
+    def update(self, position: npt.ArrayLike) -> None:
+        self._set(int(self._plan[self._planner.step(np.asarray(position, dtype=np.float64))]))
+
+
 class RouteSensorSource:
     """Per-route SensorSource: call it every tick with the new snapshot."""
 
@@ -135,12 +159,8 @@ class RouteSensorSource:
                  rng: np.random.Generator,
                  reads_camera: Callable[[int], bool] | None = None,
                  reads_lidar: Callable[[int], bool] | None = None) -> None:
-        from networks.routing.plan import RoutePlanner  # the route planner TransFuser's agent uses
-
         self.route, self.geometry, self.rig = route, geometry, rig
-        self._plan = downsample_indices(route)  # the Leaderboard's global plan
-        self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
-                                     AGENT_PLANNER_MAX_M)
+        self._target = RouteTarget(route)
         self._lidar = Lidar(rig.lidar_config, rng, rig.bev_window_rad,
                             rig.bev_reach_m)  # feeds the BEV only
         # An agent that looks at the camera only at some calls (TransFuser runs its network
@@ -165,8 +185,9 @@ class RouteSensorSource:
         if ego is None:
             raise NoEgoError("the snapshot has no ego vehicle")
         self._lidar.step(snapshot, self.geometry)
-        k = int(self._plan[self._planner.step(np.asarray(ego.position, float))])
-        target = world_to_ego(self.route.points[k][None], ego.position, ego.yaw_rad)[0]
+        self._target.update(ego.position)
+        target = world_to_ego(self._target.target_point_world[None], ego.position,
+                              ego.yaw_rad)[0]
         if self._camera is None or self._reads_camera(self._calls):
             self._camera = self.rig.camera(snapshot, self.geometry)
         if self._bev is None or self._reads_lidar(self._calls):
@@ -174,7 +195,7 @@ class RouteSensorSource:
         self._calls += 1
         return make_sensor_frame(snapshot, self.geometry, camera=self.rig.camera_config,
                                  bev=self.rig.bev_config, target_point=target,
-                                 command=RoadOption(int(self.route.commands[k])),
+                                 command=self._target.command,
                                  camera_image=self._camera, bev_image=self._bev)
 
 

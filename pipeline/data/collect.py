@@ -153,6 +153,7 @@ class Recorder:
         # for an agent without them the learned agent's planner over the route
         self.expert: Any = (expert if hasattr(expert, "target_point_world")
                             and hasattr(expert, "command") else None)
+        self._own_labels = self.expert is None  # ours to step along the route
         self.rig, self.rng = rig, rng
         self.shift_views = shift_views
         self.view_rng = view_rng or np.random.default_rng(0)
@@ -164,7 +165,9 @@ class Recorder:
     def on_start(self, route: DenseRoute, geometry: MapGeometry, first: Snapshot) -> None:
         self._geometry, self._previous = geometry, first
         if self.expert is None:
-            self.expert = RouteLabels(route)
+            from sensors.rig import RouteTarget
+
+            self.expert = RouteTarget(route)
 
     def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
         """What the sensors see on a recorded tick and the LiDAR on the tick before it
@@ -180,7 +183,7 @@ class Recorder:
 
     def on_tick(self, snapshot: Snapshot, control: Control) -> str | None:
         previous, self._previous = self._previous, snapshot
-        if isinstance(self.expert, RouteLabels) and snapshot.ego is not None:
+        if self._own_labels and snapshot.ego is not None:
             self.expert.update(snapshot.ego.position)
         if snapshot.tick % RECORD_EVERY_TICKS or snapshot.ego is None or previous is None:
             return None
@@ -504,27 +507,6 @@ def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
     results = run_ordered(partial(collect_route, config=config), todo, workers=config.workers,
                           backend=config.backend, address=config.address, out=out)
     yield from zip(todo, results, strict=True)
-
-
-class RouteLabels:
-    """Target point and command labels from the route alone, as the learned agent gets
-    them (sensors.rig: TransFuser's RoutePlanner(4 m, 50 m) over the global plan), for a
-    collecting agent that does not state its own."""
-
-    def __init__(self, route: DenseRoute) -> None:
-        from networks.routing.plan import RoadOption, RoutePlanner, downsample_indices
-        from sensors.rig import AGENT_PLANNER_MAX_M, AGENT_PLANNER_MIN_M
-
-        self._route, self._plan = route, downsample_indices(route)
-        self._planner = RoutePlanner(route.points[self._plan], AGENT_PLANNER_MIN_M,
-                                     AGENT_PLANNER_MAX_M)
-        self._option = RoadOption
-        self.update(route.points[0])
-
-    def update(self, position: Any) -> None:
-        k = int(self._plan[self._planner.step(np.asarray(position, dtype=np.float64))])
-        self.target_point_world = self._route.points[k]
-        self.command = self._option(int(self._route.commands[k]))
 
 
 def collect_route(job: Job, config: CollectConfig, out: Path) -> shards.ShardInfo:

@@ -226,12 +226,12 @@ class VideoObserver:
         self._writer: Any = None
 
     def on_start(self, route: DenseRoute, geometry: MapGeometry, first: Snapshot) -> None:
-        from pipeline.data.collect import RouteLabels
         from sensors.config import CameraConfig, TopDownConfig
+        from sensors.rig import RouteTarget
 
         self._geometry = geometry
         self._route = route
-        self._labels = RouteLabels(route)
+        self._labels = RouteTarget(route)
         self._camera = CameraConfig(output_px=VIDEO_PANEL_PX)
         self._topdown = TopDownConfig(pixels=VIDEO_PANEL_PX)
         self._start_s = first.time_s

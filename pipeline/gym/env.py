@@ -183,7 +183,7 @@ class RouteEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
         from pipeline.evaluation.batch import KEYPOINT_SNAP_M
         from pipeline.evaluation.monitor import RouteMonitor
         from pipeline.rollout import Rollout
-        from sensors.rig import sensor_source_factory
+        from sensors.rig import RouteTarget, sensor_source_factory
 
         global _LIVE
         super().reset(seed=seed)
@@ -203,6 +203,7 @@ class RouteEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
         self._rollout.__enter__()
         _LIVE = weakref.ref(self)
         self._controller = WaypointController()
+        self._target = RouteTarget(route)  # target point and command without sensors
         self._progress_m, self._outside_m, self._events = 0.0, 0.0, 0
         info = {"route_id": route.spec.route_id, "sim_seed": sim_seed} | self._scores()
         return self._observe(), info
@@ -270,7 +271,10 @@ class RouteEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
                 obs["lidar_bev"] = np.ascontiguousarray(frame.lidar_bev, dtype=np.float32)
             target, command = frame.target_point, frame.command
         else:
-            target, command = self._plain_target(ego)
+            self._target.update(ego.position)  # without sensors: the same planner, here
+            target = world_to_ego(self._target.target_point_world[None], ego.position,
+                                  ego.yaw_rad)[0]
+            command = self._target.command
         obs["speed"] = np.array([ego.speed_mps], np.float32)
         obs["target_point"] = np.asarray(target, np.float32).reshape(2)
         value = int(command) if int(command) >= 1 else int(RoadOption.LANEFOLLOW)
@@ -291,17 +295,6 @@ class RouteEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
                                   actors.size[i, 0], actors.size[i, 1], 1.0)
             obs["actors"] = table
         return obs
-
-    def _plain_target(self, ego: EgoState) -> tuple[np.ndarray, int]:
-        """Target point and command without the sensor source: the route point 10 m on."""
-        from networks.frames import world_to_ego
-
-        route = self._rollout.route
-        here = int(np.argmin(np.hypot(*(route.points - ego.position).T)))
-        ahead = int(np.searchsorted(route.s_m, route.s_m[here] + 10.0))
-        k = min(ahead, len(route.points) - 1)
-        return world_to_ego(route.points[k][None], ego.position, ego.yaw_rad)[0], \
-            int(route.commands[k])
 
     def render(self) -> np.ndarray | None:
         """rgb_array: the ego-centred top-down view (256 px, 4 px/m) with the route."""
