@@ -73,6 +73,12 @@ def _ego_to_pixel_matrix(config: TopDownConfig) -> FloatArray:
     return np.array([[0.0, -ppm, n / 2.0], [-ppm, 0.0, config.ego_row_frac * n], [0, 0, 1.0]])
 
 
+def ego_to_pixels(points: FloatArray, config: TopDownConfig) -> FloatArray:
+    """Ego-frame points (N, 2) [m] to (column, row) (N, 2) of the top-down view."""
+    m = _ego_to_pixel_matrix(config)
+    return np.asarray(points, np.float64) @ m[:2, :2].T + m[:2, 2]
+
+
 def _world_to_ego_matrix(xy: FloatArray, yaw: float) -> FloatArray:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, s, -(c * xy[0] + s * xy[1])], [-s, c, s * xy[0] - c * xy[1]],

@@ -247,7 +247,7 @@ class VideoObserver:
     def _frame(self, snapshot: Snapshot, control: Control) -> None:
         from networks.frames import world_to_ego
         from sensors.camera import render_camera
-        from sensors.topdown import render_topdown
+        from sensors.topdown import ego_to_pixels, render_topdown
 
         ego = snapshot.ego
         if ego is None:
@@ -256,11 +256,10 @@ class VideoObserver:
         top = render_topdown(snapshot, self._geometry, self._topdown, route=self._route).copy()
         target = world_to_ego(np.asarray(self._labels.target_point_world)[None], ego.position,
                               ego.yaw_rad)[0]
-        cfg = self._topdown
-        col = cfg.pixels / 2.0 - target[1] * cfg.pixels_per_m
-        row = cfg.pixels * (1.0 - cfg.ego_row_frac) - target[0] * cfg.pixels_per_m
         import cv2
 
+        cfg = self._topdown
+        col, row = ego_to_pixels(target[None], cfg)[0]
         if 0 <= col < cfg.pixels and 0 <= row < cfg.pixels:
             cv2.circle(top, (int(col), int(row)), 5, (255, 0, 255), -1, cv2.LINE_AA)
         band = np.full((OVERLAY_PX, 2 * VIDEO_PANEL_PX, 3), 24, np.uint8)
