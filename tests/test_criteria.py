@@ -232,8 +232,9 @@ def test_crossing_the_stop_line_on_red_is_a_red_light_infraction():
     geo, route = make_geometry(), make_route(x_start=80.0)
     outcome, _ = run(geo, route, drive(80.0, 120.0), signal_fn=lambda t: [RED])
     assert kinds(outcome) == [InfractionKind.RED_LIGHT]
-    # the front bumper (centre + 2.25 m) crosses x = 100 when the centre passes 97.75
-    assert outcome.events[0].position[0] == pytest.approx(STOP_X - EGO_LENGTH / 2, abs=0.26)
+    # Leaderboard 1.0 tests the tail: the point 0.8 half-lengths behind the centre
+    # (1.8 m) crosses x = 100 when the centre passes 101.8
+    assert outcome.events[0].position[0] == pytest.approx(STOP_X + 0.4 * EGO_LENGTH, abs=0.26)
     green, _ = run(geo, route, drive(80.0, 120.0), signal_fn=lambda t: [GREEN])
     assert kinds(green) == []
     # stopping with the bumper 0.5 m before the line on red, then going on green: fine
@@ -241,6 +242,33 @@ def test_crossing_the_stop_line_on_red_is_a_red_light_infraction():
     states = drive(80.0, stop_x) + [ego(stop_x, speed=0.0)] * 100 + drive(stop_x, 120.0)
     waited, _ = run(geo, route, states, signal_fn=lambda t: [RED if t < 8.0 else GREEN])
     assert kinds(waited) == []
+
+
+def test_a_red_light_counts_by_the_tail_once_per_light():
+    geo, route = make_geometry(), make_route(x_start=80.0)
+    # the nose 1 m past the line on red, standing there until green: no infraction, as
+    # the Leaderboard's tail test (a front-bumper rule would count it)
+    nose_x = STOP_X + 1.0 - EGO_LENGTH / 2
+    states = drive(80.0, nose_x) + [ego(nose_x, speed=0.0)] * 100 + drive(nose_x, 120.0)
+    assert kinds(run(geo, route, states, signal_fn=lambda t: [RED if t < 8.0 else GREEN])[0]) \
+        == []
+    # the front crosses on green, the light turns red before the tail does: counted
+    front_at_line = (STOP_X - EGO_LENGTH / 2 - 80.0) / 5.0  # s, driving at 5 m/s from 80
+    late, _ = run(geo, route, drive(80.0, 120.0),
+                  signal_fn=lambda t: [GREEN if t < front_at_line + 0.2 else RED])
+    assert kinds(late) == [InfractionKind.RED_LIGHT]
+    # two lanes of one approach, driven 0.4 m off the boundary between them: one light
+    # (the lines span 0.4 lane widths either side of each centre; full-width lines with
+    # slack counted both lanes)
+    lane_1 = dataclasses.replace(geo.lanes[0], id="E0_1", index=1,
+                                 centreline=geo.lanes[0].centreline + [0.0, -LANE_W])
+    line_1 = np.array([[STOP_X, -LANE_W], [STOP_X, -2 * LANE_W]])
+    link_1 = SignalLink("J", 1, "E0_1", ":J_0_0", "E1_0", line_1, np.array([STOP_X, -7.0, 5.0]))
+    two = dataclasses.replace(geo, lanes=geo.lanes + (lane_1,),
+                              signal_links=geo.signal_links + (link_1,))
+    both, _ = run(two, route, drive(80.0, 120.0, y=-LANE_W + 0.4),
+                  signal_fn=lambda t: [RED, RED])
+    assert kinds(both) == [InfractionKind.RED_LIGHT]
 
 
 def test_rolling_through_a_stop_sign_is_an_infraction_and_stopping_is_not():

@@ -293,10 +293,19 @@ class StaticCollision(_ContactCriterion):
 
 
 class RedLight(Criterion):
-    """The ego's front crosses the stop line of a signalised lane while its signal is red.
+    """Leaderboard 1.0's RunningRedLightTest: a point 0.8 half-lengths behind the ego's
+    centre (the near end of its tail segment) crosses the stop line of a lane whose light
+    is red. The line spans 0.4 lane widths either side of the lane's centre, so the tail
+    lies in that lane. A light is an approach: the signalised lanes of one incoming edge
+    into one traffic light. It counts once however many of its lanes the tail crosses,
+    and, as the Leaderboard's ``_last_red_light_id``, not again until another light has
+    been run.
 
     Of the links leaving the crossed lane, the one the route takes decides (else the one
     whose internal lane the ego is on; else red only if all of them are red)."""
+
+    TAIL_FRACTION = 0.8  # of the half length behind the centre (tail_close_pt)
+    LINE_HALF_WIDTH = 0.4  # of the lane width either side of its centre
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         super().__init__(geometry, route)
@@ -307,10 +316,20 @@ class RedLight(Criterion):
                 by_lane.setdefault(link.from_lane, []).append(i)
         self._lane_ids = list(by_lane)
         self._links = [np.asarray(v, np.int64) for v in by_lane.values()]
-        ends = np.array([geometry.signal_links[v[0]].stop_line for v in by_lane.values()])
+        self._light = [(geometry.signal_links[v[0]].tls_id, lanes[k].edge_id)
+                       for k, v in by_lane.items()]
+        lines = []
+        for k, v in by_lane.items():
+            ends = np.asarray(geometry.signal_links[v[0]].stop_line, np.float64)
+            mid, half = ends.mean(axis=0), 0.5 * (ends[1] - ends[0])
+            half *= self.LINE_HALF_WIDTH * lanes[k].width_m / max(
+                float(np.hypot(half[0], half[1])), 1e-9)
+            lines.append((mid - half, mid + half))
         dirs = np.array([lane_end_direction(lanes[k]) for k in by_lane])
-        self._lines = StopLines(ends.reshape(-1, 2, 2), dirs.reshape(-1, 2), STOP_LINE_MARGIN_M)
+        self._lines = StopLines(np.array(lines).reshape(-1, 2, 2), dirs.reshape(-1, 2), 0.0)
         self._route_lanes = frozenset(route.lane_ids)
+        self._prev_tail: FloatArray | None = None
+        self._last_light: tuple[str, str] | None = None
 
     def _is_red(self, links: npt.NDArray[np.int64], tick: EgoTick) -> bool:
         state = tick.snapshot.signal_state[links]
@@ -321,14 +340,24 @@ class RedLight(Criterion):
                 return bool(chosen[0] == LightState.RED)
         return bool(np.all(state == LightState.RED))
 
+    def _tail(self, ego: EgoState) -> FloatArray:
+        back = self.TAIL_FRACTION * 0.5 * ego.length_m
+        return np.array([float(ego.position[0]) - back * math.cos(ego.yaw_rad),
+                         float(ego.position[1]) - back * math.sin(ego.yaw_rad)])
+
     def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
-        if tick.prev_front is None or len(self._lines) == 0:
+        tail, prev = self._tail(tick.ego), self._prev_tail
+        self._prev_tail = tail
+        if prev is None or len(self._lines) == 0:
             return ()
-        return tuple(
-            tick.event(InfractionKind.RED_LIGHT, f"ran a red light from {self._lane_ids[i]}",
-                       other_id=self.geometry.signal_links[int(self._links[i][0])].tls_id)
-            for i in self._lines.crossed(tick.prev_front, tick.front)
-            if self._is_red(self._links[i], tick))
+        for i in self._lines.crossed(prev, tail):
+            light = self._light[i]
+            if light != self._last_light and self._is_red(self._links[i], tick):
+                self._last_light = light
+                return (tick.event(InfractionKind.RED_LIGHT,
+                                   f"ran a red light from {self._lane_ids[i]}",
+                                   other_id=light[0]),)
+        return ()
 
 
 class StopSign(Criterion):
