@@ -72,7 +72,12 @@ NO_CONTROL = Control()  # coast: no steer, throttle or brake
 # stands where the ego is in its way, and freeing its spot lets the next one drive into
 # the ego (CARLA's Town03 roundabout: 11 collisions on one route where one was recorded
 # before); one queued ahead of the ego, 3.5 m or more beyond its front, goes.
+# A vehicle stands in a jam when it has driven less than JAM_CREEP_M in JAM_WAIT_S: a
+# queue leader that creeps forward now and then (SUMO's waiting time starts again at
+# every creep above 0.1 m/s) stands in it as much as one that never moves (CARLA's Town03
+# long route 13: the ego stood 180 s behind a leader 3.5 m ahead that crept).
 JAM_WAIT_S = 90.0
+JAM_CREEP_M = 5.0  # less than a car length in JAM_WAIT_S: no way through
 JAM_KEEP_M = 8.0  # front bumper this close to the ego's centre (touching it): not moved
 JAM_CHECK_TICKS = 20  # checked once a simulated second
 # Mutual waits: where SUMO's view of a junction or a merge differs from the map (CARLA's
@@ -193,6 +198,8 @@ class Session:
         self._control = Control()
         self._tick = 0
         self.jams_cleared = 0  # background vehicles moved out of a jam (JAM_WAIT_S)
+        # per background vehicle: (odometer [m], time [s]) when it last got JAM_CREEP_M on
+        self._jam_marks: dict[str, tuple[float, float]] = {}
         self.turns_given: list[str] = []  # vehicles that took their turn in a mutual wait
         self._taking_turn: set[str] = set()  # ... and ignore the ego now
         self._ego_still_s = 0.0  # how long the ego has stood (below STILL_MPS)
@@ -358,13 +365,26 @@ class Session:
                 self.traffic.move_elsewhere(vid)
                 self._reader.forget_ids()
 
+    def _jammed(self, vid: str, now: float) -> bool:
+        """Whether ``vid`` has driven less than JAM_CREEP_M in the last JAM_WAIT_S (its
+        odometer since the time it last got that far)."""
+        odometer = libsumo.vehicle.getDistance(vid)
+        mark = self._jam_marks.get(vid)
+        if mark is None or odometer - mark[0] >= JAM_CREEP_M:
+            self._jam_marks[vid] = (odometer, now)
+            return False
+        return now - mark[1] >= JAM_WAIT_S
+
     def _clear_jams(self) -> None:
-        """Move every background vehicle that has stood JAM_WAIT_S, and is not near the ego,
-        elsewhere (in id order, so the draws of the new ones are the same on every run)."""
+        """Move every background vehicle in a jam (see JAM_CREEP_M) that is not near the
+        ego elsewhere (in id order, so the draws of the new ones are the same on every
+        run)."""
         ego = None if self._ego is None else self._ego.position.tolist()
+        now = self._tick * self.config.step_s
         live = self.traffic.own.intersection(libsumo.vehicle.getIDList())
+        self._jam_marks = {vid: mark for vid, mark in self._jam_marks.items() if vid in live}
         stuck = [vid for vid in sorted(live) if vid.startswith("bg.")
-                 and libsumo.vehicle.getWaitingTime(vid) >= JAM_WAIT_S
+                 and self._jammed(vid, now)
                  and (ego is None or math.dist(libsumo.vehicle.getPosition(vid), ego)
                       >= JAM_KEEP_M)]
         for vid in stuck:

@@ -425,3 +425,32 @@ def test_a_jam_dissolves_and_the_count_stays(grid_net: Path) -> None:
         after = [v for v in queue_speed[int(JAM_WAIT_S / sim.config.step_s):] if v is not None]
         assert max(after) > 5.0  # and the queue drove on
         assert len([a for a in snap.actors.ids if a.startswith("bg.")]) == 4
+
+
+def test_a_creeping_queue_head_counts_as_jammed(grid_net: Path) -> None:
+    """A head that creeps 0.3 m/s for a second every 10 s (SUMO's waiting time starts again
+    at each creep, so it never stands 90 s at a stretch) has driven under JAM_CREEP_M in
+    JAM_WAIT_S and is moved elsewhere all the same (CARLA's Town03 long route 13: the
+    expert stood 180 s behind such a leader)."""
+    import libsumo
+
+    from sumo_bridge.session import JAM_WAIT_S
+
+    with Session(grid(grid_net, vehicles=2, pedestrians=0, seed=4)) as sim:
+        libsumo.route.add("r.bg.head", ["A0A1", "A1A2"])
+        libsumo.vehicle.add("bg.head", "r.bg.head", typeID="sumodrive_car", depart="now",
+                            departLane="1", departPos="60", departSpeed="0")
+        sim.traffic._own.add("bg.head")
+        sim.step()
+        gone_at, longest_wait = None, 0.0
+        for tick in range(int((JAM_WAIT_S + 20.0) / sim.config.step_s)):
+            t = tick * sim.config.step_s
+            if "bg.head" in libsumo.vehicle.getIDList():
+                libsumo.vehicle.setSpeed("bg.head", 0.3 if t % 10.0 < 1.0 else 0.0)
+                longest_wait = max(longest_wait, libsumo.vehicle.getWaitingTime("bg.head"))
+            elif gone_at is None:
+                gone_at = t
+            sim.step()
+        assert longest_wait < 10.0  # SUMO never saw it stand long
+        assert gone_at is not None and JAM_WAIT_S <= gone_at <= JAM_WAIT_S + 2.0
+        assert sim.jams_cleared == 1

@@ -138,6 +138,31 @@ def test_a_green_without_priority_yields_to_crossing_traffic_and_a_full_green_do
     assert last_control(False).brake == 0.0
 
 
+def test_a_green_without_priority_yields_to_a_car_creeping_inside_the_junction() -> None:
+    """On 'g' a car already inside the junction, on an internal lane off the route, heading
+    for its centre at 0.2 m/s (below the moving threshold that approaching cars need) holds
+    the expert at the line; the same car on a lane outside the junction does not."""
+    geometry = _geometry()
+    geometry = dataclasses.replace(geometry, lanes=geometry.lanes + (
+        Lane(":J_1_0", ":J_1", 0, np.array([[105.0, 5.0], [105.0, -5.0]]), 3.5, 13.89, 10.0,
+             True),))
+
+    def last_control(lane: str) -> Control:
+        creeping = dataclasses.replace(
+            _actors([(ActorKind.VEHICLE, 105.0, 4.0, -math.pi / 2, 0.2)]), lane_ids=(lane,))
+        expert, control = _expert(), Control()
+        for tick, x in enumerate(APPROACH):
+            snap = Snapshot(tick, tick * 0.05, _ego(x, 4.0), creeping,
+                            np.array([int(LightState.GREEN)], np.int64),
+                            signal_yield=np.array([True]))
+            control = expert.act(AgentInput(tick, tick * 0.05, None, snap, geometry,
+                                            _route()))
+        return control
+
+    assert last_control(":J_1_0").brake == 1.0
+    assert last_control("c_0").brake == 0.0
+
+
 def test_red_light_far_away_does_not_brake() -> None:
     control = _drive(_expert(), _geometry(), [float(x) for x in range(0, 40)], speed=5.0,
                      light=LightState.RED)

@@ -157,6 +157,11 @@ class Hazard:
 NO_HAZARD = Hazard(math.inf, "", "", math.inf)
 
 
+def _in_junction(lane_id: str, junction_id: str) -> bool:
+    """Whether a SUMO lane id is an internal lane of the junction (':J_link_lane')."""
+    return lane_id.startswith(":") and lane_id[1:].rsplit("_", 2)[0] == junction_id
+
+
 def stop_speed(distance_m: float, decel_mps2: float, end_mps: float = 0.0) -> float:
     """Highest speed [m/s] from which braking at decel stops (or slows to end_mps) in d."""
     return math.sqrt(end_mps * end_mps + 2.0 * decel_mps2 * max(distance_m, 0.0)) \
@@ -212,6 +217,7 @@ class Hazards:
         for k, link in enumerate(geometry.signal_links):
             self._links.setdefault(link.via_lane, []).append(k)
         self._stops = {zone.lane_id: zone for zone in geometry.stop_zones}
+        self._route_lanes = frozenset(index.route.lane_ids)
         self._centres = {j.id: (j.centre, j.polygon) for j in geometry.junctions}
         self.cleared: set[str] = set()
         self._minor = self._minor_entries()
@@ -441,7 +447,11 @@ class Hazards:
         return yields is not None and any(yields[k] for k in self._signal_links(snap, entry))
 
     def _priority_traffic(self, snap: Snapshot, entry: JunctionEntry) -> bool:
-        """Vehicles on other approaches that reach the junction within YIELD_TIME_S."""
+        """Vehicles on other approaches that reach the junction within YIELD_TIME_S, and
+        vehicles already inside it (on one of its internal lanes off the route) that head
+        for its centre at any speed: one creeping through at 0.1-0.9 m/s (our Town05's
+        junction g1_2, route 20 of the README's 22 short routes, seed 1) is below the
+        moving threshold but has the junction."""
         if entry.junction_id not in self._centres:
             return False
         centre, _ = self._centres[entry.junction_id]
@@ -458,4 +468,6 @@ class Hazards:
         approaching = np.einsum("ij,ij->i", rel, heading) > 0
         speed = actors.speed_mps[cars_arr]
         soon = dist < np.minimum(YIELD_RADIUS_M, speed * YIELD_TIME_S + 5.0)
-        return bool(np.any(approaching & soon & (speed > 0.5)))
+        inside = np.array([_in_junction(actors.lane_ids[k], entry.junction_id)
+                           and actors.lane_ids[k] not in self._route_lanes for k in cars])
+        return bool(np.any(approaching & ((soon & (speed > 0.5)) | inside)))
