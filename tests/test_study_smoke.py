@@ -35,6 +35,9 @@ def test_report_has_every_table_and_figure(study: Path) -> None:
     for name in ("tab1", "tab2", "tab3", "tab4", "tab5"):
         assert len(pd.read_csv(study / f"{name}.csv")) >= 1
     assert "stopped after 10 simulated seconds" in text  # the smoke scale's cap is stated
+    departs = text.split("How this study departs from the paper:")[1].split("## ")[0]
+    assert "3 epochs validated every 1 (the paper: 50 every 5)" in departs
+    assert "1 tiny Town05 route(s) x 3 simulation seeds (the paper: 10 long x 3)" in departs
 
 
 def test_report_numbers_agree_with_the_evaluations(study: Path) -> None:

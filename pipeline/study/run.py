@@ -300,6 +300,50 @@ def make_datasets(config: StudyConfig, out: Path, progress: Progress) -> dict[st
     return sets
 
 
+def departures(config: StudyConfig) -> list[str]:
+    """Report lines naming each way this study's setup departs from the paper's (the
+    'paper' preset: its Tab. 1 and 2, 50 epochs validated every 5, the paper model)."""
+    paper = load_study_config("paper")
+    rows = []
+    if config.name == paper.name:
+        return []
+    sizes = ", ".join(f"{k} {v}" for k, v in config.train_sets.items())
+    paper_sizes = ", ".join(f"{k} {v}" for k, v in paper.train_sets.items())
+    if dict(config.train_sets) != dict(paper.train_sets):
+        rows.append(f"training frames {sizes} (the paper: {paper_sizes}; the same "
+                    "proportions)")
+    if (config.epochs, config.validate_every) != (paper.epochs, paper.validate_every):
+        rows.append(f"{config.epochs} epochs validated every {config.validate_every} (the "
+                    f"paper: {paper.epochs} every {paper.validate_every})")
+    if config.model != paper.model:
+        camera, bev = _preset_px(config)
+        rows.append(f"the `{config.model}` TransFuser, camera {camera} px and LiDAR BEV "
+                    f"{bev} px (the paper: the `{paper.model}` model)")
+    if config.shift_views > 0.0 or config.standing_keep is not None:
+        keep = "train's default" if config.standing_keep is None else f"{config.standing_keep:g}"
+        rows.append(f"a recipe the paper does not use (results/learned-agent): recovery "
+                    f"views in {config.shift_views:.0%} of the training frames, frames where "
+                    f"the expert stands kept at {keep}")
+    sets = ", ".join(f"{s.name} {s.count}" for s in config.val_sets)
+    rows.append(f"validation routes {sets} (the paper: "
+                f"{', '.join(f'{s.name} {s.count}' for s in paper.val_sets)}); each set "
+                "keeps its name, its route kind and its seeds")
+    test, paper_test = config.test, paper.test
+    if (test.count, test.kind, config.test_runs) != (paper_test.count, paper_test.kind,
+                                                     paper.test_runs):
+        rows.append(f"the test: {test.count} {test.kind} {config.test_town} route(s) x "
+                    f"{config.test_runs} simulation seeds (the paper: {paper_test.count} "
+                    f"{paper_test.kind} x {paper.test_runs})")
+    if config.max_route_s is not None:
+        rows.append(f"validation routes scored on their first {config.max_route_s:g} "
+                    "simulated seconds (the paper drives them whole)")
+    if config.vehicles is not None or config.pedestrians != paper.pedestrians:
+        rows.append(f"{config.vehicles if config.vehicles is not None else 'per-town'} "
+                    f"background vehicles and {config.pedestrians} walkers per route (the "
+                    "paper: the Leaderboard's densities)")
+    return ["", "How this study departs from the paper:", "", *(f"- {r}" for r in rows)]
+
+
 def _preset_px(config: StudyConfig) -> tuple[int, int]:
     from model.config import load_preset
 
@@ -564,6 +608,7 @@ def _report(config: StudyConfig, out: Path, routes: Mapping[str, Path],
         "(`test_max_route_s`), the expert's included: the test is not the whole route."]
     if config.test_max_route_s is None:
         preamble += ["The test routes ran to their end or to the Leaderboard's timeout."]
+    preamble += departures(config)
     return write_report(tables, out, runs_in_order, middle, eval_set_names(config),
                         config.seed, f"sumodrive study, scale '{config.name}'", preamble)
 
