@@ -121,6 +121,11 @@ class ScenarioDirector:
             self._reader.kinds[actor_id] = ActorKind.STATIC
         self._active.append(actor)
         self.triggered.append((actor_id, site))
+        # the reader's id lists are read again after a step that announces a departure;
+        # a person whose plan starts with a waiting stage is never announced, so a
+        # jaywalker stayed out of every snapshot (and the expert's view) until something
+        # else departed or arrived
+        self._reader.forget_ids()
         self._push(actor)
 
     def _advance(self, actor: _Active, s_ego: float) -> None:

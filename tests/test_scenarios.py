@@ -194,6 +194,29 @@ def test_crossing_actors_meet_the_ego(kind: ScenarioKind, net: str,
 
 
 @pytest.mark.sumo
+def test_a_jaywalker_is_in_every_snapshot_from_the_tick_it_appears(signalised: Path) -> None:
+    """A jaywalker's plan starts with a waiting stage, which SUMO never announces as a
+    departure: it stayed out of the snapshots (so out of the expert's view and the
+    sensors) until some other actor departed or arrived. Here nothing else does."""
+    import libsumo
+
+    with Session(SessionConfig(town="grid", net_path=str(signalised), vehicles=0,
+                               pedestrians=0)) as sim:
+        points, ids = dense_route(sim.geometry)
+        snap = sim.add_ego(ROUTE_LANES[0], 5.0, ROUTE_EDGES)
+        assert sim.add_scenarios(points, ids, 20.0, np.random.default_rng(1),
+                                 kinds=(K.JAYWALKER,))
+        in_sumo = in_snapshot = 0
+        for _ in range(700):
+            assert snap.ego is not None
+            snap = sim.step(Control(throttle=0.5) if snap.ego.speed_mps < 7.0 else Control())
+            walkers = {p for p in libsumo.person.getIDList() if p.startswith("scenario.")}
+            in_sumo += len(walkers)
+            in_snapshot += len(walkers & set(snap.actors.ids))
+    assert in_sumo > 20 and in_snapshot == in_sumo
+
+
+@pytest.mark.sumo
 def test_no_jaywalkers_where_walkers_have_no_lane(tmp_path: Path) -> None:
     """In a town without sidewalks whose roads walkers may not use (as CARLA's Town01
     imports), SUMO has nowhere to put a jaywalker: none is planned, and a drive that asks
