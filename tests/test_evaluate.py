@@ -170,6 +170,29 @@ def test_other_settings_in_the_same_out_dir_are_refused(town05_routes, tmp_path)
         evaluate_routes(BASELINE, town05_routes, out=out, rollout_config=QUIET, progress=False)
 
 
+def test_an_evaluation_folder_resumes_across_new_rollout_settings_at_their_default(tmp_path):
+    """run.json keeps the rollout settings off their default; a folder written before a
+    setting existed (or that lists every setting) is the same evaluation, one whose
+    setting differs is not."""
+    import dataclasses
+
+    from pipeline.errors import PipelineError
+    from pipeline.evaluation.batch import _claim_out_dir, settings_off_default
+    from pipeline.rollout import RolloutConfig
+
+    quiet = settings_off_default(dataclasses.asdict(QUIET))
+    assert quiet and all(v != getattr(RolloutConfig(), k) for k, v in quiet.items())
+    every = json.loads(json.dumps(dataclasses.asdict(QUIET)))
+    for folder, rollout in (("listed", every), ("older", dict(quiet))):
+        out = tmp_path / folder
+        (out / "records").mkdir(parents=True)
+        (out / "run.json").write_text(json.dumps({"agent": "expert", "rollout": rollout}))
+        _claim_out_dir(out, {"agent": "expert", "rollout": quiet})  # no error: resumes
+    other = dict(quiet, pedestrians=QUIET.pedestrians + 1)
+    with pytest.raises(PipelineError, match="other settings"):
+        _claim_out_dir(tmp_path / "listed", {"agent": "expert", "rollout": other})
+
+
 @pytest.mark.sumo
 def test_a_resume_knows_the_route_file_by_its_content_not_its_path(town05_routes, tmp_path):
     from pipeline.errors import PipelineError

@@ -118,9 +118,7 @@ def evaluate_routes(
     run: dict[str, Any] = {
         "format": RECORD_FORMAT, "agent": name, "routes": str(routes), "town": town,
         "routes_sha1": hashlib.sha1(Path(routes).read_bytes()).hexdigest(),
-        # fields added later appear only when set: earlier evaluations still resume
-        "rollout": {k: v for k, v in dataclasses.asdict(rollout).items()
-                    if v is not None or k not in LATER_ROLLOUT_FIELDS}}
+        "rollout": settings_off_default(dataclasses.asdict(rollout))}
     if agent_config is not None:
         run["agent_config"] = str(agent_config)
     tasks = [EvalTask(agent, spec, i, seed, str(out), rollout, video, export_sumo,
@@ -237,7 +235,13 @@ def finished_keys(records_dir: Path) -> set[str]:
     return keys
 
 
-LATER_ROLLOUT_FIELDS = ("scenario_file", "scenario_town")
+def settings_off_default(rollout: dict[str, Any]) -> dict[str, Any]:
+    """The rollout settings that differ from RolloutConfig's defaults. run.json keeps only
+    these, and two evaluations compare by them, so a setting added to RolloutConfig later
+    (at a default that drives as before) leaves earlier evaluation folders resumable."""
+    defaults = json.loads(json.dumps(dataclasses.asdict(RolloutConfig())))
+    given = json.loads(json.dumps(rollout))  # as run.json holds them (lists, not tuples)
+    return {k: v for k, v in given.items() if k not in defaults or v != defaults[k]}
 
 
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
@@ -247,6 +251,9 @@ def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
     if path.is_file():
         previous = json.loads(path.read_text())
         now = json.loads(json.dumps(run))
+        for settings in (previous, now):
+            if isinstance(settings.get("rollout"), dict):
+                settings["rollout"] = settings_off_default(settings["rollout"])
         # the route file counts by its content (routes_sha1), not by the path it was given by
         changed = sorted(k for k in set(now) | set(previous)
                          if k != "routes" and previous.get(k) != now.get(k))
