@@ -123,19 +123,20 @@ def test_a_green_without_priority_yields_to_crossing_traffic_and_a_full_green_do
     it drives on."""
     geometry = _geometry()
     crossing = _actors([(ActorKind.VEHICLE, 105.0, 30.0, -math.pi / 2, 8.0)])
+    assert _on_green(geometry, crossing, must_yield=True).brake == 1.0
+    assert _on_green(geometry, crossing, must_yield=False).brake == 0.0
 
-    def last_control(must_yield: bool) -> Control:
-        expert, control = _expert(), Control()
-        for tick, x in enumerate(APPROACH):
-            snap = Snapshot(tick, tick * 0.05, _ego(x, 4.0), crossing,
-                            np.array([int(LightState.GREEN)], np.int64),
-                            signal_yield=np.array([must_yield]))
-            control = expert.act(AgentInput(tick, tick * 0.05, None, snap, geometry,
-                                            _route()))
-        return control
 
-    assert last_control(True).brake == 1.0
-    assert last_control(False).brake == 0.0
+def _on_green(geometry: MapGeometry, actors: Actors, must_yield: bool) -> Control:
+    """The expert's last control approaching the line at 4 m/s on green, with SUMO's
+    'g' (must_yield) or 'G'."""
+    expert, control = _expert(), Control()
+    for tick, x in enumerate(APPROACH):
+        snap = Snapshot(tick, tick * 0.05, _ego(x, 4.0), actors,
+                        np.array([int(LightState.GREEN)], np.int64),
+                        signal_yield=np.array([must_yield]))
+        control = expert.act(AgentInput(tick, tick * 0.05, None, snap, geometry, _route()))
+    return control
 
 
 def test_a_green_without_priority_yields_to_a_car_creeping_inside_the_junction() -> None:
@@ -147,20 +148,11 @@ def test_a_green_without_priority_yields_to_a_car_creeping_inside_the_junction()
         Lane(":J_1_0", ":J_1", 0, np.array([[105.0, 5.0], [105.0, -5.0]]), 3.5, 13.89, 10.0,
              True),))
 
-    def last_control(lane: str) -> Control:
-        creeping = dataclasses.replace(
-            _actors([(ActorKind.VEHICLE, 105.0, 4.0, -math.pi / 2, 0.2)]), lane_ids=(lane,))
-        expert, control = _expert(), Control()
-        for tick, x in enumerate(APPROACH):
-            snap = Snapshot(tick, tick * 0.05, _ego(x, 4.0), creeping,
-                            np.array([int(LightState.GREEN)], np.int64),
-                            signal_yield=np.array([True]))
-            control = expert.act(AgentInput(tick, tick * 0.05, None, snap, geometry,
-                                            _route()))
-        return control
-
-    assert last_control(":J_1_0").brake == 1.0
-    assert last_control("c_0").brake == 0.0
+    car = _actors([(ActorKind.VEHICLE, 105.0, 4.0, -math.pi / 2, 0.2)])
+    inside = dataclasses.replace(car, lane_ids=(":J_1_0",))
+    outside = dataclasses.replace(car, lane_ids=("c_0",))
+    assert _on_green(geometry, inside, must_yield=True).brake == 1.0
+    assert _on_green(geometry, outside, must_yield=True).brake == 0.0
 
 
 def test_red_light_far_away_does_not_brake() -> None:
