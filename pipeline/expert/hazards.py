@@ -49,6 +49,7 @@ YIELD_LOOKAHEAD_M = 20.0  # ours: minor links closer than this are checked for p
 YIELD_RADIUS_M = 35.0  # ours: priority vehicles within this of the junction centre
 YIELD_TIME_S = 4.0  # ours: ... that reach it within this time
 YIELD_NEAR_M = 80.0  # ours: the actor region covers yield junctions this close to the ego
+INSIDE_MOVING_MPS = 0.05  # ours: a car inside the junction faster than this may go on
 MINOR_STATES = frozenset("m=sw")  # SUMO link states that must yield (minor, equal, stop)
 
 
@@ -449,9 +450,10 @@ class Hazards:
     def _priority_traffic(self, snap: Snapshot, entry: JunctionEntry) -> bool:
         """Vehicles on other approaches that reach the junction within YIELD_TIME_S, and
         vehicles already inside it (on one of its internal lanes off the route) that head
-        for its centre at any speed: one creeping through at 0.1-0.9 m/s (our Town05's
-        junction g1_2, route 20 of the README's 22 short routes, seed 1) is below the
-        moving threshold but has the junction."""
+        for its centre, moving however slowly: one creeping through at 0.1-0.9 m/s (our
+        Town05's junction g1_2, route 20 of the README's 22 short routes, seed 1) is below
+        the moving threshold but has the junction; one standing still may wait for good
+        (for the ego itself) and is left to SUMO's turn taking."""
         if entry.junction_id not in self._centres:
             return False
         centre, _ = self._centres[entry.junction_id]
@@ -470,4 +472,5 @@ class Hazards:
         soon = dist < np.minimum(YIELD_RADIUS_M, speed * YIELD_TIME_S + 5.0)
         inside = np.array([_in_junction(actors.lane_ids[k], entry.junction_id)
                            and actors.lane_ids[k] not in self._route_lanes for k in cars])
-        return bool(np.any(approaching & ((soon & (speed > 0.5)) | inside)))
+        moving = speed > INSIDE_MOVING_MPS  # one standing for good would hold the ego too
+        return bool(np.any(approaching & ((soon & (speed > 0.5)) | (inside & moving))))
