@@ -19,7 +19,7 @@ import numpy.typing as npt
 from model.controller import clamp
 from networks.geometry import MapGeometry
 from networks.polylines import squared_distances
-from networks.routing.plan import DenseRoute
+from networks.routing.plan import LANE_CHANGES, DenseRoute
 from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, EgoState, LightState, Snapshot
 
 FloatArray = npt.NDArray[np.float64]
@@ -49,6 +49,11 @@ YIELD_LOOKAHEAD_M = 20.0  # ours: minor links closer than this are checked for p
 YIELD_RADIUS_M = 35.0  # ours: priority vehicles within this of the junction centre
 YIELD_TIME_S = 4.0  # ours: ... that reach it within this time
 YIELD_NEAR_M = 80.0  # ours: the actor region covers yield junctions this close to the ego
+LANE_CHANGE_LOOK_M = 40.0  # ours: lane changes starting this close ahead are checked
+LANE_CHANGE_BEHIND_M = 50.0  # ours: vehicles this far behind a lane change's start count
+LANE_CHANGE_MIN_MPS = 3.0  # ours: the ego's speed assumed for crossing over from a stop
+LANE_CHANGE_MARGIN_S = 1.5  # ours: a car in the target lane arrives this much after the ego
+LANE_CHANGE_WAIT_S = 15.0  # ours: after waiting this long for a gap the ego goes anyway
 INSIDE_MOVING_MPS = 0.05  # ours: a car inside the junction faster than this may go on
 MINOR_STATES = frozenset("m=sw")  # SUMO link states that must yield (minor, equal, stop)
 
@@ -158,6 +163,34 @@ class Hazard:
 NO_HAZARD = Hazard(math.inf, "", "", math.inf)
 
 
+@dataclass(frozen=True, slots=True)
+class LaneChange:
+    """A lane change of the route: where it starts and ends [m], the lane it goes into,
+    the route point where it starts (2,) [m] and the direction of travel there (2,)."""
+
+    s_start: float
+    s_end: float
+    target_lane: str
+    start_xy: FloatArray
+    direction: FloatArray
+
+
+def _lane_changes(route: DenseRoute) -> list[LaneChange]:
+    """Every lane change of a route (runs of lane-change commands)."""
+    changing = np.isin(route.commands, list(LANE_CHANGES))
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], changing.astype(np.int8), [0]])))
+    out = []
+    for i0, i1 in zip(edges[::2], edges[1::2] - 1, strict=True):
+        after = min(int(i1) + 1, len(route.points) - 1)
+        ahead = route.points[min(int(i0) + 1, len(route.points) - 1)] - route.points[i0]
+        norm = float(np.hypot(*ahead))
+        if norm < 1e-9:
+            continue
+        out.append(LaneChange(float(route.s_m[i0]), float(route.s_m[i1]),
+                              route.lane_ids[after], route.points[i0].copy(), ahead / norm))
+    return out
+
+
 def _in_junction(lane_id: str, junction_id: str) -> bool:
     """Whether a SUMO lane id is an internal lane of the junction (':J_link_lane')."""
     return lane_id.startswith(":") and lane_id[1:].rsplit("_", 2)[0] == junction_id
@@ -233,6 +266,8 @@ class Hazards:
                            and e.junction_id in self._centres})
         self._yield_centres = np.array([self._centres[j][0] for j in yield_at]).reshape(-1, 2)
         self._near_key, self._near_discs = b"", ActorRegion()
+        self._changes = _lane_changes(index.route)
+        self._change_waited = [0.0] * len(self._changes)
 
     def actor_region(self, ego: EgoState, decel: float, other_m: float) -> ActorRegion:
         """Every actor these checks may look at when the ego is ``ego``: those within the
@@ -242,6 +277,9 @@ class Hazards:
         radius = max(_leader_radius(_leader_look(v, decel), ego),
                      _walker_radius(_walker_look(v, decel), ego), other_m)
         region = ActorRegion.disc(ego.position, radius + REGION_SLACK_M)
+        for change in self._changes:  # the target lane behind a lane change ahead
+            if float(np.hypot(*(change.start_xy - ego.position))) < LANE_CHANGE_LOOK_M + 5.0:
+                region = region | ActorRegion.disc(change.start_xy, LANE_CHANGE_BEHIND_M)
         if not len(self._yield_centres):
             return region
         near = squared_distances(self._yield_centres, ego.position) < YIELD_NEAR_M ** 2
@@ -292,6 +330,7 @@ class Hazards:
         best = NO_HAZARD
         for hazard in (self._leader(snap, s_ego, front, decel),
                        self._walker(snap, s_ego, front, decel),
+                       self._lane_change(snap, front, decel),
                        *self._junction_limits(snap, s_ego, front, decel)):
             if hazard.limit_mps < best.limit_mps:
                 best = hazard
@@ -343,6 +382,40 @@ class Hazards:
             return NO_HAZARD
         kind = "static" if actors.kind[who] == ActorKind.STATIC else "vehicle"
         return Hazard(best, kind, actors.ids[who], at)
+
+    def _lane_change(self, snap: Snapshot, front: float, decel: float) -> Hazard:
+        """Wait before a lane change while a car in the target lane is beside its start
+        or would reach it before the ego is across (plus LANE_CHANGE_MARGIN_S): the expert
+        looks behind, which CARLA's does not (CARLA Town06 long route 40: the ego changed
+        lanes in front of a car at 11 m/s and was hit). A wait longer than
+        LANE_CHANGE_WAIT_S for a gap ends it."""
+        assert snap.ego is not None
+        ego, actors = snap.ego, snap.actors
+        for i, change in enumerate(self._changes):
+            if front >= change.s_start or change.s_start - front > LANE_CHANGE_LOOK_M:
+                continue  # begun (or passed), or not near yet
+            if self._change_waited[i] > LANE_CHANGE_WAIT_S:
+                return NO_HAZARD
+            level = np.flatnonzero(actors.of_kind(ActorKind.VEHICLE) & actors.on_level(ego.z_m))
+            cars = [k for k in level if actors.lane_ids[k] == change.target_lane]
+            across_s = (change.s_end - front + ego.length_m) / max(ego.speed_mps,
+                                                                  LANE_CHANGE_MIN_MPS)
+            for k in cars:
+                along = float(np.dot(actors.position[k] - change.start_xy, change.direction))
+                half = 0.5 * float(actors.size[k, 0])
+                if along - half > change.s_end - change.s_start + 2.0:
+                    continue  # ahead of the manoeuvre: a leader once the ego is across
+                gap = -(along + half)
+                if gap > 1.0 and gap / max(float(actors.speed_mps[k]), 0.1) \
+                        >= across_s + LANE_CHANGE_MARGIN_S:
+                    continue  # behind, and far enough
+                if ego.speed_mps < STOP_SPEED_MPS:
+                    self._change_waited[i] += 0.05
+                d = change.s_start - front
+                return Hazard(stop_speed(d - STOP_LINE_MARGIN_M, decel), "lane change",
+                              actors.ids[k], d)
+            return NO_HAZARD
+        return NO_HAZARD
 
     def _clear_box(self, front: float, ego_length_m: float) -> tuple[float, float] | None:
         """Keep the junction clear: for the next junction whose stop line the ego's front
