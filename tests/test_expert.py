@@ -110,9 +110,18 @@ def test_red_light_ahead_brakes_green_goes() -> None:
     yellow = _drive(_expert(), geometry, APPROACH[:-1], speed=4.0,
                     light=LightState.YELLOW)
     assert yellow.brake == 1.0
-    # ... but run it when stopping would take more (x = 96: 0.75 m at 4 m/s: 10.7 m/s^2)
-    late = _drive(_expert(), geometry, APPROACH, speed=4.0, light=LightState.YELLOW)
+    # ... but run one that turns yellow when stopping would take more (x = 96: 0.75 m at
+    # 4 m/s: 10.7 m/s^2)
+    expert = _expert()
+    _drive(expert, geometry, APPROACH[:-1], speed=4.0, light=LightState.GREEN)
+    late = _drive(expert, geometry, APPROACH[-1:], speed=4.0, light=LightState.YELLOW)
     assert late.brake == 0.0
+    # once it brakes for a yellow it stops, although the last metres then take more: going
+    # on from a crawl would take its tail over the line on red
+    expert = _expert()
+    _drive(expert, geometry, APPROACH[:-1], speed=4.0, light=LightState.YELLOW)
+    assert _drive(expert, geometry, APPROACH[-1:], speed=4.0,
+                  light=LightState.YELLOW).brake == 1.0
     green = _drive(_expert(), geometry, APPROACH, speed=4.0, light=LightState.GREEN)
     assert green.brake == 0.0 and green.throttle > 0.0
 

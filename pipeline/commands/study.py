@@ -25,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--budget-cpu-min", type=float, default=None, metavar="X",
                    help="advise: CPU-minutes of validation you can spend per checkpoint")
     p.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "paper"],
-                   help="smoke: minutes (CI); cpu: ~2 h on 2 cores; paper: the paper's sizes")
+                   help="smoke: minutes (CI); cpu: about 3 h on 2 cores (resumable); paper: "
+                        "the paper's sizes")
     p.add_argument("--config", type=Path, help="YAML overriding fields of the scale preset")
     p.add_argument("--out", type=Path, default=Path("runs/study"),
                    help="output directory (default runs/study)")

@@ -254,6 +254,7 @@ class Hazards:
         self._route_lanes = frozenset(index.route.lane_ids)
         self._centres = {j.id: (j.centre, j.polygon) for j in geometry.junctions}
         self.cleared: set[str] = set()
+        self._stopping_for: set[float] = set()  # entries (s_m) it brakes for on yellow
         self._minor = self._minor_entries()
         self._line_s = {e.s_m: self._stop_line_s(e) for e in index.entries}
         # for _clear_box: where the ego's front halts before each entry's line, ascending
@@ -488,8 +489,14 @@ class Hazards:
             if entry.s_m <= s_ego or entry.s_m - s_ego > LIGHT_LOOKAHEAD_M:
                 continue
             light = self._light(snap, entry)
-            if light == LightState.RED or (
-                    light == LightState.YELLOW and v * v / (2 * max(d, 0.1)) < HARD_DECEL_MPS2):
+            if light != LightState.YELLOW:
+                self._stopping_for.discard(entry.s_m)
+            elif entry.s_m in self._stopping_for or v * v / (2 * max(d, 0.1)) < HARD_DECEL_MPS2:
+                # once it brakes for a yellow it stops, even a little past the line: going
+                # on from a crawl would take the tail over the line on red (the
+                # Leaderboard's test), as at CARLA Town06 long route 45
+                self._stopping_for.add(entry.s_m)
+            if light == LightState.RED or entry.s_m in self._stopping_for:
                 out.append(Hazard(stop_speed(d, decel), "red light" if light == LightState.RED
                                   else "yellow light", entry.junction_id, line))
             zone = self._stops.get(entry.from_lane)
