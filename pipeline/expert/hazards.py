@@ -20,7 +20,15 @@ from model.controller import clamp
 from networks.geometry import MapGeometry
 from networks.polylines import squared_distances
 from networks.routing.plan import LANE_CHANGES, DenseRoute
-from sumo_bridge.snapshot import ActorKind, ActorRegion, Actors, EgoState, LightState, Snapshot
+from sumo_bridge.snapshot import (
+    SIM_STEP_S,
+    ActorKind,
+    ActorRegion,
+    Actors,
+    EgoState,
+    LightState,
+    Snapshot,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -151,8 +159,8 @@ class RouteIndex:
 @dataclass(frozen=True, slots=True)
 class Hazard:
     """What limits the expert's speed: the limit [m/s], its kind ("vehicle", "static",
-    "walker", "red light", "yellow light", "stop sign", "yield"), the actor or junction id
-    and its distance [m] along the route ahead of the ego's front."""
+    "walker", "red light", "yellow light", "stop sign", "yield", "lane change"), the actor
+    or junction id and its distance [m] along the route ahead of the ego's front."""
 
     limit_mps: float
     kind: str
@@ -411,7 +419,7 @@ class Hazards:
                         >= across_s + LANE_CHANGE_MARGIN_S:
                     continue  # behind, and far enough
                 if ego.speed_mps < STOP_SPEED_MPS:
-                    self._change_waited[i] += 0.05
+                    self._change_waited[i] += SIM_STEP_S  # the expert acts every tick
                 d = change.s_start - front
                 return Hazard(stop_speed(d - STOP_LINE_MARGIN_M, decel), "lane change",
                               actors.ids[k], d)
