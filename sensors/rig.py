@@ -144,7 +144,6 @@ class RouteTarget:
         self._set(int(self._plan[min(1, len(self._plan) - 1)]))
 
     def _set(self, k: int) -> None:
-        self.index = k
         self.target_point_world = self.route.points[k]
         self.command = RoadOption(int(self.route.commands[k]))
 

@@ -239,10 +239,12 @@ class ActorReader:
 
         The id lists are read again only when they may have changed: after a step in which
         something departed, arrived or teleported, or after :meth:`forget_ids` (the bridge
-        calls it when it removes an actor between steps). SUMO keeps its actors in a map,
-        so the same set comes back in the same order. Asking SUMO each tick whether its
-        counts moved costs more than it saves: ``vehicle.getIDCount`` walks every vehicle,
-        and the running-vehicle statistic takes ~13 us right after a step."""
+        calls it when it adds or removes an actor between steps that SUMO will not announce:
+        a removal, or a person whose plan starts with a waiting stage). SUMO keeps its
+        actors in a map, so the same set comes back in the same order. Asking SUMO each
+        tick whether its counts moved costs more than it saves: ``vehicle.getIDCount``
+        walks every vehicle, and the running-vehicle statistic takes ~13 us right after a
+        step."""
         cached = self._ids
         if cached is None:
             every = _V.getIDList()

@@ -250,10 +250,9 @@ def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
     path = out / RUN_FILE
     if path.is_file():
         previous = json.loads(path.read_text())
-        now = json.loads(json.dumps(run))
-        for settings in (previous, now):
-            if isinstance(settings.get("rollout"), dict):
-                settings["rollout"] = settings_off_default(settings["rollout"])
+        now = json.loads(json.dumps(run))  # its rollout is already off-default only
+        if isinstance(previous.get("rollout"), dict):  # a folder written with every setting
+            previous["rollout"] = settings_off_default(previous["rollout"])
         # the route file counts by its content (routes_sha1), not by the path it was given by
         changed = sorted(k for k in set(now) | set(previous)
                          if k != "routes" and previous.get(k) != now.get(k))

@@ -20,6 +20,7 @@ from model.controller import clamp
 from networks.geometry import MapGeometry
 from networks.polylines import squared_distances
 from networks.routing.plan import LANE_CHANGES, DenseRoute
+from sumo_bridge.scenarios import junction_of
 from sumo_bridge.snapshot import (
     SIM_STEP_S,
     ActorKind,
@@ -100,7 +101,7 @@ class RouteIndex:
         exit_s = np.append(route.s_m[ends], math.inf)[np.searchsorted(ends, starts)]
         self.entries = tuple(
             JunctionEntry(float(route.s_m[i]), route.lane_ids[i - 1], route.lane_ids[i],
-                          route.lane_ids[i][1:].rsplit("_", 2)[0], float(out))
+                          junction_of(route.lane_ids[i].rsplit("_", 1)[0]), float(out))
             for i, out in zip(starts, exit_s, strict=True))
 
     def progress(self, xy: FloatArray) -> float:
@@ -183,6 +184,27 @@ class LaneChange:
     direction: FloatArray
 
 
+class _NearDiscs:
+    """Discs of ``radius_m`` around those of ``centres`` (N, 2) that lie within
+    ``near_m`` of the ego, as one ActorRegion, built again only when that set changes
+    (a few times a route)."""
+
+    def __init__(self, centres: FloatArray, near_m: float, radius_m: float) -> None:
+        self._centres, self._near2, self._radius = centres, near_m * near_m, radius_m
+        self._key, self._region = b"", ActorRegion()
+
+    def around(self, position: FloatArray) -> ActorRegion:
+        if not len(self._centres):
+            return self._region
+        near = squared_distances(self._centres, position) < self._near2
+        key = near.tobytes()
+        if key != self._key:
+            self._key = key
+            self._region = ActorRegion(tuple((float(x), float(y), self._radius)
+                                             for x, y in self._centres[near]))
+        return self._region
+
+
 def _lane_changes(route: DenseRoute) -> list[LaneChange]:
     """Every lane change of a route (runs of lane-change commands)."""
     changing = np.isin(route.commands, list(LANE_CHANGES))
@@ -201,7 +223,7 @@ def _lane_changes(route: DenseRoute) -> list[LaneChange]:
 
 def _in_junction(lane_id: str, junction_id: str) -> bool:
     """Whether a SUMO lane id is an internal lane of the junction (':J_link_lane')."""
-    return lane_id.startswith(":") and lane_id[1:].rsplit("_", 2)[0] == junction_id
+    return lane_id.startswith(":") and junction_of(lane_id.rsplit("_", 1)[0]) == junction_id
 
 
 def stop_speed(distance_m: float, decel_mps2: float, end_mps: float = 0.0) -> float:
@@ -273,32 +295,27 @@ class Hazards:
         yield_at = sorted({e.junction_id for e in index.entries
                            if (e.s_m in self._minor or e.via_lane in self._links)
                            and e.junction_id in self._centres})
-        self._yield_centres = np.array([self._centres[j][0] for j in yield_at]).reshape(-1, 2)
-        self._near_key, self._near_discs = b"", ActorRegion()
+        self._yield_discs = _NearDiscs(
+            np.array([self._centres[j][0] for j in yield_at]).reshape(-1, 2), YIELD_NEAR_M,
+            YIELD_RADIUS_M + REGION_SLACK_M)
         self._changes = _lane_changes(index.route)
         self._change_waited = [0.0] * len(self._changes)
+        # the target lane behind a lane change ahead
+        self._change_discs = _NearDiscs(
+            np.array([c.start_xy for c in self._changes]).reshape(-1, 2),
+            LANE_CHANGE_LOOK_M + 5.0, LANE_CHANGE_BEHIND_M)
 
     def actor_region(self, ego: EgoState, decel: float, other_m: float) -> ActorRegion:
         """Every actor these checks may look at when the ego is ``ego``: those within the
-        leader and walker radii (or ``other_m``, the caller's own radius) of the ego, and
-        the vehicles near the junctions where the route yields."""
+        leader and walker radii (or ``other_m``, the caller's own radius) of the ego, the
+        vehicles near the junctions where the route yields and those in the target lane
+        behind a lane change ahead."""
         v = ego.speed_mps
         radius = max(_leader_radius(_leader_look(v, decel), ego),
                      _walker_radius(_walker_look(v, decel), ego), other_m)
-        region = ActorRegion.disc(ego.position, radius + REGION_SLACK_M)
-        for change in self._changes:  # the target lane behind a lane change ahead
-            if float(np.hypot(*(change.start_xy - ego.position))) < LANE_CHANGE_LOOK_M + 5.0:
-                region = region | ActorRegion.disc(change.start_xy, LANE_CHANGE_BEHIND_M)
-        if not len(self._yield_centres):
-            return region
-        near = squared_distances(self._yield_centres, ego.position) < YIELD_NEAR_M ** 2
-        key = near.tobytes()
-        if key != self._near_key:  # the near yield junctions change a few times a route
-            self._near_key = key
-            self._near_discs = ActorRegion(tuple(
-                (float(x), float(y), YIELD_RADIUS_M + REGION_SLACK_M)
-                for x, y in self._yield_centres[near]))
-        return region | self._near_discs
+        return (ActorRegion.disc(ego.position, radius + REGION_SLACK_M)
+                | self._yield_discs.around(ego.position)
+                | self._change_discs.around(ego.position))
 
     def _stop_line_s(self, entry: JunctionEntry) -> float:
         """Arc length [m] of the painted stop line of an entry (the dense route's first

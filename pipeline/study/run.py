@@ -304,9 +304,9 @@ def departures(config: StudyConfig) -> list[str]:
     """Report lines naming each way this study's setup departs from the paper's (the
     'paper' preset: its Tab. 1 and 2, 50 epochs validated every 5, the paper model)."""
     paper = load_study_config("paper")
-    rows = []
     if config.name == paper.name:
         return []
+    rows = []
     sizes = ", ".join(f"{k} {v}" for k, v in config.train_sets.items())
     paper_sizes = ", ".join(f"{k} {v}" for k, v in paper.train_sets.items())
     if dict(config.train_sets) != dict(paper.train_sets):
