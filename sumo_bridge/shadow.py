@@ -11,28 +11,46 @@ stands each tick where the ego is, on that lane. SUMO's own car following and la
 changing then keep its drivers off the ego there. Snapshots leave the shadow out (the
 ego is already in them), and it leaves SUMO as soon as the ego is back in its lane.
 
-Only lanes of the ego's own edge count, also of a junction's internal edge (the lanes
-of a multi-lane road going straight or turning side by side through it): the same
-direction, side by side. Oncoming lanes and paths that cross or merge in a junction
-stay SUMO's ordinary business.
+Two kinds of lane count. First the lanes of the ego's own edge, also of a junction's
+internal edge (the lanes of a multi-lane road going straight or turning side by side
+through it): the same direction, side by side. Second, in a junction, the internal lanes
+whose centreline comes near the ego's internal lane while SUMO's junction logic does not
+make the two foes (:func:`partner_table`). A net built by netconvert from its own
+connection shapes has hardly any (none in the built-in towns), but imported maps that
+keep their own junction shapes do: in CARLA's Town10 a left turn from one lane splits into
+two internal lanes, to lanes 0 and 1 of the road ahead, whose shapes cross (junction 189),
+and in Town03 a right and a left turn meet (junction 1469). There a driver on the other
+lane, seeing neither a leader nor a foe, drove into the ego (Town10 short routes 5 and 8,
+Town03 long routes 13 and 21). Oncoming lanes and the crossings SUMO knows stay its
+ordinary business.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 
 import libsumo
 import numpy as np
 import numpy.typing as npt
 
-from networks.geometry import MapGeometry
-from sumo_bridge.calls import place_vehicle
+from networks.geometry import Lane, MapGeometry
+from sumo_bridge.calls import place_on_lane, place_vehicle
 from sumo_bridge.dynamics import VehicleParams, VehicleState
+from sumo_bridge.scenarios import junction_of
 
 SHADOW_ID = "ego.shadow"
 CLEARANCE_M = 0.25  # ours: the side gap below which a driver brakes rather than passes
 PARALLEL_TOL_M = 0.3  # ours: lanes count as side by side within this of their offset
+# ours: internal lanes of one junction are partners (see partner_table) where their
+# centrelines come this near away from their ends; cars on both would touch. Built-in towns
+# have none; CARLA's Town03 has 8 pairs, Town10 3, its other towns none.
+PARTNER_GAP_M = 1.5
+PARTNER_END_M = 2.0  # ours: ... away from their ends by this: where two lanes begin or end
+# together (a lane that splits into a turn and a straight on, two that merge) SUMO's logic
+# knows they share the lane
+PARTNER_STEP_M = 0.5  # ours: centreline sampling for the partner search
 FloatArray = npt.NDArray[np.float64]
 Segments = tuple[tuple[float, float, float, float, float], ...]  # x0, y0, dx, dy, length^2
 
@@ -71,9 +89,7 @@ def lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
         line = lane.centreline
         if len(line) < 2:
             continue
-        segments = tuple((float(a[0]), float(a[1]), float(b[0] - a[0]), float(b[1] - a[1]),
-                          float((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2))
-                         for a, b in zip(line[:-1], line[1:], strict=True))
+        segments = _segments(line)
         half = 0.5 * lane.width_m
         sides = []
         for other in (index - 1, index + 1):
@@ -91,6 +107,74 @@ def lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
     return table
 
 
+@dataclass(frozen=True, slots=True)
+class _Partner:
+    """An internal lane of the same junction as the ego's, near it and no foe of it in
+    SUMO's junction logic: its id, edge and index, and its centreline's segments."""
+
+    lane_id: str
+    edge_id: str
+    index: int
+    segments: Segments
+
+
+def partner_table(geometry: MapGeometry, foes: Callable[[str], Collection[str]]
+                  ) -> dict[str, tuple[_Partner, ...]]:
+    """Per internal lane of ``geometry``, the internal lanes of its junction that it has no
+    conflict with in SUMO's junction logic (``foes(lane_id)``: the internal lanes SUMO
+    says it conflicts with; libsumo's ``lane.getInternalFoes``) although their
+    centrelines cross or come within PARTNER_GAP_M of each other, more than
+    PARTNER_END_M from either's ends: a defect of the map, which SUMO's drivers cannot
+    see. Lanes of the same edge (the sides of :func:`lane_table`) and lanes one leads into
+    the other are left out: SUMO's car following sees a vehicle there."""
+    by_junction: dict[str, list[Lane]] = {}
+    for lane in geometry.lanes:
+        if lane.internal and len(lane.centreline) >= 2:
+            by_junction.setdefault(junction_of(lane.edge_id), []).append(lane)
+    table: dict[str, list[_Partner]] = {}
+    for lanes in by_junction.values():
+        points = [_inner(ln.centreline) for ln in lanes]
+        lanes = [ln for ln, p in zip(lanes, points, strict=True) if len(p)]
+        points = [p for p in points if len(p)]
+        if len(lanes) < 2:
+            continue
+        # the pairs worth measuring, all at once: boxes within the gap, other edges, and
+        # neither begins where the other ends (SUMO splits a turn into two such lanes)
+        low = np.array([p.min(axis=0) for p in points])
+        high = np.array([p.max(axis=0) for p in points])
+        near = np.all((low[:, None] - PARTNER_GAP_M <= high[None])
+                      & (low[None] - PARTNER_GAP_M <= high[:, None]), axis=2)
+        edges = np.array([ln.edge_id for ln in lanes])
+        near &= edges[:, None] != edges[None]
+        first = np.array([ln.centreline[0] for ln in lanes])
+        last = np.array([ln.centreline[-1] for ln in lanes])
+        chained = np.hypot(*(last[:, None] - first[None]).T).T < 0.1
+        near &= ~(chained | chained.T)
+        for a_i, b_i in zip(*np.nonzero(near), strict=True):
+            a, b = lanes[a_i], lanes[b_i]
+            gaps = np.hypot(*(points[a_i][:, None, :] - points[b_i][None, :, :]).T)
+            if gaps.min() >= PARTNER_GAP_M or b.id in foes(a.id) or a.id in foes(b.id):
+                continue
+            table.setdefault(a.id, []).append(
+                _Partner(b.id, b.edge_id, b.index, _segments(b.centreline)))
+    return {lane_id: tuple(partners) for lane_id, partners in table.items()}
+
+
+def _inner(line: FloatArray) -> FloatArray:
+    """Points (K, 2) of a centreline every PARTNER_STEP_M, more than PARTNER_END_M from its
+    ends (none on a lane shorter than twice that)."""
+    steps = np.hypot(*np.diff(line, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(steps)])
+    s = np.arange(PARTNER_END_M, cum[-1] - PARTNER_END_M, PARTNER_STEP_M)
+    return np.stack([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])], axis=1)
+
+
+def _segments(line: FloatArray) -> Segments:
+    return tuple((float(a[0]), float(a[1]), float(b[0] - a[0]), float(b[1] - a[1]),
+                  float((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2))
+                 for a, b in zip(line[:-1], line[1:], strict=True))
+
+
 _TABLES: dict[int, tuple[MapGeometry, float, dict[str, _Lane]]] = {}
 _TABLES_KEPT = 8  # geometries whose tables stay cached (a worker's towns)
 
@@ -104,6 +188,20 @@ def cached_lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane
             del _TABLES[next(iter(_TABLES))]
         hit = _TABLES[id(geometry)] = (geometry, widest_m, lane_table(geometry, widest_m))
     return hit[2]
+
+
+_PARTNERS: dict[int, tuple[MapGeometry, dict[str, tuple[_Partner, ...]]]] = {}
+
+
+def cached_partner_table(geometry: MapGeometry) -> dict[str, tuple[_Partner, ...]]:
+    """:func:`partner_table` of the running simulation's net, once per geometry object."""
+    hit = _PARTNERS.get(id(geometry))
+    if hit is None or hit[0] is not geometry:
+        if len(_PARTNERS) >= _TABLES_KEPT:
+            del _PARTNERS[next(iter(_PARTNERS))]
+        hit = _PARTNERS[id(geometry)] = (geometry, partner_table(
+            geometry, lambda lane_id: tuple(libsumo.lane.getInternalFoes(lane_id))))
+    return hit[1]
 
 
 def _beside(segments: Segments, other: FloatArray, offset_m: float) -> int:
@@ -147,33 +245,48 @@ class Shadow:
     def __init__(self, geometry: MapGeometry, params: VehicleParams, widest_m: float,
                  ego_type: str) -> None:
         self._table = cached_lane_table(geometry, widest_m)
+        self._partners = cached_partner_table(geometry)
+        self._widest_m = widest_m
         self._params = params
         self._type = ego_type
         self._present = False
         self.lane_id = ""  # the lane the shadow is on ("" when it is not in SUMO)
 
-    def target(self, ego: VehicleState, ego_lane: str) -> tuple[_Side, float, float, float] | None:
-        """The neighbouring lane the ego reaches into farthest beyond what its drivers
-        pass by, with the shadow's centre x, y [m] and heading there [rad]; None if none."""
+    def target(self, ego: VehicleState, ego_lane: str
+               ) -> tuple[str, str, int, float, float, float, bool] | None:
+        """The lane the ego reaches into farthest beyond what its drivers pass by (a side
+        lane or a partner, see the module): its lane id, edge id and index, the shadow's
+        centre x, y [m] and heading there [rad], and whether it is a partner; None if
+        none. Both kinds are measured alike: how much nearer the ego's footprint comes to
+        the lane's centreline than half the widest background vehicle plus CLEARANCE_M."""
         lane = self._table.get(ego_lane)
-        if lane is None:
+        partners = self._partners.get(ego_lane, ())
+        if lane is None and not partners:
             return None
         x, y = ego.position.tolist()
-        fx, fy, heading, offset = _project(lane.segments, x, y)
-        turn = ego.yaw_rad - heading
         p = self._params
-        half_extent = 0.5 * (p.width_m * abs(math.cos(turn)) + p.length_m * abs(math.sin(turn)))
-        best: _Side | None = None
+        best: tuple[str, str, int, float, float, float, bool] | None = None
         deepest = 0.0
-        for side in lane.sides:
-            into = side.side * offset + half_extent - lane.half_width_m  # beyond the line
-            if into > side.reach_m and into - side.reach_m > deepest:
-                best, deepest = side, into - side.reach_m
-        if best is None:
-            return None
-        # the ego's place on the neighbour: the foot point moved across to its centreline
-        shift = best.side * best.offset_m
-        return best, fx - shift * math.sin(heading), fy + shift * math.cos(heading), heading
+        if lane is not None:
+            fx, fy, heading, offset = _project(lane.segments, x, y)
+            extent = _half_extent(p, ego.yaw_rad - heading)
+            for side in lane.sides:
+                into = side.side * offset + extent - lane.half_width_m  # beyond the line
+                if into > side.reach_m and into - side.reach_m > deepest:
+                    deepest = into - side.reach_m
+                    # the ego's place there: the foot point moved across to its centreline
+                    shift = side.side * side.offset_m
+                    best = (side.lane_id, side.edge_id, side.index,
+                            fx - shift * math.sin(heading), fy + shift * math.cos(heading),
+                            heading, False)
+        for partner in partners:
+            fx, fy, heading, offset = _project(partner.segments, x, y)
+            depth = _half_extent(p, ego.yaw_rad - heading) + 0.5 * self._widest_m \
+                + CLEARANCE_M - abs(offset)
+            if depth > deepest:
+                deepest = depth
+                best = (partner.lane_id, partner.edge_id, partner.index, fx, fy, heading, True)
+        return best
 
     def update(self, ego: VehicleState, ego_lane: str, route_id: str) -> None:
         """Place, move or remove the shadow for the ego's new pose (SUMO takes it at the
@@ -182,14 +295,17 @@ class Shadow:
         if found is None:
             self.remove()
             return
-        side, x, y, heading = found
+        lane_id, edge_id, index, x, y, heading, partner = found
         if not self._present:
             libsumo.vehicle.add(SHADOW_ID, route_id, typeID=self._type, depart="now",
                                 departSpeed="0")
             libsumo.vehicle.setSpeedMode(SHADOW_ID, 0)
             self._present = True
-        place_vehicle(SHADOW_ID, x, y, heading, self._params.length_m, side.edge_id, side.index)
-        self.lane_id = side.lane_id
+        if partner:  # a lane of another route through the junction: SUMO must take it there
+            place_on_lane(SHADOW_ID, x, y, heading, self._params.length_m, lane_id)
+        else:
+            place_vehicle(SHADOW_ID, x, y, heading, self._params.length_m, edge_id, index)
+        self.lane_id = lane_id
 
     def remove(self) -> None:
         """Take the shadow out of SUMO (if it is there)."""
@@ -202,3 +318,9 @@ class Shadow:
         """SUMO let the shadow arrive at its route's end: it is gone."""
         self._present = False
         self.lane_id = ""
+
+
+def _half_extent(params: VehicleParams, turn_rad: float) -> float:
+    """Half the ego footprint's extent [m] across a lane it is turned ``turn_rad`` to."""
+    return 0.5 * (params.width_m * abs(math.cos(turn_rad))
+                  + params.length_m * abs(math.sin(turn_rad)))

@@ -12,7 +12,7 @@ from networks import registry
 from networks.errors import UnknownTownError
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.session import NO_CONTROL, Session, SessionConfig
-from sumo_bridge.shadow import lane_table
+from sumo_bridge.shadow import cached_partner_table, lane_table
 from sumo_bridge.snapshot import ActorKind, Control, LightState, Snapshot
 from sumo_bridge.traffic import WIDEST_VEHICLE_M
 from tests.conftest import CARLA_MAPS, needs_shared, netgenerate_grid
@@ -177,6 +177,38 @@ def test_shadow_lanes_are_the_lanes_beside_on_the_same_edge() -> None:
     assert fanned
     for lane_id, upper_id in fanned:
         assert lane_id not in table or upper_id not in {s.lane_id for s in table[lane_id].sides}
+
+
+@needs_shared
+def test_a_driver_on_a_lane_the_map_lets_cross_the_egos_sees_it_there() -> None:
+    # CARLA's Town10, junction 189: from lane 15_1 a left turn splits into :189_16_0 ->
+    # :189_22_0 (to lane -20_0) and :189_16_1 -> :189_23_0 (to -20_1), whose shapes cross
+    # although SUMO's logic knows no conflict. With the ego standing on :189_22_0 across
+    # the other, a driver bound for -20_1 drove through it (our Town10 short route 5).
+    import libsumo
+
+    registry.import_town("CarlaTown10", sumo_net=CARLA_MAPS / "Town10HD.net.xml")
+    with Session(SessionConfig(town="CarlaTown10", vehicles=0, pedestrians=0)) as sim:
+        partners = cached_partner_table(sim.geometry)
+        assert ":189_23_0" in {p.lane_id for p in partners[":189_22_0"]}
+        start = sim.add_ego(":189_22_0", 4.0, ("15", "-20"))
+        lanes = {ln.id: ln for ln in sim.geometry.lanes}
+        libsumo.route.add("r.other_turn", ["15", "-20"])
+        libsumo.vehicle.add("other", "r.other_turn", typeID="sumodrive_car", depart="now",
+                            departLane="1", departPos=str(lanes["15_1"].length_m - 40.0),
+                            departSpeed="0", arrivalLane="1")
+        snaps = run_ticks(sim, 300, Control(brake=1.0))
+    assert start.ego is not None
+    seen = [(s, s.actors.ids.index("other")) for s in snaps if "other" in s.actors.ids]
+    assert {s.actors.lane_ids[i] for s, i in seen} >= {"15_1", ":189_16_1"}  # its own turn
+    gaps = [float(np.linalg.norm(s.actors.position[i] - start.ego.position)) for s, i in seen]
+    assert min(gaps) > 5.0  # never reached the ego (without the shadow: 0.8 m)
+    assert seen[-1][0].actors.speed_mps[seen[-1][1]] < 0.01  # held up by it
+
+
+def test_builtin_towns_have_no_lanes_that_cross_unknown_to_sumo() -> None:
+    with Session(SessionConfig(town="Town05", vehicles=0, pedestrians=0)) as sim:
+        assert cached_partner_table(sim.geometry) == {}
 
 
 def test_crossing_traffic_yields_to_the_ego(grid_net: Path) -> None:
