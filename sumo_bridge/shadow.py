@@ -44,8 +44,8 @@ SHADOW_ID = "ego.shadow"
 CLEARANCE_M = 0.25  # ours: the side gap below which a driver brakes rather than passes
 PARALLEL_TOL_M = 0.3  # ours: lanes count as side by side within this of their offset
 # ours: internal lanes of one junction are partners (see partner_table) where their
-# centrelines come this near away from their ends; cars on both would touch. Built-in towns
-# have none; CARLA's Town03 has 8 pairs, Town10 3, its other towns none.
+# centrelines come this near away from their ends; cars on both would touch. Of the built-in
+# towns only Town07 has such pairs (two of U-turns that cross); of CARLA's, Town03 and Town10.
 PARTNER_GAP_M = 1.5
 PARTNER_END_M = 2.0  # ours: ... away from their ends by this: where two lanes begin or end
 # together (a lane that splits into a turn and a straight on, two that merge) SUMO's logic
@@ -120,13 +120,15 @@ class _Partner:
 
 def partner_table(geometry: MapGeometry, foes: Callable[[str], Collection[str]]
                   ) -> dict[str, tuple[_Partner, ...]]:
-    """Per internal lane of ``geometry``, the internal lanes of its junction that it has no
-    conflict with in SUMO's junction logic (``foes(lane_id)``: the internal lanes SUMO
-    says it conflicts with; libsumo's ``lane.getInternalFoes``) although their
-    centrelines cross or come within PARTNER_GAP_M of each other, more than
-    PARTNER_END_M from either's ends: a defect of the map, which SUMO's drivers cannot
-    see. Lanes of the same edge (the sides of :func:`lane_table`) and lanes one leads into
-    the other are left out: SUMO's car following sees a vehicle there."""
+    """Per internal lane of ``geometry``, the internal lanes of its junction whose
+    centrelines cross or come within PARTNER_GAP_M of it, more than PARTNER_END_M from
+    either's ends, where SUMO's junction logic does not know it: the two are no foes
+    (``foes(lane_id)``: the internal lanes SUMO says it conflicts with; libsumo's
+    ``lane.getInternalFoes``), or they meet twice and SUMO keeps one conflict point per
+    pair (CARLA's Town03 junction 1469: :1469_3_0 crosses :1469_1_0, runs beside it 2.1-2.5
+    m apart and crosses it again; a driver on it hit the ego standing past the first
+    crossing). Lanes of the same edge (the sides of :func:`lane_table`) and lanes one
+    leads into the other are left out: SUMO's car following sees a vehicle there."""
     by_junction: dict[str, list[Lane]] = {}
     for lane in geometry.lanes:
         if lane.internal and len(lane.centreline) >= 2:
@@ -152,9 +154,13 @@ def partner_table(geometry: MapGeometry, foes: Callable[[str], Collection[str]]
         near &= ~(chained | chained.T)
         for a_i, b_i in zip(*np.nonzero(near), strict=True):
             a, b = lanes[a_i], lanes[b_i]
-            gaps = np.hypot(*(points[a_i][:, None, :] - points[b_i][None, :, :]).T)
-            if gaps.min() >= PARTNER_GAP_M or b.id in foes(a.id) or a.id in foes(b.id):
+            close = np.hypot(*(points[a_i][:, None, :] - points[b_i][None, :, :]).T
+                             ).T.min(axis=1) < PARTNER_GAP_M  # along a
+            if not close.any():
                 continue
+            meetings = int(close[0]) + int(np.count_nonzero(close[1:] & ~close[:-1]))
+            if meetings < 2 and (b.id in foes(a.id) or a.id in foes(b.id)):
+                continue  # one crossing, and SUMO knows it
             table.setdefault(a.id, []).append(
                 _Partner(b.id, b.edge_id, b.index, _segments(b.centreline)))
     return {lane_id: tuple(partners) for lane_id, partners in table.items()}

@@ -206,6 +206,22 @@ def test_a_driver_on_a_lane_the_map_lets_cross_the_egos_sees_it_there() -> None:
     assert seen[-1][0].actors.speed_mps[seen[-1][1]] < 0.01  # held up by it
 
 
+@needs_shared
+def test_lanes_that_meet_twice_are_partners_though_sumo_knows_one_crossing() -> None:
+    # CARLA's Town03 junction 1469: :1469_3_0 crosses :1469_1_0, runs beside it 2.1-2.5 m
+    # apart and crosses it again; SUMO keeps one conflict point per pair, and a driver on
+    # it hit the ego standing past the first (long route 21).
+    import libsumo
+
+    registry.import_town("CarlaTown03", sumo_net=CARLA_MAPS / "Town03.net.xml")
+    with Session(SessionConfig(town="CarlaTown03", vehicles=0, pedestrians=0)) as sim:
+        partners = {lane: {p.lane_id for p in found}
+                    for lane, found in cached_partner_table(sim.geometry).items()}
+        foes = set(libsumo.lane.getInternalFoes(":1469_1_0"))
+    assert ":1469_3_0" in foes and ":1469_3_0" in partners[":1469_1_0"]
+    assert not partners[":1469_1_0"] & (foes - {":1469_3_0"})  # foes met once are SUMO's
+
+
 def test_builtin_towns_have_no_lanes_that_cross_unknown_to_sumo() -> None:
     with Session(SessionConfig(town="Town05", vehicles=0, pedestrians=0)) as sim:
         assert cached_partner_table(sim.geometry) == {}
