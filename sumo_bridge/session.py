@@ -84,7 +84,8 @@ JAM_CHECK_TICKS = 20  # checked once a simulated second
 # internal lanes of unequal lengths, a turn that reaches into a crossing lane), a SUMO
 # driver can wait for the ego while the ego waits for it, both for good. When the ego has
 # stood MUTUAL_WAIT_S and a background vehicle ahead of it, within MUTUAL_NEAR_M, has
-# stood as long waiting for the ego (the ego its leader, or a junction foe it yields to),
+# stood as long waiting for the ego (the ego its leader, a junction foe it yields to, or on
+# an internal lane that conflicts with the one the vehicle enters next),
 # that vehicle takes its turn: it ignores the ego (SUMO's carFollowModel.ignoreIDs and
 # junctionModel.ignoreIDs) until it is MUTUAL_DONE_M away. It is ahead of the ego, so it
 # drives away from it; the ego, waiting for it, follows once it has gone.
@@ -415,7 +416,7 @@ class Session:
             dx, dy = x - ego[0], y - ego[1]
             if (dx * dx + dy * dy > MUTUAL_NEAR_M ** 2 or dx * heading[0] + dy * heading[1] <= 0
                     or libsumo.vehicle.getWaitingTime(vid) < MUTUAL_WAIT_S
-                    or not _waits_for_ego(vid)):
+                    or not _waits_for_ego(vid, self._ego_lane)):
                 continue
             for key in IGNORE_EGO_KEYS:
                 libsumo.vehicle.setParameter(vid, key, EGO_ID)
@@ -557,14 +558,30 @@ class Session:
                         lane_id=lane_id, control=self._control, z_m=self._ego_z)
 
 
-def _waits_for_ego(vehicle_id: str) -> bool:
+def _waits_for_ego(vehicle_id: str, ego_lane: str) -> bool:
     """Whether SUMO has a vehicle wait for the ego: the ego is its leader within
-    MUTUAL_NEAR_M, or a foe at the junction ahead that it must let pass."""
+    MUTUAL_NEAR_M, a foe at the junction ahead that it must let pass, or stands on
+    ``ego_lane``, an internal lane that conflicts with the internal lane the vehicle takes
+    next. SUMO lists no junction foe for the last: CARLA's Town03 junction 1469 has a 0.2 m
+    edge inside it (-12), and a driver standing on it before :1469_6_0 waited for the ego
+    on :1469_1_0, which waited for it (long route 13, blocked)."""
     leader = libsumo.vehicle.getLeader(vehicle_id, MUTUAL_NEAR_M)
     if leader and leader[0] == EGO_ID:
         return True
-    return any(foe[0] == EGO_ID for foe in libsumo.vehicle.getJunctionFoes(
-        vehicle_id, MUTUAL_NEAR_M))
+    if any(foe[0] == EGO_ID for foe in libsumo.vehicle.getJunctionFoes(
+            vehicle_id, MUTUAL_NEAR_M)):
+        return True
+    if not ego_lane.startswith(":"):
+        return False
+    route, index = libsumo.vehicle.getRoute(vehicle_id), libsumo.vehicle.getRouteIndex(vehicle_id)
+    lane = libsumo.vehicle.getLaneID(vehicle_id)
+    following = route[index + 1] if 0 <= index < len(route) - 1 else None
+    for link in libsumo.lane.getLinks(lane):
+        to_lane, via = str(link[0]), str(link[4])
+        if via and (lane.startswith(":") or to_lane.rsplit("_", 1)[0] == following) \
+                and ego_lane in libsumo.lane.getInternalFoes(via):
+            return True
+    return False
 
 
 def lane_pose(lane_id: str, s_m: float) -> tuple[np.ndarray, float]:

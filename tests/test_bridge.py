@@ -222,6 +222,29 @@ def test_lanes_that_meet_twice_are_partners_though_sumo_knows_one_crossing() -> 
     assert not partners[":1469_1_0"] & (foes - {":1469_3_0"})  # foes met once are SUMO's
 
 
+@needs_shared
+def test_a_driver_before_a_lane_that_crosses_the_egos_counts_as_waiting_for_it() -> None:
+    # CARLA's Town03 junction 1469 holds a 0.2 m edge (-12); a driver standing on it before
+    # :1469_6_0 waits for the ego on :1469_1_0 (a foe of that lane), while SUMO lists no
+    # junction foe for it. Counted as waiting, it takes its turn in a mutual wait (long
+    # route 13 was blocked 180 s without).
+    import libsumo
+
+    from sumo_bridge.session import _waits_for_ego
+
+    registry.import_town("CarlaTown03", sumo_net=CARLA_MAPS / "Town03.net.xml")
+    with Session(SessionConfig(town="CarlaTown03", vehicles=0, pedestrians=0)) as sim:
+        sim.add_ego(":1469_1_0", 26.0, ("-25", "-38"))
+        libsumo.route.add("r.after", ["-12", "-13", "16"])
+        libsumo.vehicle.add("other", "r.after", typeID="sumodrive_car", depart="now",
+                            departPos="0.1", departSpeed="0")
+        sim.step(Control(brake=1.0))
+        assert libsumo.vehicle.getLaneID("other") == "-12_0"
+        assert not libsumo.vehicle.getJunctionFoes("other", 15.0)
+        assert _waits_for_ego("other", ":1469_1_0")
+        assert not _waits_for_ego("other", "-25_0")  # the ego before the junction
+
+
 def test_builtin_towns_have_no_lanes_that_cross_unknown_to_sumo() -> None:
     with Session(SessionConfig(town="Town05", vehicles=0, pedestrians=0)) as sim:
         assert cached_partner_table(sim.geometry) == {}

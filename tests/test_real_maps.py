@@ -145,11 +145,8 @@ def _flat(snap: Snapshot) -> Snapshot:
     return dataclasses.replace(snap, actors=actors)
 
 
-TARGET_FILES = [("01", "long"), ("02", "long"),
-                pytest.param("03", "long", marks=pytest.mark.xfail(
-                    reason="route 13 waits behind a creeping queue (issue 29 open)",
-                    strict=False)),
-                ("04", "long"), ("06", "long"), ("07", "short"), ("10", "short")]
+TARGET_FILES = [("01", "long"), ("02", "long"), ("03", "long"), ("04", "long"),
+                ("06", "long"), ("07", "short"), ("10", "short")]
 
 
 @pytest.mark.slow  # 3-30 min each on 2 cores
