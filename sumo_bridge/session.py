@@ -93,6 +93,9 @@ MUTUAL_WAIT_S = 20.0
 MUTUAL_NEAR_M = 15.0
 MUTUAL_DONE_M = 30.0
 STILL_MPS = 0.1  # the Leaderboard's standing speed (agent blocked)
+# ours: a driver taking its turn keeps its path this far from the ego's centre: half the
+# ego's length, half the widest car's width, 0.5 m
+TURN_CLEAR_M = 4.0
 IGNORE_EGO_KEYS = ("carFollowModel.ignoreIDs", "junctionModel.ignoreIDs")
 SPAWN_CLEAR_M = 8.0  # background vehicles whose front is this close to the ego start move
 
@@ -416,7 +419,7 @@ class Session:
             dx, dy = x - ego[0], y - ego[1]
             if (dx * dx + dy * dy > MUTUAL_NEAR_M ** 2 or dx * heading[0] + dy * heading[1] <= 0
                     or libsumo.vehicle.getWaitingTime(vid) < MUTUAL_WAIT_S
-                    or not _waits_for_ego(vid, self._ego_lane)):
+                    or not _waits_for_ego(vid, self._ego_lane, ego)):
                 continue
             for key in IGNORE_EGO_KEYS:
                 libsumo.vehicle.setParameter(vid, key, EGO_ID)
@@ -558,30 +561,46 @@ class Session:
                         lane_id=lane_id, control=self._control, z_m=self._ego_z)
 
 
-def _waits_for_ego(vehicle_id: str, ego_lane: str) -> bool:
+def _waits_for_ego(vehicle_id: str, ego_lane: str, ego_xy: Sequence[float]) -> bool:
     """Whether SUMO has a vehicle wait for the ego: the ego is its leader within
     MUTUAL_NEAR_M, a foe at the junction ahead that it must let pass, or stands on
-    ``ego_lane``, an internal lane that conflicts with the internal lane the vehicle takes
-    next. SUMO lists no junction foe for the last: CARLA's Town03 junction 1469 has a 0.2 m
-    edge inside it (-12), and a driver standing on it before :1469_6_0 waited for the ego
-    on :1469_1_0, which waited for it (long route 13, blocked)."""
+    ``ego_lane``, an internal lane that conflicts with the internal lane the vehicle,
+    still before the junction, enters next, whose centreline passes the ego's centre
+    ``ego_xy`` no nearer than TURN_CLEAR_M (going first, it does not touch the ego). SUMO
+    lists no junction foe for the last: CARLA's Town03 junction 1469 has a 0.2 m edge
+    inside it (-12), and a driver standing on it before :1469_6_0 waited for the ego on
+    :1469_1_0, which waited for it (long route 13, blocked). Drivers already inside a
+    junction are left out: their way on may cross the ego's body (CARLA's Town01, junction
+    332: counted, they drove into the ego)."""
     leader = libsumo.vehicle.getLeader(vehicle_id, MUTUAL_NEAR_M)
     if leader and leader[0] == EGO_ID:
         return True
     if any(foe[0] == EGO_ID for foe in libsumo.vehicle.getJunctionFoes(
             vehicle_id, MUTUAL_NEAR_M)):
         return True
-    if not ego_lane.startswith(":"):
+    lane = libsumo.vehicle.getLaneID(vehicle_id)
+    if not ego_lane.startswith(":") or lane.startswith(":"):
         return False
     route, index = libsumo.vehicle.getRoute(vehicle_id), libsumo.vehicle.getRouteIndex(vehicle_id)
-    lane = libsumo.vehicle.getLaneID(vehicle_id)
     following = route[index + 1] if 0 <= index < len(route) - 1 else None
     for link in libsumo.lane.getLinks(lane):
         to_lane, via = str(link[0]), str(link[4])
-        if via and (lane.startswith(":") or to_lane.rsplit("_", 1)[0] == following) \
+        if via and to_lane.rsplit("_", 1)[0] == following \
                 and ego_lane in libsumo.lane.getInternalFoes(via):
-            return True
+            shape = np.asarray(libsumo.lane.getShape(via), dtype=np.float64)
+            return _polyline_distance(shape, ego_xy) >= TURN_CLEAR_M
     return False
+
+
+def _polyline_distance(points: np.ndarray, xy: Sequence[float]) -> float:
+    """Distance [m] from ``xy`` to the polyline ``points`` (N, 2)."""
+    p = np.asarray(xy, dtype=np.float64)
+    if len(points) < 2:
+        return float(np.hypot(*(points[0] - p)))
+    a, d = points[:-1], np.diff(points, axis=0)
+    t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum(np.einsum("ij,ij->i", d, d),
+                                                             1e-12), 0.0, 1.0)
+    return float(np.hypot(*(a + t[:, None] * d - p).T).min())
 
 
 def lane_pose(lane_id: str, s_m: float) -> tuple[np.ndarray, float]:

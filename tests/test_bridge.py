@@ -234,15 +234,19 @@ def test_a_driver_before_a_lane_that_crosses_the_egos_counts_as_waiting_for_it()
 
     registry.import_town("CarlaTown03", sumo_net=CARLA_MAPS / "Town03.net.xml")
     with Session(SessionConfig(town="CarlaTown03", vehicles=0, pedestrians=0)) as sim:
-        sim.add_ego(":1469_1_0", 26.0, ("-25", "-38"))
+        start = sim.add_ego(":1469_1_0", 26.0, ("-25", "-38"))
         libsumo.route.add("r.after", ["-12", "-13", "16"])
         libsumo.vehicle.add("other", "r.after", typeID="sumodrive_car", depart="now",
                             departPos="0.1", departSpeed="0")
         sim.step(Control(brake=1.0))
         assert libsumo.vehicle.getLaneID("other") == "-12_0"
         assert not libsumo.vehicle.getJunctionFoes("other", 15.0)
-        assert _waits_for_ego("other", ":1469_1_0")
-        assert not _waits_for_ego("other", "-25_0")  # the ego before the junction
+        assert start.ego is not None
+        ego = start.ego.position.tolist()
+        assert _waits_for_ego("other", ":1469_1_0", ego)
+        assert not _waits_for_ego("other", "-25_0", ego)  # the ego before the junction
+        # nor with the ego standing on the driver's way on (TURN_CLEAR_M)
+        assert not _waits_for_ego("other", ":1469_1_0", libsumo.lane.getShape(":1469_6_0")[1])
 
 
 def test_builtin_towns_have_no_lanes_that_cross_unknown_to_sumo() -> None:

@@ -124,11 +124,12 @@ def plot_frontier(table: pd.DataFrame, path, title: str) -> None:
         ax.fill_between(group.cpu_minutes, group.spearman_p05, group.spearman_p95,
                         color=colours.get(kind), alpha=0.12)
     ax.set_xscale("log")
-    from matplotlib.ticker import FormatStrFormatter
+    from matplotlib.ticker import FuncFormatter
 
-    for axis in (ax.xaxis,):  # plain numbers, not powers of ten
-        axis.set_major_formatter(FormatStrFormatter("%g"))
-        axis.set_minor_formatter(FormatStrFormatter("%g"))
+    # plain numbers, not powers of ten; between decades only 2 and 5 (all nine crowd)
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(FuncFormatter(
+        lambda v, _: f"{v:g}" if f"{v:.0e}"[0] in "25" else ""))
     ax.set_xlabel("CPU-minutes per checkpoint")
     ax.set_ylabel("Spearman with the test DS")
     ax.set_ylim(-1.0, 1.0)
