@@ -36,7 +36,7 @@ from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationEr
 from sumo_bridge.extract import ActorReader, SignalReader
 from sumo_bridge.scenario_actors import ScenarioDirector
 from sumo_bridge.scenarios import ALL_KINDS, ScenarioKind, ScenarioSite, plan_scenarios
-from sumo_bridge.shadow import SHADOW_ID, Shadow
+from sumo_bridge.shadow import SHADOW_ID, Shadow, line_segments, project_point
 from sumo_bridge.snapshot import SIM_STEP_S, Control, EgoState, Interest, Snapshot
 from sumo_bridge.traffic import (
     VEHICLE_TYPES,
@@ -85,7 +85,8 @@ JAM_CHECK_TICKS = 20  # checked once a simulated second
 # driver can wait for the ego while the ego waits for it, both for good. When the ego has
 # stood MUTUAL_WAIT_S and a background vehicle ahead of it, within MUTUAL_NEAR_M, has
 # stood as long waiting for the ego (the ego its leader, a junction foe it yields to, or on
-# an internal lane that conflicts with the one the vehicle enters next),
+# an internal lane that conflicts with the one the vehicle, still before the junction,
+# enters next and that keeps TURN_CLEAR_M from the ego),
 # that vehicle takes its turn: it ignores the ego (SUMO's carFollowModel.ignoreIDs and
 # junctionModel.ignoreIDs) until it is MUTUAL_DONE_M away. It is ahead of the ego, so it
 # drives away from it; the ego, waiting for it, follows once it has gone.
@@ -587,20 +588,10 @@ def _waits_for_ego(vehicle_id: str, ego_lane: str, ego_xy: Sequence[float]) -> b
         to_lane, via = str(link[0]), str(link[4])
         if via and to_lane.rsplit("_", 1)[0] == following \
                 and ego_lane in libsumo.lane.getInternalFoes(via):
-            shape = np.asarray(libsumo.lane.getShape(via), dtype=np.float64)
-            return _polyline_distance(shape, ego_xy) >= TURN_CLEAR_M
+            shape = line_segments(np.asarray(libsumo.lane.getShape(via), dtype=np.float64))
+            return abs(project_point(shape, float(ego_xy[0]), float(ego_xy[1]))[3]) \
+                >= TURN_CLEAR_M
     return False
-
-
-def _polyline_distance(points: np.ndarray, xy: Sequence[float]) -> float:
-    """Distance [m] from ``xy`` to the polyline ``points`` (N, 2)."""
-    p = np.asarray(xy, dtype=np.float64)
-    if len(points) < 2:
-        return float(np.hypot(*(points[0] - p)))
-    a, d = points[:-1], np.diff(points, axis=0)
-    t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum(np.einsum("ij,ij->i", d, d),
-                                                             1e-12), 0.0, 1.0)
-    return float(np.hypot(*(a + t[:, None] * d - p).T).min())
 
 
 def lane_pose(lane_id: str, s_m: float) -> tuple[np.ndarray, float]:

@@ -14,12 +14,13 @@ ego is already in them), and it leaves SUMO as soon as the ego is back in its la
 Two kinds of lane count. First the lanes of the ego's own edge, also of a junction's
 internal edge (the lanes of a multi-lane road going straight or turning side by side
 through it): the same direction, side by side. Second, in a junction, the internal lanes
-whose centreline comes near the ego's internal lane while SUMO's junction logic does not
-make the two foes (:func:`partner_table`). A net built by netconvert from its own
-connection shapes has hardly any (none in the built-in towns), but imported maps that
-keep their own junction shapes do: in CARLA's Town10 a left turn from one lane splits into
-two internal lanes, to lanes 0 and 1 of the road ahead, whose shapes cross (junction 189),
-and in Town03 a right and a left turn meet (junction 1469). There a driver on the other
+that come near the ego's internal lane where SUMO's junction logic does not know it: no
+foe relation, or a second meeting of two foes (:func:`partner_table`). A net built by
+netconvert from its own connection shapes has few (of the built-in towns only Town07, two
+pairs of U-turns), but imported maps that keep their own junction shapes have more: in
+CARLA's Town10 a left turn from one lane splits into two internal lanes, to lanes 0 and 1
+of the road ahead, whose shapes cross (junction 189); in Town03 :1469_3_0 crosses
+:1469_1_0, runs beside it and crosses it again (junction 1469). There a driver on the other
 lane, seeing neither a leader nor a foe, drove into the ego (Town10 short routes 5 and 8,
 Town03 long routes 13 and 21). Oncoming lanes and the crossings SUMO knows stay its
 ordinary business.
@@ -30,12 +31,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
+from typing import Any, cast
 
 import libsumo
 import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import Lane, MapGeometry
+from networks.polylines import arc_length
 from sumo_bridge.calls import place_on_lane, place_vehicle
 from sumo_bridge.dynamics import VehicleParams, VehicleState
 from sumo_bridge.scenarios import junction_of
@@ -89,7 +92,7 @@ def lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
         line = lane.centreline
         if len(line) < 2:
             continue
-        segments = _segments(line)
+        segments = line_segments(line)
         half = 0.5 * lane.width_m
         sides = []
         for other in (index - 1, index + 1):
@@ -109,8 +112,9 @@ def lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
 
 @dataclass(frozen=True, slots=True)
 class _Partner:
-    """An internal lane of the same junction as the ego's, near it and no foe of it in
-    SUMO's junction logic: its id, edge and index, and its centreline's segments."""
+    """An internal lane of the same junction as the ego's that comes near it where SUMO's
+    junction logic does not know (see :func:`partner_table`): its id, edge and index, and
+    its centreline's segments."""
 
     lane_id: str
     edge_id: str
@@ -134,6 +138,13 @@ def partner_table(geometry: MapGeometry, foes: Callable[[str], Collection[str]]
         if lane.internal and len(lane.centreline) >= 2:
             by_junction.setdefault(junction_of(lane.edge_id), []).append(lane)
     table: dict[str, list[_Partner]] = {}
+    foe_sets: dict[str, frozenset[str]] = {}
+
+    def foe(x: str, y: str) -> bool:
+        if x not in foe_sets:
+            foe_sets[x] = frozenset(foes(x))
+        return y in foe_sets[x]
+
     for lanes in by_junction.values():
         points = [_inner(ln.centreline) for ln in lanes]
         lanes = [ln for ln, p in zip(lanes, points, strict=True) if len(p)]
@@ -159,55 +170,55 @@ def partner_table(geometry: MapGeometry, foes: Callable[[str], Collection[str]]
             if not close.any():
                 continue
             meetings = int(close[0]) + int(np.count_nonzero(close[1:] & ~close[:-1]))
-            if meetings < 2 and (b.id in foes(a.id) or a.id in foes(b.id)):
+            if meetings < 2 and (foe(a.id, b.id) or foe(b.id, a.id)):
                 continue  # one crossing, and SUMO knows it
             table.setdefault(a.id, []).append(
-                _Partner(b.id, b.edge_id, b.index, _segments(b.centreline)))
+                _Partner(b.id, b.edge_id, b.index, line_segments(b.centreline)))
     return {lane_id: tuple(partners) for lane_id, partners in table.items()}
 
 
 def _inner(line: FloatArray) -> FloatArray:
     """Points (K, 2) of a centreline every PARTNER_STEP_M, more than PARTNER_END_M from its
     ends (none on a lane shorter than twice that)."""
-    steps = np.hypot(*np.diff(line, axis=0).T)
-    cum = np.concatenate([[0.0], np.cumsum(steps)])
+    cum = arc_length(line)
     s = np.arange(PARTNER_END_M, cum[-1] - PARTNER_END_M, PARTNER_STEP_M)
     return np.stack([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])], axis=1)
 
 
-def _segments(line: FloatArray) -> Segments:
+def line_segments(line: FloatArray) -> Segments:
+    """A polyline (N, 2) as the segments :func:`project_point` takes."""
     return tuple((float(a[0]), float(a[1]), float(b[0] - a[0]), float(b[1] - a[1]),
                   float((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2))
                  for a, b in zip(line[:-1], line[1:], strict=True))
 
 
-_TABLES: dict[int, tuple[MapGeometry, float, dict[str, _Lane]]] = {}
-_TABLES_KEPT = 8  # geometries whose tables stay cached (a worker's towns)
+_TABLES: dict[tuple[str, int], tuple[MapGeometry, Any]] = {}
+_TABLES_KEPT = 16  # tables that stay cached (a worker's towns, both kinds)
+
+
+def _per_geometry(kind: str, geometry: MapGeometry, build: Callable[[], Any]) -> Any:
+    """``build()``, once per geometry object and ``kind`` (the registry hands a process the
+    same geometry for every route in a town)."""
+    key = (kind, id(geometry))
+    hit = _TABLES.get(key)
+    if hit is None or hit[0] is not geometry:
+        if len(_TABLES) >= _TABLES_KEPT:
+            del _TABLES[next(iter(_TABLES))]
+        hit = _TABLES[key] = (geometry, build())
+    return hit[1]
 
 
 def cached_lane_table(geometry: MapGeometry, widest_m: float) -> dict[str, _Lane]:
-    """:func:`lane_table`, built once per geometry object (the registry hands a process
-    the same one for every route in a town)."""
-    hit = _TABLES.get(id(geometry))
-    if hit is None or hit[0] is not geometry or hit[1] != widest_m:
-        if len(_TABLES) >= _TABLES_KEPT:
-            del _TABLES[next(iter(_TABLES))]
-        hit = _TABLES[id(geometry)] = (geometry, widest_m, lane_table(geometry, widest_m))
-    return hit[2]
-
-
-_PARTNERS: dict[int, tuple[MapGeometry, dict[str, tuple[_Partner, ...]]]] = {}
+    """:func:`lane_table`, built once per geometry object and width."""
+    return cast(dict[str, _Lane], _per_geometry(
+        f"lanes {widest_m}", geometry, lambda: lane_table(geometry, widest_m)))
 
 
 def cached_partner_table(geometry: MapGeometry) -> dict[str, tuple[_Partner, ...]]:
     """:func:`partner_table` of the running simulation's net, once per geometry object."""
-    hit = _PARTNERS.get(id(geometry))
-    if hit is None or hit[0] is not geometry:
-        if len(_PARTNERS) >= _TABLES_KEPT:
-            del _PARTNERS[next(iter(_PARTNERS))]
-        hit = _PARTNERS[id(geometry)] = (geometry, partner_table(
-            geometry, lambda lane_id: tuple(libsumo.lane.getInternalFoes(lane_id))))
-    return hit[1]
+    return cast(dict[str, tuple[_Partner, ...]], _per_geometry(
+        "partners", geometry,
+        lambda: partner_table(geometry, lambda lane_id: libsumo.lane.getInternalFoes(lane_id))))
 
 
 def _beside(segments: Segments, other: FloatArray, offset_m: float) -> int:
@@ -216,14 +227,14 @@ def _beside(segments: Segments, other: FloatArray, offset_m: float) -> int:
     PARALLEL_TOL_M at each of its vertices and segment midpoints; else 0 (lanes of a
     junction's edge may fan out)."""
     points = np.concatenate([other, 0.5 * (other[:-1] + other[1:])])
-    offsets = [_project(segments, float(x), float(y))[3] for x, y in points]
+    offsets = [project_point(segments, float(x), float(y))[3] for x, y in points]
     for side in (1, -1):
         if all(abs(side * off - offset_m) <= PARALLEL_TOL_M for off in offsets):
             return side
     return 0
 
 
-def _project(segments: Segments, x: float, y: float) -> tuple[float, float, float, float]:
+def project_point(segments: Segments, x: float, y: float) -> tuple[float, float, float, float]:
     """The point of a centreline (its ``segments``) nearest to (x, y): its x, y, the
     heading there [rad] and the signed distance of (x, y) from it [m] (left positive).
     Plain floats: one point against a lane's few segments, each tick."""
@@ -274,7 +285,7 @@ class Shadow:
         best: tuple[str, str, int, float, float, float, bool] | None = None
         deepest = 0.0
         if lane is not None:
-            fx, fy, heading, offset = _project(lane.segments, x, y)
+            fx, fy, heading, offset = project_point(lane.segments, x, y)
             extent = _half_extent(p, ego.yaw_rad - heading)
             for side in lane.sides:
                 into = side.side * offset + extent - lane.half_width_m  # beyond the line
@@ -286,7 +297,7 @@ class Shadow:
                             fx - shift * math.sin(heading), fy + shift * math.cos(heading),
                             heading, False)
         for partner in partners:
-            fx, fy, heading, offset = _project(partner.segments, x, y)
+            fx, fy, heading, offset = project_point(partner.segments, x, y)
             depth = _half_extent(p, ego.yaw_rad - heading) + 0.5 * self._widest_m \
                 + CLEARANCE_M - abs(offset)
             if depth > deepest:
