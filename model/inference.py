@@ -1,47 +1,64 @@
-"""TransFuser's forward pass for driving: a frozen graph that always runs on FORWARD_ROWS rows.
+"""TransFuser's forward pass for driving: a fixed graph that always runs on FORWARD_ROWS rows.
 
 Driving runs the network on one sample (one route) or on a batch of samples from routes
 driven side by side (pipeline.evaluation.lockstep). On a CPU the result of a convolution
-depends, in its last bits, on the batch size it ran at (oneDNN picks its kernels by shape),
+depends, in its last bits, on the batch size it ran at (the kernels are picked by shape),
 and in closed loop those bits grow into another drive. At one fixed shape it does not:
 a row's result is the same whatever the other rows hold and wherever it sits (checked by
 tests/test_inference.py). So every forward here runs on exactly FORWARD_ROWS rows, padded
 with zeros, and a route drives the same alone or in any batch.
 
-The graph is traced at the first forward (``torch.jit.trace`` + ``freeze``: batch norm
-folded into the convolutions, oneDNN's fused kernels; 0.5 s) in channels-last layout. On
-this project's 2-core CPU, one thread, the ``small`` preset: eager 10.9 ms for one row and
-42.9 ms for 8; frozen channels-last 6.5 ms for 1 row, 9.1 for 2, 14.0 for 4 (3.5 ms a
-row), 25.0 for 8 (3.1 ms a row). Four rows keep nearly all of the batching gain while a
-lone route pays 14 ms, not 25.
+The graph is built at the first forward, from the model in eval mode, and run by ONNX
+Runtime (``onnxruntime``): exported with torch's TorchScript-based ONNX exporter (about
+1 s; the anchor pooling as the plain average pooling it is when the stage maps divide
+into the anchors), with ONNX Runtime's graph optimisations (batch norm folded into the
+convolutions, its blocked-layout CPU kernels), one thread. On this project's 2-core CPU,
+the ``small`` preset, one thread, the same hour: a 4-row forward takes 11.2 ms in ONNX
+Runtime against 15.2 ms for torch's frozen channels-last TorchScript graph (eager: ~20).
+Where ONNX Runtime is missing or the export fails, the frozen TorchScript graph runs
+instead (as deterministic; its waypoints differ from ONNX Runtime's in the last bits, so
+one installation drives one way).
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import io
+import logging
 import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 from model.agents import NetInput, check_input
 from model.config import ModelConfig
 from model.inputs import camera_to_input
 from model.transfuser import TransFuser
 
+log = logging.getLogger(__name__)
+
 FORWARD_ROWS = 4  # rows of every driving forward pass (a batch is split or padded to it)
+INPUT_NAMES = ("image", "lidar", "target_point", "speed")
+
+Arrays = tuple[npt.NDArray[np.float32], ...]
+Graph = Callable[[Arrays], npt.NDArray[np.float32]]  # packed inputs -> (rows, 4, 2)
 
 
 class WaypointNet:
     """Waypoints (num_waypoints, 2) [m] ego frame for any number of :class:`NetInput`,
-    FORWARD_ROWS rows per forward pass. The graph is built at the first call."""
+    FORWARD_ROWS rows per forward pass. The graph is built at the first call;
+    ``runtime`` then names what runs it ("onnxruntime" or "torchscript")."""
 
     def __init__(self, model: TransFuser) -> None:
         self.config: ModelConfig = model.config
         self._model = model
-        self._graph: Callable[..., torch.Tensor] | None = None
+        self._graph: Graph | None = None
+        self.runtime: str | None = None
 
     def predict(self, samples: Sequence[NetInput]) -> list[npt.NDArray[np.float64]]:
         for sample in samples:
@@ -49,45 +66,114 @@ class WaypointNet:
         out: list[npt.NDArray[np.float64]] = []
         for start in range(0, len(samples), FORWARD_ROWS):
             chunk = samples[start:start + FORWARD_ROWS]
-            rows = self._forward(*_pack(chunk, self.config))
-            out.extend(rows[i].numpy().astype(np.float64) for i in range(len(chunk)))
+            rows = self._forward(_pack(chunk, self.config))
+            out.extend(rows[i].astype(np.float64) for i in range(len(chunk)))
         return out
 
-    def _forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+    def _forward(self, inputs: Arrays) -> npt.NDArray[np.float32]:
         if self._graph is None:
-            self._graph = _freeze(self._model, inputs)
-        with torch.inference_mode():
-            return self._graph(*inputs)
+            self._graph, self.runtime = build_graph(self._model, inputs)
+        return self._graph(inputs)
 
 
-def _freeze(model: TransFuser, example: tuple[torch.Tensor, ...]) -> Callable[..., torch.Tensor]:
-    """The model's eval-mode graph at FORWARD_ROWS rows, channels-last, frozen. torch 2.13
-    marks TorchScript deprecated in favour of torch.compile, which takes about a minute
-    per process here (each evaluation worker would pay it); where TorchScript is gone the
-    channels-last eager model runs instead (about 30 % slower, as deterministic)."""
+def build_graph(model: TransFuser, example: Arrays) -> tuple[Graph, str]:
+    """The model's eval-mode forward at the example's shape: ONNX Runtime's session where
+    it can be had, else the frozen TorchScript graph; and which of the two it is."""
+    try:
+        return _onnx_graph(model, example), "onnxruntime"
+    except ImportError:
+        reason = "onnxruntime is not installed"
+    except Exception as exc:  # noqa: BLE001 - any export failure falls back, named
+        reason = f"{type(exc).__name__}: {exc}"
+    log.warning("driving network on TorchScript, not ONNX Runtime (%s)", reason)
+    return _torchscript_graph(model, example), "torchscript"
+
+
+class _AnchorPool(nn.Module):
+    """Adaptive average pooling to anchors x anchors where the map divides into them:
+    the plain average pooling it then is, which the ONNX exporter writes with fixed
+    windows (it cannot write the adaptive one from a trace)."""
+
+    def __init__(self, anchors: int) -> None:
+        super().__init__()
+        self.anchors = anchors
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        height, width = int(x.shape[-2]), int(x.shape[-1])
+        if height % self.anchors or width % self.anchors:
+            raise ValueError(f"a {height}x{width} map does not divide into "
+                             f"{self.anchors}x{self.anchors} anchors")
+        kernel = (height // self.anchors, width // self.anchors)
+        return F.avg_pool2d(x, kernel, kernel)
+
+
+def _onnx_graph(model: TransFuser, example: Arrays) -> Graph:
+    import onnxruntime as ort
+
+    net = copy.deepcopy(model).eval()
+    net.encoder.anchor_pool = _AnchorPool(model.config.anchors)  # type: ignore[assignment]
+    tensors = tuple(torch.from_numpy(a) for a in example)
+    buffer = io.BytesIO()
+    with torch.no_grad(), warnings.catch_warnings(), \
+            contextlib.redirect_stdout(io.StringIO()):
+        warnings.simplefilter("ignore")  # tracer and deprecation notes: fixed shapes by design
+        # the TorchScript exporter writes to a file object too (its hint names paths only)
+        torch.onnx.export(net, tensors, buffer, input_names=list(INPUT_NAMES),  # type: ignore[arg-type]
+                          output_names=["waypoints"], dynamo=False)
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = torch.get_num_threads()
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.log_severity_level = 3  # errors only
+    session = ort.InferenceSession(buffer.getvalue(), options,
+                                   providers=["CPUExecutionProvider"])
+    used = [INPUT_NAMES.index(i.name) for i in session.get_inputs()]  # unused ones drop out
+
+    def run(inputs: Arrays) -> npt.NDArray[np.float32]:
+        feed = {INPUT_NAMES[k]: inputs[k] for k in used}
+        return np.asarray(session.run(None, feed)[0])
+
+    return run
+
+
+def _torchscript_graph(model: TransFuser, example: Arrays) -> Graph:
+    """The model's eval-mode graph, channels-last, traced and frozen (batch norm folded,
+    oneDNN's fused kernels; 0.5 s); where TorchScript is gone, the channels-last eager
+    model (about 30 % slower, as deterministic)."""
     net = copy.deepcopy(model).eval().to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    graph: Callable[..., torch.Tensor] = net
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", torch.jit.TracerWarning)  # fixed shapes by design
         warnings.simplefilter("ignore", DeprecationWarning)
         try:
-            return torch.jit.freeze(torch.jit.trace(net, example, check_trace=False))
+            graph = torch.jit.freeze(torch.jit.trace(net, _tensors(example), check_trace=False))
         except (AttributeError, RuntimeError, NotImplementedError):
-            return net
+            pass
+
+    def run(inputs: Arrays) -> npt.NDArray[np.float32]:
+        with torch.inference_mode():
+            return graph(*_tensors(inputs)).numpy()
+
+    return run
 
 
-def _pack(chunk: Sequence[NetInput], config: ModelConfig) -> tuple[torch.Tensor, ...]:
-    """Up to FORWARD_ROWS samples as the forward's four tensors, zero rows after them."""
+def _tensors(inputs: Arrays) -> tuple[torch.Tensor, ...]:
+    image, lidar, target, speed = (torch.from_numpy(a) for a in inputs)
+    channels_last = torch.channels_last
+    return (image.contiguous(memory_format=channels_last),
+            lidar.contiguous(memory_format=channels_last), target, speed)
+
+
+def _pack(chunk: Sequence[NetInput], config: ModelConfig) -> Arrays:
+    """Up to FORWARD_ROWS samples as the forward's four arrays, zero rows after them."""
     res = config.sensors
     image = np.zeros((FORWARD_ROWS, 3, res.camera_px, res.camera_px), np.float32)
     lidar = np.zeros((FORWARD_ROWS, config.lidar_channels, res.bev_px, res.bev_px), np.float32)
     target = np.zeros((FORWARD_ROWS, 2), np.float32)
     speed = np.zeros(FORWARD_ROWS, np.float32)
     for i, sample in enumerate(chunk):
-        image[i] = camera_to_input(sample.camera)
+        camera_to_input(sample.camera, out=image[i])
         lidar[i] = sample.lidar_bev
         target[i] = sample.target_point
         speed[i] = sample.speed_mps
-    channels_last = torch.channels_last
-    return (torch.from_numpy(image).contiguous(memory_format=channels_last),
-            torch.from_numpy(lidar).contiguous(memory_format=channels_last),
-            torch.from_numpy(target), torch.from_numpy(speed))
+    return image, lidar, target, speed

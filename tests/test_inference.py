@@ -1,6 +1,6 @@
 """The driving forward pass: a sample's waypoints do not depend on what else is in its
-batch, so a route drives the same alone or beside others; the frozen graph computes what
-the model does."""
+batch, so a route drives the same alone or beside others; the graph computes what the
+model does. Both runtimes: ONNX Runtime (the default) and the TorchScript fallback."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+import model.inference
 from model.agents import NetInput
 from model.config import ModelConfig
 from model.inference import FORWARD_ROWS, WaypointNet
@@ -27,10 +28,20 @@ def _samples(n: int, seed: int) -> list[NetInput]:
             for _ in range(n)]
 
 
-@pytest.fixture(scope="module")
-def net() -> WaypointNet:
+def _no_onnxruntime(model: object, example: object) -> None:
+    raise ImportError("onnxruntime")
+
+
+@pytest.fixture(scope="module", params=["onnxruntime", "torchscript"])
+def net(request: pytest.FixtureRequest) -> WaypointNet:
     torch.manual_seed(0)
-    return WaypointNet(build_model(ModelConfig.from_dict(TINY)))
+    built = WaypointNet(build_model(ModelConfig.from_dict(TINY)))
+    with pytest.MonkeyPatch.context() as patch:
+        if request.param == "torchscript":
+            patch.setattr(model.inference, "_onnx_graph", _no_onnxruntime)
+        built.predict(_samples(1, 9))  # builds the graph
+    assert built.runtime == request.param
+    return built
 
 
 def test_a_sample_gets_the_same_waypoints_in_any_batch(net: WaypointNet) -> None:
@@ -44,13 +55,13 @@ def test_a_sample_gets_the_same_waypoints_in_any_batch(net: WaypointNet) -> None
             assert np.array_equal(net.predict(batch)[position], alone), (size, position)
 
 
-def test_the_frozen_graph_computes_what_the_model_does(net: WaypointNet) -> None:
-    model = net._model.eval()
+def test_the_graph_computes_what_the_model_does(net: WaypointNet) -> None:
+    eval_model = net._model.eval()
     for sample in _samples(3, 2):
         with torch.no_grad():
             inputs = batch_inputs(camera_to_input(sample.camera), sample.lidar_bev,
                                   sample.target_point, sample.speed_mps)
-            eager = model(inputs["image"], inputs["lidar"], inputs["target_point"],
+            eager = eval_model(inputs["image"], inputs["lidar"], inputs["target_point"],
                           inputs["speed"])[0].numpy()
         frozen = net.predict([sample])[0]
         assert frozen.shape == (4, 2)

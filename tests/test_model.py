@@ -104,3 +104,16 @@ def test_imagenet_normalisation_on_unit_range() -> None:
     assert np.allclose(white[:, 0, 0], [2.2489, 2.4286, 2.6400], atol=1e-3)
     counts = np.array([0, 1, 5, 9], np.uint8)
     assert np.allclose(bev_counts_to_input(counts), [0.0, 0.2, 1.0, 1.0])
+
+
+def test_the_camera_lookup_gives_the_float_steps_numbers_exactly() -> None:
+    """The per-byte lookup is the same float32 arithmetic as normalising the whole image,
+    for a batch too: data recorded before it trains to the same weights."""
+    camera = np.random.default_rng(0).integers(0, 256, (2, 5, 7, 3), dtype=np.uint8)
+    chw = np.moveaxis(camera, -1, -3).astype(np.float32) / 255.0
+    mean = np.asarray([0.485, 0.456, 0.406], np.float32).reshape(3, 1, 1)
+    std = np.asarray([0.229, 0.224, 0.225], np.float32).reshape(3, 1, 1)
+    expected = ((chw - mean) / std).astype(np.float32)
+    got = camera_to_input(camera)
+    assert got.dtype == np.float32 and got.shape == (2, 3, 5, 7)
+    assert np.array_equal(got, expected)
