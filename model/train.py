@@ -91,7 +91,7 @@ class TrainConfig:
     epochs: int = 50
     batch_size: int = 16
     seed: int = 0
-    workers: int = 0
+    workers: int = 1  # data loader processes: the next batches load on another core
     threads: int = 1
     lr: float = LEARNING_RATE
     weight_decay: float = WEIGHT_DECAY

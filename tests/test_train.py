@@ -108,6 +108,16 @@ def test_resume_equals_uninterrupted(data: dict[str, Path], tmp_path: Path) -> N
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_loader_processes_change_nothing(data: dict[str, Path], tmp_path: Path) -> None:
+    """The batches (order, contents) are the same read in the training process or in a
+    loader process, so the weights are too."""
+    runs = {w: train(_config(data, tmp_path / f"w{w}", epochs=2, workers=w)) for w in (0, 1)}
+    assert [r["train_loss"] for r in runs[0]] == [r["train_loss"] for r in runs[1]]
+    a = torch.load(tmp_path / "w0" / "last.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "w1" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_resume_refuses_other_settings(data: dict[str, Path], run) -> None:
     out, _ = run
     with pytest.raises(CheckpointError, match="seed"):

@@ -35,7 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                              "counts both (in results/learned-agent a student stood at "
                              "green lights until the start-ups outnumbered the kept "
                              "standing frames)")
-    parser.add_argument("--workers", type=int, default=0, help="data loader processes")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="data loader processes (default 1: the next batches are read and "
+                        "normalised on another core while this one trains, 7-9 %% faster on 2 "
+                        "cores; 0 = in the training process). The batches, and so the run, are "
+                        "the same for any number")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (default 1: on a busy shared CPU more threads "
                         "wait for each other; 0 = torch default, all cores). Runs are "
