@@ -12,7 +12,7 @@ One departure, behind its own option: a creep controller (TransFuser's 2022 agen
 ``sensor_resolution`` tells the rollout at which size to render.
 
 The network itself is a :class:`WaypointPredictor`: in this process a
-:class:`model.inference.WaypointNet` (a frozen graph at a fixed batch shape), or one that
+:class:`model.inference.WaypointNet` (a fixed graph at a fixed batch shape), or one that
 answers for several routes at once in another process (pipeline.evaluation.lockstep);
 both give a route the same waypoints to the bit.
 """

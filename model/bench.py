@@ -4,8 +4,8 @@ every model preset on this machine's CPU (synthetic tensors at the preset's reso
 Training step = forward + L1 loss + backward + AdamW step on a batch, channels-last as
 ``train`` runs it, at the batch size the ``cpu`` study trains with (32; 4 for the paper
 preset) and, for ``small``, also at ``train``'s default 16; inference step = one forward
-of the driving graph (model.inference: FORWARD_ROWS rows, frozen) in eval mode, reported
-per forward and per row (what a route costs when the rows are full, see
+of the driving graph (model.inference: FORWARD_ROWS rows, ONNX Runtime) in eval mode,
+reported per forward and per row (what a route costs when the rows are full, see
 pipeline.evaluation.lockstep). Timed after one warm-up step, with 1 intra-op thread and
 with torch's default; on a shared, busy CPU extra threads can be much slower than one
 (they wait for each other), which is why evaluation agents run single-threaded.
@@ -46,6 +46,7 @@ class BenchResult:
     batch: int
     train_samples_per_s: float
     infer_ms: float  # one FORWARD_ROWS-row forward of the driving graph
+    runtime: str = ""  # what ran the driving graph (model.inference.WaypointNet.runtime)
 
 
 def _batch(cfg: ModelConfig, size: int, gen: torch.Generator) -> dict[str, torch.Tensor]:
@@ -103,12 +104,14 @@ def bench_preset(name: str, seed: int = 0, batch_size: int | None = None) -> Ben
         net.predict(rows)
     infer_ms = 1000.0 * (time.perf_counter() - started) / n
     threads = torch.get_num_threads()
-    return BenchResult(name, threads, count_parameters(model), size, train_rate, infer_ms)
+    return BenchResult(name, threads, count_parameters(model), size, train_rate, infer_ms,
+                       net.runtime or "")
 
 
 def run(args: argparse.Namespace) -> dict[str, float]:
     default_threads = torch.get_num_threads()
     figures: dict[str, float] = {}
+    runtimes: set[str] = set()
     print(f"model bench on CPU, torch {torch.__version__}, {os.cpu_count()} cores")
     print(f"{'preset':<8} {'input px':>9} {'params':>11} {'threads':>8} {'batch':>6} "
           f"{'train samples/s':>16} {'infer ms/forward':>17} {'ms/row':>7}")
@@ -125,8 +128,10 @@ def run(args: argparse.Namespace) -> dict[str, float]:
                 suffix = ("" if threads == default_threads else f"_{threads}_thread") + (
                     "" if size is None else f"_batch{size}")
                 figures[f"{name}_samples_per_s{suffix}"] = r.train_samples_per_s
+                runtimes.add(r.runtime)
                 figures[f"{name}_infer_ms_per_row{suffix}"] = r.infer_ms / FORWARD_ROWS
     torch.set_num_threads(default_threads)
     print(f"(the paper trained at ~{PAPER_SAMPLES_PER_S:.0f} samples/s on a GPU; the agent "
-          f"runs the network every 2nd tick, 10 Hz of simulated time)")
+          f"runs the network every 2nd tick, 10 Hz of simulated time; the driving graph ran on "
+          f"{', '.join(sorted(runtimes))})")
     return figures
