@@ -15,6 +15,9 @@ into the anchors), with ONNX Runtime's graph optimisations (batch norm folded in
 convolutions, its blocked-layout CPU kernels), one thread. On this project's 2-core CPU,
 the ``small`` preset, one thread, the same hour: a 4-row forward takes 11.2 ms in ONNX
 Runtime against 15.2 ms for torch's frozen channels-last TorchScript graph (eager: ~20).
+The ``paper`` preset runs as fast in either (1.2-1.3 s a 4-row forward, one thread); its
+first forward, with the export, takes 9 s and 1.8 GB at the peak (TorchScript: 4.4 s,
+1.1 GB), once per process and checkpoint.
 Where ONNX Runtime is missing or the export fails, the frozen TorchScript graph runs
 instead (as deterministic; its waypoints differ from ONNX Runtime's in the last bits, so
 one installation drives one way).
