@@ -190,16 +190,22 @@ _NETS: dict[CheckpointKey, WaypointPredictor] = {}  # the last checkpoint's netw
 
 def load_agent(path: Path | str, *, threads: int | None = INFERENCE_THREADS) -> TransFuserAgent:
     """A TransFuserAgent from a checkpoint file (CheckpointError if it is bad). ``threads``
-    sets torch's intra-op threads for this process (None leaves it). The network of the
-    last checkpoint loaded is kept, so that a worker driving route after route with it
-    builds its graph once."""
+    sets torch's intra-op threads for this process (None leaves it)."""
     import torch
-
-    from model.checkpoint import load_model
-    from model.inference import WaypointNet
 
     if threads is not None:
         torch.set_num_threads(threads)
+    return TransFuserAgent(load_net(path))
+
+
+def load_net(path: Path | str) -> WaypointPredictor:
+    """The driving network of a checkpoint file (a :class:`model.inference.WaypointNet`;
+    CheckpointError if the file is bad). The last one loaded is kept, so that a process
+    driving route after route (or group after group, pipeline.evaluation.lockstep) with
+    one checkpoint builds its graph once."""
+    from model.checkpoint import load_model
+    from model.inference import WaypointNet
+
     key = _checkpoint_key(Path(path))
     net = _NETS.get(key) if key is not None else None
     if net is None:
@@ -208,7 +214,7 @@ def load_agent(path: Path | str, *, threads: int | None = INFERENCE_THREADS) -> 
         _NETS.clear()
         if key is not None:
             _NETS[key] = net
-    return TransFuserAgent(net)
+    return net
 
 
 def _checkpoint_key(path: Path) -> CheckpointKey | None:

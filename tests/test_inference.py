@@ -76,3 +76,26 @@ def test_wrong_sizes_are_named(net: WaypointNet) -> None:
     with pytest.raises(ValueError, match="lidar_bev is"):
         net.predict([NetInput(good.camera, np.zeros((2, 32, 32), np.float32),
                               good.target_point, 0.0)])
+
+
+def test_a_checkpoints_network_is_built_once_per_process(tmp_path) -> None:
+    """A worker driving group after group of one checkpoint exports its graph once; a
+    rewritten file is loaded again."""
+    import os
+
+    from model.agent import load_net
+    from model.checkpoint import save_checkpoint
+
+    torch.manual_seed(0)
+    tiny = build_model(ModelConfig.from_dict(TINY))
+    path = tmp_path / "tiny.pt"
+    save_checkpoint(path, {"model_config": tiny.config.to_dict(), "model": tiny.state_dict(),
+                           "epoch": 1})
+    first = load_net(path)
+    assert load_net(str(path)) is first
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
+    again = load_net(path)
+    assert again is not first
+    probe = _samples(1, 5)
+    assert np.array_equal(again.predict(probe)[0], first.predict(probe)[0])

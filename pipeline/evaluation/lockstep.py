@@ -152,9 +152,8 @@ def run_group(group: EvalGroup, stats: dict[str, float] | None = None) -> tuple[
     (``rollout_cpu_s``, from each route's reset to its end) took."""
     import torch
 
-    from model.checkpoint import load_model
+    from model.agent import load_net
     from model.errors import CheckpointError
-    from model.inference import WaypointNet
     from pipeline.backends import WORKER_THREADS_ENV
 
     torch.set_num_threads(1)
@@ -162,13 +161,12 @@ def run_group(group: EvalGroup, stats: dict[str, float] | None = None) -> tuple[
         os.environ.setdefault(key, value)  # before their numpy and torch load
     spec = group.tasks[0].agent
     try:
-        model, _ = load_model(Path(spec))
+        net = load_net(Path(spec))  # kept: this worker's next group may drive it again
     except CheckpointError as exc:
         for task in group.tasks:
             write_failure(task, "failed_agent", f"CheckpointError: {exc}", 0.0)
         return tuple("failed_agent" for _ in group.tasks)
-    net = WaypointNet(model)
-    state = _Group(group.tasks, model.config, deque(range(len(group.tasks))),
+    state = _Group(group.tasks, net.config, deque(range(len(group.tasks))),
                    [None] * len(group.tasks))
     if stats is not None:
         state.stats = stats
