@@ -46,7 +46,7 @@ class BenchResult:
     batch: int
     train_samples_per_s: float
     infer_ms: float  # one FORWARD_ROWS-row forward of the driving graph
-    runtime: str = ""  # what ran the driving graph (model.inference.WaypointNet.runtime)
+    runtime: str | None  # what ran the driving graph (model.inference.WaypointNet.runtime)
 
 
 def _batch(cfg: ModelConfig, size: int, gen: torch.Generator) -> dict[str, torch.Tensor]:
@@ -105,7 +105,7 @@ def bench_preset(name: str, seed: int = 0, batch_size: int | None = None) -> Ben
     infer_ms = 1000.0 * (time.perf_counter() - started) / n
     threads = torch.get_num_threads()
     return BenchResult(name, threads, count_parameters(model), size, train_rate, infer_ms,
-                       net.runtime or "")
+                       net.runtime)
 
 
 def run(args: argparse.Namespace) -> dict[str, float]:
@@ -128,8 +128,8 @@ def run(args: argparse.Namespace) -> dict[str, float]:
                 suffix = ("" if threads == default_threads else f"_{threads}_thread") + (
                     "" if size is None else f"_batch{size}")
                 figures[f"{name}_samples_per_s{suffix}"] = r.train_samples_per_s
-                runtimes.add(r.runtime)
                 figures[f"{name}_infer_ms_per_row{suffix}"] = r.infer_ms / FORWARD_ROWS
+                runtimes.add(str(r.runtime))
     torch.set_num_threads(default_threads)
     print(f"(the paper trained at ~{PAPER_SAMPLES_PER_S:.0f} samples/s on a GPU; the agent "
           f"runs the network every 2nd tick, 10 Hz of simulated time; the driving graph ran on "

@@ -4,6 +4,8 @@ model does. Both runtimes: ONNX Runtime (the default) and the TorchScript fallba
 
 from __future__ import annotations
 
+from typing import NoReturn
+
 import numpy as np
 import pytest
 import torch
@@ -28,7 +30,7 @@ def _samples(n: int, seed: int) -> list[NetInput]:
             for _ in range(n)]
 
 
-def _no_onnxruntime(model: object, example: object) -> None:
+def _no_onnxruntime(model: object, example: object) -> NoReturn:
     raise ImportError("onnxruntime")
 
 
@@ -62,10 +64,10 @@ def test_the_graph_computes_what_the_model_does(net: WaypointNet) -> None:
             inputs = batch_inputs(camera_to_input(sample.camera), sample.lidar_bev,
                                   sample.target_point, sample.speed_mps)
             eager = eval_model(inputs["image"], inputs["lidar"], inputs["target_point"],
-                          inputs["speed"])[0].numpy()
-        frozen = net.predict([sample])[0]
-        assert frozen.shape == (4, 2)
-        np.testing.assert_allclose(frozen, eager, rtol=0, atol=1e-4)
+                               inputs["speed"])[0].numpy()
+        graph = net.predict([sample])[0]
+        assert graph.shape == (4, 2)
+        np.testing.assert_allclose(graph, eager, rtol=0, atol=1e-4)
 
 
 def test_wrong_sizes_are_named(net: WaypointNet) -> None:
