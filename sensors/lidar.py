@@ -37,6 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry
+from sensors import lidar_kernels
 from sensors.config import LidarConfig
 from sensors.errors import NoEgoError
 from sensors.raster import GroundClass
@@ -44,7 +45,6 @@ from sensors.scene import KERB_HEIGHT_M, Boxes, actor_boxes, head_boxes, static_
 from sumo_bridge.snapshot import Snapshot
 
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 EPS = 1e-9
 PRUNE_SLACK_M = 0.01  # ours: objects this close beyond the reach are tested too (rounding)
@@ -61,14 +61,6 @@ class LidarSweep:
     ego_xy: FloatArray
     ego_yaw_rad: float
     tick: int
-
-
-def _expand(counts: IntArray) -> tuple[IntArray, IntArray]:
-    """Ragged expansion: owner index and offset within the owner for sum(counts) entries."""
-    counts = np.maximum(counts, 0)
-    owner = np.repeat(np.arange(len(counts)), counts)
-    offset = np.arange(len(owner)) - np.repeat(np.cumsum(counts) - counts, counts)
-    return owner, offset
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,27 +89,17 @@ class _Rays:
         that is kept."""
         return min(self.config.range_m, self.reach_m + PRUNE_SLACK_M)
 
-    def column_span(self, a_lo: FloatArray, a_hi: FloatArray) -> tuple[IntArray, IntArray]:
-        """Columns of this tick inside world-azimuth arcs [a_lo, a_hi] (shorter than pi):
-        returns (arc index, local column) pairs."""
-        step = 2.0 * math.pi / self.cols
-        lo = np.ceil((a_lo - self.yaw) / step).astype(np.int64)
-        hi = np.floor((a_hi - self.yaw) / step).astype(np.int64)
-        owner, off = _expand(hi - lo + 1)
-        k = (lo[owner] + off) % self.cols
-        mine = (k >= self.k0) & (k < self.k1)
-        return owner[mine], k[mine] - self.k0
+    @property
+    def step(self) -> float:
+        """Azimuth between neighbouring columns [rad]."""
+        return 2.0 * math.pi / self.cols
 
-    def channel_band(self, e_lo: FloatArray, e_hi: FloatArray) -> tuple[IntArray, IntArray]:
-        """Channels with elevation in [e_lo, e_hi] per entry: (entry index, channel) pairs."""
+    @property
+    def band(self) -> tuple[float, float]:
+        """Elevation of the top channel and between neighbouring channels [rad]."""
         cfg = self.config
-        n = len(self.elev)
-        delta = math.radians(cfg.upper_fov_deg - cfg.lower_fov_deg) / max(n - 1, 1)
-        top = math.radians(cfg.upper_fov_deg)
-        c_lo = np.clip(np.ceil((top - e_hi) / delta - 1e-9), 0, n).astype(np.int64)
-        c_hi = np.clip(np.floor((top - e_lo) / delta + 1e-9), -1, n - 1).astype(np.int64)
-        owner, off = _expand(c_hi - c_lo + 1)
-        return owner, c_lo[owner] + off
+        delta = math.radians(cfg.upper_fov_deg - cfg.lower_fov_deg) / max(len(self.elev) - 1, 1)
+        return math.radians(cfg.upper_fov_deg), delta
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,24 +159,12 @@ def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
     image = np.full((len(rays.az_world), len(rays.elev)), np.inf)
     if d0 == len(tan_down):
         return image
-    z = rays.origin[2]
-    r = z / tan_down[d0:]  # horizontal distance to z = 0 (channels descend: a tail)
     ppm = ground.pixels_per_m
-    # Raster cell of each ground hit: round(world_to_pixel) = trunc(offset) (offsets > 0).
     u0 = np.float32((rays.origin[0] - ground.origin[0]) * ppm)
     v0 = np.float32((ground.origin[1] - rays.origin[1]) * ppm)
-    rp = (r * ppm).astype(np.float32)[None, :]
-    u = (u0 + np.cos(rays.az_world).astype(np.float32)[:, None] * rp).astype(np.int32)
-    v = (v0 - np.sin(rays.az_world).astype(np.float32)[:, None] * rp).astype(np.int32)
-    h, w = ground.classes.shape
-    np.clip(u, 0, w - 1, out=u)  # the raster's margin is terrain, so clipping is exact
-    np.clip(v, 0, h - 1, out=v)
-    v *= w
-    v += u
-    raised = _RAISED_LUT[ground.classes.reshape(-1).take(v)]
-    cos_e = np.cos(rays.elev[d0:])
-    image[:, d0:] = np.where(raised, ((z - KERB_HEIGHT_M) / tan_down[d0:] / cos_e)[None, :],
-                             (r / cos_e)[None, :])
+    lidar_kernels.ground_hits(image, rays.az_world, d0, tan_down, np.cos(rays.elev),
+                              float(rays.origin[2]), KERB_HEIGHT_M, u0, v0, float(ppm),
+                              ground.classes, _RAISED_LUT)
     return image
 
 
@@ -207,34 +177,17 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     keep = (np.hypot(to_o[:, 0], to_o[:, 1]) < rays.far_m + walls.half_len) & \
         (to_o[:, 0] * walls.normal[:, 0] + to_o[:, 1] * walls.normal[:, 1] > EPS)
     facing = walls.take(keep)
-    p0, height = facing.p0, facing.height
+    p0 = facing.p0
     e = facing.p1 - p0
     a0 = np.arctan2(p0[:, 1] - o[1], p0[:, 0] - o[0])
     p1 = p0 + e
     span = (np.arctan2(p1[:, 1] - o[1], p1[:, 0] - o[0]) - a0 + np.pi) % (2 * np.pi) - np.pi
-    wall, col = rays.column_span(a0 + np.minimum(span, 0.0), a0 + np.maximum(span, 0.0))
-    ca, sa = np.cos(rays.az_world).take(col), np.sin(rays.az_world).take(col)
-    # integer indices through take(): the same elements, about twice as fast
-    w0x, w0y = p0[:, 0].take(wall) - o[0], p0[:, 1].take(wall) - o[1]
-    wex, wey = e[:, 0].take(wall), e[:, 1].take(wall)
-    denom = ca * wey - sa * wex
-    safe = np.where(np.abs(denom) > EPS, denom, EPS)
-    r = (w0x * wey - w0y * wex) / safe
-    u = (w0x * sa - w0y * ca) / safe
-    ok = (np.abs(denom) > EPS) & (r > 0.05) & (r < rays.far_m) & \
-        (u >= -1e-6) & (u <= 1.0 + 1e-6)
-    wall, col, r = wall[ok], col[ok], r[ok]
-    z = rays.origin[2]
-    # A wall whose top is above the highest beam at its distance hides all behind it.
-    covers = height.take(wall) - z >= r * math.tan(rays.elev[0])
-    blocked = np.full(len(rays.az_world), np.inf)
-    np.minimum.at(blocked, col[covers], r[covers])
-    seen = r <= blocked.take(col)
-    wall, col, r = wall[seen], col[seen], r[seen]
-    entry, ch = rays.channel_band(np.arctan2(-z, r), np.arctan2(height.take(wall) - z, r))
-    t = r[entry] * (1.0 / np.cos(rays.elev)).take(ch)
-    np.minimum.at(image.reshape(-1), col[entry] * image.shape[1] + ch, t)
-    return blocked
+    top, delta = rays.band
+    return lidar_kernels.wall_hits(
+        image, rays.az_world, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step, top, delta,
+        1.0 / np.cos(rays.elev), float(o[0]), float(o[1]), float(rays.origin[2]), rays.far_m,
+        math.tan(rays.elev[0]), a0 + np.minimum(span, 0.0), a0 + np.maximum(span, 0.0),
+        np.ascontiguousarray(p0), e, np.ascontiguousarray(facing.height))
 
 
 def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) -> None:
@@ -251,51 +204,22 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) ->
     dist, radius = dist.take(near_boxes), radius.take(near_boxes)
     centre_az = np.arctan2(rel[:, 1], rel[:, 0])
     half = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
-    box, col = rays.column_span(centre_az - half, centre_az + half)
-    front = (dist - radius).take(box) < blocked.take(col)
-    box, col = box[front], col[front]
-    near, far = (dist - radius).take(box), (dist + radius).take(box)
-    z0, z1 = b.z0.take(box) - o[2], (b.z0 + b.size[:, 2]).take(box) - o[2]
+    near, far = dist - radius, dist + radius
+    z0, z1 = b.z0 - o[2], (b.z0 + b.size[:, 2]) - o[2]
     e_hi = np.arctan2(z1, np.where(z1 >= 0.0, near, far))
     e_lo = np.arctan2(z0, np.where(z0 >= 0.0, far, near))
-    entry, ch = rays.channel_band(e_lo, e_hi)
-    box, col = box.take(entry), col.take(entry)
-    ray = col * image.shape[1] + ch
-    t = _slab(rays, ray, b, box)
-    hit = np.isfinite(t)
-    np.minimum.at(image.reshape(-1), ray[hit], t[hit])
-
-
-def _slab_axis(o: npt.NDArray[np.floating], d: npt.NDArray[np.floating],
-               lo: npt.NDArray[np.floating] | float, hi: npt.NDArray[np.floating] | float
-               ) -> tuple[FloatArray, FloatArray]:
-    """Entry and exit parameters along one box axis (origin o, direction d, slab lo..hi)."""
-    inv = 1.0 / np.where(np.abs(d) > EPS, d, EPS)
-    t1, t2 = (lo - o) * inv, (hi - o) * inv
-    return np.minimum(t1, t2), np.maximum(t1, t2)
-
-
-def _slab(rays: _Rays, ray: IntArray, b: Boxes, box: IntArray) -> FloatArray:
-    """Entry distance (M,) [m] of rays (flat ray indices) into boxes b[box]; inf on miss.
-
-    Per box: its yaw relative to the ego and the sensor origin in the box frame; per
-    entry: the ray's ego-frame direction (cached) rotated into the box frame."""
-    dx, dy, dz = rays.directions
-    rel = b.yaw - rays.yaw
-    c, s = np.cos(rel), np.sin(rel)
+    # the sensor in each box's frame, and the box's yaw relative to the ego
+    rel_yaw = b.yaw - rays.yaw
     cw, sw = np.cos(b.yaw), np.sin(b.yaw)
-    px, py = rays.origin[0] - b.centre[:, 0], rays.origin[1] - b.centre[:, 1]
-    ox, oy, oz = cw * px + sw * py, -sw * px + cw * py, rays.origin[2] - b.z0
-    ex, ey = dx.take(ray), dy.take(ray)
-    cb, sb = c.take(box), s.take(box)
-    hl, hw = b.size[:, 0].take(box) / 2.0, b.size[:, 1].take(box) / 2.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        in_x, out_x = _slab_axis(ox.take(box), cb * ex + sb * ey, -hl, hl)
-        in_y, out_y = _slab_axis(oy.take(box), -sb * ex + cb * ey, -hw, hw)
-        in_z, out_z = _slab_axis(oz.take(box), dz.take(ray), 0.0, b.size[:, 2].take(box))
-    t_in = np.maximum(np.maximum(in_x, in_y), in_z)
-    t_out = np.minimum(np.minimum(out_x, out_y), out_z)
-    return np.where((t_out >= t_in) & (t_in > 0.0), t_in, np.inf)
+    px, py = o[0] - b.centre[:, 0], o[1] - b.centre[:, 1]
+    size = b.size
+    top, delta = rays.band
+    dx, dy, dz = rays.directions
+    lidar_kernels.box_hits(
+        image, blocked, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step, top, delta,
+        dx, dy, dz, centre_az - half, centre_az + half, near, e_lo, e_hi,
+        np.cos(rel_yaw), np.sin(rel_yaw), cw * px + sw * py, -sw * px + cw * py, o[2] - b.z0,
+        size[:, 0] / 2.0, size[:, 1] / 2.0, np.ascontiguousarray(size[:, 2]))
 
 
 def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> FloatArray:

@@ -497,3 +497,85 @@ def test_the_evaluations_lidar_gives_the_whole_revolutions_bev_tick_after_tick()
         bev = lidar_bev_counts(whole.points(), rig.bev_config)
         assert bev.sum() > 3000
         np.testing.assert_array_equal(lidar_bev_counts(fast.points(), rig.bev_config), bev)
+
+
+def _brute_solid_ranges(origin: np.ndarray, az: np.ndarray, elev: np.ndarray, walls,
+                        boxes) -> np.ndarray:
+    """Nearest hit (R,) [m] of rays (world azimuth, elevation) on every wall piece and
+    every box, no culling: each ray against each object."""
+    ca, sa, ce, se = np.cos(az), np.sin(az), np.cos(elev), np.sin(elev)
+    d = np.stack([ca * ce, sa * ce, se], 1)  # (R, 3)
+    best = np.full(len(az), np.inf)
+    # walls: the ray's horizontal line against the segment, then the hit's height
+    w0, e = walls.p0 - origin[:2], walls.p1 - walls.p0
+    denom = ca[:, None] * e[None, :, 1] - sa[:, None] * e[None, :, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = (w0[None, :, 0] * e[None, :, 1] - w0[None, :, 1] * e[None, :, 0]) / denom
+        u = (w0[None, :, 0] * sa[:, None] - w0[None, :, 1] * ca[:, None]) / denom
+    z = origin[2] + r * np.tan(elev)[:, None]
+    ok = (r > 0.05) & (u >= 0.0) & (u <= 1.0) & (z >= 0.0) & (z <= walls.height[None, :])
+    best = np.minimum(best, np.where(ok, r / ce[:, None], np.inf).min(axis=1, initial=np.inf))
+    # boxes: slab test in each box's frame
+    c, s = np.cos(boxes.yaw), np.sin(boxes.yaw)
+    p = origin[:2] - boxes.centre
+    o = np.stack([c * p[:, 0] + s * p[:, 1], -s * p[:, 0] + c * p[:, 1],
+                  origin[2] - boxes.z0], 1)  # (B, 3)
+    dl = np.stack([c[None] * d[:, :1] + s[None] * d[:, 1:2],
+                   -s[None] * d[:, :1] + c[None] * d[:, 1:2],
+                   np.broadcast_to(d[:, 2:], (len(d), len(c)))], 2)  # (R, B, 3)
+    lo = np.stack([-boxes.size[:, 0] / 2, -boxes.size[:, 1] / 2, np.zeros(len(c))], 1)
+    hi = np.stack([boxes.size[:, 0] / 2, boxes.size[:, 1] / 2, boxes.size[:, 2]], 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo[None] - o[None]) / dl, (hi[None] - o[None]) / dl
+    t_in = np.nanmax(np.minimum(t1, t2), axis=2)
+    t_out = np.nanmin(np.maximum(t1, t2), axis=2)
+    hit = (t_out >= t_in) & (t_in > 0.0)
+    return np.minimum(best, np.where(hit, t_in, np.inf).min(axis=1, initial=np.inf))
+
+
+def _low_wall_scene() -> tuple[Snapshot, MapGeometry]:
+    """The road with a 3 m building 12 m ahead (its top below the upper beams) and, behind
+    it, a 6 m tall box and a taller building: they show above the low one."""
+    import dataclasses
+
+    from networks.geometry import Building
+
+    def rect(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+
+    town = dataclasses.replace(_road(), buildings=(
+        Building(rect(12.0, -6.0, 16.0, 6.0), 3.0), Building(rect(40.0, -30.0, 50.0, 30.0), 20.0)))
+    return _snapshot([(25.0, 2.0, 4.0, 2.0, 6.0), (8.0, -4.0, 4.0, 2.0, 1.5)]), town
+
+
+@pytest.mark.parametrize("scene", ["busy 0", "busy 3", "low wall"])
+def test_lidar_ranges_equal_every_ray_against_every_object(scene) -> None:
+    # The sweep tests a ray only against the objects whose azimuth and elevation bands
+    # hold it, and not against those behind a blocking wall: that culling must lose no
+    # hit. Reference: each of a window's rays against every wall and box of the scene.
+    from sensors.lidar import _ground, _range_image, _rays
+    from sensors.scene import Boxes, actor_boxes, head_boxes, static_scene
+
+    seed = 0 if scene == "low wall" else int(scene.split()[1])
+    snap, town = _low_wall_scene() if scene == "low wall" else _busy_town_snapshot(seed, seed)
+    cfg = LidarConfig()
+    rays = _rays(snap, cfg, seed % cfg.ticks_per_revolution, window_rad=0.5)
+    image = _range_image(rays, snap, town)
+    scene = static_scene(town)
+    boxes = Boxes.concat([actor_boxes(snap.actors, False), scene.props,
+                          head_boxes(scene.heads)])
+    near = np.hypot(*(boxes.centre - rays.origin[:2]).T) < cfg.range_m + 10.0
+    walls_near = np.hypot(*(scene.walls.mid - rays.origin[:2]).T) < cfg.range_m + 10.0
+    az = np.repeat(rays.az_world, len(rays.elev))
+    elev = np.tile(rays.elev, len(rays.az_world))
+    solid = np.concatenate([
+        _brute_solid_ranges(rays.origin, az[k:k + 512], elev[k:k + 512],
+                            scene.walls.take(walls_near), boxes.take(near))
+        for k in range(0, len(az), 512)])
+    expected = np.minimum(_ground(rays, town).reshape(-1), solid)
+    expected[expected > cfg.range_m] = np.inf  # beyond the range nothing is kept
+    got = image.reshape(-1)
+    got = np.where(got > cfg.range_m, np.inf, got)
+    assert (solid <= expected).sum() > 500  # walls and cars are hit, not only the ground
+    # float32 ray directions in the slab test: ranges agree to ~1e-7, a lost hit by metres
+    np.testing.assert_allclose(got, expected, rtol=1e-6)

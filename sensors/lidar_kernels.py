@@ -1,0 +1,162 @@
+"""The LiDAR's inner loops, compiled by numba: nearest hits of ground, walls and boxes.
+
+:mod:`sensors.lidar` culls the objects and computes what is constant per object in
+numpy; these loops then visit each object's band of columns and channels and keep the
+nearest hit per ray in the range image ``image`` (C, E) [m] (columns = azimuth steps,
+rows of a column = channels, top channel first). They do the same floating-point
+operations in the same order and precision as the numpy expressions they replaced, so
+a sweep's points are the same to the bit.
+
+Conventions shared by the loops:
+
+* ``yaw`` [rad] the ego's yaw; column k of the revolution has world azimuth
+  yaw + k * ``step``; this sweep casts the revolution's columns [k0, k1) of ``cols``;
+* channel c has elevation ``top`` - c * ``delta`` [rad], ``n_ch`` channels;
+* an object spans world azimuths [a_lo, a_hi] (shorter than pi) and elevations
+  [e_lo, e_hi]; its columns and channels are the ones whose rays lie in those arcs.
+
+Compiled once per machine (``cache=True`` keeps the machine code beside the source);
+no threads, so the numbers do not depend on scheduling.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+EPS = 1e-9
+EPS32 = np.float32(EPS)  # numpy compares float32 directions with a float32 EPS
+ONE32 = np.float32(1.0)
+WALL_MIN_M = 0.05  # wall hits nearer than this are the sensor's own housing
+WALL_U_SLACK = 1e-6  # a ray this far past a wall piece's end still hits it (rounding)
+BAND_SLACK = 1e-9  # channel band edges: rounding of elevations exactly on a channel
+
+_jit = njit(cache=True, nogil=True, error_model="numpy")
+
+
+@_jit
+def _column_bounds(a_lo: float, a_hi: float, yaw: float, step: float) -> tuple[int, int]:
+    """First and last column (of the revolution, not wrapped) inside [a_lo, a_hi]."""
+    return int(math.ceil((a_lo - yaw) / step)), int(math.floor((a_hi - yaw) / step))
+
+
+@_jit
+def _channel_bounds(e_lo: float, e_hi: float, top: float, delta: float,
+                    n_ch: int) -> tuple[int, int]:
+    """First and last channel with elevation in [e_lo, e_hi] (last < first: none)."""
+    c_lo = min(max(math.ceil((top - e_hi) / delta - BAND_SLACK), 0), n_ch)
+    c_hi = min(max(math.floor((top - e_lo) / delta + BAND_SLACK), -1), n_ch - 1)
+    return int(c_lo), int(c_hi)
+
+
+@_jit
+def ground_hits(image, az_world, d0, tan_down, cos_e, z, kerb_m, u0, v0, ppm, classes,
+                raised_lut) -> None:
+    """Ground hits of channels d0.. (those pointing down) into ``image``: the plane z = 0,
+    or KERB_HEIGHT_M where the class raster (cell (v, u), ``ppm`` px/m, the sensor at
+    float32 pixel (u0, v0)) is raised. Rays above the horizon are left as they are."""
+    n_col, n_ch = image.shape
+    h, w = classes.shape
+    rp = np.empty(n_ch, np.float32)
+    flat = np.empty(n_ch)
+    raised = np.empty(n_ch)
+    for j in range(d0, n_ch):
+        r = z / tan_down[j]  # horizontal distance to z = 0
+        rp[j] = np.float32(r * ppm)
+        flat[j] = r / cos_e[j]
+        raised[j] = (z - kerb_m) / tan_down[j] / cos_e[j]
+    for i in range(n_col):
+        ca = np.float32(math.cos(az_world[i]))
+        sa = np.float32(math.sin(az_world[i]))
+        for j in range(d0, n_ch):
+            # the raster cell: round(world_to_pixel) = trunc(offset), offsets > 0; the
+            # raster's margin is terrain, so clipping to it is exact
+            u = min(max(np.int32(u0 + ca * rp[j]), 0), w - 1)
+            v = min(max(np.int32(v0 - sa * rp[j]), 0), h - 1)
+            image[i, j] = raised[j] if raised_lut[classes[v, u]] else flat[j]
+
+
+@_jit
+def wall_hits(image, az_world, k0, k1, cols, yaw, step, top, delta, inv_cos, ox, oy, oz,
+              far_m, tan_top, a_lo, a_hi, p0, edge, height):
+    """Nearest hits on vertical wall pieces (p0 (M, 2) to p0 + edge, ``height`` (M,) [m]
+    tall, each facing the sensor at (ox, oy, oz)) into ``image``. Returns per column the
+    horizontal distance (C,) [m] beyond which a wall blocks every channel (inf: none).
+
+    Two passes: first the walls that cover the highest beam at their distance, which
+    give a column's blocking distance; then every wall hit no farther than it, over its
+    band of channels."""
+    n_col, n_ch = image.shape
+    blocked = np.full(n_col, np.inf)
+    for second in (False, True):
+        for m in range(len(height)):
+            first, last = _column_bounds(a_lo[m], a_hi[m], yaw, step)
+            w0x, w0y = p0[m, 0] - ox, p0[m, 1] - oy
+            wex, wey = edge[m, 0], edge[m, 1]
+            for k in range(first, last + 1):
+                col = k % cols - k0
+                if col < 0 or col >= k1 - k0:
+                    continue
+                ca, sa = math.cos(az_world[col]), math.sin(az_world[col])
+                denom = ca * wey - sa * wex
+                if not abs(denom) > EPS:
+                    continue
+                r = (w0x * wey - w0y * wex) / denom
+                u = (w0x * sa - w0y * ca) / denom
+                if not (WALL_MIN_M < r < far_m and -WALL_U_SLACK <= u <= 1.0 + WALL_U_SLACK):
+                    continue
+                if not second:
+                    if height[m] - oz >= r * tan_top and r < blocked[col]:
+                        blocked[col] = r
+                    continue
+                if r > blocked[col]:
+                    continue
+                c_lo, c_hi = _channel_bounds(math.atan2(-oz, r), math.atan2(height[m] - oz, r),
+                                             top, delta, n_ch)
+                for ch in range(c_lo, c_hi + 1):
+                    t = r * inv_cos[ch]
+                    if t < image[col, ch]:
+                        image[col, ch] = t
+    return blocked
+
+
+@_jit
+def box_hits(image, blocked, k0, k1, cols, yaw, step, top, delta, dx, dy, dz, a_lo, a_hi,
+             near, e_lo, e_hi, cb, sb, ox, oy, oz, hl, hw, hz) -> None:
+    """Nearest hits on oriented boxes into ``image`` by a slab test per (ray, box) entry.
+
+    Per box b: its azimuth arc, nearest horizontal distance ``near`` [m] and elevation
+    band; the sensor (ox, oy, oz) in the box frame (origin at the base centre), the box's
+    yaw relative to the ego as (cb, sb), its half length and width and its height. Ray
+    directions (dx, dy, dz) (C * E,) are in the ego frame. A box behind a column's
+    blocking wall is not tested there."""
+    n_col, n_ch = image.shape
+    for b in range(len(near)):
+        first, last = _column_bounds(a_lo[b], a_hi[b], yaw, step)
+        c_lo, c_hi = _channel_bounds(e_lo[b], e_hi[b], top, delta, n_ch)
+        for k in range(first, last + 1):
+            col = k % cols - k0
+            if col < 0 or col >= k1 - k0 or not near[b] < blocked[col]:
+                continue
+            for ch in range(c_lo, c_hi + 1):
+                ray = col * n_ch + ch
+                ex, ey = dx[ray], dy[ray]
+                t_in, t_out = _slab_axis(ox[b], cb[b] * ex + sb[b] * ey, -hl[b], hl[b])
+                y_in, y_out = _slab_axis(oy[b], -sb[b] * ex + cb[b] * ey, -hw[b], hw[b])
+                ez = dz[ray]
+                inv_z = ONE32 / (ez if abs(ez) > EPS32 else EPS32)  # float32, as numpy
+                z1, z2 = (0.0 - oz[b]) * inv_z, (hz[b] - oz[b]) * inv_z
+                t_in = max(max(t_in, y_in), min(z1, z2))
+                t_out = min(min(t_out, y_out), max(z1, z2))
+                if t_out >= t_in and t_in > 0.0 and t_in < image[col, ch]:
+                    image[col, ch] = t_in
+
+
+@_jit
+def _slab_axis(o: float, d: float, lo: float, hi: float) -> tuple[float, float]:
+    """Entry and exit parameters along one box axis (origin o, direction d, slab lo..hi)."""
+    inv = 1.0 / (d if abs(d) > EPS else EPS)
+    t1, t2 = (lo - o) * inv, (hi - o) * inv
+    return min(t1, t2), max(t1, t2)
