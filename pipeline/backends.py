@@ -32,6 +32,7 @@ import concurrent.futures as cf
 import functools
 import logging
 import multiprocessing
+import multiprocessing.context as mpc
 import os
 import shutil
 import signal
@@ -133,6 +134,20 @@ def _run_inline(fn: Callable[..., R], jobs: Sequence[J], out: Path | None) -> It
 
 
 _SPAWN = multiprocessing.get_context("spawn")
+ROUTE_PRELOAD = ["pipeline.evaluation.preload"]  # what a route process imports and warms
+
+
+def route_context() -> mpc.SpawnContext | mpc.ForkServerContext:
+    """Where the lockstep group's route processes come from: forked from a fork server
+    that imported what a route needs (ROUTE_PRELOAD) once, so each starts warm (1.9 s of
+    CPU less a process); spawned where the platform has no fork server. The server is
+    started by the first route process and ends with the process that started it."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return _SPAWN
+    context = multiprocessing.get_context("forkserver")
+    assert isinstance(context, mpc.ForkServerContext)
+    context.set_forkserver_preload(ROUTE_PRELOAD)
+    return context
 
 
 PARENT_POLL_S = 0.5  # how often a pool worker checks that the process that made it lives

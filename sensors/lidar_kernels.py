@@ -160,3 +160,17 @@ def _slab_axis(o: float, d: float, lo: float, hi: float) -> tuple[float, float]:
     inv = 1.0 / (d if abs(d) > EPS else EPS)
     t1, t2 = (lo - o) * inv, (hi - o) * inv
     return min(t1, t2), max(t1, t2)
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every loop for the argument types the LiDAR passes,
+    on a one-ray scene: a process that forks workers calls it once, so that none of them
+    pays numba's start (about half a second) or a compile of its own."""
+    f64, f32 = np.ones(1), np.ones(1, np.float32)
+    image = np.full((1, 1), np.inf)
+    ground_hits(image, f64, 0, f64, f64, 2.5, 0.15, np.float32(0.0), np.float32(0.0), 1.0,
+                np.zeros((1, 1), np.uint8), np.zeros(256, np.bool_))
+    blocked = wall_hits(image, f64, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f64, 0.0, 0.0, 2.5, 1.0,
+                        0.1, f64, f64, np.ones((1, 2)), np.ones((1, 2)), f64)
+    box_hits(image, blocked, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f32, f32, f32, f64, f64, f64, f64,
+             f64, f64, f64, f64, f64, f64, f64, f64, f64)

@@ -149,6 +149,60 @@ def test_pool_workers_die_with_a_killed_parent(tmp_path: Path, sig: int) -> None
     assert left == [], "workers outlived their parent"
 
 
+def _descendants(pid: int) -> list[int]:
+    found, todo = [], [pid]
+    while todo:
+        kids = _children(todo.pop())
+        found += kids
+        todo += kids
+    return found
+
+
+@pytest.mark.sumo
+def test_route_processes_die_with_a_killed_parent(tmp_path: Path) -> None:
+    # A learned agent drives routes side by side: the pool's worker has route processes
+    # forked by a fork server it started. Killing the run must take the worker, the
+    # server and every route process with it, whichever of them notices first.
+    import torch
+
+    from model.checkpoint import save_checkpoint
+    from model.config import ModelConfig
+    from model.transfuser import build_model
+
+    torch.manual_seed(0)
+    tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
+            "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
+            "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+    model = build_model(ModelConfig.from_dict(tiny))
+    ckpt = tmp_path / "tiny.pt"
+    save_checkpoint(ckpt, {"model_config": model.config.to_dict(), "model": model.state_dict(),
+                           "epoch": 1})
+    routes = _routes(tmp_path / "r.xml", [f"r{i}" for i in range(4)], kind="short")
+    proc = subprocess.Popen([*CLI, "evaluate", "--agent", str(ckpt), "--routes", str(routes),
+                             "--workers", "2", "--batch", "2", "--out", str(tmp_path / "eval"),
+                             *QUIET, "--no-progress"], cwd=REPO, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 120
+    family: list[int] = []
+    while time.monotonic() < deadline:
+        family = _descendants(proc.pid)
+        forked = [p for p in family
+                  if b"forkserver" in Path(f"/proc/{p}/cmdline").read_bytes()]
+        if len(forked) >= 3:  # a server and route processes under it
+            break
+        time.sleep(0.2)
+    assert len(forked) >= 3, "no route process was forked"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in family) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = [p for p in family if _alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert left == [], "processes outlived the run"
+
+
 # 3. one run per folder ------------------------------------------------------------------
 
 def test_a_second_run_into_a_held_folder_is_refused_naming_the_holder(tmp_path: Path) -> None:

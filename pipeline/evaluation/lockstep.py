@@ -19,7 +19,6 @@ route gets alone, whatever the batch size or the number of groups.
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import time
 from collections import deque
@@ -36,12 +35,12 @@ from model.agent import TransFuserAgent
 from model.agents import AgentInput, NetInput, check_input
 from model.config import ModelConfig
 from networks.routing.plan import DenseRoute
+from pipeline.backends import route_context
 from pipeline.evaluation.batch import EvalTask, run_task, write_failure
 from sumo_bridge.snapshot import SIM_STEP_S, Control
 
 log = logging.getLogger(__name__)
 
-_SPAWN = multiprocessing.get_context("spawn")
 STOP_WAIT_S = 5.0  # a route process that has not ended this long after "stop" is killed
 # Routes per group at most, in multiples of its batch: a group reports when all its routes
 # are done, so smaller groups move the progress bar (and balance the workers) more often.
@@ -114,9 +113,12 @@ class _Group:
             if route.process.is_alive():
                 break
         else:
-            ours, theirs = _SPAWN.Pipe()
-            process = _SPAWN.Process(target=_route_main, args=(theirs, os.getpid()),
-                                     name="sumodrive-route", daemon=True)
+            context = route_context()
+            ours, theirs = context.Pipe()
+            forked = context.get_start_method() == "forkserver"
+            process = context.Process(target=_route_main,
+                                      args=(theirs, None if forked else os.getpid()),
+                                      name="sumodrive-route", daemon=True)
             process.start()
             theirs.close()
             route = _Route(process, ours)
@@ -290,11 +292,13 @@ class LockstepAgent(TransFuserAgent):
         self._conn.send(("end", None))
 
 
-def _route_main(conn: Connection, parent: int) -> None:
-    """A route process: drive the routes the group sends until it says stop."""
+def _route_main(conn: Connection, parent: int | None) -> None:
+    """A route process: drive the routes the group sends until it says stop. ``parent``:
+    the group's process id, or None when forked from the fork server, which is then the
+    parent to die with (the server ends with the group: its control pipe closes)."""
     from pipeline.backends import _init_pool_worker, one_thread_per_job
 
-    _init_pool_worker(parent)
+    _init_pool_worker(os.getppid() if parent is None else parent)
     with one_thread_per_job():
         while True:
             try:
