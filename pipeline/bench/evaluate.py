@@ -125,14 +125,72 @@ def _student(folder: Path, seed: int) -> Path:
     return path
 
 
+PR_SET_CHILD_SUBREAPER = 36  # linux/prctl.h
+REAP_WAIT_S = 30.0  # the longest a descendant takes to end after its work is done
+
+
 def _children_cpu_s() -> float:
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     return usage.ru_utime + usage.ru_stime
 
 
-def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
-    from pipeline.evaluation.batch import EvalTask, evaluate_routes
+def _adopt_orphans() -> None:
+    """Make this process the reaper of its orphaned descendants (Linux). A lockstep
+    worker's route processes are forked by a fork server that outlives the worker: their
+    CPU time reaches RUSAGE_CHILDREN only once a process in this line waits for them."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _child_pids() -> set[int]:
+    """Live and ended (not yet reaped) children of this process, from /proc."""
+    me, found = os.getpid(), set()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == me:
+                found.add(int(entry.name))
+    return found
+
+
+def _tree_cpu_s(before: set[int]) -> float:
+    """RUSAGE_CHILDREN once every child that was not in ``before`` has ended and been
+    waited for (the fork servers of the workers, adopted, end just after their worker)."""
+    deadline = time.monotonic() + REAP_WAIT_S
+    while True:
+        for pid in _child_pids() - before:
+            try:
+                os.waitpid(pid, os.WNOHANG)
+            except ChildProcessError:
+                pass
+        if not _child_pids() - before or time.monotonic() > deadline:
+            return _children_cpu_s()
+        time.sleep(0.05)
+
+
+def _drive_group(tasks: tuple) -> dict[str, float]:
+    """One lockstep group, in the worker process ``evaluate`` would run it in; returns its
+    statistics (:func:`pipeline.evaluation.lockstep.run_group`)."""
     from pipeline.evaluation.lockstep import EvalGroup, close_route_processes, run_group
+
+    stats: dict[str, float] = {}
+    run_group(EvalGroup(tasks, LEARNED_ROUTES), stats)
+    close_route_processes()
+    return stats
+
+
+def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
+    from pipeline.backends import run_ordered
+    from pipeline.evaluation.batch import EvalTask, evaluate_routes
     from pipeline.routes.generate import generate_routes
     from pipeline.routes.leaderboard import write_routes
 
@@ -143,12 +201,12 @@ def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
         specs = generate_routes(args.town, "short", LEARNED_ROUTES, args.seed)
         tasks = tuple(EvalTask(checkpoint, spec, i, args.seed, str(root / "learned"), rollout,
                                False, False) for i, spec in enumerate(specs))
-        stats: dict[str, float] = {}
+        _adopt_orphans()
+        before = _child_pids()
         wall0, own0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
-        run_group(EvalGroup(tasks, LEARNED_ROUTES), stats)
-        close_route_processes()  # their CPU time counts once they have ended
+        (stats,) = run_ordered(_drive_group, [tasks], workers=1, isolate=True)
         wall = time.perf_counter() - wall0
-        all_cpu = time.process_time() - own0 + _children_cpu_s() - kids0
+        all_cpu = time.process_time() - own0 + _tree_cpu_s(before) - kids0
         driving_cpu = stats["network_cpu_s"] + stats["rollout_cpu_s"]
         rtf = stats["sim_s"] / driving_cpu
         print(f"learned: an untrained 'small' student on {LEARNED_ROUTES} short {args.town} "
@@ -162,12 +220,13 @@ def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
               f"core), {wall:.1f} s wall")
         routes = root / "validate.xml"
         write_routes(routes, generate_routes("Town05", "short", VALIDATE_ROUTES, args.seed))
+        before = _child_pids()
         wall0, own0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
         evaluate_routes(checkpoint, routes, out=root / "validate", workers=VALIDATE_WORKERS,
                         rollout_config=RolloutConfig(max_time_s=VALIDATE_ROUTE_S),
                         progress=False)
         validate_wall = time.perf_counter() - wall0
-        validate_cpu = time.process_time() - own0 + _children_cpu_s() - kids0
+        validate_cpu = time.process_time() - own0 + _tree_cpu_s(before) - kids0
     print(f"  validating one checkpoint: {VALIDATE_ROUTES} short Town05 routes, "
           f"{VALIDATE_WORKERS} workers, each cut at {VALIDATE_ROUTE_S:.0f} s simulated: "
           f"{validate_wall:.1f} s wall (target <= {VALIDATE_TARGET_S:.0f} s), "
