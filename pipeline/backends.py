@@ -135,6 +135,7 @@ def _run_inline(fn: Callable[..., R], jobs: Sequence[J], out: Path | None) -> It
 
 _SPAWN = multiprocessing.get_context("spawn")
 ROUTE_PRELOAD = ["pipeline.evaluation.preload"]  # what a route process imports and warms
+ROUTE_TOWNS_ENV = "SUMODRIVE_ROUTE_TOWNS"  # towns the fork server loads (comma-separated)
 
 
 def route_context() -> mpc.SpawnContext | mpc.ForkServerContext:

@@ -35,7 +35,7 @@ from model.agent import TransFuserAgent
 from model.agents import AgentInput, NetInput, check_input
 from model.config import ModelConfig
 from networks.routing.plan import DenseRoute
-from pipeline.backends import route_context
+from pipeline.backends import ROUTE_TOWNS_ENV, route_context
 from pipeline.evaluation.batch import EvalTask, run_task, write_failure
 from sumo_bridge.snapshot import SIM_STEP_S, Control
 
@@ -113,6 +113,8 @@ class _Group:
             if route.process.is_alive():
                 break
         else:
+            # the fork server, started by the first route process, loads these towns
+            os.environ[ROUTE_TOWNS_ENV] = ",".join(sorted({t.spec.town for t in self.tasks}))
             context = route_context()
             ours, theirs = context.Pipe()
             forked = context.get_start_method() == "forkserver"
