@@ -153,6 +153,19 @@ def route_context() -> mpc.SpawnContext | mpc.ForkServerContext:
 
 PARENT_POLL_S = 0.5  # how often a pool worker checks that the process that made it lives
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+PR_SET_CHILD_SUBREAPER = 36  # linux/prctl.h
+
+
+def prctl(option: int, value: int) -> None:
+    """Linux's prctl(2) with one argument; nothing where the C library has no prctl."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(option, value, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 def _init_pool_worker(parent: int) -> None:
@@ -170,15 +183,9 @@ def _die_with_parent(parent: int) -> None:
     spawns its workers from the thread that submits, which lives as long as the run); a
     daemon thread that sees the parent id change covers other systems and a parent that
     died before this ran, within PARENT_POLL_S of a moment the worker holds no C call."""
-    import ctypes
-    import ctypes.util
     import threading
 
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
+    prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
 
     def watch() -> None:
         while os.getppid() == parent:

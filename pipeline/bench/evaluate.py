@@ -125,7 +125,6 @@ def _student(folder: Path, seed: int) -> Path:
     return path
 
 
-PR_SET_CHILD_SUBREAPER = 36  # linux/prctl.h
 REAP_WAIT_S = 30.0  # the longest a descendant takes to end after its work is done
 
 
@@ -138,14 +137,9 @@ def _adopt_orphans() -> None:
     """Make this process the reaper of its orphaned descendants (Linux). A lockstep
     worker's route processes are forked by a fork server that outlives the worker: their
     CPU time reaches RUSAGE_CHILDREN only once a process in this line waits for them."""
-    import ctypes
-    import ctypes.util
+    from pipeline.backends import PR_SET_CHILD_SUBREAPER, prctl
 
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        libc.prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
+    prctl(PR_SET_CHILD_SUBREAPER, 1)
 
 
 def _child_pids() -> set[int]:
