@@ -190,30 +190,40 @@ def test_a_bench_prints_its_figures_as_one_json_object() -> None:
     assert figures["expert_rtf_per_core"] > 0 and "real-time factor" in done.stderr
 
 
-_ORPHAN_CPU = '''
+_WORKER = """
+import multiprocessing, os, time
+
+
+def burn():
+    start = time.process_time()
+    while time.process_time() - start < 0.5:
+        pass
+
+
+if __name__ == "__main__":
+    multiprocessing.get_context("forkserver").Process(target=burn).start()
+    time.sleep(0.2)
+    os._exit(0)  # ends first: its fork server and the process it forked go on
+"""
+_BENCH = """
 import subprocess, sys
 from pipeline.bench.evaluate import _adopt_orphans, _child_pids, _children_cpu_s, _tree_cpu_s
 _adopt_orphans()
 before, cpu0 = _child_pids(), _children_cpu_s()
-# a child that ends at once and leaves a grandchild burning 0.5 s of CPU, as a worker
-# leaves its fork server and route processes
-subprocess.run([sys.executable, "-c", """
-import os, time
-if os.fork() == 0:
-    start = time.process_time()
-    while time.process_time() - start < 0.5:
-        pass
-    os._exit(0)
-"""], check=True)
+subprocess.run([sys.executable, sys.argv[1]], check=True)
 print(_tree_cpu_s(before) - cpu0)
-'''
+"""
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="child subreapers are Linux's")
-def test_the_bench_counts_the_cpu_of_descendants_whose_parent_ended_first() -> None:
+def test_the_bench_counts_the_cpu_of_forked_processes_whose_worker_ended_first(
+        tmp_path: Path) -> None:
+    # as a lockstep worker leaves its fork server and the route processes it forked
     import subprocess
 
-    done = subprocess.run([sys.executable, "-c", _ORPHAN_CPU], capture_output=True, text=True,
-                          timeout=120, cwd=Path(__file__).resolve().parents[1])
+    worker = tmp_path / "worker.py"
+    worker.write_text(_WORKER)
+    done = subprocess.run([sys.executable, "-c", _BENCH, str(worker)], capture_output=True,
+                          text=True, timeout=120, cwd=Path(__file__).resolve().parents[1])
     assert done.returncode == 0, done.stderr[-2000:]
-    assert float(done.stdout) >= 0.45  # the grandchild's 0.5 s, not only the child's
+    assert float(done.stdout) >= 0.45  # the forked process's 0.5 s, not only the worker's

@@ -156,17 +156,31 @@ def _child_pids() -> set[int]:
     return found
 
 
+def _ends_soon(pid: int) -> bool:
+    """Whether child ``pid`` has ended or is an adopted fork server (which ends once its
+    worker has); not so the helpers that live as long as this process (multiprocessing's
+    resource tracker)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        command = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+    return state == "Z" or b"multiprocessing.forkserver" in command
+
+
 def _tree_cpu_s(before: set[int]) -> float:
-    """RUSAGE_CHILDREN once every child that was not in ``before`` has ended and been
-    waited for (the fork servers of the workers, adopted, end just after their worker)."""
+    """RUSAGE_CHILDREN once every child that was not in ``before`` and ends soon has ended
+    and been waited for (the fork servers of the workers, adopted, end just after their
+    worker, and their route processes before them)."""
     deadline = time.monotonic() + REAP_WAIT_S
     while True:
-        for pid in _child_pids() - before:
+        ending = [pid for pid in _child_pids() - before if _ends_soon(pid)]
+        for pid in ending:
             try:
                 os.waitpid(pid, os.WNOHANG)
             except ChildProcessError:
                 pass
-        if not _child_pids() - before or time.monotonic() > deadline:
+        if not ending or time.monotonic() > deadline:
             return _children_cpu_s()
         time.sleep(0.05)
 
