@@ -140,9 +140,10 @@ ROUTE_TOWNS_ENV = "SUMODRIVE_ROUTE_TOWNS"  # towns the fork server loads (comma-
 
 def route_context() -> mpc.SpawnContext | mpc.ForkServerContext:
     """Where the lockstep group's route processes come from: forked from a fork server
-    that imported what a route needs (ROUTE_PRELOAD) once, so each starts warm (1.9 s of
-    CPU less a process); spawned where the platform has no fork server. The server is
-    started by the first route process and ends with the process that started it."""
+    that imported what a route needs and loaded the towns named in ROUTE_TOWNS_ENV once
+    (ROUTE_PRELOAD), so each starts warm (about 2.6 s of CPU less a process for Town05);
+    spawned where the platform has no fork server. The server is started by the first
+    route process and ends with the process that started it."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return _SPAWN
     context = multiprocessing.get_context("forkserver")

@@ -30,6 +30,25 @@ def _isolated_user_dirs(tmp_path_factory: pytest.TempPathFactory) -> None:
 needs_shared = pytest.mark.skipif(not CARLA_MAPS.is_dir(), reason="../shared/carla is absent")
 
 
+def tiny_checkpoint(path: Path) -> Path:
+    """An untrained, seeded TransFuser small enough to drive in tests (64 px sensors, one
+    block per stage), saved where ``evaluate --agent`` can load it."""
+    import torch
+
+    from model.checkpoint import save_checkpoint
+    from model.config import ModelConfig
+    from model.transfuser import build_model
+
+    torch.manual_seed(0)
+    tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
+            "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
+            "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+    model = build_model(ModelConfig.from_dict(tiny))
+    save_checkpoint(path, {"model_config": model.config.to_dict(), "model": model.state_dict(),
+                           "epoch": 1})
+    return path
+
+
 def shard_arrays(root: Path) -> dict[str, dict[str, np.ndarray]]:
     """Every shard of the dataset at ``root``: file name -> key -> array."""
     out = {}

@@ -20,7 +20,7 @@ import pytest
 from networks.routing.plan import RouteSpec
 from pipeline.evaluation.batch import evaluate_routes
 from pipeline.rollout import RolloutConfig
-from tests.conftest import CARLA_MAPS, CARLA_ROUTES, needs_shared
+from tests.conftest import CARLA_MAPS, CARLA_ROUTES, needs_shared, tiny_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINE = "baseline:constant-throttle"
@@ -260,21 +260,9 @@ def test_expert_scores_rc_at_least_90_on_generated_town05_short_routes(tmp_path)
 @pytest.mark.sumo
 @pytest.mark.slow  # ~1 min: torch in two processes and Town05's sensor scene
 def test_a_checkpoint_agent_drives_on_rendered_sensors(town05_routes, tmp_path):
-    import torch
-
-    from model.checkpoint import save_checkpoint
-    from model.config import ModelConfig
-    from model.transfuser import build_model
     from pipeline.routes.leaderboard import load_routes, write_routes
 
-    torch.manual_seed(0)
-    tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
-            "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
-            "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
-    model = build_model(ModelConfig.from_dict(tiny))
-    ckpt = tmp_path / "tiny.pt"
-    save_checkpoint(ckpt, {"model_config": model.config.to_dict(), "model": model.state_dict(),
-                           "epoch": 1})
+    ckpt = tiny_checkpoint(tmp_path / "tiny.pt")
     one = tmp_path / "one.xml"
     write_routes(one, load_routes(town05_routes)[:1])
     capped = RolloutConfig(vehicles=30, pedestrians=10, scenario_rate_per_km=0.0, max_time_s=3.0)
@@ -315,20 +303,7 @@ def test_a_checkpoint_drives_the_same_alone_or_side_by_side(town05_routes, tmp_p
     # batch 1: one route per worker process; batch 2 with 2 workers: two groups of two
     # routes side by side; batch 8: all four in one group (the off-map route fails in
     # planning and leaves its place to none). Every record is the same, to the bit.
-    import torch
-
-    from model.checkpoint import save_checkpoint
-    from model.config import ModelConfig
-    from model.transfuser import build_model
-
-    torch.manual_seed(0)
-    tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
-            "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
-            "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
-    model = build_model(ModelConfig.from_dict(tiny))
-    ckpt = tmp_path / "tiny.pt"
-    save_checkpoint(ckpt, {"model_config": model.config.to_dict(), "model": model.state_dict(),
-                           "epoch": 1})
+    ckpt = tiny_checkpoint(tmp_path / "tiny.pt")
     capped = RolloutConfig(vehicles=30, pedestrians=10, scenario_rate_per_km=0.0, max_time_s=4.0)
     runs = {}
     for batch, workers in ((1, 1), (2, 2), (8, 1)):

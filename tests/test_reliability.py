@@ -29,7 +29,7 @@ from networks.files import (
     refuse_xml_entities,
     safe_file_stem,
 )
-from tests.conftest import REPO, netgenerate_grid
+from tests.conftest import REPO, netgenerate_grid, tiny_checkpoint
 
 CLI = [sys.executable, "-m", "pipeline"]
 QUIET = ["--vehicles", "10", "--pedestrians", "5", "--scenario-rate", "0"]
@@ -132,21 +132,32 @@ def test_pool_workers_die_with_a_killed_parent(tmp_path: Path, sig: int) -> None
     deadline = time.monotonic() + 120
     workers: list[int] = []
     while time.monotonic() < deadline:
-        workers = [p for p in _children(proc.pid)
-                   if b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes()]
+        workers = [p for p in _children(proc.pid) if b"spawn_main" in _cmdline(p)]
         if len(workers) >= 2:
             break
         time.sleep(0.2)
     assert len(workers) >= 2, "the pool never started"
+    assert _survivors(proc, sig, workers) == [], "workers outlived their parent"
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:  # ended meanwhile
+        return b""
+
+
+def _survivors(proc: subprocess.Popen, sig: int, pids: list[int]) -> list[int]:
+    """Send ``sig`` to the run; which of ``pids`` still live 10 s later (killed then)."""
     os.kill(proc.pid, sig)
     proc.wait(timeout=30)
     deadline = time.monotonic() + 10
-    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
         time.sleep(0.2)
-    left = [w for w in workers if _alive(w)]
-    for w in left:
-        os.kill(w, signal.SIGKILL)
-    assert left == [], "workers outlived their parent"
+    left = [p for p in pids if _alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    return left
 
 
 def _descendants(pid: int) -> list[int]:
@@ -163,20 +174,7 @@ def test_route_processes_die_with_a_killed_parent(tmp_path: Path) -> None:
     # A learned agent drives routes side by side: the pool's worker has route processes
     # forked by a fork server it started. Killing the run must take the worker, the
     # server and every route process with it, whichever of them notices first.
-    import torch
-
-    from model.checkpoint import save_checkpoint
-    from model.config import ModelConfig
-    from model.transfuser import build_model
-
-    torch.manual_seed(0)
-    tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
-            "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
-            "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
-    model = build_model(ModelConfig.from_dict(tiny))
-    ckpt = tmp_path / "tiny.pt"
-    save_checkpoint(ckpt, {"model_config": model.config.to_dict(), "model": model.state_dict(),
-                           "epoch": 1})
+    ckpt = tiny_checkpoint(tmp_path / "tiny.pt")
     routes = _routes(tmp_path / "r.xml", [f"r{i}" for i in range(4)], kind="short")
     proc = subprocess.Popen([*CLI, "evaluate", "--agent", str(ckpt), "--routes", str(routes),
                              "--workers", "2", "--batch", "2", "--out", str(tmp_path / "eval"),
@@ -186,21 +184,12 @@ def test_route_processes_die_with_a_killed_parent(tmp_path: Path) -> None:
     family: list[int] = []
     while time.monotonic() < deadline:
         family = _descendants(proc.pid)
-        forked = [p for p in family
-                  if b"forkserver" in Path(f"/proc/{p}/cmdline").read_bytes()]
+        forked = [p for p in family if b"forkserver" in _cmdline(p)]
         if len(forked) >= 3:  # a server and route processes under it
             break
         time.sleep(0.2)
     assert len(forked) >= 3, "no route process was forked"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=30)
-    deadline = time.monotonic() + 10
-    while any(_alive(p) for p in family) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    left = [p for p in family if _alive(p)]
-    for p in left:
-        os.kill(p, signal.SIGKILL)
-    assert left == [], "processes outlived the run"
+    assert _survivors(proc, signal.SIGKILL, family) == [], "processes outlived the run"
 
 
 # 3. one run per folder ------------------------------------------------------------------
