@@ -227,3 +227,38 @@ def test_the_bench_counts_the_cpu_of_forked_processes_whose_worker_ended_first(
                           text=True, timeout=120, cwd=Path(__file__).resolve().parents[1])
     assert done.returncode == 0, done.stderr[-2000:]
     assert float(done.stdout) >= 0.45  # the forked process's 0.5 s, not only the worker's
+
+
+def _what_a_forked_route_process_has(queue) -> None:  # runs in the forked process
+    import threading
+
+    from networks.registry import load_geometry
+    from sensors import lidar_kernels, scene
+
+    geometry = load_geometry("Town05")
+    queue.put({"scene_cached": any(hit[0] is geometry for hit in scene._CACHE.values()),
+               "loops_compiled": len(lidar_kernels.box_hits.signatures),
+               "threads": threading.active_count()})
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the fork server is how Linux starts them")
+def test_route_processes_start_with_their_town_loaded_and_the_lidar_compiled() -> None:
+    from pipeline.backends import ROUTE_TOWNS_ENV, route_context
+
+    before = os.environ.get(ROUTE_TOWNS_ENV)
+    # read once, when the server starts: no other test starts one in this process
+    os.environ[ROUTE_TOWNS_ENV] = "Town05,NoSuchTown"
+    try:
+        context = route_context()
+        assert context.get_start_method() == "forkserver"
+        queue = context.Queue()
+        process = context.Process(target=_what_a_forked_route_process_has, args=(queue,))
+        process.start()
+        have = queue.get(timeout=120)
+        process.join(30)
+    finally:
+        if before is None:
+            os.environ.pop(ROUTE_TOWNS_ENV)
+        else:
+            os.environ[ROUTE_TOWNS_ENV] = before
+    assert have == {"scene_cached": True, "loops_compiled": 1, "threads": 1}
