@@ -4,11 +4,11 @@ forked from (:func:`pipeline.backends.route_context`).
 A spawned route process imports the bridge, the sensors, SUMO's libraries and matplotlib
 and starts numba (about 1.9 s of CPU in all) before it drives its first tick, and then
 builds what it needs of its town: the geometry, the road graph to plan on and the
-sensors' static scene (about 0.8 s for Town05). A route process forked from a server
+sensors' static scene (about 0.7 s for Town05). A route process forked from a server
 that did all that once starts warm, and the town's arrays are the same physical pages
 in every route process (copy on write: nobody writes them), so 8 of them side by side
-share the cache instead of holding 8 copies. The towns are those the group that started
-the server named in ROUTE_TOWNS_ENV; a route in another town builds its own.
+hold one copy in memory, not 8. The towns are those the group that started the server
+named in ROUTE_TOWNS_ENV; a route in another town builds its own.
 
 Nothing here opens a simulation or starts a thread: a process is forked safely only
 while it has one (OpenCV is kept to one thread before it draws).
