@@ -169,6 +169,24 @@ def prctl(option: int, value: int) -> None:
         pass
 
 
+def child_processes(parent: int) -> dict[int, str]:
+    """Children of process ``parent``, live and ended (not yet waited for), with their
+    state letter (Z: ended), from /proc (Linux; empty elsewhere)."""
+    found: dict[int, str] = {}
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return found
+    for entry in proc.iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:  # ended meanwhile
+                continue
+            if int(fields[1]) == parent:
+                found[int(entry.name)] = fields[0]
+    return found
+
+
 def _init_pool_worker(parent: int) -> None:
     """Set up a pool worker made by process ``parent`` (passed in: if the parent died while
     this worker was still starting, the worker's parent id is already another one)."""

@@ -40,13 +40,13 @@ from networks.geometry import MapGeometry
 from sensors import lidar_kernels
 from sensors.config import LidarConfig
 from sensors.errors import NoEgoError
+from sensors.lidar_kernels import EPS
 from sensors.raster import GroundClass
 from sensors.scene import KERB_HEIGHT_M, Boxes, actor_boxes, head_boxes, static_scene
 from sumo_bridge.snapshot import Snapshot
 
 FloatArray = npt.NDArray[np.float64]
 
-EPS = 1e-9
 PRUNE_SLACK_M = 0.01  # ours: objects this close beyond the reach are tested too (rounding)
 _RAISED_LUT = np.zeros(256, dtype=bool)
 _RAISED_LUT[[GroundClass.SIDEWALK, GroundClass.KERB]] = True  # raised by KERB_HEIGHT_M
@@ -69,12 +69,15 @@ class _Rays:
     columns [k0, k1) of the revolution; elevations (E,); unit directions (C * E,) x, y, z
     in the ego frame (row-major over column, channel); ``skip`` how many of the phase's
     rays come before these (a window casts part of the phase); ``reach_m`` the horizontal
-    distance from the origin beyond which no hit is kept (inf: the LiDAR's range)."""
+    distance from the origin beyond which no hit is kept (inf: the LiDAR's range);
+    ``cos_az``, ``sin_az`` (C,) of the world azimuths, computed once for every loop."""
 
     origin: FloatArray
     yaw: float
     az_world: FloatArray
-    elev: FloatArray
+    cos_az: FloatArray
+    sin_az: FloatArray
+    channels: _Channels
     k0: int
     k1: int
     cols: int
@@ -95,20 +98,33 @@ class _Rays:
         return 2.0 * math.pi / self.cols
 
     @property
-    def band(self) -> tuple[float, float]:
-        """Elevation of the top channel and between neighbouring channels [rad]."""
-        cfg = self.config
-        delta = math.radians(cfg.upper_fov_deg - cfg.lower_fov_deg) / max(len(self.elev) - 1, 1)
-        return math.radians(cfg.upper_fov_deg), delta
+    def elev(self) -> FloatArray:
+        return self.channels.elev
+
+
+@dataclass(frozen=True, slots=True)
+class _Channels:
+    """Per config constants of the channels: elevations (E,) [rad] top first, their cos,
+    1 / cos and -tan (E,) (tan_down: > 0 for channels that point down); ``d0`` the first
+    channel that points down (E if none); ``top`` the top channel's elevation and
+    ``delta`` the step between channels [rad]."""
+
+    elev: FloatArray
+    cos: FloatArray
+    inv_cos: FloatArray
+    tan_down: FloatArray
+    d0: int
+    top: float
+    delta: float
 
 
 @dataclass(frozen=True, slots=True)
 class _Fan:
-    """Per (config, phase) constants: ego-frame azimuths (C,), elevations (E,), unit ray
+    """Per (config, phase) constants: ego-frame azimuths (C,), the channels, unit ray
     directions (C * E, 3) in the ego frame (row-major over column, channel)."""
 
     az: FloatArray
-    elev: FloatArray
+    channels: _Channels
     k0: int
     k1: int
     directions: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
@@ -120,11 +136,16 @@ def _fan(config: LidarConfig, phase: int) -> _Fan:
     k0, k1 = phase * cols // ticks, (phase + 1) * cols // ticks
     az = 2.0 * math.pi * np.arange(k0, k1) / cols
     elev = np.radians(np.linspace(config.upper_fov_deg, config.lower_fov_deg, config.channels))
-    ce = np.cos(elev)[None, :]
-    dx = (np.cos(az)[:, None] * ce).astype(np.float32).reshape(-1)
-    dy = (np.sin(az)[:, None] * ce).astype(np.float32).reshape(-1)
+    cos_e, tan_down = np.cos(elev), -np.tan(elev)
+    down = tan_down > EPS
+    channels = _Channels(
+        elev, cos_e, 1.0 / cos_e, tan_down, int(np.argmax(down)) if np.any(down) else len(elev),
+        math.radians(config.upper_fov_deg),
+        math.radians(config.upper_fov_deg - config.lower_fov_deg) / max(len(elev) - 1, 1))
+    dx = (np.cos(az)[:, None] * cos_e[None, :]).astype(np.float32).reshape(-1)
+    dy = (np.sin(az)[:, None] * cos_e[None, :]).astype(np.float32).reshape(-1)
     dz = np.broadcast_to(np.sin(elev)[None, :], (len(az), len(elev))).astype(np.float32)
-    return _Fan(az, elev, k0, k1, (dx, dy, dz.reshape(-1)))
+    return _Fan(az, channels, k0, k1, (dx, dy, dz.reshape(-1)))
 
 
 def _rays(snapshot: Snapshot, config: LidarConfig, phase: int,
@@ -144,25 +165,25 @@ def _rays(snapshot: Snapshot, config: LidarConfig, phase: int,
         inside = np.flatnonzero(np.abs((fan.az + math.pi) % (2.0 * math.pi) - math.pi)
                                 <= window_rad)
         first, last = (int(inside[0]), int(inside[-1]) + 1) if len(inside) else (0, 0)
-    n = len(fan.elev)
+    n = len(fan.channels.elev)
     dx, dy, dz = (d[first * n:last * n] for d in fan.directions)
-    return _Rays(origin, float(ego.yaw_rad), fan.az[first:last] + ego.yaw_rad, fan.elev,
-                 fan.k0 + first, fan.k0 + last, config.columns_per_revolution, config,
+    az_world = fan.az[first:last] + ego.yaw_rad
+    return _Rays(origin, float(ego.yaw_rad), az_world, np.cos(az_world), np.sin(az_world),
+                 fan.channels, fan.k0 + first, fan.k0 + last, config.columns_per_revolution, config,
                  (dx, dy, dz), first * n, math.inf if reach_m is None else float(reach_m))
 
 
 def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
     """Range image (C, E) [m] of ground hits (inf for rays at or above the horizon)."""
     ground = static_scene(geometry).ground
-    tan_down = -np.tan(rays.elev)
-    d0 = int(np.argmax(tan_down > EPS)) if np.any(tan_down > EPS) else len(tan_down)
-    image = np.full((len(rays.az_world), len(rays.elev)), np.inf)
-    if d0 == len(tan_down):
+    ch = rays.channels
+    image = np.full((len(rays.az_world), len(ch.elev)), np.inf)
+    if ch.d0 == len(ch.elev):
         return image
     ppm = ground.pixels_per_m
     u0 = np.float32((rays.origin[0] - ground.origin[0]) * ppm)
     v0 = np.float32((ground.origin[1] - rays.origin[1]) * ppm)
-    lidar_kernels.ground_hits(image, rays.az_world, d0, tan_down, np.cos(rays.elev),
+    lidar_kernels.ground_hits(image, rays.cos_az, rays.sin_az, ch.d0, ch.tan_down, ch.cos,
                               float(rays.origin[2]), KERB_HEIGHT_M, u0, v0, float(ppm),
                               ground.classes, _RAISED_LUT)
     return image
@@ -182,12 +203,13 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     a0 = np.arctan2(p0[:, 1] - o[1], p0[:, 0] - o[0])
     p1 = p0 + e
     span = (np.arctan2(p1[:, 1] - o[1], p1[:, 0] - o[0]) - a0 + np.pi) % (2 * np.pi) - np.pi
-    top, delta = rays.band
+    ch = rays.channels
     return lidar_kernels.wall_hits(
-        image, rays.az_world, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step, top, delta,
-        1.0 / np.cos(rays.elev), float(o[0]), float(o[1]), float(rays.origin[2]), rays.far_m,
-        math.tan(rays.elev[0]), a0 + np.minimum(span, 0.0), a0 + np.maximum(span, 0.0),
-        np.ascontiguousarray(p0), e, np.ascontiguousarray(facing.height))
+        image, rays.cos_az, rays.sin_az, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step,
+        ch.top, ch.delta, ch.inv_cos, float(o[0]), float(o[1]), float(rays.origin[2]),
+        rays.far_m, math.tan(ch.elev[0]), a0 + np.minimum(span, 0.0),
+        a0 + np.maximum(span, 0.0), np.ascontiguousarray(p0), e,
+        np.ascontiguousarray(facing.height))
 
 
 def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) -> None:
@@ -213,10 +235,10 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) ->
     cw, sw = np.cos(b.yaw), np.sin(b.yaw)
     px, py = o[0] - b.centre[:, 0], o[1] - b.centre[:, 1]
     size = b.size
-    top, delta = rays.band
     dx, dy, dz = rays.directions
     lidar_kernels.box_hits(
-        image, blocked, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step, top, delta,
+        image, blocked, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step, rays.channels.top,
+        rays.channels.delta,
         dx, dy, dz, centre_az - half, centre_az + half, near, e_lo, e_hi,
         np.cos(rel_yaw), np.sin(rel_yaw), cw * px + sw * py, -sw * px + cw * py, o[2] - b.z0,
         size[:, 0] / 2.0, size[:, 1] / 2.0, np.ascontiguousarray(size[:, 2]))
@@ -233,7 +255,7 @@ def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> Floa
                           head_boxes(scene.heads)])
     _boxes(rays, boxes, image, blocked)
     if rays.reach_m < rays.config.range_m:  # nothing beyond the reach, whatever it hit
-        image[image * np.cos(rays.elev)[None, :] > rays.reach_m] = np.inf
+        image[image * rays.channels.cos[None, :] > rays.reach_m] = np.inf
     return image
 
 

@@ -52,7 +52,7 @@ def _channel_bounds(e_lo: float, e_hi: float, top: float, delta: float,
 
 
 @_jit
-def ground_hits(image, az_world, d0, tan_down, cos_e, z, kerb_m, u0, v0, ppm, classes,
+def ground_hits(image, cos_az, sin_az, d0, tan_down, cos_e, z, kerb_m, u0, v0, ppm, classes,
                 raised_lut) -> None:
     """Ground hits of channels d0.. (those pointing down) into ``image``: the plane z = 0,
     or KERB_HEIGHT_M where the class raster (cell (v, u), ``ppm`` px/m, the sensor at
@@ -68,8 +68,7 @@ def ground_hits(image, az_world, d0, tan_down, cos_e, z, kerb_m, u0, v0, ppm, cl
         flat[j] = r / cos_e[j]
         raised[j] = (z - kerb_m) / tan_down[j] / cos_e[j]
     for i in range(n_col):
-        ca = np.float32(math.cos(az_world[i]))
-        sa = np.float32(math.sin(az_world[i]))
+        ca, sa = np.float32(cos_az[i]), np.float32(sin_az[i])
         for j in range(d0, n_ch):
             # the raster cell: round(world_to_pixel) = trunc(offset), offsets > 0; the
             # raster's margin is terrain, so clipping to it is exact
@@ -79,8 +78,8 @@ def ground_hits(image, az_world, d0, tan_down, cos_e, z, kerb_m, u0, v0, ppm, cl
 
 
 @_jit
-def wall_hits(image, az_world, k0, k1, cols, yaw, step, top, delta, inv_cos, ox, oy, oz,
-              far_m, tan_top, a_lo, a_hi, p0, edge, height):
+def wall_hits(image, cos_az, sin_az, k0, k1, cols, yaw, step, top, delta, inv_cos, ox, oy,
+              oz, far_m, tan_top, a_lo, a_hi, p0, edge, height):
     """Nearest hits on vertical wall pieces (p0 (M, 2) to p0 + edge, ``height`` (M,) [m]
     tall, each facing the sensor at (ox, oy, oz)) into ``image``. Returns per column the
     horizontal distance (C,) [m] beyond which a wall blocks every channel (inf: none).
@@ -99,7 +98,7 @@ def wall_hits(image, az_world, k0, k1, cols, yaw, step, top, delta, inv_cos, ox,
                 col = k % cols - k0
                 if col < 0 or col >= k1 - k0:
                     continue
-                ca, sa = math.cos(az_world[col]), math.sin(az_world[col])
+                ca, sa = cos_az[col], sin_az[col]
                 denom = ca * wey - sa * wex
                 if not abs(denom) > EPS:
                     continue
@@ -168,9 +167,9 @@ def warm_up() -> None:
     pays numba's start (about half a second) or a compile of its own."""
     f64, f32 = np.ones(1), np.ones(1, np.float32)
     image = np.full((1, 1), np.inf)
-    ground_hits(image, f64, 0, f64, f64, 2.5, 0.15, np.float32(0.0), np.float32(0.0), 1.0,
+    ground_hits(image, f64, f64, 0, f64, f64, 2.5, 0.15, np.float32(0.0), np.float32(0.0), 1.0,
                 np.zeros((1, 1), np.uint8), np.zeros(256, np.bool_))
-    blocked = wall_hits(image, f64, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f64, 0.0, 0.0, 2.5, 1.0,
+    blocked = wall_hits(image, f64, f64, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f64, 0.0, 0.0, 2.5, 1.0,
                         0.1, f64, f64, np.ones((1, 2)), np.ones((1, 2)), f64)
     box_hits(image, blocked, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f32, f32, f32, f64, f64, f64, f64,
              f64, f64, f64, f64, f64, f64, f64, f64, f64)

@@ -30,9 +30,14 @@ def _isolated_user_dirs(tmp_path_factory: pytest.TempPathFactory) -> None:
 needs_shared = pytest.mark.skipif(not CARLA_MAPS.is_dir(), reason="../shared/carla is absent")
 
 
+# A TransFuser small enough to drive in tests: 64 px sensors, one block per stage.
+TINY = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
+        "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
+        "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+
+
 def tiny_checkpoint(path: Path) -> Path:
-    """An untrained, seeded TransFuser small enough to drive in tests (64 px sensors, one
-    block per stage), saved where ``evaluate --agent`` can load it."""
+    """An untrained TINY model (seed 0), saved where ``evaluate --agent`` can load it."""
     import torch
 
     from model.checkpoint import save_checkpoint
@@ -40,10 +45,7 @@ def tiny_checkpoint(path: Path) -> Path:
     from model.transfuser import build_model
 
     torch.manual_seed(0)
-    tiny = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
-            "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
-            "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
-    model = build_model(ModelConfig.from_dict(tiny))
+    model = build_model(ModelConfig.from_dict(TINY))
     save_checkpoint(path, {"model_config": model.config.to_dict(), "model": model.state_dict(),
                            "epoch": 1})
     return path

@@ -207,9 +207,11 @@ if __name__ == "__main__":
 """
 _BENCH = """
 import subprocess, sys
-from pipeline.bench.evaluate import _adopt_orphans, _child_pids, _children_cpu_s, _tree_cpu_s
+import os
+from pipeline.backends import child_processes
+from pipeline.bench.evaluate import _adopt_orphans, _children_cpu_s, _tree_cpu_s
 _adopt_orphans()
-before, cpu0 = _child_pids(), _children_cpu_s()
+before, cpu0 = set(child_processes(os.getpid())), _children_cpu_s()
 subprocess.run([sys.executable, sys.argv[1]], check=True)
 print(_tree_cpu_s(before) - cpu0)
 """

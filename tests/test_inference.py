@@ -16,10 +16,7 @@ from model.config import ModelConfig
 from model.inference import FORWARD_ROWS, WaypointNet
 from model.inputs import batch_inputs, camera_to_input
 from model.transfuser import build_model
-
-TINY = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
-        "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
-        "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+from tests.conftest import TINY, tiny_checkpoint
 
 
 def _samples(n: int, seed: int) -> list[NetInput]:
@@ -86,13 +83,8 @@ def test_a_checkpoints_network_is_built_once_per_process(tmp_path) -> None:
     import os
 
     from model.agent import load_net
-    from model.checkpoint import save_checkpoint
 
-    torch.manual_seed(0)
-    tiny = build_model(ModelConfig.from_dict(TINY))
-    path = tmp_path / "tiny.pt"
-    save_checkpoint(path, {"model_config": tiny.config.to_dict(), "model": tiny.state_dict(),
-                           "epoch": 1})
+    path = tiny_checkpoint(tmp_path / "tiny.pt")
     first = load_net(path)
     assert load_net(str(path)) is first
     stat = path.stat()

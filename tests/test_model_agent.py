@@ -21,10 +21,7 @@ from model.transfuser import build_model
 from networks.routing.plan import RoadOption
 from sensors.frame import SensorFrame
 from sumo_bridge.snapshot import Control
-
-TINY = {"name": "tiny", "sensors": {"camera_px": 64, "bev_px": 64}, "width": 0.125,
-        "image_stage_layers": [1, 1, 1, 1], "lidar_stage_layers": [1, 1, 1, 1],
-        "anchors": 2, "n_layer": 1, "head_dims": [32, 32]}
+from tests.conftest import TINY
 
 
 def _frame(rng: np.random.Generator, speed: float, px: int = 64) -> AgentInput:

@@ -29,6 +29,7 @@ from networks.files import (
     refuse_xml_entities,
     safe_file_stem,
 )
+from pipeline.backends import child_processes
 from tests.conftest import REPO, netgenerate_grid, tiny_checkpoint
 
 CLI = [sys.executable, "-m", "pipeline"]
@@ -101,16 +102,7 @@ def test_a_traversal_route_id_writes_only_inside_out(tmp_path: Path) -> None:
 # 2. workers die with their parent ------------------------------------------------------
 
 def _children(pid: int) -> list[int]:
-    kids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                kids.append(int(entry.name))
-    return kids
+    return list(child_processes(pid))
 
 
 def _alive(pid: int) -> bool:

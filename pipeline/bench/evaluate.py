@@ -27,6 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from pipeline.backends import child_processes
 from pipeline.evaluation.monitor import RouteMonitor
 from pipeline.rollout import RolloutConfig
 from sumo_bridge.snapshot import Control, Snapshot
@@ -142,30 +143,16 @@ def _adopt_orphans() -> None:
     prctl(PR_SET_CHILD_SUBREAPER, 1)
 
 
-def _child_pids() -> set[int]:
-    """Live and ended (not yet reaped) children of this process, from /proc."""
-    me, found = os.getpid(), set()
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == me:
-                found.add(int(entry.name))
-    return found
-
-
-def _ends_soon(pid: int) -> bool:
-    """Whether child ``pid`` has ended or is an adopted fork server (which ends once its
-    worker has); not so the helpers that live as long as this process (multiprocessing's
-    resource tracker)."""
+def _ends_soon(pid: int, state: str) -> bool:
+    """Whether a child has ended or is an adopted fork server or one of the processes it
+    forked (they end once their worker has); not so the helpers that live as long as
+    this process (multiprocessing's resource tracker)."""
+    if state == "Z":
+        return True
     try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        command = Path(f"/proc/{pid}/cmdline").read_bytes()
+        return b"multiprocessing.forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
         return False
-    return state == "Z" or b"multiprocessing.forkserver" in command
 
 
 def _tree_cpu_s(before: set[int]) -> float:
@@ -174,7 +161,8 @@ def _tree_cpu_s(before: set[int]) -> float:
     worker, and their route processes before them)."""
     deadline = time.monotonic() + REAP_WAIT_S
     while True:
-        ending = [pid for pid in _child_pids() - before if _ends_soon(pid)]
+        ending = [pid for pid, state in child_processes(os.getpid()).items()
+                  if pid not in before and _ends_soon(pid, state)]
         for pid in ending:
             try:
                 os.waitpid(pid, os.WNOHANG)
@@ -210,7 +198,7 @@ def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
         tasks = tuple(EvalTask(checkpoint, spec, i, args.seed, str(root / "learned"), rollout,
                                False, False) for i, spec in enumerate(specs))
         _adopt_orphans()
-        before = _child_pids()
+        before = set(child_processes(os.getpid()))
         wall0, own0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
         (stats,) = run_ordered(_drive_group, [tasks], workers=1, isolate=True)
         wall = time.perf_counter() - wall0
@@ -228,7 +216,7 @@ def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
               f"core), {wall:.1f} s wall")
         routes = root / "validate.xml"
         write_routes(routes, generate_routes("Town05", "short", VALIDATE_ROUTES, args.seed))
-        before = _child_pids()
+        before = set(child_processes(os.getpid()))
         wall0, own0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
         evaluate_routes(checkpoint, routes, out=root / "validate", workers=VALIDATE_WORKERS,
                         rollout_config=RolloutConfig(max_time_s=VALIDATE_ROUTE_S),

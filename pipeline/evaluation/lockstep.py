@@ -113,8 +113,6 @@ class _Group:
             if route.process.is_alive():
                 break
         else:
-            # the fork server, started by the first route process, loads these towns
-            os.environ[ROUTE_TOWNS_ENV] = ",".join(sorted({t.spec.town for t in self.tasks}))
             context = route_context()
             ours, theirs = context.Pipe()
             forked = context.get_start_method() == "forkserver"
@@ -163,6 +161,8 @@ def run_group(group: EvalGroup, stats: dict[str, float] | None = None) -> tuple[
     torch.set_num_threads(1)
     for key, value in WORKER_THREADS_ENV.items():  # route processes inherit it at start,
         os.environ.setdefault(key, value)  # before their numpy and torch load
+    # the fork server, started with this process's first route process, loads these towns
+    os.environ[ROUTE_TOWNS_ENV] = ",".join(sorted({t.spec.town for t in group.tasks}))
     spec = group.tasks[0].agent
     try:
         net = load_net(Path(spec))  # kept: this worker's next group may drive it again

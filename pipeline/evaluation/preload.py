@@ -20,26 +20,21 @@ import logging
 import os
 
 import cv2
-import matplotlib
 
-matplotlib.use("Agg")  # as pipeline.evaluation.render: no display
-
-import matplotlib.pyplot  # noqa: E402,F401
-
-import networks.routing.planner  # noqa: E402,F401
-import pipeline.evaluation.batch  # noqa: E402,F401
-import pipeline.evaluation.lockstep  # noqa: E402,F401
-import pipeline.evaluation.render  # noqa: E402,F401
-import pipeline.rollout  # noqa: E402,F401
-import sensors.camera  # noqa: E402,F401
-import sensors.rig  # noqa: E402,F401
-import sumo_bridge.session  # noqa: E402,F401
-from networks.errors import SumodriveError  # noqa: E402
-from networks.registry import load_geometry, town_net_path  # noqa: E402
-from networks.routing.road_graph import road_graph  # noqa: E402
-from pipeline.backends import ROUTE_TOWNS_ENV  # noqa: E402
-from sensors import lidar_kernels  # noqa: E402
-from sensors.scene import static_scene  # noqa: E402
+import networks.render  # noqa: F401 - matplotlib on Agg, pyplot: the route pictures
+import networks.routing.planner  # noqa: F401
+import pipeline.evaluation.lockstep  # noqa: F401 - and evaluation.batch, run_task's module
+import pipeline.evaluation.render  # noqa: F401
+import pipeline.rollout  # noqa: F401
+import sensors.camera  # noqa: F401
+import sensors.rig  # noqa: F401
+import sumo_bridge.session  # noqa: F401
+from networks.errors import SumodriveError
+from networks.registry import load_geometry, town_net_path
+from networks.routing.road_graph import road_graph
+from pipeline.backends import ROUTE_TOWNS_ENV
+from sensors import lidar_kernels
+from sensors.scene import static_scene
 
 log = logging.getLogger(__name__)
 
