@@ -25,7 +25,7 @@ import torch
 from model.agents import NetInput
 from model.config import ModelConfig, load_preset, preset_names
 from model.inference import FORWARD_ROWS, WaypointNet
-from model.train import LEARNING_RATE, WEIGHT_DECAY, l1_waypoint_loss
+from model.train import LEARNING_RATE, WEIGHT_DECAY, l1_waypoint_loss, make_optimizer
 from model.transfuser import TransFuser, build_model, count_parameters
 
 TRAIN_BATCH = {"paper": 4, "small": 32}  # batch per preset; other presets use 8
@@ -69,8 +69,7 @@ def bench_preset(name: str, seed: int = 0, batch_size: int | None = None) -> Ben
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     model = build_model(cfg).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-    opt = torch.optim.AdamW(model.parameters(), lr=LEARNING_RATE, weight_decay=WEIGHT_DECAY,
-                            foreach=True)  # as model.train
+    opt = make_optimizer(model, LEARNING_RATE, WEIGHT_DECAY)  # as model.train
     size, steps = batch_size or TRAIN_BATCH.get(name, 8), TRAIN_STEPS.get(name, 3)
     batch = _batch(cfg, size, gen)
     for key in ("image", "lidar"):

@@ -153,13 +153,21 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
     train_set = DrivingDataset(cfg.data, model_cfg.sensors, standing_keep=cfg.standing_keep)
     val_set = DrivingDataset(cfg.val_data, model_cfg.sensors) if cfg.val_data else None
     torch.manual_seed(cfg.seed)
-    # channels-last: oneDNN's faster convolutions, forward and backward; AdamW over all
-    # parameters at once (foreach). Small preset, 2 threads, medians of 3 on this 2-core
-    # machine: batch 16 108 -> 128 (channels-last) -> 119-128; batch 32 131 -> 142 samples/s
+    # channels-last: oneDNN's faster convolutions, forward and backward. Small preset, 2
+    # threads, medians of 3 on this 2-core machine: batch 16 108 -> 128 (channels-last) ->
+    # 119-128; batch 32 131 -> 142 samples/s. See make_optimizer for AdamW.
     model = build_model(model_cfg).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
-                                  foreach=True)
+    optimizer = make_optimizer(model, cfg.lr, cfg.weight_decay)
     return Trainer(cfg, model_cfg, model, optimizer, train_set, val_set)
+
+
+def make_optimizer(model: torch.nn.Module, lr: float, weight_decay: float
+                   ) -> torch.optim.Optimizer:
+    """AdamW over every parameter as one fused kernel: a ``small`` step's update of its 210
+    tensors takes 4.0 ms against 11.2 for ``foreach`` and 16.9 one tensor at a time (2
+    threads, this 2-core machine). A run resumed from an older last.pt keeps the way it
+    was saved with (the optimizer's state carries it)."""
+    return torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
 
 
 def train(cfg: TrainConfig, validate: Validator | None = None) -> list[dict[str, Any]]:

@@ -12,6 +12,9 @@ autoregressively by a GRU cell fed with the current waypoint plus the target poi
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -20,6 +23,44 @@ from model.config import ModelConfig
 from model.resnet import BasicBlock, ResNet
 
 LINEAR_INIT_STD = 0.02  # GPT initialisation (minGPT / TransFuser)
+_KEEP_SCALE = 2.0 ** 32  # a mask's random numbers are uint32: keep where u >= p * 2^32
+
+
+def keep_mask(shape: torch.Size, p: float, like: torch.Tensor) -> torch.Tensor:
+    """Inverted dropout's mask of ``shape`` on the CPU: 1 / (1 - p) where a unit is kept
+    (probability 1 - p, to 2^-32), 0 where it drops, in ``like``'s dtype.
+
+    torch draws its CPU random numbers one at a time from one Mersenne Twister, about 8 ns
+    a number; a ``small`` training step draws 2.3 M of them for its 28 masks, about 10 % of
+    the step. numpy's SFC64 hands out 64 random bits in about 2 ns, two of a mask's numbers.
+    Each mask's SFC64 is seeded by one draw from torch's default generator, so
+    ``torch.manual_seed`` fixes every mask as it fixed torch's own (a resumed epoch draws
+    the same ones; each DDP rank draws its own)."""
+    count = math.prod(shape)
+    seed = int(torch.randint(0, 2 ** 62, (1,)).item())
+    words = np.random.SFC64(seed).random_raw(-(-count // 2))  # (count / 2,) uint64
+    kept = words.view(np.uint32)[:count] >= np.uint32(round(p * _KEEP_SCALE))
+    kept = kept.reshape(tuple(shape))
+    return torch.from_numpy(kept).to(like.dtype).mul_(1.0 / (1.0 - p))
+
+
+class Dropout(nn.Module):
+    """``nn.Dropout`` (inverted, identity in eval mode) whose masks on the CPU come from
+    :func:`keep_mask`; on other devices torch's own."""
+
+    def __init__(self, p: float) -> None:
+        super().__init__()
+        self.p = p
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0.0:
+            return x
+        if x.device.type != "cpu":
+            return F.dropout(x, self.p, True)
+        return x * keep_mask(x.shape, self.p, x)
+
+    def extra_repr(self) -> str:
+        return f"p={self.p}"
 
 
 class SelfAttention(nn.Module):
@@ -31,14 +72,19 @@ class SelfAttention(nn.Module):
         self.qkv = nn.Linear(channels, 3 * channels)
         self.proj = nn.Linear(channels, channels)
         self.attn_dropout = dropout
-        self.resid_drop = nn.Dropout(dropout)
+        self.resid_drop = Dropout(dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         batch, tokens, channels = x.shape
         qkv = self.qkv(x).view(batch, tokens, 3, self.n_head, channels // self.n_head)
         q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # each (B, heads, T, C / heads)
-        drop = self.attn_dropout if self.training else 0.0
-        y = F.scaled_dot_product_attention(q, k, v, dropout_p=drop)
+        if not self.training or self.attn_dropout == 0.0:  # driving: the graph as exported
+            y = F.scaled_dot_product_attention(q, k, v)
+        elif x.device.type != "cpu":
+            y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout)
+        else:  # the attention written out, to drop its weights with keep_mask
+            weights = (q @ k.transpose(-2, -1)).mul_(1.0 / math.sqrt(q.shape[-1])).softmax(-1)
+            y = (weights * keep_mask(weights.shape, self.attn_dropout, weights)) @ v
         y = y.transpose(1, 2).reshape(batch, tokens, channels)
         return self.resid_drop(self.proj(y))
 
@@ -55,7 +101,7 @@ class Block(nn.Module):
             nn.Linear(channels, mlp_ratio * channels),
             nn.ReLU(inplace=True),
             nn.Linear(mlp_ratio * channels, channels),
-            nn.Dropout(dropout),
+            Dropout(dropout),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -75,7 +121,7 @@ class GPTFusion(nn.Module):
         super().__init__()
         self.pos_emb = nn.Parameter(torch.zeros(1, 2 * anchors * anchors, channels))
         self.vel_emb = nn.Linear(1, channels) if cfg.speed_input else None
-        self.drop = nn.Dropout(cfg.dropout)
+        self.drop = Dropout(cfg.dropout)
         self.blocks = nn.Sequential(
             *(Block(channels, cfg.n_head, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.n_layer))
         )

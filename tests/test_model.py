@@ -11,7 +11,7 @@ import torch
 from model.config import ModelConfig, SensorResolution, load_preset, preset_names
 from model.inputs import bev_counts_to_input, camera_to_input
 from model.resnet import resnet18, resnet34
-from model.transfuser import build_model, count_parameters
+from model.transfuser import Dropout, SelfAttention, build_model, count_parameters
 
 
 @pytest.mark.parametrize("name", preset_names())
@@ -117,3 +117,38 @@ def test_the_camera_lookup_gives_the_float_steps_numbers_exactly() -> None:
     got = camera_to_input(camera)
     assert got.dtype == np.float32 and got.shape == (2, 3, 5, 7)
     assert np.array_equal(got, expected)
+
+
+def test_dropout_drops_at_its_rate_scales_the_rest_and_follows_torch_seed() -> None:
+    drop = Dropout(0.1)
+    x = torch.ones(1000, 1000)
+    torch.manual_seed(3)
+    y = drop(x)
+    dropped = (y == 0).float().mean().item()
+    assert abs(dropped - 0.1) < 0.002  # 1M draws: the standard error is 0.0003
+    assert torch.allclose(y[y != 0], torch.tensor(1 / 0.9))
+    torch.manual_seed(3)
+    assert torch.equal(drop(x), y)  # the epoch's seed fixes every mask
+    assert not torch.equal(drop(x), y)  # the next mask is another one
+    assert torch.equal(drop.eval()(x), x)
+    # a mask's units are independent: neighbours drop together at p^2, not at p
+    mask = (y == 0).float()
+    assert abs((mask[:, 1:] * mask[:, :-1]).mean().item() - 0.01) < 0.001
+
+
+def test_attention_dropout_drops_weights_only_in_training() -> None:
+    torch.manual_seed(0)
+    attention = SelfAttention(16, 4, dropout=0.5)
+    x = torch.randn(2, 8, 16)
+    plain = attention.eval()(x)
+    attention.train()
+    attention.resid_drop.p = 0.0  # the weights' dropout alone
+    torch.manual_seed(1)
+    dropped = attention(x)
+    assert not torch.allclose(dropped, plain)
+    attention.attn_dropout = 0.0  # no dropout: the written-out path is not taken
+    assert torch.allclose(attention(x), plain, atol=1e-6)
+    # averaged over many masks, dropping weights at 0.5 and scaling by 2 is the attention
+    attention.attn_dropout = 0.5
+    mean = torch.stack([attention(x) for _ in range(2000)]).mean(0)
+    assert torch.allclose(mean, plain, atol=0.02)
