@@ -25,7 +25,13 @@ import torch
 from model.agents import NetInput
 from model.config import ModelConfig, load_preset, preset_names
 from model.inference import FORWARD_ROWS, WaypointNet
-from model.train import LEARNING_RATE, WEIGHT_DECAY, l1_waypoint_loss, make_optimizer
+from model.train import (
+    LEARNING_RATE,
+    WEIGHT_DECAY,
+    keep_freed_memory,
+    l1_waypoint_loss,
+    make_optimizer,
+)
 from model.transfuser import TransFuser, build_model, count_parameters
 
 TRAIN_BATCH = {"paper": 4, "small": 32}  # batch per preset; other presets use 8
@@ -66,6 +72,7 @@ def _forward(model: TransFuser, b: dict[str, torch.Tensor]) -> torch.Tensor:
 
 def bench_preset(name: str, seed: int = 0, batch_size: int | None = None) -> BenchResult:
     cfg = load_preset(name)
+    keep_freed_memory()  # as model.train
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     model = build_model(cfg).to(memory_format=torch.channels_last)  # type: ignore[call-overload]

@@ -15,6 +15,7 @@ model + optimizer + history), checkpoints/epoch_NNN.pt (model + metrics, for the
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import logging
 import math
@@ -161,6 +162,30 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
     return Trainer(cfg, model_cfg, model, optimizer, train_set, val_set)
 
 
+# glibc's mallopt parameters, and its largest mmap threshold on 64-bit platforms
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD_MAX_B = 32 * 2 ** 20
+
+
+def keep_freed_memory() -> None:
+    """Let this process's allocator keep what a training step frees for the next step.
+
+    By default glibc serves each block over its adaptive mmap threshold with fresh pages
+    and gives the free top of its heap back to the system once it exceeds twice that
+    threshold. A training step allocates and frees its activations (a ``small`` step at
+    batch 32: the stem's maps alone are 8 MB each), so every step faulted its pages in
+    again: 2400-2900 page faults a step, 420-460 with the memory kept, and 350 -> 331 ms
+    of CPU a step (medians of 5 runs interleaved; 373 -> 328 in 3 more; one thread, this
+    machine). The process's resident memory then stays at its peak, which every step
+    reaches anyway. Elsewhere than glibc (no ``mallopt``) this does nothing."""
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_MAX_B)
+    mallopt(M_TRIM_THRESHOLD, 2 ** 31 - 1)
+
+
 def make_optimizer(model: torch.nn.Module, lr: float, weight_decay: float
                    ) -> torch.optim.Optimizer:
     """AdamW over every parameter as one fused kernel: a ``small`` step's update of its 210
@@ -179,6 +204,7 @@ def train(cfg: TrainConfig, validate: Validator | None = None) -> list[dict[str,
         raise ModelError("validate_every > 0 needs a closed-loop validator "
                          "(pipeline.evaluation.validation.closed_loop_validator)")
     torch.use_deterministic_algorithms(True)
+    keep_freed_memory()
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     ctx = init_from_env()

@@ -227,3 +227,35 @@ def test_closed_loop_settings_fail_early(data: dict[str, Path], tmp_path: Path) 
     with pytest.raises(ModelError, match="closed-loop validator"):
         train(cfg)  # training alone cannot validate: evaluation is handed in
     assert not (tmp_path / "b").exists()  # failed before training anything
+
+
+_ALLOCATING_STEPS = """
+import resource, sys
+import numpy as np
+from model.train import keep_freed_memory
+if sys.argv[1] == "keep":
+    keep_freed_memory()
+def step():  # twelve 8 MB maps, as a training step's activations, then freed
+    maps = [np.ones(1_000_000) for _ in range(12)]
+    return sum(float(m[0]) for m in maps)
+for _ in range(5):
+    step()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    step()
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+def _faults(mode: str) -> int:
+    return int(subprocess.run([sys.executable, "-c", _ALLOCATING_STEPS, mode],
+                              capture_output=True, text=True, check=True, cwd=REPO).stdout)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's allocator")
+def test_training_keeps_freed_memory_for_the_next_step() -> None:
+    """A step's freed activations serve the next step: no fresh pages faulted in. By
+    default glibc hands the heap's free top back to the system and faults it in again,
+    ~6 K faults a step here, in most address-space layouts (in some it keeps them)."""
+    assert max(_faults("default") for _ in range(3)) > 10_000  # the pattern does
+    assert _faults("keep") < 1_000
