@@ -317,54 +317,6 @@ def test_a_checkpoint_drives_the_same_alone_or_side_by_side(town05_routes, tmp_p
     assert runs[2] == runs[1] and runs[8] == runs[1]
 
 
-def test_a_route_hands_its_sample_to_the_group_in_shared_memory() -> None:
-    """The camera and BEV a route process sends reach the group to the bit through the
-    slot they share; a sample at other sizes goes through the pipe, for the group to name
-    what is wrong. The group's side runs in a thread here, over a real socket pipe."""
-    import multiprocessing
-    import threading
-    from multiprocessing.reduction import recv_handle
-
-    from model.agents import NetInput
-    from model.config import load_preset
-    from pipeline.evaluation.lockstep import InputSlot, PipeNet
-
-    config = load_preset("small")
-    res = config.sensors
-    ours, theirs = multiprocessing.Pipe()
-    seen: list[tuple[str, NetInput]] = []
-
-    def group() -> None:
-        kind, _ = ours.recv()
-        assert kind == "slot"
-        slot = InputSlot(recv_handle(ours), config)
-        for _ in range(3):
-            kind, payload = ours.recv()
-            sample = slot.sample(*payload) if kind == "predict_slot" else payload
-            seen.append((kind, NetInput(sample.camera.copy(), sample.lidar_bev.copy(),
-                                        sample.target_point, sample.speed_mps)))
-            ours.send(("waypoints", np.full((4, 2), float(len(seen)))))
-
-    thread = threading.Thread(target=group)
-    thread.start()
-    rng = np.random.default_rng(0)
-    samples = [NetInput(rng.integers(0, 256, (res.camera_px, res.camera_px, 3), np.uint8),
-                        rng.random((config.lidar_channels, res.bev_px, res.bev_px),
-                                   dtype=np.float32), rng.normal(0, 10, 2), 4.5 + i)
-               for i in range(2)]
-    small = NetInput(samples[0].camera[:64, :64], samples[0].lidar_bev, np.zeros(2), 0.0)
-    answers = PipeNet(theirs, config).predict([*samples, small])
-    thread.join(10.0)
-    assert [a[0, 0] for a in answers] == [1.0, 2.0, 3.0]
-    assert [kind for kind, _ in seen] == ["predict_slot", "predict_slot", "predict"]
-    for sent, (_, got) in zip(samples, seen, strict=False):
-        assert np.array_equal(got.camera, sent.camera)
-        assert np.array_equal(got.lidar_bev, sent.lidar_bev)
-        assert np.array_equal(got.target_point, sent.target_point)
-        assert got.speed_mps == sent.speed_mps
-    assert seen[2][1].camera.shape == (64, 64, 3)
-
-
 def test_routes_are_grouped_to_keep_every_worker_busy() -> None:
     from pipeline.evaluation.lockstep import GROUP_BATCHES_MAX, make_groups
 

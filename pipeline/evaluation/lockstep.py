@@ -11,11 +11,6 @@ that ends leaves the batch and its process takes the next route of the list. Rou
 processes outlive their group: the next group the same worker runs (a study's next
 checkpoint) drives with them, warm.
 
-A route hands its sample over in memory it shares with the group (:class:`InputSlot`)
-and sends only a note through the pipe: the camera and the BEV are 180 KB a sample at the
-``small`` preset, and a message that size through a pipe cost the two processes about
-0.8 ms of CPU (a note: 0.1 ms), a third of the route's share of the network's cost.
-
 A route's waypoints do not depend on which routes share its forward pass (the forward
 always runs on FORWARD_ROWS rows, see model/inference.py), so every record is the one a
 route gets alone, whatever the batch size or the number of groups.
@@ -24,14 +19,12 @@ route gets alone, whatever the batch size or the number of groups.
 from __future__ import annotations
 
 import logging
-import mmap
 import os
 import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
-from multiprocessing.reduction import recv_handle, send_handle
 from pathlib import Path
 from typing import Any
 
@@ -98,7 +91,6 @@ class _Route:
     under_way: bool = False  # between the agent's reset and its destroy
     request: NetInput | None = None
     ended: bool = False
-    slot: InputSlot | None = None  # the route's shared sample, once it sent one
 
 
 _IDLE: list[_Route] = []  # route processes kept between groups run by this process
@@ -221,12 +213,7 @@ def _serve(state: _Group, net: Any) -> None:
                 route.under_way = True
             elif kind == "end":
                 route.under_way, route.request = False, None
-            elif kind == "slot":  # the route's shared sample follows as a file descriptor
-                route.slot = InputSlot(recv_handle(conn), state.config)
-            elif kind in ("predict", "predict_slot"):
-                if kind == "predict_slot":
-                    assert route.slot is not None
-                    payload = route.slot.sample(*payload)
+            elif kind == "predict":
                 try:
                     check_input(payload, state.config)
                 except ValueError as exc:
@@ -264,74 +251,16 @@ def _stop(routes: list[_Route]) -> None:
             route.process.join()
 
 
-class InputSlot:
-    """One sample's camera and BEV at a model's sizes, in memory a route process shares
-    with its group (an anonymous memory file, handed over as a file descriptor). The
-    route writes a sample in, the group reads it out once, while the route waits for the
-    waypoints, so one slot a route suffices."""
-
-    def __init__(self, fd: int, config: ModelConfig) -> None:
-        res = config.sensors
-        self.camera_shape = (res.camera_px, res.camera_px, 3)
-        self.lidar_shape = (config.lidar_channels, res.bev_px, res.bev_px)
-        camera_b = int(np.prod(self.camera_shape))
-        lidar_at = -(-camera_b // 64) * 64  # the BEV's floats start on a cache line
-        size = lidar_at + 4 * int(np.prod(self.lidar_shape))
-        if os.fstat(fd).st_size < size:
-            os.ftruncate(fd, size)
-        self._map = mmap.mmap(fd, size)
-        os.close(fd)  # the mapping keeps the memory
-        self.camera = np.frombuffer(self._map, np.uint8, camera_b).reshape(self.camera_shape)
-        self.lidar = np.frombuffer(self._map, np.float32, int(np.prod(self.lidar_shape)),
-                                   lidar_at).reshape(self.lidar_shape)
-
-    @classmethod
-    def create(cls, config: ModelConfig) -> tuple[InputSlot, int] | None:
-        """A new slot and a descriptor of it to hand to the group (the caller closes it);
-        None where the platform has no anonymous memory files."""
-        if not hasattr(os, "memfd_create"):
-            return None
-        fd = os.memfd_create("sumodrive-net-input", os.MFD_CLOEXEC)
-        return cls(os.dup(fd), config), fd
-
-    def holds(self, sample: NetInput) -> bool:
-        """Whether ``sample`` goes through the slot: a uint8 camera and a float BEV at the
-        slot's sizes (another goes through the pipe, and the group names what is wrong)."""
-        return (sample.camera.shape == self.camera_shape and sample.camera.dtype == np.uint8
-                and sample.lidar_bev.shape == self.lidar_shape
-                and sample.lidar_bev.dtype in (np.float32, np.float64))
-
-    def put(self, sample: NetInput) -> tuple[npt.NDArray[np.floating], float]:
-        """Write the sample's arrays in; what goes through the pipe with the note."""
-        np.copyto(self.camera, sample.camera)
-        np.copyto(self.lidar, sample.lidar_bev, casting="same_kind")  # as model.inference
-        return sample.target_point, sample.speed_mps
-
-    def sample(self, target_point: npt.NDArray[np.floating], speed_mps: float) -> NetInput:
-        """The sample the route wrote in (views on the slot: read before answering)."""
-        return NetInput(self.camera, self.lidar, target_point, speed_mps)
-
-
 class PipeNet:
     """A WaypointPredictor that asks the group's process (route-process side)."""
 
     def __init__(self, conn: Connection, config: ModelConfig) -> None:
         self.conn, self.config = conn, config
-        self._slot: InputSlot | None = None
-        made = InputSlot.create(config)
-        if made is not None:
-            self._slot, fd = made
-            conn.send(("slot", None))
-            send_handle(conn, fd, os.getppid())
-            os.close(fd)
 
     def predict(self, samples: Sequence[NetInput]) -> list[npt.NDArray[np.float64]]:
         out = []
         for sample in samples:
-            if self._slot is not None and self._slot.holds(sample):
-                self.conn.send(("predict_slot", self._slot.put(sample)))
-            else:
-                self.conn.send(("predict", sample))
+            self.conn.send(("predict", sample))
             kind, payload = self.conn.recv()
             if kind == "error":
                 raise ValueError(payload)
