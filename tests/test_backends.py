@@ -231,6 +231,40 @@ def test_the_bench_counts_the_cpu_of_forked_processes_whose_worker_ended_first(
     assert float(done.stdout) >= 0.45  # the forked process's 0.5 s, not only the worker's
 
 
+_BENCH_UNJOINED = """
+import multiprocessing, os, time
+from pipeline.backends import child_processes
+from pipeline.bench.evaluate import _adopt_orphans, _children_cpu_s, _tree_cpu_s
+
+
+def burn():
+    start = time.process_time()
+    while time.process_time() - start < 0.5:
+        pass
+
+
+if __name__ == "__main__":
+    _adopt_orphans()
+    before, cpu0 = set(child_processes(os.getpid())), _children_cpu_s()
+    # not joined: still running when the figures are read, as a worker that has handed its
+    # result over and is exiting; spawning also starts the resource tracker, which stays
+    multiprocessing.get_context("spawn").Process(target=burn).start()
+    print(_tree_cpu_s(before) - cpu0)
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="/proc is Linux's")
+def test_the_bench_counts_the_cpu_of_a_worker_still_exiting(tmp_path: Path) -> None:
+    import subprocess
+
+    bench = tmp_path / "bench.py"
+    bench.write_text(_BENCH_UNJOINED)
+    done = subprocess.run([sys.executable, str(bench)], capture_output=True, text=True,
+                          timeout=120, cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert float(done.stdout) >= 0.45  # the worker's 0.5 s: the bench waited for it
+
+
 def _what_a_forked_route_process_has(queue) -> None:  # runs in the forked process
     import threading
 

@@ -144,21 +144,24 @@ def _adopt_orphans() -> None:
 
 
 def _ends_soon(pid: int, state: str) -> bool:
-    """Whether a child has ended or is an adopted fork server or one of the processes it
-    forked (they end once their worker has); not so the helpers that live as long as
-    this process (multiprocessing's resource tracker)."""
+    """Whether a child ends by itself once the measured work is done: every process that
+    work started (a worker still exiting after it handed its result over, an adopted fork
+    server and what it forked), but not multiprocessing's resource tracker, which lives
+    as long as this process."""
     if state == "Z":
         return True
     try:
-        return b"multiprocessing.forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return False
+        return b"multiprocessing.resource_tracker" not in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:  # gone meanwhile
+        return True
 
 
 def _tree_cpu_s(before: set[int]) -> float:
     """RUSAGE_CHILDREN once every child that was not in ``before`` and ends soon has ended
-    and been waited for (the fork servers of the workers, adopted, end just after their
-    worker, and their route processes before them)."""
+    and been waited for (a worker may still be exiting when its result is in; the fork
+    servers of the workers, adopted, end just after their worker, and their route
+    processes before them). Read before they ended, a run's figures missed up to 2/3 of
+    its CPU (an all-in 20x per core)."""
     deadline = time.monotonic() + REAP_WAIT_S
     while True:
         ending = [pid for pid, state in child_processes(os.getpid()).items()
