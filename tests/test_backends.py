@@ -190,15 +190,16 @@ def test_a_bench_prints_its_figures_as_one_json_object() -> None:
     assert figures["expert_rtf_per_core"] > 0 and "real-time factor" in done.stderr
 
 
-_WORKER = """
+_BURN = """
 import multiprocessing, os, time
 
 
-def burn():
+def burn():  # 0.5 s of CPU
     start = time.process_time()
     while time.process_time() - start < 0.5:
         pass
-
+"""
+_WORKER = _BURN + """
 
 if __name__ == "__main__":
     multiprocessing.get_context("forkserver").Process(target=burn).start()
@@ -231,17 +232,9 @@ def test_the_bench_counts_the_cpu_of_forked_processes_whose_worker_ended_first(
     assert float(done.stdout) >= 0.45  # the forked process's 0.5 s, not only the worker's
 
 
-_BENCH_UNJOINED = """
-import multiprocessing, os, time
+_BENCH_UNJOINED = _BURN + """
 from pipeline.backends import child_processes
 from pipeline.bench.evaluate import _adopt_orphans, _children_cpu_s, _tree_cpu_s
-
-
-def burn():
-    start = time.process_time()
-    while time.process_time() - start < 0.5:
-        pass
-
 
 if __name__ == "__main__":
     _adopt_orphans()
