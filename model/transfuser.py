@@ -23,12 +23,12 @@ from model.config import ModelConfig
 from model.resnet import BasicBlock, ResNet
 
 LINEAR_INIT_STD = 0.02  # GPT initialisation (minGPT / TransFuser)
-_KEEP_SCALE = 2.0 ** 32  # a mask's random numbers are uint32: keep where u >= p * 2^32
+_KEEP_SCALE = 2 ** 32  # a mask's random numbers are uint32: keep where u >= p * 2^32
 
 
-def keep_mask(shape: torch.Size, p: float, like: torch.Tensor) -> torch.Tensor:
+def keep_mask(shape: torch.Size, p: float, dtype: torch.dtype) -> torch.Tensor:
     """Inverted dropout's mask of ``shape`` on the CPU: 1 / (1 - p) where a unit is kept
-    (probability 1 - p, to 2^-32), 0 where it drops, in ``like``'s dtype.
+    (probability 1 - p, to 2^-32), 0 where it drops, in ``dtype``.
 
     torch draws its CPU random numbers one at a time from one Mersenne Twister, about 8 ns
     a number; a ``small`` training step draws 2.3 M of them for its 28 masks, about 10 % of
@@ -39,9 +39,9 @@ def keep_mask(shape: torch.Size, p: float, like: torch.Tensor) -> torch.Tensor:
     count = math.prod(shape)
     seed = int(torch.randint(0, 2 ** 62, (1,)).item())
     words = np.random.SFC64(seed).random_raw(-(-count // 2))  # (count / 2,) uint64
-    kept = words.view(np.uint32)[:count] >= np.uint32(round(p * _KEEP_SCALE))
-    kept = kept.reshape(tuple(shape))
-    return torch.from_numpy(kept).to(like.dtype).mul_(1.0 / (1.0 - p))
+    threshold = np.uint32(min(round(p * _KEEP_SCALE), _KEEP_SCALE - 1))
+    kept = (words.view(np.uint32)[:count] >= threshold).reshape(tuple(shape))
+    return torch.from_numpy(kept).to(dtype).mul_(1.0 / (1.0 - p))
 
 
 class Dropout(nn.Module):
@@ -57,7 +57,7 @@ class Dropout(nn.Module):
             return x
         if x.device.type != "cpu":
             return F.dropout(x, self.p, True)
-        return x * keep_mask(x.shape, self.p, x)
+        return x * keep_mask(x.shape, self.p, x.dtype)
 
     def extra_repr(self) -> str:
         return f"p={self.p}"
@@ -71,20 +71,18 @@ class SelfAttention(nn.Module):
         self.n_head = n_head
         self.qkv = nn.Linear(channels, 3 * channels)
         self.proj = nn.Linear(channels, channels)
-        self.attn_dropout = dropout
+        self.attn_drop = Dropout(dropout)  # of the attention's weights
         self.resid_drop = Dropout(dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         batch, tokens, channels = x.shape
         qkv = self.qkv(x).view(batch, tokens, 3, self.n_head, channels // self.n_head)
         q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # each (B, heads, T, C / heads)
-        if not self.training or self.attn_dropout == 0.0:  # driving: the graph as exported
-            y = F.scaled_dot_product_attention(q, k, v)
-        elif x.device.type != "cpu":
-            y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout)
-        else:  # the attention written out, to drop its weights with keep_mask
+        if self.training and self.attn_drop.p > 0.0:  # written out, to drop the weights
             weights = (q @ k.transpose(-2, -1)).mul_(1.0 / math.sqrt(q.shape[-1])).softmax(-1)
-            y = (weights * keep_mask(weights.shape, self.attn_dropout, weights)) @ v
+            y = self.attn_drop(weights) @ v
+        else:  # eval: the driving graph as exported
+            y = F.scaled_dot_product_attention(q, k, v)
         y = y.transpose(1, 2).reshape(batch, tokens, channels)
         return self.resid_drop(self.proj(y))
 

@@ -97,10 +97,6 @@ class _Rays:
         """Azimuth between neighbouring columns [rad]."""
         return 2.0 * math.pi / self.cols
 
-    @property
-    def elev(self) -> FloatArray:
-        return self.channels.elev
-
 
 @dataclass(frozen=True, slots=True)
 class _Channels:

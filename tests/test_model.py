@@ -146,9 +146,9 @@ def test_attention_dropout_drops_weights_only_in_training() -> None:
     torch.manual_seed(1)
     dropped = attention(x)
     assert not torch.allclose(dropped, plain)
-    attention.attn_dropout = 0.0  # no dropout: the written-out path is not taken
+    attention.attn_drop.p = 0.0  # no dropout: the written-out path is not taken
     assert torch.allclose(attention(x), plain, atol=1e-6)
     # averaged over many masks, dropping weights at 0.5 and scaling by 2 is the attention
-    attention.attn_dropout = 0.5
+    attention.attn_drop.p = 0.5
     mean = torch.stack([attention(x) for _ in range(2000)]).mean(0)
     assert torch.allclose(mean, plain, atol=0.02)

@@ -101,10 +101,6 @@ def test_a_traversal_route_id_writes_only_inside_out(tmp_path: Path) -> None:
 
 # 2. workers die with their parent ------------------------------------------------------
 
-def _children(pid: int) -> list[int]:
-    return list(child_processes(pid))
-
-
 def _alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -124,7 +120,7 @@ def test_pool_workers_die_with_a_killed_parent(tmp_path: Path, sig: int) -> None
     deadline = time.monotonic() + 120
     workers: list[int] = []
     while time.monotonic() < deadline:
-        workers = [p for p in _children(proc.pid) if b"spawn_main" in _cmdline(p)]
+        workers = [p for p in child_processes(proc.pid) if b"spawn_main" in _cmdline(p)]
         if len(workers) >= 2:
             break
         time.sleep(0.2)
@@ -155,7 +151,7 @@ def _survivors(proc: subprocess.Popen, sig: int, pids: list[int]) -> list[int]:
 def _descendants(pid: int) -> list[int]:
     found, todo = [], [pid]
     while todo:
-        kids = _children(todo.pop())
+        kids = list(child_processes(todo.pop()))
         found += kids
         todo += kids
     return found

@@ -566,8 +566,8 @@ def test_lidar_ranges_equal_every_ray_against_every_object(scene) -> None:
                           head_boxes(scene.heads)])
     near = np.hypot(*(boxes.centre - rays.origin[:2]).T) < cfg.range_m + 10.0
     walls_near = np.hypot(*(scene.walls.mid - rays.origin[:2]).T) < cfg.range_m + 10.0
-    az = np.repeat(rays.az_world, len(rays.elev))
-    elev = np.tile(rays.elev, len(rays.az_world))
+    az = np.repeat(rays.az_world, len(rays.channels.elev))
+    elev = np.tile(rays.channels.elev, len(rays.az_world))
     solid = np.concatenate([
         _brute_solid_ranges(rays.origin, az[k:k + 512], elev[k:k + 512],
                             scene.walls.take(walls_near), boxes.take(near))
