@@ -189,67 +189,35 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     """Min building-wall hits into the range image (C, E) in place. Returns per column the
     horizontal distance (C,) [m] beyond which a wall blocks every channel (inf: none)."""
     walls = static_scene(geometry).walls_near(rays.origin[:2], rays.far_m)
-    o = rays.origin[:2]
-    to_o = o - walls.mid
-    keep = (np.hypot(to_o[:, 0], to_o[:, 1]) < rays.far_m + walls.half_len) & \
-        (to_o[:, 0] * walls.normal[:, 0] + to_o[:, 1] * walls.normal[:, 1] > EPS)
-    facing = walls.take(keep)
-    p0 = facing.p0
-    e = facing.p1 - p0
-    a0 = np.arctan2(p0[:, 1] - o[1], p0[:, 0] - o[0])
-    p1 = p0 + e
-    span = (np.arctan2(p1[:, 1] - o[1], p1[:, 0] - o[0]) - a0 + np.pi) % (2 * np.pi) - np.pi
-    ch = rays.channels
+    ch, (ox, oy, oz) = rays.channels, (float(v) for v in rays.origin)
     return lidar_kernels.wall_hits(
         image, rays.cos_az, rays.sin_az, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step,
-        ch.top, ch.delta, ch.inv_cos, float(o[0]), float(o[1]), float(rays.origin[2]),
-        rays.far_m, math.tan(ch.elev[0]), a0 + np.minimum(span, 0.0),
-        a0 + np.maximum(span, 0.0), np.ascontiguousarray(p0), e,
-        np.ascontiguousarray(facing.height))
+        ch.top, ch.delta, ch.inv_cos, ox, oy, oz, rays.far_m, math.tan(ch.elev[0]), walls.p0,
+        walls.p1, walls.height, walls.mid, walls.normal, walls.half_len)
 
 
-def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray) -> None:
-    """Min box hits (3D slab test) into the range image (C, E) in place; boxes behind a
-    column's blocking wall (``blocked`` (C,) [m]) are skipped."""
-    o = rays.origin
-    rel = boxes.centre - o[:2]
-    dist = np.hypot(rel[:, 0], rel[:, 1])
-    radius = np.hypot(boxes.size[:, 0], boxes.size[:, 1]) / 2.0
-    keep = (dist - radius < rays.far_m) & (dist > radius)  # sensor outside the box
-    near_boxes = np.flatnonzero(keep)
-    b = boxes.take(near_boxes)
-    rel = rel.take(near_boxes, axis=0)
-    dist, radius = dist.take(near_boxes), radius.take(near_boxes)
-    centre_az = np.arctan2(rel[:, 1], rel[:, 0])
-    half = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
-    near, far = dist - radius, dist + radius
-    z0, z1 = b.z0 - o[2], (b.z0 + b.size[:, 2]) - o[2]
-    e_hi = np.arctan2(z1, np.where(z1 >= 0.0, near, far))
-    e_lo = np.arctan2(z0, np.where(z0 >= 0.0, far, near))
-    # the sensor in each box's frame, and the box's yaw relative to the ego
-    rel_yaw = b.yaw - rays.yaw
-    cw, sw = np.cos(b.yaw), np.sin(b.yaw)
-    px, py = o[0] - b.centre[:, 0], o[1] - b.centre[:, 1]
-    size = b.size
+def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray,
+           centre_m: float = math.inf) -> None:
+    """Min box hits (3D slab test) into the range image (C, E) in place, of the boxes with
+    their centre nearer than ``centre_m`` [m] to the sensor; boxes behind a column's
+    blocking wall (``blocked`` (C,) [m]) are skipped."""
+    ox, oy, oz = (float(v) for v in rays.origin)
     dx, dy, dz = rays.directions
-    lidar_kernels.box_hits(
-        image, blocked, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step, rays.channels.top,
-        rays.channels.delta,
-        dx, dy, dz, centre_az - half, centre_az + half, near, e_lo, e_hi,
-        np.cos(rel_yaw), np.sin(rel_yaw), cw * px + sw * py, -sw * px + cw * py, o[2] - b.z0,
-        size[:, 0] / 2.0, size[:, 1] / 2.0, np.ascontiguousarray(size[:, 2]))
+    lidar_kernels.box_hits(image, blocked, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step,
+                           rays.channels.top, rays.channels.delta, dx, dy, dz, ox, oy, oz,
+                           rays.far_m, centre_m, boxes.centre, boxes.yaw, boxes.size, boxes.z0)
 
 
 def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> FloatArray:
     image = _ground(rays, geometry)
     blocked = _walls(rays, geometry, image)
     scene = static_scene(geometry)
-    reach = rays.far_m + 10.0
-    props = scene.props_near(rays.origin[:2], reach)
-    props = props.take(np.hypot(*(props.centre - rays.origin[:2]).T) < reach)
-    boxes = Boxes.concat([actor_boxes(snapshot.actors, False, rays.origin[:2], reach), props,
-                          head_boxes(scene.heads)])
-    _boxes(rays, boxes, image, blocked)
+    reach = rays.far_m + 10.0  # actors and props: centres this near (heads: all)
+    for boxes, centre_m in ((actor_boxes(snapshot.actors, False, rays.origin[:2], reach), reach),
+                            (scene.props_near(rays.origin[:2], reach), reach),
+                            (head_boxes(scene.heads), math.inf)):
+        if len(boxes):
+            _boxes(rays, boxes, image, blocked, centre_m)
     if rays.reach_m < rays.config.range_m:  # nothing beyond the reach, whatever it hit
         image[image * rays.channels.cos[None, :] > rays.reach_m] = np.inf
     return image

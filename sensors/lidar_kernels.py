@@ -1,11 +1,13 @@
 """The LiDAR's inner loops, compiled by numba: nearest hits of ground, walls and boxes.
 
-:mod:`sensors.lidar` culls the objects and computes what is constant per object in
-numpy; these loops then visit each object's band of columns and channels and keep the
-nearest hit per ray in the range image ``image`` (C, E) [m] (columns = azimuth steps,
-rows of a column = channels, top channel first). They do the same floating-point
+:mod:`sensors.lidar` finds the objects near the sensor; these loops cull them, compute
+what is constant per object, then visit each object's band of columns and channels and
+keep the nearest hit per ray in the range image ``image`` (C, E) [m] (columns = azimuth
+steps, rows of a column = channels, top channel first). They do the same floating-point
 operations in the same order and precision as the numpy expressions they replaced, so
-a sweep's points are the same to the bit.
+a sweep's points are the same to the bit. The nearest hit of a ray does not depend on
+the order in which objects are visited, so boxes of several kinds go through
+:func:`box_hits` one kind at a time.
 
 Conventions shared by the loops:
 
@@ -78,22 +80,52 @@ def ground_hits(image, cos_az, sin_az, d0, tan_down, cos_e, z, kerb_m, u0, v0, p
 
 
 @_jit
+def _neg_part(x: float) -> float:
+    """min(x, 0) as numpy's ``minimum`` gives it (0.0 for -0.0)."""
+    return x if x < 0.0 else 0.0
+
+
+@_jit
+def _pos_part(x: float) -> float:
+    """max(x, 0) as numpy's ``maximum`` gives it (0.0 for -0.0)."""
+    return x if x > 0.0 else 0.0
+
+
+@_jit
 def wall_hits(image, cos_az, sin_az, k0, k1, cols, yaw, step, top, delta, inv_cos, ox, oy,
-              oz, far_m, tan_top, a_lo, a_hi, p0, edge, height):
-    """Nearest hits on vertical wall pieces (p0 (M, 2) to p0 + edge, ``height`` (M,) [m]
-    tall, each facing the sensor at (ox, oy, oz)) into ``image``. Returns per column the
-    horizontal distance (C,) [m] beyond which a wall blocks every channel (inf: none).
+              oz, far_m, tan_top, p0, p1, height, mid, normal, half_len):
+    """Nearest hits on vertical wall pieces (p0 (M, 2) to p1, ``height`` (M,) [m] tall; their
+    midpoints, outward normals and half lengths) into ``image``, for the sensor at (ox, oy,
+    oz). Only the pieces facing the sensor with a point nearer than ``far_m`` count.
+    Returns per column the horizontal distance (C,) [m] beyond which a wall blocks every
+    channel (inf: none).
 
     Two passes: first the walls that cover the highest beam at their distance, which
     give a column's blocking distance; then every wall hit no farther than it, over its
     band of channels."""
     n_col, n_ch = image.shape
     blocked = np.full(n_col, np.inf)
+    kept = np.empty(len(height), np.int64)
+    a_lo, a_hi = np.empty(len(height)), np.empty(len(height))
+    n_kept = 0
+    for m in range(len(height)):
+        to_x, to_y = ox - mid[m, 0], oy - mid[m, 1]
+        if not (math.hypot(to_x, to_y) < far_m + half_len[m]
+                and to_x * normal[m, 0] + to_y * normal[m, 1] > EPS):
+            continue
+        ex, ey = p1[m, 0] - p0[m, 0], p1[m, 1] - p0[m, 1]
+        a0 = math.atan2(p0[m, 1] - oy, p0[m, 0] - ox)
+        end_x, end_y = p0[m, 0] + ex, p0[m, 1] + ey
+        span = (math.atan2(end_y - oy, end_x - ox) - a0 + np.pi) % (2 * np.pi) - np.pi
+        kept[n_kept] = m
+        a_lo[n_kept], a_hi[n_kept] = a0 + _neg_part(span), a0 + _pos_part(span)
+        n_kept += 1
     for second in (False, True):
-        for m in range(len(height)):
-            first, last = _column_bounds(a_lo[m], a_hi[m], yaw, step)
+        for i in range(n_kept):
+            m = kept[i]
+            first, last = _column_bounds(a_lo[i], a_hi[i], yaw, step)
             w0x, w0y = p0[m, 0] - ox, p0[m, 1] - oy
-            wex, wey = edge[m, 0], edge[m, 1]
+            wex, wey = p1[m, 0] - p0[m, 0], p1[m, 1] - p0[m, 1]
             for k in range(first, last + 1):
                 col = k % cols - k0
                 if col < 0 or col >= k1 - k0:
@@ -122,31 +154,48 @@ def wall_hits(image, cos_az, sin_az, k0, k1, cols, yaw, step, top, delta, inv_co
 
 
 @_jit
-def box_hits(image, blocked, k0, k1, cols, yaw, step, top, delta, dx, dy, dz, a_lo, a_hi,
-             near, e_lo, e_hi, cb, sb, ox, oy, oz, hl, hw, hz) -> None:
-    """Nearest hits on oriented boxes into ``image`` by a slab test per (ray, box) entry.
-
-    Per box b: its azimuth arc, nearest horizontal distance ``near`` [m] and elevation
-    band; the sensor (ox, oy, oz) in the box frame (origin at the base centre), the box's
-    yaw relative to the ego as (cb, sb), its half length and width and its height. Ray
-    directions (dx, dy, dz) (C * E,) are in the ego frame. A box behind a column's
-    blocking wall is not tested there."""
+def box_hits(image, blocked, k0, k1, cols, yaw, step, top, delta, dx, dy, dz, ox, oy, oz,
+             far_m, centre_m, centre, box_yaw, size, z0) -> None:
+    """Nearest hits on oriented boxes (centre (N, 2), yaw (N,) [rad], size (N, 3) length,
+    width, height and base height z0 (N,) [m]) into ``image`` by a slab test per (ray,
+    box) entry, for the sensor at (ox, oy, oz). Only boxes with their centre nearer than
+    ``centre_m``, a point nearer than ``far_m`` and the sensor outside them count; a box
+    behind a column's blocking wall is not tested there. Ray directions (dx, dy, dz)
+    (C * E,) are in the ego frame."""
     n_col, n_ch = image.shape
-    for b in range(len(near)):
-        first, last = _column_bounds(a_lo[b], a_hi[b], yaw, step)
-        c_lo, c_hi = _channel_bounds(e_lo[b], e_hi[b], top, delta, n_ch)
+    for b in range(len(box_yaw)):
+        rel_x, rel_y = centre[b, 0] - ox, centre[b, 1] - oy
+        dist = math.hypot(rel_x, rel_y)
+        radius = math.hypot(size[b, 0], size[b, 1]) / 2.0
+        if not (dist < centre_m and dist - radius < far_m and dist > radius):
+            continue
+        centre_az = math.atan2(rel_y, rel_x)
+        half = math.asin(min(radius / dist, 1.0))
+        near, far = dist - radius, dist + radius
+        z_lo, z_hi = z0[b] - oz, (z0[b] + size[b, 2]) - oz
+        e_hi = math.atan2(z_hi, near if z_hi >= 0.0 else far)
+        e_lo = math.atan2(z_lo, far if z_lo >= 0.0 else near)
+        # the sensor in the box's frame, and the box's yaw relative to the ego
+        rel_yaw = box_yaw[b] - yaw
+        cb, sb = math.cos(rel_yaw), math.sin(rel_yaw)
+        cw, sw = math.cos(box_yaw[b]), math.sin(box_yaw[b])
+        px, py = ox - centre[b, 0], oy - centre[b, 1]
+        bx, by, bz = cw * px + sw * py, -sw * px + cw * py, oz - z0[b]
+        hl, hw, hz = size[b, 0] / 2.0, size[b, 1] / 2.0, size[b, 2]
+        first, last = _column_bounds(centre_az - half, centre_az + half, yaw, step)
+        c_lo, c_hi = _channel_bounds(e_lo, e_hi, top, delta, n_ch)
         for k in range(first, last + 1):
             col = k % cols - k0
-            if col < 0 or col >= k1 - k0 or not near[b] < blocked[col]:
+            if col < 0 or col >= k1 - k0 or not near < blocked[col]:
                 continue
             for ch in range(c_lo, c_hi + 1):
                 ray = col * n_ch + ch
                 ex, ey = dx[ray], dy[ray]
-                t_in, t_out = _slab_axis(ox[b], cb[b] * ex + sb[b] * ey, -hl[b], hl[b])
-                y_in, y_out = _slab_axis(oy[b], -sb[b] * ex + cb[b] * ey, -hw[b], hw[b])
+                t_in, t_out = _slab_axis(bx, cb * ex + sb * ey, -hl, hl)
+                y_in, y_out = _slab_axis(by, -sb * ex + cb * ey, -hw, hw)
                 ez = dz[ray]
                 inv_z = ONE32 / (ez if abs(ez) > EPS32 else EPS32)  # float32, as numpy
-                z1, z2 = (0.0 - oz[b]) * inv_z, (hz[b] - oz[b]) * inv_z
+                z1, z2 = (0.0 - bz) * inv_z, (hz - bz) * inv_z
                 t_in = max(max(t_in, y_in), min(z1, z2))
                 t_out = min(min(t_out, y_out), max(z1, z2))
                 if t_out >= t_in and t_in > 0.0 and t_in < image[col, ch]:
@@ -165,11 +214,16 @@ def warm_up() -> None:
     """Compile (or load from the cache) every loop for the argument types the LiDAR passes,
     on a one-ray scene: a process that forks workers calls it once, so that none of them
     pays numba's start (about half a second) or a compile of its own."""
-    f64, f32 = np.ones(1), np.ones(1, np.float32)
+    f64, f32, xy = np.ones(1), np.ones(1, np.float32), np.ones((1, 2))
     image = np.full((1, 1), np.inf)
     ground_hits(image, f64, f64, 0, f64, f64, 2.5, 0.15, np.float32(0.0), np.float32(0.0), 1.0,
                 np.zeros((1, 1), np.uint8), np.zeros(256, np.bool_))
     blocked = wall_hits(image, f64, f64, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f64, 0.0, 0.0, 2.5, 1.0,
-                        0.1, f64, f64, np.ones((1, 2)), np.ones((1, 2)), f64)
-    box_hits(image, blocked, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f32, f32, f32, f64, f64, f64, f64,
-             f64, f64, f64, f64, f64, f64, f64, f64, f64)
+                        0.1, xy, xy, f64, xy, xy, f64)
+    boxes = xy, f64, np.ones((1, 3)), f64
+    frozen = tuple(a.copy() for a in boxes)  # the town's signal heads: read-only arrays
+    for a in frozen:
+        a.flags.writeable = False
+    for kind in (boxes, frozen):  # actors and props, signal heads
+        box_hits(image, blocked, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f32, f32, f32, 0.0, 0.0, 2.5, 1.0,
+                 np.inf, *kind)

@@ -290,4 +290,5 @@ def test_route_processes_start_with_their_town_loaded_and_the_lidar_compiled() -
             os.environ.pop(ROUTE_TOWNS_ENV)
         else:
             os.environ[ROUTE_TOWNS_ENV] = before
-    assert have == {"scene_cached": True, "loops_compiled": 1, "threads": 1}
+    # box_hits twice: for the actors' and props' arrays and for the signal heads' read-only ones
+    assert have == {"scene_cached": True, "loops_compiled": 2, "threads": 1}
