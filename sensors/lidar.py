@@ -4,7 +4,7 @@ Ray casting works in a range image (columns = azimuth steps of this tick's part 
 revolution, rows = channels). Everything solid is a vertical prism, so each object
 touches only a band of columns (its azimuth extent) and a band of channels (its
 elevation extent); only those (ray, object) entries are tested and the nearest hit per
-ray wins (``np.minimum.at``):
+ray wins (the loops of :mod:`sensors.lidar_kernels`):
 
 * ground: a plane at z = 0, raised sidewalks and kerbs at KERB_HEIGHT_M (class raster);
 * building walls: the horizontal distance along the ray's azimuth fixes the hit; the
