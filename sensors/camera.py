@@ -1,13 +1,14 @@
 """Synthetic front RGB camera: a pinhole rendering of a snapshot, TransFuser's centre crop.
 
-How it draws (all in numpy + cv2, no GPU):
+How it draws (numpy, cv2 and the compiled per-face loops of :mod:`sensors.camera_kernels`;
+no GPU):
 
 1. Sky above the horizon; the flat ground below it is one ``cv2.warpPerspective`` of the
    town's pre-rasterised ground texture (a plane maps to the image by a homography), the
    far band from a half-resolution copy to reduce aliasing.
 2. Solid things are quads: box faces (vehicles, pedestrians, props, signal heads) and
-   building wall pieces. Back faces and faces beyond the draw distance are culled,
-   faces crossing the near plane are clipped, the rest projected at once.
+   building wall pieces, signal and brake lamps. Back faces and faces beyond the draw
+   distance are culled, faces crossing the near plane are clipped, the rest projected.
 3. Painter's algorithm: objects (a box group, a wall piece) are drawn far to near with
    ``cv2.fillConvexPoly``; inside a box group faces do not overlap (convex, back-culled).
 
@@ -27,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry
+from sensors import camera_kernels
 from sensors.config import CameraConfig
 from sensors.errors import NoEgoError
 from sensors.raster import GROUND_RGB, GroundClass
@@ -36,7 +38,6 @@ from sensors.scene import (
     StaticScene,
     Walls,
     actor_boxes,
-    box_corners,
     head_boxes,
     head_states,
     near_tile,
@@ -67,9 +68,7 @@ MIN_LIT_LAMP_PX = 3.0
 _LAMP_STATES = np.array(list(LAMP_OFFSETS_M), dtype=np.int64)  # (3,) drawing order
 _LAMP_DZ = np.array(list(LAMP_OFFSETS_M.values()))  # (3,) [m] above the head centre
 _LAMP_LIT_RGB = np.array([LAMP_LIT[s] for s in LAMP_OFFSETS_M], dtype=np.float64)  # (3, 3)
-# Box faces as corner indices of :func:`sensors.scene.box_corners`.
-BOX_FACES = np.array([[1, 2, 6, 5], [0, 3, 7, 4], [2, 3, 7, 6], [0, 1, 5, 4],
-                      [4, 5, 6, 7], [0, 1, 2, 3]])
+_LAMP_DARK_RGB = np.array(LAMP_DARK, dtype=np.float64)
 
 
 def camera_pose(snapshot: Snapshot, config: CameraConfig) -> tuple[FloatArray, float]:
@@ -205,91 +204,36 @@ def _shade(rgb: FloatArray, normal: FloatArray) -> FloatArray:
     return rgb * lum[..., None]
 
 
-def _box_faces(boxes: Boxes, view: _View):
-    """Visible faces of boxes: quads (F, 4, 3), rgb (F, 3), key (F,) painter's depth."""
-    cam = view.cam
-    near = view.sees(boxes.centre, np.hypot(boxes.size[:, 0], boxes.size[:, 1]) / 2.0)
-    if not np.any(near):
-        return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
-    b = boxes.take(near)
-    corners = box_corners(b)
-    c, s = np.cos(b.yaw), np.sin(b.yaw)
-    normals = np.zeros((len(c), 6, 3))  # front, back, left, right, top, bottom
-    normals[:, 0, 0], normals[:, 0, 1] = c, s
-    normals[:, 1, 0], normals[:, 1, 1] = -c, -s
-    normals[:, 2, 0], normals[:, 2, 1] = -s, c
-    normals[:, 3, 0], normals[:, 3, 1] = s, -c
-    normals[:, 4, 2], normals[:, 5, 2] = 1.0, -1.0
-    quads = corners[:, BOX_FACES]  # (N, 6, 4, 3)
-    centres = quads.mean(axis=2)
-    box, face = np.nonzero(np.einsum("nfk,nfk->nf", normals, cam - centres) > 1e-9)
-    rgb = _shade(b.rgb[box], normals[box, face])  # visible faces only
-    dist = np.hypot(*(b.centre - cam[:2]).T)
-    group_dist = np.full(int(b.group.max()) + 1, np.inf)
-    np.minimum.at(group_dist, b.group, dist)  # one depth per object: its parts stay together
-    key = (group_dist[b.group] - 1e-3 * b.order)[box]
-    return quads[box, face], rgb, key
+def _box_faces(boxes: Boxes, view: _View) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Visible faces of boxes: quads (F, 4, 3), rgb (F, 3), key (F,) painter's depth (the
+    object's nearest distance: a box group's parts stay together)."""
+    c, s = math.cos(view.yaw), math.sin(view.yaw)
+    return camera_kernels.box_faces(boxes.centre, boxes.yaw, boxes.size, boxes.z0, boxes.rgb,
+                                    boxes.group, boxes.order, view.cam, c, s, view.tan_half,
+                                    view.draw_m, view.level, SUN, AMBIENT, DIFFUSE)
 
 
-def _upright_quads(a: FloatArray, b: FloatArray, lo: FloatArray | float,
-                   hi: FloatArray | float) -> FloatArray:
-    """Vertical rectangles (N, 4, 3) [m] with corners (a, lo), (b, lo), (b, hi), (a, hi):
-    a, b (N, 2) ground points, lo, hi (N,) or scalar heights; one allocation."""
-    q = np.empty((len(a), 4, 3))
-    q[:, 0, :2] = a
-    q[:, 1, :2] = b
-    q[:, 2, :2] = b
-    q[:, 3, :2] = a
-    q[:, 0:2, 2] = np.asarray(lo, dtype=np.float64).reshape(-1, 1)
-    q[:, 2:4, 2] = np.asarray(hi, dtype=np.float64).reshape(-1, 1)
-    return q
-
-
-def _wall_faces(walls: Walls, view: _View):
+def _wall_faces(walls: Walls, view: _View) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Visible wall pieces: quads (F, 4, 3), rgb (F, 3), key (F,)."""
-    cam = view.cam
-    mid, normal = walls.mid, walls.normal
-    to_cam = cam[:2] - mid
-    keep = view.sees(mid, walls.half_len) & \
-        (to_cam[:, 0] * normal[:, 0] + to_cam[:, 1] * normal[:, 1] > 1e-9)
-    seen = walls.take(keep)
-    rel = to_cam.take(np.flatnonzero(keep), axis=0)
-    dist = np.hypot(rel[:, 0], rel[:, 1])
-    quads = _upright_quads(seen.p0, seen.p1, 0.0, seen.height)
-    n3 = np.zeros((len(seen.height), 3))
-    n3[:, :2] = seen.normal
-    return quads, _shade(seen.rgb, n3), dist
+    c, s = math.cos(view.yaw), math.sin(view.yaw)
+    return camera_kernels.wall_faces(walls.p0, walls.p1, walls.height, walls.rgb, walls.mid,
+                                     walls.normal, walls.half_len, view.cam, c, s,
+                                     view.tan_half, view.draw_m, view.level, SUN, AMBIENT,
+                                     DIFFUSE)
 
 
-def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View):
+def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View
+                ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Lamp squares on the front faces of signal heads that face the camera."""
-    cam = view.cam
     heads = scene.heads
     if len(heads.yaw) == 0:
         return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
-    facing = np.stack([np.cos(heads.yaw), np.sin(heads.yaw)], 1)
-    to_cam = cam[:2] - heads.position[:, :2]
-    dist = np.linalg.norm(to_cam, axis=1)
-    keep = view.sees(heads.position[:, :2], np.ones(len(dist))) & \
-        (np.einsum("nk,nk->n", facing, to_cam) > 0.0)
-    if not np.any(keep):
-        return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
-    states = head_states(heads, snapshot.signal_state)[keep]
-    pos, fwd, dist = heads.position[keep], facing[keep], dist[keep]
-    k = len(dist)
-    lit = (states[None, :] == _LAMP_STATES[:, None]).reshape(-1)  # lamp-major (3 * K,)
-    glow = np.maximum(LAMP_SIDE_M, MIN_LIT_LAMP_PX * dist / view.focal_px)
-    half = np.where(lit, np.tile(glow, 3), LAMP_SIDE_M) / 2.0  # (3 * K,) [m]
-    dirs = np.tile(np.stack([-fwd[:, 1], fwd[:, 0]], 1), (3, 1)) * half[:, None]
-    front = np.tile(pos[:, :2] + fwd * (HEAD_SIZE_M[0] / 2.0 + 0.01), (3, 1))
-    z = (pos[:, 2][None, :] + _LAMP_DZ[:, None]).reshape(-1)
-    quads = _upright_quads(front - dirs, front + dirs, z - half, z + half)
-    rgb = np.where(lit[:, None], np.repeat(_LAMP_LIT_RGB, k, axis=0),
-                   np.array(LAMP_DARK, float))
-    # After the head box (its key is the centre distance); a lit lamp after the dark ones,
-    # so its glow is not cut by its neighbours.
-    key = np.tile(dist, 3) - np.where(lit, 0.6, 0.5)
-    return quads, rgb, key
+    c, s = math.cos(view.yaw), math.sin(view.yaw)
+    return camera_kernels.lamp_faces(
+        heads.position, heads.yaw, head_states(heads, snapshot.signal_state), view.cam, c, s,
+        view.tan_half, view.draw_m, view.level, view.focal_px, _LAMP_STATES, _LAMP_DZ,
+        _LAMP_LIT_RGB, _LAMP_DARK_RGB, LAMP_SIDE_M, MIN_LIT_LAMP_PX,
+        HEAD_SIZE_M[0] / 2.0 + 0.01)
 
 
 BRAKE_BIT = 8  # SUMO vehicle signal bit 3: brake light (Actors.signals)
@@ -297,78 +241,19 @@ BRAKE_RGB = (255, 35, 30)
 BRAKE_LAMP_M = (0.3, 0.18)  # width, height of one rear lamp
 
 
-def _brake_faces(actors: Actors, view: _View):
+def _brake_faces(actors: Actors, view: _View) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Lit rear lamps of braking vehicles whose rear faces the camera (two per vehicle),
     keyed just after the vehicle's own faces (same group depth as :func:`_box_faces`)."""
-    empty = np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
     if len(actors) == 0:
-        return empty
+        return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
     size = np.asarray(actors.size, dtype=np.float64)
     braking = ((np.asarray(actors.signals) & BRAKE_BIT) != 0) & \
         ~actors.of_kind(ActorKind.PEDESTRIAN) & np.all(size > 0.0, axis=1)
-    idx = np.flatnonzero(braking)
-    idx = idx[view.sees(actors.position[idx], np.hypot(size[idx, 0], size[idx, 1]) / 2.0)]
-    if len(idx) == 0:
-        return empty
-    pos, yaw, (length, width, height) = actors.position[idx], actors.yaw_rad[idx], size[idx].T
-    fwd = np.stack([np.cos(yaw), np.sin(yaw)], 1)
-    left = np.stack([-fwd[:, 1], fwd[:, 0]], 1)
-    rear = pos - fwd * (length / 2.0 + 0.02)[:, None]
-    show = np.einsum("nk,nk->n", view.cam[:2] - rear, -fwd) > 0.0
-    cabin = pos - fwd * (0.08 * length)[:, None]  # as sensors.scene.actor_boxes
-    key = np.minimum(np.hypot(*(pos - view.cam[:2]).T), np.hypot(*(cabin - view.cam[:2]).T))
-    zc = 0.55 * height * 0.7
-    hw, hh = BRAKE_LAMP_M[0] / 2.0, BRAKE_LAMP_M[1] / 2.0
-    offset = np.concatenate([width / 2.0 - 0.1 - hw, -(width / 2.0 - 0.1 - hw)])  # L, R
-    rear2, left2 = np.tile(rear, (2, 1)), np.tile(left, (2, 1))
-    c = rear2 + left2 * offset[:, None]
-    zc2 = np.tile(zc, 2)
-    q = _upright_quads(c - left2 * hw, c + left2 * hw, zc2 - hh, zc2 + hh)[np.tile(show, 2)]
-    k = np.tile(key - 2e-3, 2)[np.tile(show, 2)]
-    return q, np.tile(np.array(BRAKE_RGB, float), (len(q), 1)), k
-
-
-def _clip_near(poly: FloatArray, near: float) -> FloatArray:
-    """Sutherland-Hodgman clip of a camera-frame polygon (K, 3) to z >= near."""
-    out = []
-    for i in range(len(poly)):
-        a, b = poly[i], poly[(i + 1) % len(poly)]
-        if a[2] >= near:
-            out.append(a)
-        if (a[2] >= near) != (b[2] >= near):
-            t = (near - a[2]) / (b[2] - a[2])
-            out.append(a + t * (b - a))
-    return np.array(out).reshape(-1, 3)
-
-
-def _project(quads: FloatArray, cam: FloatArray, yaw: float, config: CameraConfig
-             ) -> tuple[npt.NDArray[np.int64], list[npt.NDArray[np.int32]]]:
-    """Quads (F, 4, 3) world -> face indices (P,) and their int32 fixed-point pixel
-    polygons (P entries, (K, 2) each) of the faces that reach the image; faces crossing
-    the near plane are clipped."""
-    pc = (quads - cam) @ world_to_camera_matrix(yaw, math.radians(config.pitch_deg)).T
-    f = config.focal_px
-    cu, cv = config.principal_px
-    near = config.near_m
-    front = np.all(pc[..., 2] >= near, axis=1)
-    partly = ~front & np.any(pc[..., 2] >= near, axis=1)
-    z = np.where(front[:, None], pc[..., 2], 1.0)
-    uv = np.stack([cu + f * pc[..., 0] / z, cv + f * pc[..., 1] / z], axis=-1)
-    n = config.output_px
-    lo, hi = uv.min(axis=1), uv.max(axis=1)
-    inside = front & np.all(hi >= -1.0, axis=1) & np.all(lo <= n, axis=1)
-    fixed = np.rint(np.clip(uv, -4 * n, 5 * n) * SUB).astype(np.int32)
-    index = np.flatnonzero(inside)
-    polys = list(fixed[index])  # (4, 2) views
-    extra = []
-    for i in np.flatnonzero(partly):
-        clipped = _clip_near(pc[i], near)
-        if len(clipped) >= 3:
-            p = np.stack([cu + f * clipped[:, 0] / clipped[:, 2],
-                          cv + f * clipped[:, 1] / clipped[:, 2]], axis=1)
-            polys.append(np.rint(np.clip(p, -4 * n, 5 * n) * SUB).astype(np.int32))
-            extra.append(int(i))
-    return np.concatenate([index, np.array(extra, dtype=np.int64)]), polys
+    c, s = math.cos(view.yaw), math.sin(view.yaw)
+    quads, key = camera_kernels.brake_faces(
+        np.asarray(actors.position, dtype=np.float64), np.asarray(actors.yaw_rad, np.float64),
+        size, braking, view.cam, c, s, view.tan_half, view.draw_m, view.level, *BRAKE_LAMP_M)
+    return quads, np.tile(np.array(BRAKE_RGB, float), (len(quads), 1)), key
 
 
 def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfig) -> UInt8Array:
@@ -380,21 +265,23 @@ def render_camera(snapshot: Snapshot, geometry: MapGeometry, config: CameraConfi
     img = _sky(config).copy()
     _ground(img, scene, cam, yaw, config)
     view = _View.of(cam, yaw, config)
-    props = scene.props_near(cam[:2], config.draw_distance_m)
-    props = props.take(view.sees(props.centre, np.hypot(props.size[:, 0], props.size[:, 1])))
-    boxes = Boxes.concat([actor_boxes(snapshot.actors, True, cam[:2], config.draw_distance_m),
-                          props, head_boxes(scene.heads)])
-    parts = [_box_faces(boxes, view),
-             _wall_faces(scene.walls_near(cam[:2], config.draw_distance_m), view),
-             _lamp_faces(scene, snapshot, view), _brake_faces(snapshot.actors, view)]
+    parts = [_box_faces(boxes, view) for boxes in (
+        actor_boxes(snapshot.actors, True, cam[:2], config.draw_distance_m),
+        scene.props_near(cam[:2], config.draw_distance_m), head_boxes(scene.heads))]
+    parts += [_wall_faces(scene.walls_near(cam[:2], config.draw_distance_m), view),
+              _lamp_faces(scene, snapshot, view), _brake_faces(snapshot.actors, view)]
     quads = np.concatenate([p[0] for p in parts])
     rgb = np.concatenate([p[1] for p in parts])
     key = np.concatenate([p[2] for p in parts])
-    index, polys = _project(quads, cam, yaw, config)
-    if not polys:
+    rot = world_to_camera_matrix(yaw, math.radians(config.pitch_deg))
+    index, verts, starts = camera_kernels.project(
+        quads, cam, rot, config.focal_px, *config.principal_px, config.near_m,
+        config.output_px, SUB)
+    if not len(index):
         return img
     order = np.argsort(-key[index], kind="stable")
     colours = np.clip(np.rint(rgb[index]), 0, 255).astype(np.int64).tolist()
+    bounds = starts.tolist()
     for k in order.tolist():
-        cv2.fillConvexPoly(img, polys[k], colours[k], cv2.LINE_8, SHIFT)
+        cv2.fillConvexPoly(img, verts[bounds[k]:bounds[k + 1]], colours[k], cv2.LINE_8, SHIFT)
     return img

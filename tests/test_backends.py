@@ -262,11 +262,12 @@ def _what_a_forked_route_process_has(queue) -> None:  # runs in the forked proce
     import threading
 
     from networks.registry import load_geometry
-    from sensors import lidar_kernels, scene
+    from sensors import camera_kernels, lidar_kernels, scene
 
     geometry = load_geometry("Town05")
     queue.put({"scene_cached": any(hit[0] is geometry for hit in scene._CACHE.values()),
                "loops_compiled": len(lidar_kernels.box_hits.signatures),
+               "camera_loops_compiled": len(camera_kernels.box_faces.signatures),
                "threads": threading.active_count()})
 
 
@@ -290,5 +291,7 @@ def test_route_processes_start_with_their_town_loaded_and_the_lidar_compiled() -
             os.environ.pop(ROUTE_TOWNS_ENV)
         else:
             os.environ[ROUTE_TOWNS_ENV] = before
-    # box_hits twice: for the actors' and props' arrays and for the signal heads' read-only ones
-    assert have == {"scene_cached": True, "loops_compiled": 2, "threads": 1}
+    # box_hits and box_faces twice: for the actors' and props' arrays and for the signal
+    # heads' read-only ones
+    assert have == {"scene_cached": True, "loops_compiled": 2, "camera_loops_compiled": 2,
+                    "threads": 1}

@@ -33,7 +33,7 @@ from networks.errors import SumodriveError
 from networks.registry import load_geometry, town_net_path
 from networks.routing.road_graph import road_graph
 from pipeline.backends import ROUTE_TOWNS_ENV
-from sensors import lidar_kernels
+from sensors import camera_kernels, lidar_kernels
 from sensors.scene import static_scene
 
 log = logging.getLogger(__name__)
@@ -53,4 +53,5 @@ def load_towns(towns: str) -> None:
 
 
 lidar_kernels.warm_up()
+camera_kernels.warm_up()
 load_towns(os.environ.get(ROUTE_TOWNS_ENV, ""))
