@@ -38,7 +38,7 @@ import numpy.typing as npt
 
 from networks.geometry import MapGeometry
 from sensors import lidar_kernels
-from sensors.config import LidarConfig
+from sensors.config import BevConfig, LidarConfig
 from sensors.errors import NoEgoError
 from sensors.lidar_kernels import EPS
 from sensors.raster import GroundClass
@@ -310,6 +310,27 @@ def combine_sweeps(sweeps: list[LidarSweep]) -> npt.NDArray[np.float32]:
     return np.concatenate(out)
 
 
+def sweeps_bev_counts(sweeps: list[LidarSweep], config: BevConfig) -> npt.NDArray[np.uint8]:
+    """BEV counts (2, H, W) uint8 of the sweeps' points in the ego frame of the last one:
+    ``lidar_bev_counts(combine_sweeps(sweeps), config)`` to the bit, without building the
+    combined cloud."""
+    counts = np.zeros((2, config.pixels, config.pixels), np.int64)
+    if sweeps:
+        last = sweeps[-1]
+        cl, sl = math.cos(last.ego_yaw_rad), math.sin(last.ego_yaw_rad)
+        for sw in sweeps:
+            dyaw = sw.ego_yaw_rad - last.ego_yaw_rad
+            dx, dy = sw.ego_xy[0] - last.ego_xy[0], sw.ego_xy[1] - last.ego_xy[1]
+            lidar_kernels.bev_count(
+                counts, sw.points, math.cos(dyaw), math.sin(dyaw), dx * cl + dy * sl,
+                -dx * sl + dy * cl, sw is not last,
+                np.float32(config.origin_x_m + config.ahead_m), np.float32(config.rows_per_m),
+                np.float32(config.side_m), np.float32(config.cols_per_m),
+                np.float32(config.height_threshold_m))
+    np.minimum(counts, config.clip_count, out=counts)
+    return counts.astype(np.uint8)
+
+
 class Lidar:
     """Stateful helper for a rollout: one :func:`lidar_sweep` per tick (phase = tick mod
     ticks_per_revolution) and :meth:`points` = the last full revolution, combined."""
@@ -338,3 +359,7 @@ class Lidar:
     def points(self) -> npt.NDArray[np.float32]:
         """The last ticks_per_revolution sweeps in the latest ego frame (N, 4)."""
         return combine_sweeps(list(self._sweeps))
+
+    def bev_counts(self, config: BevConfig) -> npt.NDArray[np.uint8]:
+        """BEV counts (2, H, W) uint8 of :meth:`points`, without building them."""
+        return sweeps_bev_counts(list(self._sweeps), config)

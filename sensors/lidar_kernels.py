@@ -1,4 +1,5 @@
-"""The LiDAR's inner loops, compiled by numba: nearest hits of ground, walls and boxes.
+"""The LiDAR's inner loops, compiled by numba: nearest hits of ground, walls and boxes,
+and the BEV histogram of a revolution's sweeps.
 
 :mod:`sensors.lidar` finds the objects near the sensor; these loops cull them, compute
 what is constant per object, then visit each object's band of columns and channels and
@@ -210,6 +211,27 @@ def _slab_axis(o: float, d: float, lo: float, hi: float) -> tuple[float, float]:
     return min(t1, t2), max(t1, t2)
 
 
+@_jit
+def bev_count(counts, points, c, s, off_x, off_y, moved, far_edge, rows_per_m, side_m,
+              cols_per_m, threshold) -> None:
+    """Add one sweep's points (N, >= 3) float32 to the BEV counts (2, H, W): cell row
+    (far_edge - x) * rows_per_m, column (side_m - y) * cols_per_m in float32, channel 1
+    above ``threshold``. ``moved``: the points first go into the last sweep's ego frame
+    (rotation (c, s), then offset (off_x, off_y)) in float64 and back to float32, as
+    :func:`sensors.lidar.combine_sweeps` moves them."""
+    rows, cols = counts.shape[1], counts.shape[2]
+    for i in range(len(points)):
+        x, y = points[i, 0], points[i, 1]
+        if moved:
+            x64, y64 = np.float64(x), np.float64(y)
+            x = np.float32(x64 * c - y64 * s + off_x)
+            y = np.float32(x64 * s + y64 * c + off_y)
+        row = (far_edge - x) * rows_per_m
+        col = (side_m - y) * cols_per_m
+        if row >= 0 and row < rows and col >= 0 and col < cols:
+            counts[1 if points[i, 2] > threshold else 0, np.int64(row), np.int64(col)] += 1
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every loop for the argument types the LiDAR passes,
     on a one-ray scene: a process that forks workers calls it once, so that none of them
@@ -224,6 +246,9 @@ def warm_up() -> None:
     frozen = tuple(a.copy() for a in boxes)  # the town's signal heads: read-only arrays
     for a in frozen:
         a.flags.writeable = False
+    f32s = tuple(np.float32(v) for v in (1.0, 1.0, 1.0, 1.0, 0.5))
+    bev_count(np.zeros((2, 1, 1), np.int64), np.zeros((1, 4), np.float32), 1.0, 0.0, 0.0,
+              0.0, True, *f32s)
     for kind in (boxes, frozen):  # actors and props, signal heads
         box_hits(image, blocked, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f32, f32, f32, 0.0, 0.0, 2.5, 1.0,
                  np.inf, *kind)

@@ -26,9 +26,8 @@ from networks.geometry import MapGeometry
 from networks.routing.plan import DenseRoute, RoadOption, downsample_indices
 from sensors.bev import (
     bev_far_m,
+    bev_from_counts,
     bev_window_rad,
-    lidar_bev,
-    lidar_bev_counts,
     moving_reach_m,
     revolution_casts,
 )
@@ -36,7 +35,7 @@ from sensors.camera import render_camera
 from sensors.config import BevConfig, CameraConfig, LidarConfig
 from sensors.errors import NoEgoError
 from sensors.frame import SensorFrame, make_sensor_frame
-from sensors.lidar import Lidar, LidarSweep, combine_sweeps, lidar_sweep
+from sensors.lidar import Lidar, LidarSweep, combine_sweeps, lidar_sweep, sweeps_bev_counts
 from sumo_bridge.snapshot import (
     ACTOR_REACH_M,
     EGO_TICK_MOTION_M,
@@ -94,6 +93,20 @@ class SensorRig:
         later = self.lidar_config.ticks_per_revolution - 1
         return moving_reach_m(self.bev_config, self.lidar_config, later * EGO_TICK_MOTION_M)
 
+    def _revolution(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
+                    rng: np.random.Generator, windows: tuple[float | None, float | None],
+                    reaches: tuple[float | None, float | None]) -> list[LidarSweep]:
+        """The previous tick's half sweep and this tick's (see :meth:`lidar_points`)."""
+        sweeps = []
+        for snap, window, reach in zip((previous, snapshot), windows, reaches, strict=True):
+            if snap.ego is None:
+                raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
+            pts = lidar_sweep(snap, geometry, self.lidar_config, rng, phase=snap.tick,
+                              window_rad=window, reach_m=reach)
+            sweeps.append(LidarSweep(pts, np.asarray(snap.ego.position, float),
+                                     float(snap.ego.yaw_rad), snap.tick))
+        return sweeps
+
     def lidar_points(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
                      rng: np.random.Generator,
                      windows: tuple[float | None, float | None] = (None, None),
@@ -103,15 +116,8 @@ class SensorRig:
         this tick's ego frame, and this tick's half; ``windows`` (previous, this) cast only
         the rays that far either side of ahead and ``reaches`` keep only the points that
         near the sensor (see ``lidar_sweep``; None: all)."""
-        sweeps = []
-        for snap, window, reach in zip((previous, snapshot), windows, reaches, strict=True):
-            if snap.ego is None:
-                raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
-            pts = lidar_sweep(snap, geometry, self.lidar_config, rng, phase=snap.tick,
-                              window_rad=window, reach_m=reach)
-            sweeps.append(LidarSweep(pts, np.asarray(snap.ego.position, float),
-                                     float(snap.ego.yaw_rad), snap.tick))
-        return combine_sweeps(sweeps)
+        return combine_sweeps(self._revolution(previous, snapshot, geometry, rng, windows,
+                                               reaches))
 
     def lidar_counts(self, previous: Snapshot, snapshot: Snapshot, geometry: MapGeometry,
                      rng: np.random.Generator) -> npt.NDArray[np.uint8]:
@@ -120,8 +126,8 @@ class SensorRig:
             raise NoEgoError("the snapshot has no ego vehicle to mount the LiDAR on")
         windows, reaches = revolution_casts(self.bev_config, self.lidar_config, previous.ego,
                                             snapshot.ego)
-        points = self.lidar_points(previous, snapshot, geometry, rng, windows, reaches)
-        return lidar_bev_counts(points, self.bev_config)
+        return sweeps_bev_counts(self._revolution(previous, snapshot, geometry, rng, windows,
+                                                  reaches), self.bev_config)
 
 
 def _always(tick: int) -> bool:
@@ -190,7 +196,8 @@ class RouteSensorSource:
         if self._camera is None or self._reads_camera(self._calls):
             self._camera = self.rig.camera(snapshot, self.geometry)
         if self._bev is None or self._reads_lidar(self._calls):
-            self._bev = lidar_bev(self._lidar.points(), self.rig.bev_config)
+            self._bev = bev_from_counts(self._lidar.bev_counts(self.rig.bev_config),
+                                        self.rig.bev_config)
         self._calls += 1
         return make_sensor_frame(snapshot, self.geometry, camera=self.rig.camera_config,
                                  bev=self.rig.bev_config, target_point=target,

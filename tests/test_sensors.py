@@ -164,6 +164,16 @@ def test_halves_cover_front_and_back_and_combine_in_the_latest_frame() -> None:
     combined = combine_sweeps([prev, cur])
     np.testing.assert_allclose(combined[: len(first), 0], first[:, 0] - 1.0, atol=1e-5)
     np.testing.assert_array_equal(combined[len(first):], second)
+    # The histogram of the revolution without the combined cloud is the same to the bit,
+    # also when the ego turned between the halves.
+    from sensors.lidar import sweeps_bev_counts
+
+    turned = LidarSweep(second, np.array([1.2, 0.3]), 0.35, 1)
+    counts = sweeps_bev_counts([prev, turned], BevConfig())
+    assert counts.sum() > 1000
+    np.testing.assert_array_equal(counts,
+                                  lidar_bev_counts(combine_sweeps([prev, turned]), BevConfig()))
+    assert not np.array_equal(counts, sweeps_bev_counts([prev, cur], BevConfig()))
 
 
 def test_traffic_light_head_shows_the_signal_colour() -> None:
