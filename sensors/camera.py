@@ -168,12 +168,15 @@ def _ground(img: UInt8Array, scene: StaticScene, cam: FloatArray, yaw: float,
 
 @dataclass(frozen=True, slots=True)
 class _View:
-    """The camera for culling: position cam (3,) [m], yaw [rad], tan of the half
-    horizontal field of view of the output, draw distance [m], focal length [output px];
-    a tilted camera (``level`` False) culls by distance only."""
+    """The camera for culling (sensors.camera_kernels.sees): position cam (3,) [m], yaw
+    [rad] and its cosine and sine, tan of the half horizontal field of view of the output,
+    draw distance [m], focal length [output px]; a tilted camera (``level`` False) culls by
+    distance only."""
 
     cam: FloatArray
     yaw: float
+    cos_yaw: float
+    sin_yaw: float
     tan_half: float
     draw_m: float
     focal_px: float
@@ -183,43 +186,25 @@ class _View:
     def of(cam: FloatArray, yaw: float, config: CameraConfig) -> _View:
         cu = config.principal_px[0]
         half = max(cu + 0.5, config.output_px - 0.5 - cu) / config.focal_px
-        return _View(cam, yaw, half, config.draw_distance_m, config.focal_px,
-                     not config.pitch_deg)
-
-    def sees(self, centre: FloatArray, radius: FloatArray) -> npt.NDArray[np.bool_]:
-        """Which objects (centres (N, 2), bounding radii (N,) [m]) may be in view."""
-        rel = centre - self.cam[:2]
-        if not self.level:
-            return np.hypot(rel[:, 0], rel[:, 1]) < self.draw_m + radius
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        z = rel[:, 0] * c + rel[:, 1] * s
-        x = rel[:, 0] * s - rel[:, 1] * c
-        return ((z > -radius) & (np.abs(x) <= self.tan_half * z + radius * (1.0 + self.tan_half))
-                & (np.hypot(rel[:, 0], rel[:, 1]) < self.draw_m + radius))
-
-
-def _shade(rgb: FloatArray, normal: FloatArray) -> FloatArray:
-    """Lambert shading of colours (..., 3) by unit normals (..., 3)."""
-    lum = AMBIENT + DIFFUSE * np.clip(normal @ SUN, 0.0, 1.0)
-    return rgb * lum[..., None]
+        return _View(cam, yaw, math.cos(yaw), math.sin(yaw), half, config.draw_distance_m,
+                     config.focal_px, not config.pitch_deg)
 
 
 def _box_faces(boxes: Boxes, view: _View) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Visible faces of boxes: quads (F, 4, 3), rgb (F, 3), key (F,) painter's depth (the
     object's nearest distance: a box group's parts stay together)."""
-    c, s = math.cos(view.yaw), math.sin(view.yaw)
     return camera_kernels.box_faces(boxes.centre, boxes.yaw, boxes.size, boxes.z0, boxes.rgb,
-                                    boxes.group, boxes.order, view.cam, c, s, view.tan_half,
-                                    view.draw_m, view.level, SUN, AMBIENT, DIFFUSE)
+                                    boxes.group, boxes.order, view.cam, view.cos_yaw,
+                                    view.sin_yaw, view.tan_half, view.draw_m, view.level, SUN,
+                                    AMBIENT, DIFFUSE)
 
 
 def _wall_faces(walls: Walls, view: _View) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Visible wall pieces: quads (F, 4, 3), rgb (F, 3), key (F,)."""
-    c, s = math.cos(view.yaw), math.sin(view.yaw)
     return camera_kernels.wall_faces(walls.p0, walls.p1, walls.height, walls.rgb, walls.mid,
-                                     walls.normal, walls.half_len, view.cam, c, s,
-                                     view.tan_half, view.draw_m, view.level, SUN, AMBIENT,
-                                     DIFFUSE)
+                                     walls.normal, walls.half_len, view.cam, view.cos_yaw,
+                                     view.sin_yaw, view.tan_half, view.draw_m, view.level, SUN,
+                                     AMBIENT, DIFFUSE)
 
 
 def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View
@@ -228,11 +213,10 @@ def _lamp_faces(scene: StaticScene, snapshot: Snapshot, view: _View
     heads = scene.heads
     if len(heads.yaw) == 0:
         return np.zeros((0, 4, 3)), np.zeros((0, 3)), np.zeros(0)
-    c, s = math.cos(view.yaw), math.sin(view.yaw)
     return camera_kernels.lamp_faces(
-        heads.position, heads.yaw, head_states(heads, snapshot.signal_state), view.cam, c, s,
-        view.tan_half, view.draw_m, view.level, view.focal_px, _LAMP_STATES, _LAMP_DZ,
-        _LAMP_LIT_RGB, _LAMP_DARK_RGB, LAMP_SIDE_M, MIN_LIT_LAMP_PX,
+        heads.position, heads.yaw, head_states(heads, snapshot.signal_state), view.cam,
+        view.cos_yaw, view.sin_yaw, view.tan_half, view.draw_m, view.level, view.focal_px,
+        _LAMP_STATES, _LAMP_DZ, _LAMP_LIT_RGB, _LAMP_DARK_RGB, LAMP_SIDE_M, MIN_LIT_LAMP_PX,
         HEAD_SIZE_M[0] / 2.0 + 0.01)
 
 
@@ -249,10 +233,10 @@ def _brake_faces(actors: Actors, view: _View) -> tuple[FloatArray, FloatArray, F
     size = np.asarray(actors.size, dtype=np.float64)
     braking = ((np.asarray(actors.signals) & BRAKE_BIT) != 0) & \
         ~actors.of_kind(ActorKind.PEDESTRIAN) & np.all(size > 0.0, axis=1)
-    c, s = math.cos(view.yaw), math.sin(view.yaw)
     quads, key = camera_kernels.brake_faces(
         np.asarray(actors.position, dtype=np.float64), np.asarray(actors.yaw_rad, np.float64),
-        size, braking, view.cam, c, s, view.tan_half, view.draw_m, view.level, *BRAKE_LAMP_M)
+        size, braking, view.cam, view.cos_yaw, view.sin_yaw, view.tan_half, view.draw_m,
+        view.level, *BRAKE_LAMP_M)
     return quads, np.tile(np.array(BRAKE_RGB, float), (len(quads), 1)), key
 
 

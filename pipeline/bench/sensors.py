@@ -185,7 +185,7 @@ def _report(where: str, snaps: list[Snapshot], geometry: MapGeometry, build_s: f
     print(f"together: {total:.2f} ms per tick = {1e3 / total:.0f} frames/s on one core "
           f"({verdict} the {TARGET_MS:.0f} ms target; CARLA + TransFuser: 5-10 frames/s)")
     print("stages (ms): " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()))
-    print("bound: not pixels (the ground warp is one cv2 call) but the count of numpy calls "
-          "(~40 per sensor on 1e3-3e4-element arrays, a few us each) and, in the camera, one "
-          "cv2.fillConvexPoly per visible face (~150); the LiDAR's per-ray work is the ground "
-          "lookup and the point assembly over ~30 000 rays")
+    print("bound: the per-face and per-object work runs in compiled loops; what is left is "
+          "the camera's ground warp (two cv2 calls), one cv2.fillConvexPoly per visible face "
+          "(~150) and the actors' boxes, and the LiDAR's dropout draws and point assembly in "
+          "numpy over ~30 000 rays")
