@@ -189,7 +189,7 @@ def _walls(rays: _Rays, geometry: MapGeometry, image: FloatArray) -> FloatArray:
     """Min building-wall hits into the range image (C, E) in place. Returns per column the
     horizontal distance (C,) [m] beyond which a wall blocks every channel (inf: none)."""
     walls = static_scene(geometry).walls_near(rays.origin[:2], rays.far_m)
-    ch, (ox, oy, oz) = rays.channels, (float(v) for v in rays.origin)
+    ch, (ox, oy, oz) = rays.channels, rays.origin.tolist()
     return lidar_kernels.wall_hits(
         image, rays.cos_az, rays.sin_az, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step,
         ch.top, ch.delta, ch.inv_cos, ox, oy, oz, rays.far_m, math.tan(ch.elev[0]), walls.p0,
@@ -201,7 +201,7 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray,
     """Min box hits (3D slab test) into the range image (C, E) in place, of the boxes with
     their centre nearer than ``centre_m`` [m] to the sensor; boxes behind a column's
     blocking wall (``blocked`` (C,) [m]) are skipped."""
-    ox, oy, oz = (float(v) for v in rays.origin)
+    ox, oy, oz = rays.origin.tolist()
     dx, dy, dz = rays.directions
     lidar_kernels.box_hits(image, blocked, rays.k0, rays.k1, rays.cols, rays.yaw, rays.step,
                            rays.channels.top, rays.channels.delta, dx, dy, dz, ox, oy, oz,
