@@ -217,6 +217,7 @@ def wall_faces(p0, p1, height, rgb, mid, normal, half_len, cam, cos_yaw, sin_yaw
                 and to_x * normal[w, 0] + to_y * normal[w, 1] > FACING_EPS):
             continue
         _upright(quads, n, p0[w, 0], p0[w, 1], p1[w, 0], p1[w, 1], 0.0, height[w])
+        # the normal's z is 0; its product is kept so that the sum is numpy's normal @ sun
         light = (normal[w, 0] * sun[0] + normal[w, 1] * sun[1]) + 0.0 * sun[2]
         lum = ambient + diffuse * min(max(light, 0.0), 1.0)
         for channel in range(3):
@@ -238,6 +239,7 @@ def lamp_faces(position, head_yaw, states, cam, cos_yaw, sin_yaw, tan_half, draw
     k = len(head_yaw)
     kept = np.empty(k, np.int64)
     dist = np.empty(k)
+    facing = np.empty((k, 2))  # the unit vector the kept heads' lamps face
     n_kept = 0
     for h in range(k):
         fx, fy = math.cos(head_yaw[h]), math.sin(head_yaw[h])
@@ -247,6 +249,7 @@ def lamp_faces(position, head_yaw, states, cam, cos_yaw, sin_yaw, tan_half, draw
             continue
         kept[n_kept] = h
         dist[n_kept] = math.sqrt(to_x * to_x + to_y * to_y)
+        facing[n_kept, 0], facing[n_kept, 1] = fx, fy
         n_kept += 1
     lamps = len(lamp_states)
     quads = np.empty((lamps * n_kept, 4, 3))
@@ -256,7 +259,7 @@ def lamp_faces(position, head_yaw, states, cam, cos_yaw, sin_yaw, tan_half, draw
     for lamp in range(lamps):
         for j in range(n_kept):
             h = kept[j]
-            fx, fy = math.cos(head_yaw[h]), math.sin(head_yaw[h])
+            fx, fy = facing[j, 0], facing[j, 1]
             lit = states[h] == lamp_states[lamp]
             half = (max(side_m, min_lit_px * dist[j] / focal) if lit else side_m) / 2.0
             dir_x, dir_y = -fy * half, fx * half
@@ -280,6 +283,7 @@ def brake_faces(position, yaw, size, braking, cam, cos_yaw, sin_yaw, tan_half, d
     faces (the nearer of its centre and its cabin, as sensors.scene.actor_boxes)."""
     shown = np.empty(len(yaw), np.int64)
     keys = np.empty(len(yaw))
+    rear = np.empty((len(yaw), 4))  # the shown vehicles' rear centre (x, y) and heading
     n_shown = 0
     for i in range(len(yaw)):
         if not (braking[i] and sees(position[i, 0] - cam[0], position[i, 1] - cam[1],
@@ -296,6 +300,8 @@ def brake_faces(position, yaw, size, braking, cam, cos_yaw, sin_yaw, tan_half, d
         keys[n_shown] = min(math.hypot(position[i, 0] - cam[0], position[i, 1] - cam[1]),
                             math.hypot(cabin_x - cam[0], cabin_y - cam[1])) - 2e-3
         shown[n_shown] = i
+        rear[n_shown, 0], rear[n_shown, 1], rear[n_shown, 2], rear[n_shown, 3] = (
+            rear_x, rear_y, fx, fy)
         n_shown += 1
     quads = np.empty((2 * n_shown, 4, 3))
     hw, hh = lamp_w / 2.0, lamp_h / 2.0
@@ -303,10 +309,7 @@ def brake_faces(position, yaw, size, braking, cam, cos_yaw, sin_yaw, tan_half, d
     for side in (1.0, -1.0):  # left, right
         for j in range(n_shown):
             i = shown[j]
-            fx, fy = math.cos(yaw[i]), math.sin(yaw[i])
-            left_x, left_y = -fy, fx
-            rear_x = position[i, 0] - fx * (size[i, 0] / 2.0 + 0.02)
-            rear_y = position[i, 1] - fy * (size[i, 0] / 2.0 + 0.02)
+            rear_x, rear_y, left_x, left_y = rear[j, 0], rear[j, 1], -rear[j, 3], rear[j, 2]
             offset = side * (size[i, 1] / 2.0 - 0.1 - hw)
             c_x, c_y = rear_x + left_x * offset, rear_y + left_y * offset
             zc = 0.55 * size[i, 2] * 0.7
@@ -317,7 +320,7 @@ def brake_faces(position, yaw, size, braking, cam, cos_yaw, sin_yaw, tan_half, d
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) both loops for the argument types the camera
+    """Compile (or load from the cache) every loop for the argument types the camera
     passes (box arrays writable, as the actors' and props', or read-only, as the signal
     heads'), so that a process that forks workers spares each of them the compile."""
     boxes = (np.zeros((1, 2)), np.zeros(1), np.ones((1, 3)), np.zeros(1), np.zeros((1, 3)),

@@ -108,6 +108,7 @@ def wall_hits(image, cos_az, sin_az, k0, k1, cols, yaw, step, top, delta, inv_co
     blocked = np.full(n_col, np.inf)
     kept = np.empty(len(height), np.int64)
     a_lo, a_hi = np.empty(len(height)), np.empty(len(height))
+    edge = np.empty((len(height), 2))  # p1 - p0 of the kept pieces
     n_kept = 0
     for m in range(len(height)):
         to_x, to_y = ox - mid[m, 0], oy - mid[m, 1]
@@ -116,17 +117,20 @@ def wall_hits(image, cos_az, sin_az, k0, k1, cols, yaw, step, top, delta, inv_co
             continue
         ex, ey = p1[m, 0] - p0[m, 0], p1[m, 1] - p0[m, 1]
         a0 = math.atan2(p0[m, 1] - oy, p0[m, 0] - ox)
+        # the far end as p0 + (p1 - p0), which can differ from p1 in the last bit: the
+        # column bands are those the numpy culling gave
         end_x, end_y = p0[m, 0] + ex, p0[m, 1] + ey
         span = (math.atan2(end_y - oy, end_x - ox) - a0 + np.pi) % (2 * np.pi) - np.pi
         kept[n_kept] = m
         a_lo[n_kept], a_hi[n_kept] = a0 + _neg_part(span), a0 + _pos_part(span)
+        edge[n_kept, 0], edge[n_kept, 1] = ex, ey
         n_kept += 1
     for second in (False, True):
         for i in range(n_kept):
             m = kept[i]
             first, last = _column_bounds(a_lo[i], a_hi[i], yaw, step)
             w0x, w0y = p0[m, 0] - ox, p0[m, 1] - oy
-            wex, wey = p1[m, 0] - p0[m, 0], p1[m, 1] - p0[m, 1]
+            wex, wey = edge[i, 0], edge[i, 1]
             for k in range(first, last + 1):
                 col = k % cols - k0
                 if col < 0 or col >= k1 - k0:
