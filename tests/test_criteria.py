@@ -190,22 +190,49 @@ def _crossing_vehicle(t: float, t_hit: float) -> Actors:
                    4.5, 1.8))
 
 
-def test_moving_vehicle_contacts_count_once_within_5_s_and_again_after():
+def test_collisions_count_as_scenario_runners_collision_test_counts_them():
     geo, route = make_geometry(), make_route()
+    # a standing ego hit at 2 s, 4 s and 10 s by one car: once (every later contact is
+    # within 3 m of the counted spot)
     parked_ego = [ego(40.0, speed=0.0)] * 241  # 12 s standing on x = 40
-    outcome, _ = run(geo, route, parked_ego, actor_fn=lambda t: _crossing_vehicle(t, 2.0))
-    assert kinds(outcome) == [InfractionKind.COLLISION_VEHICLE]
 
-    def twice(t: float) -> Actors:  # crosses at t = 2 s, comes back through at 4 s and 10 s
+    def thrice(t: float) -> Actors:
         return _crossing_vehicle(t, 2.0 if t < 3.0 else 4.0 if t < 7.0 else 10.0)
 
-    outcome, _ = run(geo, route, parked_ego, actor_fn=twice)
-    times = [e.time_s for e in outcome.events]
-    assert kinds(outcome) == [InfractionKind.COLLISION_VEHICLE] * 2
-    assert times[1] > 9.0  # the 4 s pass is within 5 s of the 2 s contact: not counted
+    outcome, _ = run(geo, route, parked_ego, actor_fn=thrice)
+    assert kinds(outcome) == [InfractionKind.COLLISION_VEHICLE]
     missing, _ = run(geo, route, parked_ego, actor_fn=lambda t: actors(
         ("veh7", ActorKind.VEHICLE, 40.0, 30.0, 0.0, 4.5, 1.8)))
     assert kinds(missing) == []
+    # a moving ego (2 m/s): the car last hit is not counted again within 5 s of being
+    # counted, even 4 m on; another car there is; the first car again after 5 s is
+    moving = [ego(30.0 + 2.0 * i * SIM_STEP_S, speed=2.0) for i in range(241)]
+
+    def beside(*hits: tuple[str, float]):
+        def fn(t: float) -> Actors:
+            return actors(*((name, ActorKind.VEHICLE, 30.0 + 2.0 * t, LANE_Y + 1.5, 0.0, 4.5,
+                             1.8) for name, at in hits if at <= t < at + 0.5))
+        return fn
+
+    outcome, _ = run(geo, route, moving, actor_fn=beside(("veh7", 2.0), ("veh7", 4.0),
+                                                         ("veh7", 8.0)))
+    assert [round(e.time_s) for e in outcome.events] == [2, 8]
+    outcome, _ = run(geo, route, moving, actor_fn=beside(("veh7", 2.0), ("veh8", 4.0)))
+    assert [(e.other_id, round(e.time_s)) for e in outcome.events] == [("veh7", 2),
+                                                                       ("veh8", 4)]
+    # two cars touching the ego on the same tick: one collision
+    outcome, _ = run(geo, route, moving, actor_fn=beside(("veh7", 2.0), ("veh8", 2.0)))
+    assert len(outcome.events) == 1
+
+
+def test_scraping_along_a_building_counts_again_every_3_m():
+    geo, route = make_geometry(building=True), make_route()
+    # the building's south wall is y = 15, x = 45..55; the ego's left side 0.1 m into it
+    along = [ego(x, 15.0 - EGO_WIDTH / 2 + 0.1, 0.0, 5.0) for x in np.arange(35.0, 65.0, 0.25)]
+    outcome, _ = run(geo, route, along)
+    assert static_hits(outcome) == ["building:0"] * 5  # contact over x = 42.75 .. 57.25
+    xs = [e.position[0] for e in outcome.events if e.kind is InfractionKind.COLLISION_STATIC]
+    assert min(np.diff(xs)) > 3.0
 
 
 def test_building_and_prop_are_static_collisions():
@@ -257,6 +284,13 @@ def test_a_red_light_counts_by_the_tail_once_per_light():
     late, _ = run(geo, route, drive(80.0, 120.0),
                   signal_fn=lambda t: [GREEN if t < front_at_line + 0.2 else RED])
     assert kinds(late) == [InfractionKind.RED_LIGHT]
+    # standing across the line (the tail segment over it) when the light turns red:
+    # counted, as the Leaderboard tests the segment on every red tick; with the whole
+    # segment past the line: not
+    for centre_x, expected in ((STOP_X + 2.5, [InfractionKind.RED_LIGHT]), (STOP_X + 3.5, [])):
+        states = drive(80.0, centre_x) + [ego(centre_x, speed=0.0)] * 100
+        turned = run(geo, route, states, signal_fn=lambda t: [GREEN if t < 9.0 else RED])[0]
+        assert kinds(turned) == expected, centre_x
     # two lanes of one approach, driven 0.4 m off the boundary between them: one light
     # (the lines span 0.4 lane widths either side of each centre; full-width lines with
     # slack counted both lanes)
@@ -378,8 +412,24 @@ def test_driving_parallel_16_m_off_the_route_for_over_30_percent_is_a_deviation(
     outcome, reasons = run(geo, route, states)
     deviation = [e for e in outcome.events if e.kind is InfractionKind.ROUTE_DEVIATION]
     assert reasons[0] == "route_deviation"
-    assert deviation[0].position[0] == pytest.approx(31.0)  # the 31st metre driven away
+    # the ego at x has passed the route point at x - 1: the 31st metre of progress made away
+    assert deviation[0].position[0] == pytest.approx(32.0)
     assert deviation[0].distance_m == pytest.approx(16.0)
+
+
+def test_progress_goes_on_beside_the_route_and_the_ego_can_come_back():
+    """Leaderboard 1.0 counts a route point as passed by the along-route test alone: an ego
+    12 m to the side for 30 m (three lanes over) keeps making progress, and once back on
+    the route it is not a deviation (12 m is under 15 m)."""
+    geo, route = make_geometry(), make_route()
+    states = (drive(0.0, 80.0, speed=10.0) + drive(80.0, 110.0, speed=10.0, y=LANE_Y + 12.0)
+              + drive(110.0, 200.0, speed=10.0))
+    outcome, reasons = run(geo, route, states)
+    assert InfractionKind.ROUTE_DEVIATION not in kinds(outcome)
+    assert reasons == ["completed"]
+    assert outcome.progress_pct == 100.0
+    aside, _ = run(geo, route, drive(0.0, 60.0, speed=10.0, y=LANE_Y + 10.5))
+    assert aside.progress_pct == pytest.approx(29.5, abs=0.6)  # progress made 10.5 m aside
 
 
 def test_route_timeout_after_0_8_s_per_metre_plus_5_s():
@@ -398,7 +448,10 @@ def test_route_completion_is_the_share_of_the_route_driven_and_100_near_the_end(
     half, reasons = run(geo, route, drive(0.0, 100.0, speed=10.0))
     assert half.progress_pct == pytest.approx(50.0, abs=0.6)
     assert reasons == []
-    full, reasons = run(geo, route, drive(0.0, 191.0, speed=10.0))
-    assert full.progress_pct == 100.0  # within 10 m of the end
+    short, reasons = run(geo, route, drive(0.0, 192.0, speed=10.0))
+    assert short.progress_pct == pytest.approx(95.5, abs=0.6)  # 8 m short: not over 99 %
+    assert reasons == []
+    full, reasons = run(geo, route, drive(0.0, 199.5, speed=10.0))
+    assert full.progress_pct == 100.0  # over 99 % and within 10 m of the end
     assert reasons == ["completed"]
     assert kinds(full) == []

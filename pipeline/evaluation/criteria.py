@@ -42,7 +42,9 @@ from sumo_bridge.snapshot import (
 
 FloatArray = npt.NDArray[np.float64]
 
-COLLISION_REPEAT_S = 5.0  # scenario_runner CollisionTest MAX_ID_TIME: same actor within 5 s = once
+COLLISION_REPEAT_S = 5.0  # scenario_runner CollisionTest MAX_ID_TIME: the last actor hit
+COLLISION_NEAR_M = 3.0  # CollisionTest MIN_AREA_OF_COLLISION: no new one this near a spot
+COLLISION_FORGET_M = 5.0  # CollisionTest MAX_AREA_OF_COLLISION: spots farther are forgotten
 STOP_SPEED_MPS = 0.1  # scenario_runner RunningStopTest SPEED_THRESHOLD
 OUTSIDE_LANE_MARGIN_M = 1.3  # Leaderboard 1.0 OutsideRouteLanesTest ALLOWED_OUT_DISTANCE
 WRONG_WAY_MIN_DEG = 150.0  # Leaderboard 1.0: against the lane = yaw difference 150..210 deg
@@ -54,6 +56,7 @@ BLOCKED_SPEED_MPS = 0.1  # Leaderboard 1.0 ActorSpeedAboveThresholdTest speed_th
 TIMEOUT_S_PER_M = 0.8  # Leaderboard 1.0 SECONDS_GIVEN_PER_METERS
 TIMEOUT_EXTRA_S = 5.0  # Leaderboard 1.0 INITIAL_SECONDS_DELAY
 COMPLETION_RADIUS_M = 10.0  # Leaderboard 1.0 RouteCompletionTest DISTANCE_THRESHOLD
+COMPLETION_PCT = 99.0  # Leaderboard 1.0 RouteCompletionTest: completed above 99 %
 PROGRESS_WINDOW_M = 10.0  # how far ahead along the route one tick may advance progress
 ROUTE_SEARCH_BACK_M, ROUTE_SEARCH_AHEAD_M = 10.0, 50.0  # route window for deviation distance
 STOP_LINE_MARGIN_M = 0.5  # lateral slack when matching a crossing point to a stop line
@@ -214,56 +217,29 @@ class Criterion:
         return ()
 
 
-class _ContactCriterion(Criterion):
-    """Counts each contact once: an element touching the ego fires an event unless it already
-    touched it within the last COLLISION_REPEAT_S (a lasting contact keeps refreshing that
-    time, so pushing against a wall for 10 s is one collision)."""
+class Collisions(Criterion):
+    """scenario_runner's CollisionTest, one for every kind of element the ego touches (the
+    Leaderboard runs one for all of them): each tick's contacts count in the order
+    pedestrians, vehicles (and bicycles, which CARLA counts as vehicles), static elements,
+    except
 
-    kind: InfractionKind
+    - a contact with the element last counted, until COLLISION_REPEAT_S after it was
+      counted (a lasting contact does not renew that time);
+    - any contact while the ego is within COLLISION_NEAR_M of the spot of a counted one;
+      spots are forgotten once the ego is farther than COLLISION_FORGET_M from them.
+
+    So pushing against a car for 10 s is one collision, and so are two cars hit at one
+    spot; scraping along a wall counts again every 3 m. The map's own static elements
+    (buildings and props, CARLA's actor id 0) are never the "element last counted"; a
+    scenario's static actor is."""
+
     needs_contacts = True
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         super().__init__(geometry, route)
-        self._last_contact_s: dict[str, float] = {}
-
-    def contacts(self, tick: EgoTick) -> list[str]:
-        raise NotImplementedError
-
-    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
-        now = tick.snapshot.time_s
-        events = []
-        for other in self.contacts(tick):
-            last = self._last_contact_s.get(other)
-            if last is None or now - last > COLLISION_REPEAT_S:
-                events.append(tick.event(self.kind, f"{self.kind.value} with {other}",
-                                         other_id=other))
-            self._last_contact_s[other] = now
-        return tuple(events)
-
-
-class PedestrianCollision(_ContactCriterion):
-    kind = InfractionKind.COLLISION_PEDESTRIAN
-
-    def contacts(self, tick: EgoTick) -> list[str]:
-        return touching_of_kind(tick, (ActorKind.PEDESTRIAN,))
-
-
-class VehicleCollision(_ContactCriterion):
-    """Vehicles and bicycles (CARLA counts both as vehicles)."""
-
-    kind = InfractionKind.COLLISION_VEHICLE
-
-    def contacts(self, tick: EgoTick) -> list[str]:
-        return touching_of_kind(tick, (ActorKind.VEHICLE, ActorKind.BICYCLE))
-
-
-class StaticCollision(_ContactCriterion):
-    """Buildings (footprint polygons), props (oriented boxes) and scenario STATIC actors."""
-
-    kind = InfractionKind.COLLISION_STATIC
-
-    def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
-        super().__init__(geometry, route)
+        self._spots: list[FloatArray] = []  # ego centres where collisions were counted
+        self._last_id: str | None = None
+        self._last_s = 0.0
         props = geometry.props
         self._prop_ids = [f"prop:{i}:{p.kind.name.lower()}" for i, p in enumerate(props)]
         self._prop_boxes = box_corners(
@@ -275,15 +251,21 @@ class StaticCollision(_ContactCriterion):
         self._buildings = tuple(np.asarray(b.outline, np.float64) for b in geometry.buildings)
         self._building_bounds = NearbyBounds(polygon_bounds(self._buildings))
 
-    def contacts(self, tick: EgoTick) -> list[str]:
-        hits = touching_of_kind(tick, (ActorKind.STATIC,))
+    def contacts(self, tick: EgoTick) -> list[tuple[InfractionKind, str, bool]]:
+        """(kind, id, whether it is the map's own) of everything touching the ego."""
+        found = [(InfractionKind.COLLISION_PEDESTRIAN, other, False)
+                 for other in touching_of_kind(tick, (ActorKind.PEDESTRIAN,))]
+        found += [(InfractionKind.COLLISION_VEHICLE, other, False)
+                  for other in touching_of_kind(tick, (ActorKind.VEHICLE, ActorKind.BICYCLE))]
+        found += [(InfractionKind.COLLISION_STATIC, other, False)
+                  for other in touching_of_kind(tick, (ActorKind.STATIC,))]
         footprint = tick.footprint
         lo, hi = footprint.min(axis=0), footprint.max(axis=0)
         for bounds, test in ((self._props, self._touches_prop),
                              (self._building_bounds, self._touches_building)):
-            hits += [name for name in (test(int(i), footprint)
-                                       for i in bounds.overlapping(lo, hi)) if name]
-        return hits
+            found += [(InfractionKind.COLLISION_STATIC, name, True) for name in
+                      (test(int(i), footprint) for i in bounds.overlapping(lo, hi)) if name]
+        return found
 
     def _touches_prop(self, i: int, footprint: FloatArray) -> str:
         return self._prop_ids[i] if boxes_overlap(footprint, self._prop_boxes[i:i + 1])[0] else ""
@@ -291,20 +273,44 @@ class StaticCollision(_ContactCriterion):
     def _touches_building(self, i: int, footprint: FloatArray) -> str:
         return f"building:{i}" if box_polygon_overlap(footprint, self._buildings[i]) else ""
 
+    def _near_a_spot(self, position: FloatArray, reach_m: float) -> list[bool]:
+        return [float(np.hypot(*(position - spot))) <= reach_m for spot in self._spots]
+
+    def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
+        now, position = tick.snapshot.time_s, tick.position
+        events = []
+        for kind, other, of_map in self.contacts(tick):
+            if other == self._last_id or any(self._near_a_spot(position, COLLISION_NEAR_M)):
+                continue
+            events.append(tick.event(kind, f"{kind.value} with {other}", other_id=other))
+            self._spots.append(position.copy())
+            self._last_s = now
+            if not of_map:
+                self._last_id = other
+        # as CollisionTest.update, after the tick's contacts: forget far spots, the old id
+        self._spots = [spot for spot, near in zip(
+            self._spots, self._near_a_spot(position, COLLISION_FORGET_M), strict=True) if near]
+        if self._last_id is not None and now - self._last_s > COLLISION_REPEAT_S:
+            self._last_id = None
+        return tuple(events)
+
 
 class RedLight(Criterion):
-    """Leaderboard 1.0's RunningRedLightTest: a point 0.8 half-lengths behind the ego's
-    centre (the near end of its tail segment) crosses the stop line of a lane whose light
-    is red. The line spans 0.4 lane widths either side of the lane's centre, so the tail
-    lies in that lane. A light is an approach: the signalised lanes of one incoming edge
-    into one traffic light. It counts once however many of its lanes the tail crosses,
-    and, as the Leaderboard's ``_last_red_light_id``, not again until another light has
-    been run.
+    """Leaderboard 1.0's RunningRedLightTest: on a tick its light is red, the ego's tail
+    segment, from 0.8 half-lengths behind its centre back to 1 m behind its rear bumper,
+    lies across the stop line of the lane (heading its way). So a car whose back is still
+    over the line when the light turns red has run it, and one whose tail is past the
+    line has not. The line spans 0.4 lane widths either side of the lane's centre, so the
+    tail lies in that lane. A light is an approach: the signalised lanes of one incoming
+    edge into one traffic light. It counts once however many of its lanes the tail
+    crosses, and, as the Leaderboard's ``_last_red_light_id``, not again until another
+    light has been run.
 
     Of the links leaving the crossed lane, the one the route takes decides (else the one
     whose internal lane the ego is on; else red only if all of them are red)."""
 
     TAIL_FRACTION = 0.8  # of the half length behind the centre (tail_close_pt)
+    TAIL_BEYOND_M = 1.0  # behind the rear bumper (tail_far_pt)
     LINE_HALF_WIDTH = 0.4  # of the lane width either side of its centre
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
@@ -328,7 +334,6 @@ class RedLight(Criterion):
         dirs = np.array([lane_end_direction(lanes[k]) for k in by_lane])
         self._lines = StopLines(np.array(lines).reshape(-1, 2, 2), dirs.reshape(-1, 2), 0.0)
         self._route_lanes = frozenset(route.lane_ids)
-        self._prev_tail: FloatArray | None = None
         self._last_light: tuple[str, str] | None = None
 
     def _is_red(self, links: npt.NDArray[np.int64], tick: EgoTick) -> bool:
@@ -340,17 +345,19 @@ class RedLight(Criterion):
                 return bool(chosen[0] == LightState.RED)
         return bool(np.all(state == LightState.RED))
 
-    def _tail(self, ego: EgoState) -> FloatArray:
-        back = self.TAIL_FRACTION * 0.5 * ego.length_m
-        return np.array([float(ego.position[0]) - back * math.cos(ego.yaw_rad),
-                         float(ego.position[1]) - back * math.sin(ego.yaw_rad)])
+    def _tail(self, ego: EgoState) -> tuple[FloatArray, FloatArray]:
+        """The tail segment's far (behind) and near ends (2,) [m]."""
+        half = 0.5 * ego.length_m
+        heading = np.array([math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)])
+        centre = np.asarray(ego.position[:2], np.float64)
+        return (centre - (half + self.TAIL_BEYOND_M) * heading,
+                centre - self.TAIL_FRACTION * half * heading)
 
     def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
-        tail, prev = self._tail(tick.ego), self._prev_tail
-        self._prev_tail = tail
-        if prev is None or len(self._lines) == 0:
+        if len(self._lines) == 0:
             return ()
-        for i in self._lines.crossed(prev, tail):
+        far, near = self._tail(tick.ego)
+        for i in self._lines.crossed(far, near):  # the segment lies across the line
             light = self._light[i]
             if light != self._last_light and self._is_red(self._links[i], tick):
                 self._last_light = light
@@ -469,17 +476,21 @@ def lane_index(geometry: MapGeometry) -> LaneIndex:
 
 
 class RouteDeviation(Criterion):
-    """Ends the route at >= 30 m from it, or once more than 30 % of the route length has been
-    driven more than 15 m away from it."""
+    """Ends the route at >= 30 m from it, or once the route progress made more than 15 m away
+    from it exceeds 30 % of the route length (Leaderboard 1.0's InRouteTest adds the route
+    distance its index advances while the ego is that far away)."""
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         super().__init__(geometry, route)
         self.away_m = 0.0
+        self._index = 0
 
     def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
         d = tick.route_distance_m
+        s_m = self.route.s_m
         if d > ROUTE_DEVIATION_MIN_M:
-            self.away_m += tick.step_m
+            self.away_m += float(s_m[tick.route_index] - s_m[self._index])
+        self._index = tick.route_index
         too_long = self.away_m > ROUTE_DEVIATION_MAX_SHARE * self.route.length_m
         if d >= ROUTE_DEVIATION_MAX_M or too_long:
             return (tick.event(InfractionKind.ROUTE_DEVIATION,
@@ -528,7 +539,7 @@ class RouteTimeout(Criterion):
 
 
 ALL_CRITERIA: tuple[type[Criterion], ...] = (
-    PedestrianCollision, VehicleCollision, StaticCollision, RedLight, StopSign, OutsideLanes,
+    Collisions, RedLight, StopSign, OutsideLanes,
     RouteDeviation, AgentBlocked, RouteTimeout,
 )
 # The criteria whose events end a route (TERMINAL_KINDS): a monitor with only these ends

@@ -20,6 +20,7 @@ from networks.geometry import MapGeometry
 from networks.routing.plan import DenseRoute
 from pipeline.evaluation.criteria import (
     ALL_CRITERIA,
+    COMPLETION_PCT,
     COMPLETION_RADIUS_M,
     PROGRESS_WINDOW_M,
     ROUTE_SEARCH_AHEAD_M,
@@ -46,7 +47,9 @@ _NO_CONTACTS = np.zeros(0, np.int64)  # touching, for monitors without contact c
 class RouteProgress:
     """Tracks how far along the dense route the ego has come (Leaderboard 1.0
     RouteCompletionTest: a route point counts as passed once the ego is beyond it along the
-    route direction; only points within PROGRESS_WINDOW_M ahead are examined each tick)."""
+    route direction, however far to the side it is; only points within PROGRESS_WINDOW_M
+    ahead are examined each tick). The route is completed, as there, once progress is over
+    COMPLETION_PCT % with the ego within COMPLETION_RADIUS_M of the route's end."""
 
     def __init__(self, route: DenseRoute) -> None:
         self._points = np.asarray(route.points, np.float64)
@@ -69,15 +72,14 @@ class RouteProgress:
         """Advance with the ego centre (2,) [m]; returns the distance from the route [m]."""
         i = self.index
         rel = position - self._points[i:self._ahead_end[i]]
-        d2 = rel[:, 0] ** 2 + rel[:, 1] ** 2
         along = rel[:, 0] * self._dir[i:self._ahead_end[i], 0] + rel[:, 1] * self._dir[
             i:self._ahead_end[i], 1]
-        passed = np.flatnonzero((along > 0.0) & (d2 < COMPLETION_RADIUS_M ** 2))
+        passed = np.flatnonzero(along > 0.0)
         if len(passed):
             i = self.index = i + int(passed[-1])
         window = self._points[self._near_lo[i]:self._near_hi[i]] - position
         distance = math.sqrt(float((window[:, 0] ** 2 + window[:, 1] ** 2).min()))
-        if (self._s[i] >= self.length_m - COMPLETION_RADIUS_M and math.hypot(
+        if (100.0 * self._s[i] > COMPLETION_PCT * self.length_m and math.hypot(
                 self._end[0] - position[0], self._end[1] - position[1]) < COMPLETION_RADIUS_M):
             self.completed = True
         return distance
