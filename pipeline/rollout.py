@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -70,6 +70,7 @@ class RolloutResult:
     wall_s: float
     extra: dict[str, float] = field(default_factory=dict)
     scenarios: tuple[dict[str, Any], ...] = ()  # a scenario file's triggers on the route
+    crash: BaseException | None = None  # what the agent raised mid-drive (run_route's stop_on)
 
 
 class SensorSource(Protocol):
@@ -261,15 +262,23 @@ def run_route(
     observers: Sequence[TickObserver] = (),
     sensor_source_factory: Callable[[DenseRoute, MapGeometry], SensorSource] | None = None,
     fcd_path: str | None = None,
+    stop_on: tuple[type[BaseException], ...] = (),
 ) -> RolloutResult:
     """Drive ``agent`` along ``route`` in a new session seeded with ``seed`` (``fcd_path``:
-    also write SUMO's trace of every actor there)."""
+    also write SUMO's trace of every actor there). An exception of a ``stop_on`` type that
+    the agent raises while driving ends the drive there: the result carries it as
+    ``crash``, and the observers have seen every tick before it."""
     rollout = Rollout(route, seed, config, observers, agent=agent,
                       sensor_source_factory=sensor_source_factory, fcd_path=fcd_path)
+    crash = None
     with rollout:
-        while not rollout.done:
-            rollout.step(agent.act(rollout.observation))
-    return rollout.result()
+        try:
+            while not rollout.done:
+                rollout.step(agent.act(rollout.observation))
+        except stop_on as exc:
+            crash = exc
+    result = rollout.result()
+    return result if crash is None else replace(result, crash=crash)
 
 
 def snapshot_interest(readers: Sequence[object]) -> Interest | None:

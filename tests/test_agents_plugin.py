@@ -93,16 +93,43 @@ def test_an_exception_inside_an_agent_fails_its_route_not_the_batch(routes: Path
         "        self.ticks = 0\n\n"
         "    def act(self, observation):\n"
         "        self.ticks += 1\n"
-        "        if self.ticks > 30:\n"
+        "        if self.ticks > 200:\n"
         "            raise KeyError('lost my map')\n"
         "        return Control(throttle=0.3)\n")
     done = _evaluate("--agent", f"{path}:Crashes", "--routes", str(routes), "--workers", "2",
                      "--out", str(tmp_path / "eval"))
-    assert done.returncode == 2  # every route failed: the summary says so in one line
-    assert "all 2 evaluated routes failed" in done.stderr and "Traceback" not in done.stderr
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "2 whose agent crashed mid-drive" in done.stdout
     records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
     assert [r["status"] for r in records] == ["failed_agent", "failed_agent"]
     assert all("KeyError" in r["error"] and "lost my map" in r["error"] for r in records)
+    # as the Leaderboard scores an "Agent crashed" route: with the progress made by then
+    assert all(r["end_reason"] == "agent_crashed" and r["ticks"] == 200 for r in records)
+    assert all(r["progress_pct"] > 0.0 for r in records)
+    summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert summary["failed_runs"]["count"] == 2
+    assert summary["route_completion"] == pytest.approx(
+        sum(r["progress_pct"] for r in records) / 2)
+
+
+@pytest.mark.sumo
+def test_an_agent_that_cannot_be_set_up_drives_nothing(routes: Path, tmp_path: Path) -> None:
+    path = tmp_path / "unready.py"
+    path.write_text(
+        "class Unready:\n"
+        "    privileged, needs_sensors = True, False\n\n"
+        "    def reset(self, route, rng):\n"
+        "        raise OSError('no weights')\n\n"
+        "    def act(self, observation):\n"
+        "        raise AssertionError('never driven')\n")
+    done = _evaluate("--agent", f"{path}:Unready", "--routes", str(routes), "--workers", "1",
+                     "--out", str(tmp_path / "eval"))
+    assert done.returncode == 2  # no route drove: the summary says so in one line
+    assert "all 2 evaluated routes failed" in done.stderr and "Traceback" not in done.stderr
+    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
+    assert [r["status"] for r in records] == ["failed_agent", "failed_agent"]
+    assert all("no weights" in r["error"] and "progress_pct" not in r for r in records)
 
 
 def test_the_readme_rollout_steps_a_real_route(tmp_path: Path) -> None:

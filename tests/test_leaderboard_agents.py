@@ -14,7 +14,6 @@ import pytest
 
 from networks.frames import carla_to_gps, yaw_to_compass
 from networks.routing.planner import plan_route
-from pipeline.errors import PipelineError
 from pipeline.evaluation.batch import evaluate_routes
 from pipeline.leaderboard.sensors import Mount, SensorSpecError, SensorSuite, _to_sensor_frame
 from pipeline.rollout import Rollout
@@ -239,11 +238,14 @@ def test_an_exception_in_run_step_fails_its_route_and_names_it(tmp_path):
     agent.write_text(BROKEN)
     routes = tmp_path / "routes.xml"
     write_routes(routes, generate_routes("Town05", "short", 1, 2))
-    with pytest.raises(PipelineError, match="all 1 evaluated routes failed"):
-        evaluate_routes(f"leaderboard:{agent}", routes, out=tmp_path / "eval",
-                        rollout_config=_quiet(max_time_s=2.0))
+    # its first run_step raises: as the Leaderboard's "Agent crashed", the route is scored
+    # with what it had, nothing
+    summary = evaluate_routes(f"leaderboard:{agent}", routes, out=tmp_path / "eval",
+                              rollout_config=_quiet(max_time_s=2.0))
+    assert summary["failed_runs"]["by_status"] == {"failed_agent": 1}
+    assert summary["driving_score"] == summary["route_completion"] == 0.0
     record = json.loads(next((tmp_path / "eval" / "records").glob("*.json")).read_text())
-    assert record["status"] == "failed_agent"
+    assert record["status"] == "failed_agent" and record["end_reason"] == "agent_crashed"
     assert record["error"].endswith("Broken.run_step raised ZeroDivisionError: division by zero")
 
 

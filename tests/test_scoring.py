@@ -68,6 +68,20 @@ def test_a_failed_run_counts_as_zero():
         RouteTally("d", 0, 100.0, 50.0, failure="failed_agent")
 
 
+def test_an_agent_that_crashed_mid_drive_keeps_what_it_had():
+    """Leaderboard 1.0 scores an "Agent crashed" route from its criteria so far: 60 %
+    progress and one vehicle collision give DS 36, and the run still counts as failed."""
+    ok = RouteTally("a", 0, 300.0, 100.0)
+    crashed = RouteTally("b", 0, 300.0, 60.0, counts={K.COLLISION_VEHICLE: 1},
+                         failure="failed_agent", drove=True)
+    assert score_route(crashed).driving_score == pytest.approx(36.0)
+    g = summarize([ok, crashed])
+    assert g["driving_score"] == pytest.approx(68.0)
+    assert g["route_completion"] == pytest.approx(80.0)
+    assert g["failed_runs"] == 1.0
+    assert g["km_driven"] == pytest.approx(0.48)
+
+
 def test_global_scores_are_means_over_routes_not_products_of_means():
     a = RouteTally("a", 0, 400.0, 100.0, counts={K.RED_LIGHT: 1})  # DS 70
     b = RouteTally("b", 0, 600.0, 50.0)  # DS 50

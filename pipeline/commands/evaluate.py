@@ -106,7 +106,7 @@ def _scenario_fields(args: argparse.Namespace) -> tuple[str, str | None]:
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from pipeline.evaluation.batch import evaluate_routes, rescore
+    from pipeline.evaluation.batch import END_AGENT_CRASHED, evaluate_routes, rescore
     from pipeline.rollout import RolloutConfig
 
     if args.rescore:
@@ -130,7 +130,10 @@ def _run(args: argparse.Namespace) -> int:
     print(summary["table"])
     failed = summary["routes_failed"]
     failures = summary["failed_runs"]["count"]
-    counted = f" ({failures} failed, each counted as DS 0)" if failures else ""
+    crashed = sum(row.get("end_reason") == END_AGENT_CRASHED for row in summary["routes"])
+    counted = (f" ({failures} failed, each counted as DS 0"
+               + (f"; {crashed} whose agent crashed mid-drive, as far as it got" if crashed else "")
+               + ")") if failures else ""
     print(f"{summary['routes_ok']} of {summary['routes_total']} route runs drove to an "
           f"end{counted}, {summary['km_driven']:.2f} km driven per seed; summary: "
           f"{args.out / 'summary.json'}")

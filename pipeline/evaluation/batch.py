@@ -54,6 +54,7 @@ PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
 KEYPOINT_SNAP_M = 30.0
 TIMEOUT_SLACK_S = 1.0
 END_MAX_TIME = "max_time"  # the rollout's own time cap sits past the Leaderboard timeout
+END_AGENT_CRASHED = "agent_crashed"  # the agent raised mid-drive: scored as far as it got
 DEFAULT_BATCH = 8  # routes a worker drives side by side (checkpoint agents)
 
 
@@ -337,7 +338,7 @@ def run_task(task: EvalTask, agent: Any = None) -> str:
                        time.perf_counter() - started)
         return status
     write_json_atomic(Path(task.out) / "records" / f"{task.key}.json", record)
-    return "ok"
+    return str(record["status"])
 
 
 def write_failure(task: EvalTask, status: str, error: str, wall_s: float) -> None:
@@ -376,28 +377,38 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     if task.export_sumo:  # SUMO writes the trace of every actor as it drives
         shutil.rmtree(scene, ignore_errors=True)
         scene.mkdir(parents=True)
+    # an agent that raises mid-drive ends its route there, scored with what it had, as the
+    # Leaderboard's evaluator does ("Agent crashed"); one that fails its setup drives nothing
     result = run_route(route, agent, task.seed, rollout, observers,
                        sensor_source_factory=_sensor_factory(agent),
-                       fcd_path=str(scene / FCD_FILE) if task.export_sumo else None)
+                       fcd_path=str(scene / FCD_FILE) if task.export_sumo else None,
+                       stop_on=(AgentError,))
     outcome = monitor.outcome()
+    crash = result.crash
     out = Path(task.out)
     geometry = load_geometry(task.spec.town)
     render_route_png(geometry, route, outcome, out / "routes" / f"{task.key}.png",
                      title=f"{task.spec.town} route {task.spec.route_id} seed {task.seed}: "
-                     f"{result.end_reason}")
+                     f"{END_AGENT_CRASHED if crash else result.end_reason}")
     if video is not None:
         video.close()
     if task.export_sumo:
         files = town_files(task.spec.town)
         export_scene(scene, files.net_path.resolve(),
                      files.poly_path.resolve() if files.poly_path else None, route, outcome)
+    if crash is not None:
+        log.error("route %s seed %d failed_agent mid-drive: %s", task.spec.route_id, task.seed,
+                  crash)
+    end_reason = END_AGENT_CRASHED if crash else outcome.end_reason or END_MAX_TIME
     return _base_record(task) | _blocked_by(agent, outcome) | {
-        "status": "ok", "error": None, "length_m": route.length_m,
+        "status": "failed_agent" if crash else "ok",
+        "error": f"{type(crash).__name__}: {crash}" if crash else None,
+        "length_m": route.length_m,
         "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),
         **({"detour": warning} if (warning := detour_warning(route)) else {}),
         "progress_pct": outcome.progress_pct, "outside_m": outcome.outside_m,
         # the monitor's reason; without one the rollout stopped at a configured max_time_s
-        "end_reason": outcome.end_reason or END_MAX_TIME, "ticks": result.ticks,
+        "end_reason": end_reason, "ticks": result.ticks,
         "sim_time_s": result.sim_time_s, "wall_s": result.wall_s,
         "traffic": {k: int(v) for k, v in sorted(result.extra.items())},
         **({"scenarios": list(result.scenarios)} if rollout.scenario_file else {}),

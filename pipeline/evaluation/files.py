@@ -83,20 +83,24 @@ def event_counts(record: Mapping[str, Any]) -> dict[InfractionKind, int]:
 
 def record_tally(record: Mapping[str, Any]) -> RouteTally:
     """What scoring needs of a record: its drive, or for a failed run (status other than
-    "ok") the failure, which scores RC 0 and DS 0. Records written before ``outside_m``
-    existed give it as ``outside_share`` of the route length."""
+    "ok") the failure, which scores RC 0 and DS 0 unless the run drove before it failed
+    (an agent that raised mid-drive: its record has the drive, scored as far as it got).
+    Records written before ``outside_m`` existed give it as ``outside_share`` of the route
+    length."""
     route_id, seed = str(record["route_id"]), int(record["seed"])
-    if record.get("status") != "ok":
+    failure = None if record.get("status") == "ok" else str(record.get("status") or "failed")
+    if failure is not None and any(key not in record for key in DRIVE_KEYS):
         return RouteTally(route_id=route_id, seed=seed,
                           length_m=float(record.get("length_m") or 0.0), progress_pct=0.0,
-                          failure=str(record.get("status") or "failed"))
+                          failure=failure)
     length_m = float(record["length_m"])
     outside_m = record.get("outside_m")
     if outside_m is None:
         outside_m = float(record["outside_share"]) * length_m
     return RouteTally(route_id=route_id, seed=seed, length_m=length_m,
                       progress_pct=min(100.0, float(record["progress_pct"])),
-                      outside_m=float(outside_m), counts=event_counts(record))
+                      outside_m=float(outside_m), counts=event_counts(record),
+                      failure=failure, drove=True)
 
 
 def route_row(record: Mapping[str, Any]) -> dict[str, Any]:
@@ -106,19 +110,20 @@ def route_row(record: Mapping[str, Any]) -> dict[str, Any]:
                                       "keypoint_offroad_m", "blocked_by", "detour")}
     score = score_route(record_tally(record))
     row |= {name: getattr(score, name) for name in SCORE_NAMES}
-    if record.get("status") == "ok":
+    if "events" in record:  # a drive, whole or ended by the agent's crash
         counts = event_counts(record)
         row |= {kind.value: counts.get(kind, 0) for kind in InfractionKind}
     return row
 
 
 def build_summary(run: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Global scores over every record, a failed run counting as DS 0 and RC 0 (mean over
-    routes per seed, then mean and std over seeds), plus the per-route rows and the failed
-    runs by status. PipelineError if every route failed."""
+    """Global scores over every record, a failed run counting as DS 0 and RC 0 or, where
+    its agent crashed mid-drive, with what it had (mean over routes per seed, then mean
+    and std over seeds), plus the per-route rows and the failed runs by status.
+    PipelineError if no route drove."""
     ok = [r for r in records if r.get("status") == "ok"]
     failed = [r for r in records if r.get("status") != "ok"]
-    if not ok:
+    if not any("events" in r for r in records):
         first = failed[0] if failed else {}
         raise PipelineError(f"all {len(records)} evaluated routes failed; first: route "
                             f"{first.get('route_id')}: {first.get('error')}")
@@ -139,7 +144,8 @@ def build_summary(run: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) 
     for r in failed:
         by_status[str(r["status"])] = by_status.get(str(r["status"]), 0) + 1
     summary["failed_runs"] = {"count": len(failed), "by_status": dict(sorted(by_status.items())),
-                              "scored_as": "DS 0, RC 0, IS 100"}
+                              "scored_as": "DS 0, RC 0, IS 100; an agent that crashed "
+                                            "mid-drive: as far as it got"}
     summary["per_km_definition"] = PER_KM_DEFINITION
     summary["mean"], summary["std"] = mean, std
     summary["per_seed"] = {str(k): v for k, v in stats["per_seed"].items()}

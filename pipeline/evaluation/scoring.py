@@ -4,9 +4,10 @@ Per route (``statistics_manager.py`` of the Leaderboard 1.0 branch): RC is the r
 progress [%]; IS is the product of one penalty factor per infraction, times
 (1 - p / 100) where p is the off-lane distance as a percentage of the route distance
 *completed* (scenario_runner's OutsideRouteLanesTest); DS = RC * IS. RC is not reduced by
-off-lane driving. A failed run (worker died, agent error, route that failed to plan)
-counts as RC 0 and DS 0, with IS 100 (no infraction was recorded), as the Leaderboard
-scores a crashed route with what it had.
+off-lane driving. A run that failed before it drove (worker died, agent that could not be
+set up, route that failed to plan) counts as RC 0 and DS 0, with IS 100 (no infraction
+was recorded); one whose agent raised mid-drive is scored with what it had by then, as
+the Leaderboard's evaluator scores an "Agent crashed" route. Both count as failed runs.
 
 Globally: each score the mean over ALL route runs, failed ones included (so the global DS
 is not global RC * global IS). Infractions per km are pooled: all events / all km driven,
@@ -56,9 +57,10 @@ PER_KM_DEFINITION = ("pooled: all events / all km driven, km = sum of route prog
 class RouteTally:
     """What scoring needs of one route run: length_m [m] of the planned route;
     progress_pct [%] route progress; outside_m [m] of route progress made outside the
-    route's lanes; counts of events per kind. ``failure`` names why a run produced no
-    drive (its status, e.g. "failed_worker_died"); such a run scores RC 0, DS 0, and its
-    length may be unknown (0)."""
+    route's lanes; counts of events per kind. ``failure`` names why a run failed (its
+    status, e.g. "failed_worker_died"). A failed run with no drive has no progress or
+    events and scores RC 0, DS 0, and its length may be unknown (0); one whose agent
+    crashed mid-drive (``drove``) keeps what it had by then."""
 
     route_id: str
     seed: int
@@ -67,9 +69,10 @@ class RouteTally:
     outside_m: float = 0.0
     counts: Mapping[InfractionKind, int] = field(default_factory=dict)
     failure: str | None = None
+    drove: bool = False  # whether a failed run drove before it failed
 
     def __post_init__(self) -> None:
-        if self.failure is not None:
+        if self.failure is not None and not self.drove:
             if self.progress_pct != 0.0 or self.outside_m != 0.0 or self.counts:
                 raise ValueError(f"route {self.route_id}: a failed run has no progress or events")
             return
