@@ -306,28 +306,49 @@ def test_a_red_light_counts_by_the_tail_once_per_light():
 
 
 def test_rolling_through_a_stop_sign_is_an_infraction_and_stopping_is_not():
-    geo, route = make_geometry(stop_sign=True), make_route(x_start=80.0)
-    outcome, _ = run(geo, route, drive(80.0, 120.0, speed=3.0))
+    geo, route = make_geometry(stop_sign=True), make_route(x_start=50.0)
+    outcome, _ = run(geo, route, drive(60.0, 120.0, speed=3.0))
     assert kinds(outcome) == [InfractionKind.STOP_SIGN]
     assert outcome.events[0].other_id == "J"
-    stop_x = STOP_X - EGO_LENGTH / 2 - 0.3  # bumper in the zone (x 90..100)
-    states = (drive(80.0, stop_x, 3.0) + [ego(stop_x, speed=0.05)] * 5
-              + drive(stop_x, 120.0, 3.0))
-    stopped, _ = run(geo, route, states)
-    assert kinds(stopped) == []
-    # a stop with the whole car short of the zone (front at x = 89.5, zone from 90) is no stop
-    early_x = 89.5 - EGO_LENGTH / 2
-    early = (drive(80.0, early_x, 3.0) + [ego(early_x, speed=0.0)] * 5
-             + drive(early_x, 120.0, 3.0))
-    assert kinds(run(geo, route, early)[0]) == [InfractionKind.STOP_SIGN]
-    # ... but with the front 0.5 m into the zone it counts
-    in_x = 90.5 - EGO_LENGTH / 2
-    in_zone = drive(80.0, in_x, 3.0) + [ego(in_x, speed=0.0)] * 5 + drive(in_x, 120.0, 3.0)
-    assert kinds(run(geo, route, in_zone)[0]) == []
+    # counted when the centre leaves the zone across the stop line (x = 100)
+    assert outcome.events[0].position[0] == pytest.approx(STOP_X, abs=0.16)
+
+    def stop_at(x: float, speed: float = 0.0):
+        return drive(60.0, x, 3.0) + [ego(x, speed=speed)] * 5 + drive(x, 120.0, 3.0)
+
+    assert kinds(run(geo, route, stop_at(STOP_X - EGO_LENGTH / 2 - 0.3))[0]) == []
+    # RunningStopTest: once the zone (x 90..100) is within 20 m ahead along the lane, a
+    # stop anywhere counts: 15 m short of the zone, as in a queue
+    assert kinds(run(geo, route, stop_at(75.0))[0]) == []
+    # ... but not with the zone farther ahead than that (the centre at 65: 25 m)
+    assert kinds(run(geo, route, stop_at(65.0))[0]) == [InfractionKind.STOP_SIGN]
     # slowing to 0.2 m/s is not a stop (threshold 0.1 m/s)
-    crawled = drive(80.0, stop_x, 3.0) + [ego(stop_x, speed=0.2)] * 5 + drive(stop_x, 120.0, 3.0)
-    outcome, _ = run(geo, route, crawled)
-    assert kinds(outcome) == [InfractionKind.STOP_SIGN]
+    crawled = stop_at(STOP_X - EGO_LENGTH / 2 - 0.3, speed=0.2)
+    assert kinds(run(geo, route, crawled)[0]) == [InfractionKind.STOP_SIGN]
+    # driving the other way (the westbound lane) past the eastbound stop: nothing
+    west = [ego(x, -LANE_Y, math.pi, 3.0, "-E0_0") for x in np.arange(120.0, 60.0, -0.15)]
+    assert InfractionKind.STOP_SIGN not in kinds(run(geo, route, west)[0])
+
+
+def test_the_stop_zone_is_seen_ahead_across_the_lane_before_it():
+    """A stop lane shorter than the zone and the 20 m look-ahead: the lane leading into
+    it carries the rest, so stopping there counts."""
+    from pipeline.evaluation.criteria_geometry import LaneChain
+
+    lead = _lane("A0_0", (0.0, 92.0), LANE_Y)
+    short = _lane("E0_0", (92.0, STOP_X), LANE_Y)
+    other = _lane("B0_0", (0.0, 50.0), LANE_Y + 20.0)
+    pieces = LaneChain((lead, short, other), 0.5).pieces_back(short, 24.0)
+    assert [lane.id for lane, _ in pieces] == ["E0_0", "A0_0"]
+    assert pieces[1][1][0, 0] == pytest.approx(76.0)  # 8 m on the short lane, 16 before it
+    geo = dataclasses.replace(make_geometry(stop_sign=True),
+                              lanes=(lead, short) + make_geometry().lanes[1:])
+    route = make_route(x_start=50.0)
+    states = drive(60.0, 80.0, 3.0) + [ego(80.0, speed=0.0)] * 5 + drive(80.0, 120.0, 3.0)
+    assert kinds(run(geo, route, states)[0]) == []
+    # the zone is x 90..100 here: ahead within 20 m from x = 70 on, across both lanes
+    states = drive(60.0, 66.0, 3.0) + [ego(66.0, speed=0.0)] * 5 + drive(66.0, 120.0, 3.0)
+    assert kinds(run(geo, route, states)[0]) == [InfractionKind.STOP_SIGN]
 
 
 # --- lanes, route, time -------------------------------------------------------------------

@@ -20,8 +20,10 @@ import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import MapGeometry
+from networks.polylines import band_polygon
 from networks.routing.plan import DenseRoute
 from pipeline.evaluation.criteria_geometry import (
+    LaneChain,
     LaneIndex,
     NearbyBounds,
     StopLines,
@@ -29,6 +31,7 @@ from pipeline.evaluation.criteria_geometry import (
     box_polygon_overlap,
     boxes_overlap,
     lane_end_direction,
+    point_in_polygon,
     polygon_bounds,
 )
 from sumo_bridge.snapshot import (
@@ -59,7 +62,8 @@ COMPLETION_RADIUS_M = 10.0  # Leaderboard 1.0 RouteCompletionTest DISTANCE_THRES
 COMPLETION_PCT = 99.0  # Leaderboard 1.0 RouteCompletionTest: completed above 99 %
 PROGRESS_WINDOW_M = 10.0  # how far ahead along the route one tick may advance progress
 ROUTE_SEARCH_BACK_M, ROUTE_SEARCH_AHEAD_M = 10.0, 50.0  # route window for deviation distance
-STOP_LINE_MARGIN_M = 0.5  # lateral slack when matching a crossing point to a stop line
+STOP_LOOKAHEAD_M = 20.0  # RunningStopTest: the 20 waypoints 1 m apart ahead of the ego
+LANE_JOIN_M = 0.5  # a lane ending this near another's start leads into it
 
 
 class InfractionKind(enum.StrEnum):
@@ -368,43 +372,78 @@ class RedLight(Criterion):
 
 
 class StopSign(Criterion):
-    """Crossing a stop line without having been below STOP_SPEED_MPS inside its zone (the
-    ego's footprint overlapping the zone polygon, as CARLA's trigger-volume test of the
-    ego's bounding box) since the last crossing."""
+    """scenario_runner's RunningStopTest, with a stop zone (the last STOP_ZONE_LENGTH_M of
+    its lane) as the stop's trigger volume. A stop becomes the ego's target once the ego,
+    heading its lane's way, is in the zone or has it within STOP_LOOKAHEAD_M ahead along
+    its lane (the lanes leading into it included); from then on any tick slower than
+    STOP_SPEED_MPS is the stop, wherever the ego is (in a queue 15 m back too). When the
+    zone is neither under the ego nor ahead within that reach any more (it drove past the
+    line, or changed lanes), the stop is an infraction if the ego's centre was in the zone
+    and it did not stop."""
 
     def __init__(self, geometry: MapGeometry, route: DenseRoute) -> None:
         super().__init__(geometry, route)
         lanes = {lane.id: lane for lane in geometry.lanes}
         self._zones = [z for z in geometry.stop_zones
                        if z.lane_id in lanes and len(lanes[z.lane_id].centreline) >= 2]
-        ends = np.array([z.stop_line for z in self._zones]).reshape(-1, 2, 2)
-        dirs = np.array([lane_end_direction(lanes[z.lane_id]) for z in self._zones])
-        self._lines = StopLines(ends, dirs.reshape(-1, 2), STOP_LINE_MARGIN_M)
-        self._bounds = polygon_bounds(tuple(np.asarray(z.polygon) for z in self._zones))
-        self._stopped = np.zeros(len(self._zones), dtype=bool)
+        chain = lane_chain(geometry)
+        self._zone_polygons = [np.asarray(z.polygon, np.float64) for z in self._zones]
+        # per zone: (centreline piece, its band polygon) of the ground it is ahead of: the
+        # zone's length (back from its stop line) and STOP_LOOKAHEAD_M before it
+        self._approach = []
+        for zone, polygon in zip(self._zones, self._zone_polygons, strict=True):
+            lane = lanes[zone.lane_id]
+            line_mid = np.asarray(zone.stop_line, np.float64).mean(axis=0)
+            length = float(np.max((line_mid - polygon) @ lane_end_direction(lane)))
+            self._approach.append([(line, band_polygon(line, piece_lane.width_m))
+                                   for piece_lane, line in chain.pieces_back(
+                                       lane, max(length, 0.0) + STOP_LOOKAHEAD_M)])
+        self._bounds = polygon_bounds(tuple(
+            np.concatenate([band for _, band in pieces]) for pieces in self._approach))
+        self._target: int | None = None
+        self._stopped = False
+        self._entered = False
+
+    def _ahead(self, i: int, tick: EgoTick, heading: bool) -> bool:
+        """Whether zone i is under the ego or ahead of it along its lane (with ``heading``:
+        only while the ego heads the lane's way, as the scan for a target asks)."""
+        position = tick.position
+        for line, band in self._approach[i]:
+            if point_in_polygon(position, band):
+                if not heading:
+                    return True
+                seg = np.diff(line, axis=0)
+                near = int(np.argmin(np.hypot(*(0.5 * (line[:-1] + line[1:]) - position).T)))
+                yaw = tick.ego.yaw_rad
+                if seg[near, 0] * math.cos(yaw) + seg[near, 1] * math.sin(yaw) > 0.0:
+                    return True
+        return False
 
     def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
         if not self._zones:
             return ()
-        if tick.ego.speed_mps < STOP_SPEED_MPS:
-            lo, hi = tick.footprint.min(axis=0), tick.footprint.max(axis=0)
+        i = self._target
+        if i is None:
+            x, y = float(tick.position[0]), float(tick.position[1])
             b = self._bounds
-            near = np.flatnonzero((b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0])
-                                  & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1]))
-            for i in near:
-                if box_polygon_overlap(tick.footprint, np.asarray(self._zones[i].polygon)):
-                    self._stopped[i] = True
-        if tick.prev_front is None:
+            for k in np.flatnonzero((b[:, 0] <= x) & (b[:, 2] >= x)
+                                    & (b[:, 1] <= y) & (b[:, 3] >= y)):
+                if self._ahead(int(k), tick, heading=True):
+                    self._target, self._stopped, self._entered = int(k), False, False
+                    break
             return ()
-        events = []
-        for i in self._lines.crossed(tick.prev_front, tick.front):
-            if not self._stopped[i]:
-                zone = self._zones[i]
-                events.append(tick.event(InfractionKind.STOP_SIGN,
-                                         f"ran the stop sign on {zone.lane_id}",
-                                         other_id=zone.junction_id))
-            self._stopped[i] = False
-        return tuple(events)
+        if tick.ego.speed_mps < STOP_SPEED_MPS:
+            self._stopped = True
+        if not self._entered and point_in_polygon(tick.position, self._zone_polygons[i]):
+            self._entered = True
+        if self._ahead(i, tick, heading=False):
+            return ()
+        self._target = None
+        if not self._entered or self._stopped:
+            return ()
+        zone = self._zones[i]
+        return (tick.event(InfractionKind.STOP_SIGN, f"ran the stop sign on {zone.lane_id}",
+                           other_id=zone.junction_id),)
 
 
 class OutsideLanes(Criterion):
@@ -465,6 +504,7 @@ class OutsideLanes(Criterion):
 
 
 _LANE_INDEX_CACHE: dict[str, LaneIndex] = {}
+_LANE_CHAIN_CACHE: dict[str, LaneChain] = {}
 
 
 def lane_index(geometry: MapGeometry) -> LaneIndex:
@@ -473,6 +513,14 @@ def lane_index(geometry: MapGeometry) -> LaneIndex:
     if key not in _LANE_INDEX_CACHE:
         _LANE_INDEX_CACHE[key] = LaneIndex(geometry.lanes, reach_m=OUTSIDE_LANE_MARGIN_M + 1.0)
     return _LANE_INDEX_CACHE[key]
+
+
+def lane_chain(geometry: MapGeometry) -> LaneChain:
+    """Which of the town's lanes lead into which, built once per process per net."""
+    key = f"{geometry.name}|{geometry.net_path}|{len(geometry.lanes)}"
+    if key not in _LANE_CHAIN_CACHE:
+        _LANE_CHAIN_CACHE[key] = LaneChain(geometry.lanes, LANE_JOIN_M)
+    return _LANE_CHAIN_CACHE[key]
 
 
 class RouteDeviation(Criterion):

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from networks.geometry import Lane
+from networks.polylines import cut_polyline, polyline_length
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -258,3 +260,44 @@ def lane_end_direction(lane: Lane) -> FloatArray:
     line = np.asarray(lane.centreline, dtype=np.float64)
     d = line[-1] - line[-2]
     return d / max(float(np.hypot(d[0], d[1])), _EPS)
+
+
+def point_in_polygon(point: FloatArray, polygon: FloatArray) -> bool:
+    """Whether point (2,) lies inside polygon (K, 2) (even-odd rule; a point on an edge may
+    fall either way)."""
+    x, y = float(point[0]), float(point[1])
+    xs, ys = polygon[:, 0], polygon[:, 1]
+    xn, yn = np.roll(xs, -1), np.roll(ys, -1)
+    spans = (ys > y) != (yn > y)
+    at = xs + (y - ys) * (xn - xs) / np.where(yn != ys, yn - ys, 1.0)
+    return bool(np.count_nonzero(spans & (x < at)) % 2)
+
+
+class LaneChain:
+    """Which lanes lead into which: a lane leads into another when its centreline ends
+    within ``join_m`` of where the other's begins."""
+
+    def __init__(self, lanes: Sequence[Lane], join_m: float) -> None:
+        self._lanes = [lane for lane in lanes if len(lane.centreline) >= 2]
+        self._ends = np.array([lane.centreline[-1] for lane in self._lanes],
+                              np.float64).reshape(-1, 2)
+        self._join_m = join_m
+
+    def into(self, lane: Lane) -> list[Lane]:
+        """The lanes leading into ``lane``."""
+        d = self._ends - np.asarray(lane.centreline[0], np.float64)
+        near = np.flatnonzero(d[:, 0] ** 2 + d[:, 1] ** 2 <= self._join_m ** 2)
+        return [self._lanes[i] for i in near if self._lanes[i].id != lane.id]
+
+    def pieces_back(self, lane: Lane, reach_m: float,
+                    depth: int = 8) -> list[tuple[Lane, FloatArray]]:
+        """Centreline pieces (M, 2), with their lanes, covering the last ``reach_m`` [m]
+        before the end of ``lane``: its own, and where it is shorter, those of the lanes
+        leading into it (``depth`` lanes back at most)."""
+        line = np.asarray(lane.centreline, np.float64)
+        length = polyline_length(line)
+        pieces = [(lane, cut_polyline(line, length - reach_m, length))]
+        if reach_m - length > 0.1 and depth > 0:
+            for other in self.into(lane):
+                pieces += self.pieces_back(other, reach_m - length, depth - 1)
+        return pieces
