@@ -149,11 +149,14 @@ def test_carla_long_routes_plan(number: str) -> None:
 @pytest.mark.parametrize("number", sorted(TOWNS))
 def test_carla_short_routes_need_carla_snapping(number: str) -> None:
     """TransFuser's short files keep the raw square corners (up to ~105 m off the road);
-    CARLA's get_waypoint projects them, and so does CARLA_SNAP_M."""
+    CARLA's get_waypoint projects them, and so do CARLA_SNAP_M and evaluation's limit."""
+    from pipeline.evaluation.batch import KEYPOINT_SNAP_M
+
     specs, net = _routes(number, "short")
     for spec in specs:
         route = plan_route(spec, net, max_snap_m=CARLA_SNAP_M)
         assert route.length_m > 5.0 and len(route.points) == len(route.lane_ids)
+        assert plan_route(spec, net, max_snap_m=KEYPOINT_SNAP_M).length_m == route.length_m
 
 
 @needs_shared

@@ -49,9 +49,11 @@ log = logging.getLogger(__name__)
 RECORD_FORMAT = "sumodrive-eval-record/1"
 RUN_FILE = "run.json"
 PATH_EVERY_TICKS = 10  # driven path kept in records at 2 Hz
-# CARLA projects route keypoints onto the nearest lane at any distance (the TransFuser short
-# routes' square corners lie up to ~8 m off the road); beyond this the route file is wrong.
-KEYPOINT_SNAP_M = 30.0
+# CARLA projects route keypoints onto the nearest lane at any distance. TransFuser's short
+# routes keep the raw corners of the 100 m squares they were drawn on, up to 105 m from
+# the nearest lane on the real towns (42 of their 125 short routes lie over 30 m off);
+# a keypoint farther than this is off the map, and its route file is wrong.
+KEYPOINT_SNAP_M = 150.0
 TIMEOUT_SLACK_S = 1.0
 END_MAX_TIME = "max_time"  # the rollout's own time cap sits past the Leaderboard timeout
 END_AGENT_CRASHED = "agent_crashed"  # the agent raised mid-drive: scored as far as it got
