@@ -357,6 +357,22 @@ def test_nudges_past_a_parked_obstacle_unless_traffic_comes() -> None:
     assert control.brake == 1.0 and blocked.last_reason == "vehicle"
 
 
+def test_nudge_clears_the_corners_of_an_obstacle_standing_askew() -> None:
+    """The shift is worked out from the obstacle's corners where the path passes them, not
+    from its centre: a car parked 30 degrees askew reaches 1.96 m farther into the lane
+    than a straight one, and the expert must still pass it without stopping."""
+    geometry = _geometry(light=False)
+    yaw = 0.5
+    parked = (ActorKind.STATIC, 60.0, -1.6, yaw, 0.0)
+    expert = _expert()
+    control = _drive(expert, geometry, [float(x) for x in range(0, 31)], 5.0,
+                     actors=_actors([parked]))
+    reach = -1.6 + 2.25 * math.sin(yaw) + 1.0 * math.cos(yaw)  # its corner nearest the path
+    shifted = expert._index.points[57:64, 1]
+    assert shifted.min() == pytest.approx(reach + 1.0 + 0.5, abs=1e-6)  # half width + margin
+    assert control.brake == 0.0 and expert.last_reason == ""
+
+
 def test_nudge_waits_for_traffic_coming_from_behind() -> None:
     geometry = _geometry(light=False)
     parked = (ActorKind.STATIC, 60.0, -0.8, 0.0, 0.0)

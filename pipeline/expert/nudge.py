@@ -74,20 +74,41 @@ class Nudger:
                     self._internal[max(i - 15, 0): i + 15].any():
                 continue
             signed = float((actors.position[k] - self.base[i]) @ self._normal[i])
-            need = 0.5 * actors.size[k, 1] + 0.5 * ego.width_m + NUDGE_MARGIN_M
-            shift = signed + need if signed <= 0 else signed - need
-            if abs(shift) > MAX_NUDGE_M or abs(shift) < 1e-3:
+            # each corner's side of the path where the path passes it: on a curve, or for
+            # an obstacle standing askew, the corners reach farther than its centre says
+            side, s_lo, s_hi = self._corners_beside(snap, k, s_ego)
+            need = 0.5 * ego.width_m + NUDGE_MARGIN_M
+            shift = float(side.max()) + need if signed <= 0 else float(side.min()) - need
+            if abs(shift) > MAX_NUDGE_M or shift * signed > 0 or abs(shift) < 1e-3:
                 self.handled.add(actors.ids[k])
                 continue
             if self._traffic_beside(snap, s_ego, shift):
                 continue  # wait behind the obstacle and try again next tick
             self.handled.add(actors.ids[k])
-            self._add(float(s[0]), 0.5 * float(actors.size[k, 0]), shift, s_ego)
+            self._add(s_lo, s_hi, shift, s_ego)
             changed = True
         if changed:
             self.index.points[:] = self.base + self._normal * self._shift[:, None]
             self.index.path_changed()
         return changed
+
+    def _corners_beside(self, snap: Snapshot, k: int,
+                        s_ego: float) -> tuple[FloatArray, float, float]:
+        """Signed offsets (4,) [m] (left positive) of actor k's corners from the base path
+        at the path points nearest them, and the arc lengths [m] the corners span."""
+        actors = snap.actors
+        c, s = np.cos(actors.yaw_rad[k]), np.sin(actors.yaw_rad[k])
+        half_l, half_w = 0.5 * actors.size[k, 0], 0.5 * actors.size[k, 1]
+        offsets = np.array([[half_l, half_w], [half_l, -half_w], [-half_l, -half_w],
+                            [-half_l, half_w]])
+        corners = actors.position[k] + offsets @ np.array([[c, s], [-s, c]])
+        lo = self.index.index_at(s_ego)
+        hi = self.index.index_at(s_ego + NUDGE_LOOKAHEAD_M + float(actors.size[k, 0])) + 1
+        base = self.base[lo:hi]
+        j = lo + ((corners[:, None, :] - base[None]) ** 2).sum(axis=2).argmin(axis=1)
+        side = ((corners - self.base[j]) * self._normal[j]).sum(axis=1)
+        arc = self.index.s_m[j]
+        return side, float(arc.min()), float(arc.max())
 
     def _traffic_beside(self, snap: Snapshot, s_ego: float, shift: float) -> bool:
         """Moving vehicles in the shifted lane band from BEHIND_M behind to beside the ego."""
@@ -103,10 +124,12 @@ class Nudger:
         d = np.linalg.norm(actors.position[cars][:, None, :] - band[None], axis=2).min(axis=1)
         return bool(np.any(d < 0.5 * snap.ego.width_m + 0.5 * actors.size[cars, 1] + 0.4))
 
-    def _add(self, s_obs: float, half_len: float, shift: float, s_ego: float) -> None:
+    def _add(self, s_rear: float, s_front: float, shift: float, s_ego: float) -> None:
+        """Shift the path by ``shift`` [m] alongside the obstacle spanning arc lengths
+        s_rear..s_front [m], ramped in before it and out after it."""
         s = self.index.s_m
-        start = s_obs - half_len - CLEAR_BEFORE_M
-        end = s_obs + half_len + 2.0
+        start = s_rear - CLEAR_BEFORE_M
+        end = s_front + 2.0
         ramp_in = max(min(RAMP_IN_M, start - s_ego - 1.0), MIN_RAMP_M)  # late: move sooner
         w = np.minimum(_smoothstep((s - (start - ramp_in)) / ramp_in),
                        _smoothstep(((end + RAMP_OUT_M) - s) / RAMP_OUT_M))
