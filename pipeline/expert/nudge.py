@@ -53,6 +53,7 @@ class Nudger:
         self.base = index.points.copy()
         route = index.route
         self._normal = np.stack([-np.sin(route.yaw_rad), np.cos(route.yaw_rad)], axis=1)
+        self._along = np.stack([np.cos(route.yaw_rad), np.sin(route.yaw_rad)], axis=1)
         self._internal = np.array([lane.startswith(":") for lane in route.lane_ids])
         self._shift = np.zeros(len(self.base))
         self.handled: set[str] = set()
@@ -95,7 +96,8 @@ class Nudger:
     def _corners_beside(self, snap: Snapshot, k: int,
                         s_ego: float) -> tuple[FloatArray, float, float]:
         """Signed offsets (4,) [m] (left positive) of actor k's corners from the base path
-        at the path points nearest them, and the arc lengths [m] the corners span."""
+        at the path points nearest them, and the arc lengths [m] the corners span (each
+        corner's nearest point's, plus how far along the path beyond it the corner lies)."""
         actors = snap.actors
         c, s = np.cos(actors.yaw_rad[k]), np.sin(actors.yaw_rad[k])
         half_l, half_w = 0.5 * actors.size[k, 0], 0.5 * actors.size[k, 1]
@@ -106,8 +108,9 @@ class Nudger:
         hi = self.index.index_at(s_ego + NUDGE_LOOKAHEAD_M + float(actors.size[k, 0])) + 1
         base = self.base[lo:hi]
         j = lo + ((corners[:, None, :] - base[None]) ** 2).sum(axis=2).argmin(axis=1)
-        side = ((corners - self.base[j]) * self._normal[j]).sum(axis=1)
-        arc = self.index.s_m[j]
+        rel = corners - self.base[j]
+        side = (rel * self._normal[j]).sum(axis=1)
+        arc = self.index.s_m[j] + (rel * self._along[j]).sum(axis=1)  # between route points
         return side, float(arc.min()), float(arc.max())
 
     def _traffic_beside(self, snap: Snapshot, s_ego: float, shift: float) -> bool:
