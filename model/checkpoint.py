@@ -98,11 +98,16 @@ def load_weights(model: torch.nn.Module, state: Any, path: Path | str) -> None:
             f"(e.g. {missing[:1]}), {len(unexpected)} unexpected (e.g. {unexpected[:1]}) tensors"
         )
     for key, tensor in expected.items():
+        if not isinstance(state[key], torch.Tensor):
+            raise CheckpointError(f"checkpoint {path}: {key} is a {type(state[key]).__name__}, "
+                                  "not a tensor")
         if tuple(state[key].shape) != tuple(tensor.shape):
             raise CheckpointError(
                 f"checkpoint {path} does not match the model: {key} is "
                 f"{tuple(state[key].shape)}, the model has {tuple(tensor.shape)}"
             )
+        if state[key].is_floating_point() and not bool(torch.isfinite(state[key]).all()):
+            raise CheckpointError(f"checkpoint {path}: {key} holds NaN or inf (a diverged run?)")
     model.load_state_dict(state)
 
 

@@ -9,10 +9,13 @@ and the closed-loop rollout render at it.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from networks.files import load_yaml
 from sensors.config import check_sensor_sizes
@@ -27,7 +30,9 @@ SELECTION_CRITERIA = ("val-ds", "val-loss", "last")
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 RESNET_DEPTHS = {18: (2, 2, 2, 2), 34: (3, 4, 6, 3)}  # BasicBlock ResNets (He et al. 2016)
-NUM_WAYPOINTS = 4  # TransFuser predicts 4 waypoints, 0.5 s apart
+NUM_WAYPOINTS = 4  # TransFuser predicts 4 waypoints, 0.5 s apart (the datasets label 4)
+MAX_COUNT = 64  # ours: most blocks per stage, fusion layers, heads or head layers a config may ask
+MAX_HEAD_DIM = 8192  # ours: widest layer of the head after the fused feature
 
 
 def scaled_widths(width: float) -> tuple[int, int, int, int]:
@@ -80,6 +85,7 @@ class ModelConfig:
     speed_input: bool = True
 
     def __post_init__(self) -> None:
+        self._check_types()
         for depth in (self.image_depth, self.lidar_depth):
             if depth not in RESNET_DEPTHS:
                 raise ValueError(f"ResNet depth {depth} not in {sorted(RESNET_DEPTHS)}")
@@ -103,6 +109,39 @@ class ModelConfig:
             raise ValueError(f"head_dims {self.head_dims} must be non-empty, entries >= 2")
         if self.lidar_channels < 1 or self.num_waypoints < 1:
             raise ValueError("lidar_channels and num_waypoints must be >= 1")
+
+    def _check_types(self) -> None:
+        """Whole numbers where the network needs counts, within bounds no CPU or GPU could
+        exceed by much (a typo of 1e7 layers would try to allocate terabytes), finite
+        widths and rates; ValueError naming the field."""
+        counts = {"image_depth": (self.image_depth, 152), "lidar_depth": (self.lidar_depth, 152),
+                  "anchors": (self.anchors, 64), "n_layer": (self.n_layer, MAX_COUNT),
+                  "n_head": (self.n_head, MAX_COUNT), "mlp_ratio": (self.mlp_ratio, 16),
+                  "lidar_channels": (self.lidar_channels, 16),
+                  "num_waypoints": (self.num_waypoints, NUM_WAYPOINTS)}
+        if self.num_waypoints != NUM_WAYPOINTS and isinstance(self.num_waypoints, int):
+            raise ValueError(f"model config num_waypoints must be {NUM_WAYPOINTS}, as many as "
+                             f"the datasets label, got {self.num_waypoints}")
+        for key in ("image_stage_layers", "lidar_stage_layers"):
+            for i, value in enumerate(getattr(self, key) or ()):
+                counts[f"{key}[{i}]"] = (value, MAX_COUNT)
+        for i, value in enumerate(self.head_dims):
+            counts[f"head_dims[{i}]"] = (value, MAX_HEAD_DIM)
+        for key, (value, most) in counts.items():
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise ValueError(f"model config {key} must be a whole number, got {value!r}")
+            if not 1 <= value <= most:
+                raise ValueError(f"model config {key} {value} outside 1..{most}")
+        if len(self.head_dims) > MAX_COUNT:
+            raise ValueError(f"model config head_dims has {len(self.head_dims)} entries, at "
+                             f"most {MAX_COUNT}")
+        for key in ("width", "dropout"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int | float) or \
+                    not math.isfinite(value):
+                raise ValueError(f"model config {key} must be a number, got {value!r}")
+        if not isinstance(self.name, str) or not isinstance(self.speed_input, bool):
+            raise ValueError("model config name must be a string and speed_input true or false")
 
     @property
     def stage_channels(self) -> tuple[int, int, int, int]:
@@ -138,7 +177,9 @@ class ModelConfig:
             raise ValueError("model config 'sensors' must map camera_px and bev_px")
         for key in ("image_stage_layers", "lidar_stage_layers", "head_dims"):
             if kwargs.get(key) is not None:
-                kwargs[key] = tuple(int(v) for v in kwargs[key])
+                if not isinstance(kwargs[key], list | tuple):
+                    raise ValueError(f"model config {key} must be a list of whole numbers")
+                kwargs[key] = tuple(kwargs[key])
         return ModelConfig(sensors=SensorResolution(**sensors), **kwargs)
 
 

@@ -24,7 +24,13 @@ from torch.utils.data import Dataset
 from model.config import NUM_WAYPOINTS, SensorResolution
 from model.inputs import bev_counts_to_input, camera_to_input
 from sensors.errors import DatasetError
-from sensors.shards import OPTIONAL_KEYS, read_manifest, shard_problem, still_frames
+from sensors.shards import (
+    OPTIONAL_KEYS,
+    array_layout_problem,
+    read_manifest,
+    shard_problem,
+    still_frames,
+)
 
 TRAIN_KEYS = ("camera", "lidar_bev", "waypoints", "target_point", "speed", "command")
 _LOCAL_HEADER = struct.Struct("<4sHHHHHIIIHH")  # zip local file header (PKWARE APPNOTE 4.3.7)
@@ -213,8 +219,12 @@ def _resolution_hint(camera_px: int, bev_px: int) -> str:
 def _check_shapes(
     path: Path, arrays: dict[str, np.ndarray], frames: int, sensors: SensorResolution
 ) -> None:
-    """Frame counts agree with the manifest; sensor sizes match the model's preset."""
+    """Arrays laid out as the format says, frame counts agree with the manifest; sensor
+    sizes match the model's preset."""
     for key, array in arrays.items():
+        problem = array_layout_problem(key, array)
+        if problem is not None:
+            raise DatasetError(f"shard {path.name} is corrupt: {key} {problem}")
         if len(array) != frames:
             raise DatasetError(
                 f"shard {path.name}: {key} has {len(array)} frames, the manifest says {frames}"

@@ -299,11 +299,43 @@ def read_manifest(root: Path) -> dict[str, Any]:
         raise DatasetError(f"{root} is not a dataset: no manifest.json")
     try:
         manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{path} is corrupt: {exc}") from None
+    except (ValueError, RecursionError) as exc:  # bad JSON or text, or nested too deep
+        raise DatasetError(f"{path} is corrupt: {type(exc).__name__}: {exc}") from None
+    if not isinstance(manifest, dict):
+        raise DatasetError(f"{path} is corrupt: not a JSON object")
     if manifest.get("format") != FORMAT:
         raise DatasetError(f"{path}: format {manifest.get('format')!r}, expected {FORMAT!r}")
+    shards = manifest.get("shards")
+    if not isinstance(shards, list):
+        raise DatasetError(f"{path} is corrupt: its 'shards' is not a list")
+    for i, entry in enumerate(shards):
+        problem = _entry_problem(entry)
+        if problem is not None:
+            raise DatasetError(f"{path} is corrupt: shard entry {i} {problem}")
     return manifest
+
+
+def _entry_problem(entry: Any) -> str | None:
+    """Why a manifest's shard entry cannot be read, or None. Its file must be a plain
+    .npz name in the dataset's shards/ folder: never a path elsewhere."""
+    if not isinstance(entry, dict):
+        return "is not a JSON object"
+    file = entry.get("file")
+    if not isinstance(file, str) or not file.endswith(".npz") or file.startswith(".") \
+            or Path(file).name != file or "\\" in file:
+        return f"names {file!r}, not a shard file in shards/"
+    frames = entry.get("frames")
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
+        return f"({file}) has {frames!r} frames, not a count"
+    for key in ("route_id", "town"):
+        if not isinstance(entry.get(key), str):
+            return f"({file}) has no {key} string"
+    if not isinstance(entry.get("commands", {}), dict):
+        return f"({file}) has commands that are not a mapping"
+    sha = entry.get("sha256")
+    if sha is not None and not isinstance(sha, str):
+        return f"({file}) has a sha256 that is not a string"
+    return None
 
 
 def load_shard(root: Path, file: str, keys: tuple[str, ...] = SHARD_KEYS,
@@ -320,6 +352,38 @@ def load_shard(root: Path, file: str, keys: tuple[str, ...] = SHARD_KEYS,
     try:
         with np.load(path) as data:
             present = [*keys, *(k for k in OPTIONAL_KEYS if k in data.files)]
-            return {k: data[k] for k in present}
+            arrays = {k: data[k] for k in present}
     except (OSError, ValueError, KeyError) as exc:
         raise DatasetError(f"shard {path} is unreadable: {exc}") from None
+    for key, array in arrays.items():
+        problem = array_layout_problem(key, array)
+        if problem is not None:
+            raise DatasetError(f"shard {path} is corrupt: {key} {problem}")
+    return arrays
+
+
+# per array: its number of dimensions and, past the frame axis, the sizes that are fixed
+# (None: any), and the kind of number it holds (numpy's dtype.kind letters)
+_LAYOUT: dict[str, tuple[tuple[int | None, ...], str]] = {
+    "camera": ((None, None, 3), "u"), "lidar_bev": ((2, None, None), "u"),
+    "waypoints": ((None, 2), "f"), "target_point": ((2,), "f"), "command": ((), "iu"),
+    "speed": ((), "f"), "steer": ((), "f"), "throttle": ((), "f"), "brake": ((), "f"),
+    "position": ((2,), "f"), "yaw": ((), "f"), "view_offset": ((2,), "f"),
+}
+
+
+def array_layout_problem(key: str, array: np.ndarray) -> str | None:
+    """Why one shard array is not laid out as the format says (module docstring), or None;
+    a float array with NaN or inf in it is no label either."""
+    if key not in _LAYOUT:
+        return None
+    sizes, kinds = _LAYOUT[key]
+    if array.ndim != 1 + len(sizes) or any(
+            want is not None and got != want for want, got in zip(sizes, array.shape[1:],
+                                                                  strict=True)):
+        return f"has shape {array.shape}"
+    if array.dtype.kind not in kinds:
+        return f"holds {array.dtype}"
+    if array.dtype.kind == "f" and not np.isfinite(array).all():
+        return "holds NaN or inf"
+    return None

@@ -9,6 +9,7 @@ import dataclasses
 import json
 import os
 import pickle
+import shutil
 import signal
 import stat
 import subprocess
@@ -409,3 +410,103 @@ def test_ctrl_c_records_every_finished_route_before_it_exits(tmp_path: Path) -> 
     on_disk = {p.name for p in (out / "shards").glob("*.npz")}
     listed = {s["file"] for s in json.loads((out / "manifest.json").read_text())["shards"]}
     assert len(on_disk) >= 2 and on_disk <= listed
+
+
+# 9. files a run reads name nothing outside its folder, and bad contents are one line ------
+
+def _tiny_config(folder: Path, change: dict | None = None) -> Path:
+    """TINY at the synthetic datasets' 32 px, as a model config file."""
+    from tests.conftest import TINY
+
+    path = folder / "model.yaml"
+    path.write_text(json.dumps(TINY | {"sensors": {"camera_px": 32, "bev_px": 32},
+                                       "anchors": 1} | (change or {})))
+    return path
+
+
+def test_a_manifest_shard_that_points_outside_the_dataset_is_refused(tmp_path: Path) -> None:
+    from model.config import SensorResolution
+    from model.dataset import DrivingDataset
+    from sensors.errors import DatasetError
+
+    root = _dataset(tmp_path / "d")
+    outside = tmp_path / "outside.npz"
+    manifest = json.loads((root / "manifest.json").read_text())
+    (root / "shards" / manifest["shards"][0]["file"]).rename(outside)
+    for file in ("../../outside.npz", str(outside)):
+        manifest["shards"][0]["file"] = file
+        (root / "manifest.json").write_text(json.dumps(manifest))
+        for command in ("verify", "stats"):
+            _one_line_error(_cli("dataset", command, str(root)), "not a shard file")
+        with pytest.raises(DatasetError, match="not a shard file"):
+            DrivingDataset(root, SensorResolution(camera_px=32, bev_px=32))
+    (root / "manifest.json").write_text("[1, 2]")
+    _one_line_error(_cli("dataset", "stats", str(root)), "not a JSON object")
+
+
+def test_a_shard_array_of_the_wrong_shape_or_with_nan_labels_is_one_line(tmp_path: Path) -> None:
+    for i, (change, words) in enumerate((
+            (lambda a: a.update(waypoints=a["waypoints"][:, 0, 0]), "shape"),
+            (lambda a: a["waypoints"].__setitem__((0, 0, 0), np.nan), "NaN"))):
+        root = _dataset(tmp_path / f"d{i}")
+        manifest = json.loads((root / "manifest.json").read_text())
+        entry = manifest["shards"][0]
+        path = root / "shards" / entry["file"]
+        with np.load(path) as data:
+            arrays = {k: data[k].copy() for k in data.files}
+        change(arrays)
+        np.savez(path, **arrays)
+        entry.pop("sha256", None)
+        (root / "manifest.json").write_text(json.dumps(manifest))
+        _one_line_error(_cli("dataset", "stats", str(root)), entry["file"], words)
+        _one_line_error(_cli("train", "--data", str(root), "--out", str(tmp_path / "run"),
+                             "--epochs", "1", "--config", str(_tiny_config(tmp_path))), words)
+        assert not (tmp_path / "run").exists()
+
+
+def test_a_record_key_cannot_send_replay_outside_the_evaluation(tmp_path: Path) -> None:
+    routes = _routes(tmp_path / "r.xml", ["a"])
+    out = tmp_path / "eval"
+    assert _cli("evaluate", "--agent", "baseline:constant-throttle", "--routes", str(routes),
+                "--out", str(out), "--export-sumo", *QUIET).returncode == 0
+    record = next((out / "records").glob("*.json"))
+    planted = tmp_path / "elsewhere"
+    shutil.copytree(out / "sumo" / record.stem, planted)
+    (planted / "replay.py").write_text(f"open({str(tmp_path / 'ran')!r}, 'w')\n")
+    data = json.loads(record.read_text())
+    record.write_text(json.dumps(data | {"key": "../../elsewhere"}))
+    done = _cli("replay", str(out), "--route", "a", "--headless")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"sumo/{record.stem}" in done.stdout and not (tmp_path / "ran").exists()
+
+
+def test_study_set_names_cannot_name_files_outside_the_study(tmp_path: Path) -> None:
+    config = tmp_path / "study.yaml"
+    for key, name in (("val_sets", "../../escape"), ("val_sets", str(tmp_path / "abs")),
+                      ("train_sets", "../escape")):
+        body = {"val_sets": {name: {"kind": "tiny", "count": 1}}} if key == "val_sets" \
+            else {"train_sets": {name: 20}, "middle": name}
+        config.write_text(json.dumps(body))
+        _one_line_error(_cli("study", "run", "--scale", "smoke", "--config", str(config),
+                             "--out", str(tmp_path / "study")), "names files")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["study.yaml"]
+
+
+@pytest.mark.parametrize("command", [
+    ["evaluate", "--agent", "expert", "--routes", "r.xml"], ["collect", "--town", "Town05"],
+    ["train", "--data", "d"], ["render", "--town", "Town05"],
+])
+def test_an_empty_out_is_refused(command: list[str]) -> None:
+    done = _cli(*command, "--out", "")
+    assert done.returncode == 2 and "an empty path is no output folder" in done.stderr
+
+
+def test_bad_model_configs_are_one_line_before_anything_runs(tmp_path: Path) -> None:
+    root = _dataset(tmp_path / "d")
+    for change, words in (({"n_head": 0}, "n_head 0 outside"), ({"n_layer": 10 ** 7}, "n_layer"),
+                          ({"anchors": 2.5}, "whole number"), ({"num_waypoints": 2}, "must be 4"),
+                          ({"head_dims": [2.7, 64]}, "whole number")):
+        config = _tiny_config(tmp_path, change)
+        _one_line_error(_cli("train", "--data", str(root), "--config", str(config), "--out",
+                             str(tmp_path / "run"), "--epochs", "1"), words)
+    assert not (tmp_path / "run").exists()

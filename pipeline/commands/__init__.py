@@ -1,1 +1,15 @@
-"""Subcommands of ``python -m pipeline``, one module each."""
+"""Subcommands of ``python -m pipeline``, one module each, and the argument types they
+share."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def out_dir(text: str) -> Path:
+    """An ``--out`` folder argument: any path but the empty one (which would mean the
+    current directory, where a run's files would mix with whatever is there)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path is no output folder")
+    return Path(text)

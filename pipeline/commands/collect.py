@@ -7,6 +7,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from pipeline.commands import out_dir
 from pipeline.rollout import RolloutConfig
 
 
@@ -28,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--count", type=int, default=4, help="routes per town and kind (default 4)")
     p.add_argument("--frames", type=int, default=None,
                    help="stop once the dataset holds this many frames")
-    p.add_argument("--out", type=Path, default=Path("runs/collect"), help="dataset directory")
+    p.add_argument("--out", type=out_dir, default=Path("runs/collect"), help="dataset directory")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the generated routes and of every route's simulation "
                    "(default 0; same seed, same dataset)")

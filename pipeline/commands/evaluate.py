@@ -7,6 +7,8 @@ import logging
 import sys
 from pathlib import Path
 
+from pipeline.commands import out_dir
+
 log = logging.getLogger(__name__)
 
 
@@ -48,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="a checkpoint agent drives N routes side by side in each "
                         "worker and runs its network once for all of them (default 8; 1: "
                         "one route per worker); the results are the same for any N")
-    parser.add_argument("--out", required=True, type=Path, help="output directory")
+    parser.add_argument("--out", required=True, type=out_dir, help="output directory")
     parser.add_argument("--vehicles", type=int, default=None,
                         help="background vehicles (default: the town's Leaderboard density)")
     parser.add_argument("--pedestrians", type=int, default=40, help="walkers (default 40)")

@@ -35,9 +35,13 @@ def _record(out: Path, route: str, seed: int | None) -> dict:
     records = []
     for path in sorted((out / "records").glob("*.json")):
         try:
-            records.append(json.loads(path.read_text()))
-        except (OSError, ValueError):
+            record = json.loads(path.read_text())
+        except (OSError, ValueError, RecursionError):
             continue
+        if isinstance(record, dict):
+            # the key names the run's scene folder: the record file's own name, never a
+            # path a record's contents could point elsewhere with
+            records.append(record | {"key": path.stem})
     if not records:
         raise PipelineError(f"{out} holds no evaluation records")
     mine = [r for r in records if r.get("route_id") == route]
@@ -61,11 +65,21 @@ def _task(out: Path, record: dict):
     from pipeline.rollout import RolloutConfig
     from pipeline.routes.leaderboard import load_specs
 
-    run = json.loads((out / RUN_FILE).read_text())
-    specs = load_specs(Path(run["routes"]), run.get("town"))
-    return EvalTask(run["agent"], specs[int(record["index"])], int(record["index"]),
-                    int(record["seed"]), str(out), RolloutConfig(**run["rollout"]), False, True,
-                    run.get("agent_config"))
+    path = out / RUN_FILE
+    try:
+        run = json.loads(path.read_text())
+        specs = load_specs(Path(run["routes"]), run.get("town"))
+        index, seed = int(record["index"]), int(record["seed"])
+        if not 0 <= index < len(specs):
+            raise IndexError(f"route index {index} is not one of the {len(specs)} routes")
+        rollout = RolloutConfig(**run["rollout"])
+        return EvalTask(str(run["agent"]), specs[index], index, seed, str(out), rollout,
+                        False, True, run.get("agent_config"))
+    except (ValueError, RecursionError) as exc:
+        raise PipelineError(f"{path} is corrupt: {exc}") from None
+    except (KeyError, TypeError, IndexError, AttributeError) as exc:
+        raise PipelineError(f"{path} or run {record.get('key')}'s record does not say how "
+                            f"the run was driven ({type(exc).__name__}: {exc})") from None
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pipeline.commands import out_dir
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -28,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="smoke: minutes (CI); cpu: about 3 h on 2 cores (resumable); paper: "
                         "the paper's sizes")
     p.add_argument("--config", type=Path, help="YAML overriding fields of the scale preset")
-    p.add_argument("--out", type=Path, default=Path("runs/study"),
+    p.add_argument("--out", type=out_dir, default=Path("runs/study"),
                    help="output directory (default runs/study)")
     p.add_argument("--workers", type=int, default=None,
                    help="parallel simulations (default: the scale's)")

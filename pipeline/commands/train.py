@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from model.config import LEARNING_RATE, STANDING_KEEP, WEIGHT_DECAY
+from pipeline.commands import out_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", default="small",
                         help="model preset name (small, paper) or YAML path (default small)")
     parser.add_argument("--epochs", type=int, default=50, help="total epochs (default 50)")
-    parser.add_argument("--out", required=True, help="run directory RUN")
+    parser.add_argument("--out", required=True, type=out_dir, help="run directory RUN")
     parser.add_argument("--batch-size", type=int, default=16, help="default 16")
     parser.add_argument("--lr", type=float, default=LEARNING_RATE, help="default 1e-4 (paper)")
     parser.add_argument("--weight-decay", type=float, default=WEIGHT_DECAY,
@@ -73,7 +74,7 @@ def _handle(args: argparse.Namespace) -> int:
     from pipeline.evaluation.validation import closed_loop_validator
 
     cfg = TrainConfig(
-        data=args.data, out=args.out, preset=args.config, val_data=args.val_data,
+        data=args.data, out=str(args.out), preset=args.config, val_data=args.val_data,
         epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, workers=args.workers,
         threads=args.threads,
         lr=args.lr, weight_decay=args.weight_decay, standing_keep=args.standing_keep,

@@ -178,7 +178,7 @@ def redrive(finished: Sequence[EvalTask], out: Path, *, video: bool, export: boo
         try:
             kept = json.loads((out / "records" / f"{task.key}.json").read_text())
             new = json.loads((scratch / "records" / f"{task.key}.json").read_text())
-        except (OSError, ValueError):
+        except (OSError, ValueError, RecursionError):
             log.warning("run %s could not be driven again", task.key)
             continue
         differs = [k for k in REDRIVE_FIELDS if kept.get(k) != new.get(k)]
@@ -212,10 +212,7 @@ def rescore(out: Path) -> dict[str, Any]:
     if not path.is_file():
         raise PipelineError(f"{out} holds no evaluation (no {RUN_FILE})")
     with OutputLock(out, "evaluation"):  # before reading: no run may write meanwhile
-        try:
-            run = json.loads(path.read_text())
-        except ValueError as exc:
-            raise PipelineError(f"{path} is corrupt: {exc}") from None
+        run = read_run_file(path)
         keys = sorted(p.stem for p in (out / "records").glob("*.json"))
         records = load_records(out / "records", keys)
         if not records:
@@ -231,7 +228,7 @@ def finished_keys(records_dir: Path) -> set[str]:
     for path in records_dir.glob("*.json"):
         try:
             record = json.loads(path.read_text())
-        except (OSError, ValueError):
+        except (OSError, ValueError, RecursionError):
             continue
         if record_problem(record) is None and record["status"] not in RETRY_STATUSES:
             keys.add(path.stem)
@@ -247,12 +244,23 @@ def settings_off_default(rollout: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in given.items() if k not in defaults or v != defaults[k]}
 
 
+def read_run_file(path: Path) -> dict[str, Any]:
+    """An evaluation's run.json: a JSON object, or PipelineError naming the file."""
+    try:
+        run = json.loads(path.read_text())
+    except (ValueError, RecursionError) as exc:  # bad JSON or text, or nested too deep
+        raise PipelineError(f"{path} is corrupt: {type(exc).__name__}: {exc}") from None
+    if not isinstance(run, dict):
+        raise PipelineError(f"{path} is corrupt: not a JSON object")
+    return run
+
+
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
     """Record what this evaluation is; refuse to mix results of another one into OUT."""
     (out / "records").mkdir(parents=True, exist_ok=True)
     path = out / RUN_FILE
     if path.is_file():
-        previous = json.loads(path.read_text())
+        previous = read_run_file(path)
         now = json.loads(json.dumps(run))  # its rollout is already off-default only
         if isinstance(previous.get("rollout"), dict):  # a folder written with every setting
             previous["rollout"] = settings_off_default(previous["rollout"])

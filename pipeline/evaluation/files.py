@@ -44,6 +44,7 @@ def write_json_atomic(path: Path, data: Any) -> None:
 
 
 RECORD_KEYS = ("key", "route_id", "seed", "status")  # every record
+KIND_NAMES = frozenset(kind.value for kind in InfractionKind)
 DRIVE_KEYS = ("length_m", "progress_pct", "events")  # and every record of a drive
 
 
@@ -53,7 +54,24 @@ def record_problem(record: Any) -> str | None:
         return "not a JSON object"
     needed = RECORD_KEYS + (DRIVE_KEYS if record.get("status") == "ok" else ())
     missing = [k for k in needed if k not in record]
-    return f"lacks {', '.join(missing)}" if missing else None
+    if missing:
+        return f"lacks {', '.join(missing)}"
+    if not isinstance(record["seed"], int) or isinstance(record["seed"], bool):
+        return f"has seed {record['seed']!r}"
+    if "events" not in record:
+        return None
+    for key in ("length_m", "progress_pct"):
+        value = record.get(key)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
+                value) or value < 0:
+            return f"has {key} {value!r}"
+    events = record["events"]
+    if not isinstance(events, list):
+        return "has events that are not a list"
+    for event in events:
+        if not isinstance(event, dict) or event.get("kind") not in KIND_NAMES:
+            return f"has an event of no known kind: {str(event)[:80]}"
+    return None
 
 
 def load_records(records_dir: Path, keys: Sequence[str]) -> list[dict[str, Any]]:
@@ -63,7 +81,7 @@ def load_records(records_dir: Path, keys: Sequence[str]) -> list[dict[str, Any]]
         path = records_dir / f"{key}.json"
         try:
             record = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, RecursionError) as exc:
             raise PipelineError(f"evaluation record {path} is missing or corrupt: {exc}") from None
         problem = record_problem(record)
         if problem is not None:

@@ -77,7 +77,7 @@ class Nudger:
             signed = float((actors.position[k] - self.base[i]) @ self._normal[i])
             # each corner's side of the path where the path passes it: on a curve, or for
             # an obstacle standing askew, the corners reach farther than its centre says
-            side, s_lo, s_hi = self._corners_beside(snap, k, s_ego)
+            side, s_lo, s_hi = self._corners_beside(snap, int(k), s_ego)
             need = 0.5 * ego.width_m + NUDGE_MARGIN_M
             shift = float(side.max()) + need if signed <= 0 else float(side.min()) - need
             if abs(shift) > MAX_NUDGE_M or shift * signed > 0 or abs(shift) < 1e-3:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -26,7 +27,7 @@ import pandas as pd
 import yaml
 
 from networks.errors import one_line
-from networks.files import OutputLock, atomic_write_json, load_yaml
+from networks.files import OutputLock, atomic_write_json, load_yaml, safe_file_stem
 from pipeline.errors import PipelineError
 
 log = logging.getLogger(__name__)
@@ -84,6 +85,14 @@ class StudyConfig:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        for what, set_names in (("training set", list(self.train_sets)),
+                            ("validation set", [v.name for v in self.val_sets])):
+            for name in set_names:  # they name the study's files and folders
+                if not isinstance(name, str) or not name or safe_file_stem(name) != name:
+                    raise ValueError(f"{what} name {name!r} must be letters, digits, '_', '.' "
+                                     f"or '-' (not starting with '.'): it names files")
+        if not self.middle_seeds:
+            raise ValueError("middle_seeds must name at least one training seed")
         if self.middle not in self.train_sets:
             raise ValueError(f"middle set {self.middle!r} is not one of {list(self.train_sets)}")
         if self.epochs < 1 or not 1 <= self.validate_every <= self.epochs:
@@ -169,7 +178,7 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
             EvalSetSpec(name=name, count=int(v["count"]),
                         kind=v.get("kind", sets.get(v.get("subset_of"), {}).get("kind", "short")),
                         subset_of=v.get("subset_of"),
-                        sim_seeds=tuple(v.get("sim_seeds", (0,))))
+                        sim_seeds=tuple(int(seed) for seed in v.get("sim_seeds", (0,))))
             for name, v in sets.items()
         )
         test = raw["test"]
@@ -181,17 +190,19 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
             batch_size=int(raw["batch_size"]),
             train_sets={k: int(v) for k, v in raw["train_sets"].items()},
             route_kinds=_names(raw, "route_kinds"), routes_per_town=int(raw["routes_per_town"]),
-            middle=raw["middle"], middle_seeds=tuple(raw["middle_seeds"]), val_sets=val,
+            middle=raw["middle"], middle_seeds=tuple(int(v) for v in raw["middle_seeds"]),
+            val_sets=val,
             test=EvalSetSpec("Test", int(test["count"]), test.get("kind", "long")),
-            test_runs=int(test.get("runs", 3)), vehicles=raw.get("vehicles", DEFAULTS["vehicles"]),
+            test_runs=int(test.get("runs", 3)),
+            vehicles=_optional_number(raw, "vehicles", int),
             pedestrians=int(raw.get("pedestrians", DEFAULTS["pedestrians"])),
             workers=int(raw.get("workers", DEFAULTS["workers"])),
             eval_batch=int(raw.get("eval_batch", DEFAULTS["eval_batch"])),
             seed=int(raw.get("seed", DEFAULTS["seed"])),
-            max_route_s=raw.get("max_route_s", DEFAULTS["max_route_s"]),
-            test_max_route_s=raw.get("test_max_route_s", DEFAULTS["test_max_route_s"]),
+            max_route_s=_optional_number(raw, "max_route_s", float),
+            test_max_route_s=_optional_number(raw, "test_max_route_s", float),
             shift_views=float(raw.get("shift_views", DEFAULTS["shift_views"])),
-            standing_keep=raw.get("standing_keep", DEFAULTS["standing_keep"]),
+            standing_keep=_optional_number(raw, "standing_keep", float),
             train_threads=int(raw.get("train_threads", DEFAULTS["train_threads"])),
             teacher=str(raw.get("teacher", DEFAULTS["teacher"])),
             teacher_config=raw.get("teacher_config", DEFAULTS["teacher_config"]),
@@ -202,6 +213,17 @@ def _from_raw(raw: dict[str, Any]) -> StudyConfig:
         raise PipelineError(f"study config has a section of the wrong shape: {exc}") from None
     except ValueError as exc:
         raise PipelineError(f"study config has a bad value: {exc}") from None
+
+
+def _optional_number(raw: Mapping[str, Any], key: str, kind: type) -> Any:
+    """raw[key] (its default when absent or null) as a finite ``kind``; TypeError naming
+    the key otherwise."""
+    value = raw.get(key, DEFAULTS[key])
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise TypeError(f"{key!r}: {value!r} is not a number")
+    return kind(value)
 
 
 MAX_NAMES = 64  # towns or route kinds one key of a study config may list
