@@ -28,6 +28,8 @@ from sumo_bridge.snapshot import (
     Snapshot,
 )
 
+MAX_SCENARIO_RATE_PER_KM = 100.0  # ours: a scenario actor every 10 m is the densest asked
+
 
 @dataclass(frozen=True, slots=True)
 class RolloutConfig:
@@ -52,6 +54,9 @@ class RolloutConfig:
             raise ValueError(f"vehicles must be >= 0, got {self.vehicles}")
         if self.pedestrians < 0 or self.scenario_rate_per_km < 0:
             raise ValueError("pedestrians and scenario_rate_per_km must be >= 0")
+        if not self.scenario_rate_per_km <= MAX_SCENARIO_RATE_PER_KM:  # nan too
+            raise ValueError(f"scenario rate {self.scenario_rate_per_km} per km outside 0.."
+                             f"{MAX_SCENARIO_RATE_PER_KM:g} (one scenario every 10 m)")
 
 
 class TickObserver(Protocol):

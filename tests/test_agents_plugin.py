@@ -229,3 +229,43 @@ def test_a_study_takes_your_privileged_agent_as_its_teacher(tmp_path: Path) -> N
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode != 0 and "collect needs a privileged agent" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "study").exists()
+
+
+def test_an_agent_that_stops_answering_fails_its_call(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The watchdog: a call of a user's agent that runs past AGENT_CALL_LIMIT_S raises
+    AgentError (its route is then scored as far as it got), and the timer is gone after."""
+    import signal
+    import time
+
+    from pipeline.evaluation import agents
+
+    class Hangs:
+        privileged, needs_sensors = True, False
+
+        def reset(self, route, rng):
+            pass
+
+        def act(self, observation):
+            time.sleep(30)
+
+    monkeypatch.setattr(agents, "AGENT_CALL_LIMIT_S", 0.2)
+    guarded = agents.GuardedAgent(Hangs())
+    started = time.perf_counter()
+    with pytest.raises(agents.AgentError, match=r"Hangs.act did not return within 0.2 s"):
+        guarded.act(None)
+    assert time.perf_counter() - started < 5.0
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    guarded.reset(None, None)  # a call that returns in time is untouched
+
+
+@pytest.mark.sumo
+def test_an_agent_that_calls_sys_exit_fails_its_route(routes: Path, tmp_path: Path) -> None:
+    path = tmp_path / "exits.py"
+    path.write_text("import sys\n\n\nclass Exits:\n    privileged, needs_sensors = True, False\n\n"
+                    "    def reset(self, route, rng):\n        pass\n\n"
+                    "    def act(self, observation):\n        sys.exit(3)\n")
+    done = _evaluate("--agent", f"{path}:Exits", "--routes", str(routes), "--workers", "1",
+                     "--out", str(tmp_path / "eval"))
+    assert done.returncode == 0, done.stderr
+    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
+    assert len(records) == 2 and all("raised SystemExit: 3" in r["error"] for r in records)

@@ -4,6 +4,7 @@ share."""
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 
@@ -13,3 +14,14 @@ def out_dir(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError("an empty path is no output folder")
     return Path(text)
+
+
+def finite_float(text: str) -> float:
+    """A number argument: finite (nan and inf would reach the simulator or the optimizer)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value

@@ -10,6 +10,8 @@ import json
 import os
 import sys
 
+from pipeline.commands import finite_float
+
 BENCHMARKS = {
     "sim": ("sumo_bridge.bench", "simulation steps/s through the bridge vs bare libsumo"),
     "sensors": ("pipeline.bench.sensors", "ms per camera frame and LiDAR sweep + histogram"),
@@ -25,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("what", choices=sorted(BENCHMARKS), help=", ".join(
         f"{k}: {v[1]}" for k, v in BENCHMARKS.items()))
     parser.add_argument("--town", default="Town05", help="town to measure in (default Town05)")
-    parser.add_argument("--seconds", type=float, default=30.0,
+    parser.add_argument("--seconds", type=finite_float, default=30.0,
                         help="simulated seconds per measurement (default 30)")
     parser.add_argument("--vehicles", type=int, default=120,
                         help="background vehicles (default 120, the Leaderboard's Town05)")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from pipeline.commands import out_dir
+from pipeline.commands import finite_float, out_dir
 from pipeline.rollout import RolloutConfig
 
 
@@ -44,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicles", type=int, default=None,
                    help="background vehicles (default: the town's Leaderboard density)")
     p.add_argument("--pedestrians", type=int, default=40, help="walkers (default 40)")
-    p.add_argument("--scenario-rate", type=float, default=1.0,
+    p.add_argument("--scenario-rate", type=finite_float, default=1.0,
                    help="scenario actors per km of route (default 1)")
     p.add_argument("--config", default="small", metavar="PRESET",
                    help="model preset (small, paper or a YAML path) whose sensor resolution "
@@ -52,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "BEV; paper: 256 px, the paper's)")
     p.add_argument("--image-px", type=int, default=None, help="camera crop size [px]")
     p.add_argument("--bev-px", type=int, default=None, help="LiDAR BEV size [px]")
-    p.add_argument("--shift-views", type=float, default=0.0, metavar="SHARE",
+    p.add_argument("--shift-views", type=finite_float, default=0.0, metavar="SHARE",
                    help="share of the frames where the expert drives (0-1) seen from a "
                         "viewpoint shifted up to 3 m sideways and turned up to 20 deg, "
                         "with labels leading back to the expert's path: recovery examples "

@@ -7,7 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
-from pipeline.commands import out_dir
+from pipeline.commands import finite_float, out_dir
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--vehicles", type=int, default=None,
                         help="background vehicles (default: the town's Leaderboard density)")
     parser.add_argument("--pedestrians", type=int, default=40, help="walkers (default 40)")
-    parser.add_argument("--scenario-rate", type=float, default=None,
+    parser.add_argument("--scenario-rate", type=finite_float, default=None,
                         help="scenario actors per km of route (default: the rollout's)")
     parser.add_argument("--scenarios", type=Path, default=None, metavar="FILE.json",
                         help="a Leaderboard 1.0 scenario file: its trigger points on each "

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from pipeline.commands import out_dir
+from pipeline.commands import finite_float, out_dir
 from sensors.config import TopDownConfig
 from sensors.errors import RenderError
 from sensors.render import RenderObserver
@@ -72,7 +72,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--town", default="Town03", help="town name (built-in or imported)")
     p.add_argument("--seed", type=int, default=1, help="simulation and route seed")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds to drive")
+    p.add_argument("--seconds", type=finite_float, default=20.0, help="simulated seconds to drive")
     p.add_argument("--out", required=True, type=out_dir, help="output directory (created)")
     p.add_argument("--vehicles", type=int, default=None,
                    help="background vehicles (default: the town's Leaderboard density)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.commands import out_dir
+from pipeline.commands import finite_float, out_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "study's frontier.csv")
     p.add_argument("dir", nargs="?", type=Path, default=None,
                    help="the finished study's folder (advise)")
-    p.add_argument("--budget-cpu-min", type=float, default=None, metavar="X",
+    p.add_argument("--budget-cpu-min", type=finite_float, default=None, metavar="X",
                    help="advise: CPU-minutes of validation you can spend per checkpoint")
     p.add_argument("--scale", default="smoke", choices=["smoke", "cpu", "paper"],
                    help="smoke: minutes (CI); cpu: about 3 h on 2 cores (resumable); paper: "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from model.config import LEARNING_RATE, STANDING_KEEP, WEIGHT_DECAY
-from pipeline.commands import out_dir
+from pipeline.commands import finite_float, out_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,11 +24,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--epochs", type=int, default=50, help="total epochs (default 50)")
     parser.add_argument("--out", required=True, type=out_dir, help="run directory RUN")
     parser.add_argument("--batch-size", type=int, default=16, help="default 16")
-    parser.add_argument("--lr", type=float, default=LEARNING_RATE, help="default 1e-4 (paper)")
-    parser.add_argument("--weight-decay", type=float, default=WEIGHT_DECAY,
+    parser.add_argument("--lr", type=finite_float, default=LEARNING_RATE,
+                        help="default 1e-4 (paper)")
+    parser.add_argument("--weight-decay", type=finite_float, default=WEIGHT_DECAY,
                         help="AdamW weight decay (default 0.01, paper)")
     parser.add_argument("--seed", type=int, default=0, help="weights, shuffling and dropout")
-    parser.add_argument("--standing-keep", type=float, default=STANDING_KEEP, metavar="P",
+    parser.add_argument("--standing-keep", type=finite_float, default=STANDING_KEEP, metavar="P",
                         help="share of the frames where the expert stands still (and stays "
                              f"for 2 s) that are trained on (default {STANDING_KEEP}; "
                              "1 = all, as the paper). Start-ups, still frames whose "

@@ -12,10 +12,14 @@ per tick. Its exceptions become :class:`AgentError` (the run is recorded as
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import importlib.util
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -103,7 +107,7 @@ def _build(spec: str, config: str | None) -> Any:
         raise AgentSpecError(f"agent {spec}: --agent-config {config} not found")
     try:
         agent = cls(config) if config is not None else cls()
-    except Exception as exc:  # user code: any failure is the agent's
+    except (Exception, SystemExit) as exc:  # user code: any failure is the agent's
         raise AgentSpecError(f"agent {spec}: its constructor raised "
                              f"{type(exc).__name__}: {exc}") from None
     missing = [m for m in ("reset", "act") if not callable(getattr(agent, m, None))]
@@ -130,7 +134,7 @@ def load_module(target: str, spec: str) -> Any:
         sys.modules[key] = module
         try:
             loader.loader.exec_module(module)
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:  # a module that exits at import fails too
             del sys.modules[key]
             raise AgentSpecError(f"agent {spec}: importing {target} raised "
                                  f"{type(exc).__name__}: {exc}") from None
@@ -139,7 +143,7 @@ def load_module(target: str, spec: str) -> Any:
         return importlib.import_module(target)
     except ImportError as exc:
         raise AgentSpecError(f"agent {spec}: cannot import {target} ({exc})") from None
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         raise AgentSpecError(f"agent {spec}: importing {target} raised "
                              f"{type(exc).__name__}: {exc}") from None
 
@@ -169,8 +173,37 @@ class GuardedAgent:
         return control
 
     def _call(self, method: str, *args: Any) -> Any:
+        name = f"{type(self._agent).__name__}.{method}"
         try:
-            return getattr(self._agent, method)(*args)
-        except Exception as exc:  # user code: any failure is the agent's
-            raise AgentError(f"{type(self._agent).__name__}.{method} raised "
-                             f"{type(exc).__name__}: {exc}") from None
+            with _time_limit(AGENT_CALL_LIMIT_S, name):
+                return getattr(self._agent, method)(*args)
+        except AgentError:
+            raise
+        except (Exception, SystemExit) as exc:  # user code: any failure is the agent's
+            raise AgentError(f"{name} raised {type(exc).__name__}: {exc}") from None
+
+
+# ours: a call of a user's agent that takes longer than this [s] of wall time fails its
+# route (the Leaderboard's watchdog stops a route whose agent stops answering)
+AGENT_CALL_LIMIT_S = 120.0
+
+
+@contextlib.contextmanager
+def _time_limit(seconds: float, name: str) -> Iterator[None]:
+    """Raise AgentError in the block once it has run ``seconds`` of wall time (a timer
+    signal; only in the main thread, where Python delivers signals)."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(
+            signal, "setitimer"):
+        yield
+        return
+
+    def expire(signum: int, frame: Any) -> None:
+        raise AgentError(f"{name} did not return within {seconds:g} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)

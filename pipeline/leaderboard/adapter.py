@@ -131,7 +131,7 @@ class LeaderboardAgent:
     def _call(self, fn: Any, what: str, *args: Any) -> Any:
         try:
             return fn(*args)
-        except Exception as exc:  # user code: any failure is the agent's
+        except (Exception, SystemExit) as exc:  # user code: any failure is the agent's
             raise AgentError(f"{self._name}.{what} raised {type(exc).__name__}: {exc}") from None
 
     def reset(self, route: DenseRoute, rng: np.random.Generator) -> None:
