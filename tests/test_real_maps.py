@@ -152,10 +152,9 @@ TARGET_FILES = [("01", "long"), ("02", "long"), ("03", "long"), ("04", "long"),
 @pytest.mark.slow  # 3-30 min each on 2 cores
 @pytest.mark.parametrize(("number", "kind"), TARGET_FILES)
 def test_the_expert_is_never_blocked_on_transfuser_route_files(number, kind, tmp_path):
-    """Issue 29's target set: every route of the file that lies on the imported map drives
-    to its end without agent_blocked. Routes whose keypoints lie off the map (the shared
-    Town07 and Town10HD nets lack roads some routes start on) fail planning, as they
-    must."""
+    """Issue 29's target set: every route of the file drives to its end without
+    agent_blocked (keypoints off the road, the raw corners of TransFuser's short routes,
+    are snapped up to 150 m as CARLA snaps them)."""
     from pipeline.evaluation.batch import evaluate_routes
 
     name = f"RealMapE2E{number}"
