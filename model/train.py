@@ -56,7 +56,7 @@ from model.errors import CheckpointError, ModelError
 from model.resume import changed_setting
 from model.run_files import write_loss_plot, write_metrics_csv
 from model.transfuser import build_model
-from networks.files import OutputLock
+from networks.files import OutputLock, refuse_foreign_folder
 
 log = logging.getLogger(__name__)
 
@@ -224,7 +224,20 @@ def _train(cfg: TrainConfig, ctx: DistContext,
     if not ctx.is_main:  # rank 0 alone writes the run, so it alone holds the folder
         return _train_run(cfg, ctx, None)
     with OutputLock(run, "training"):
+        refuse_foreign_folder(run, _is_training_run, "training run")
         return _train_run(cfg, ctx, validate)
+
+
+def _is_training_run(folder: Path) -> bool:
+    """Whether a training run wrote ``folder``: its last checkpoint, or the config.yaml a
+    run writes before its first epoch."""
+    if (folder / LAST_NAME).exists():
+        return True
+    try:
+        config = yaml.safe_load((folder / "config.yaml").read_text())
+    except (OSError, ValueError, yaml.YAMLError):
+        return False
+    return isinstance(config, dict) and {"data", "model", "processes"} <= set(config)
 
 
 def _train_run(cfg: TrainConfig, ctx: DistContext,

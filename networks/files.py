@@ -39,6 +39,23 @@ class OutputInUseError(SumodriveError):
     """Another run holds the output folder."""
 
 
+class ForeignFolderError(SumodriveError):
+    """The output folder holds files that no run of this kind wrote."""
+
+
+def refuse_foreign_folder(folder: Path, ours: Callable[[Path], bool], what: str) -> None:
+    """ForeignFolderError when ``folder`` holds entries (other than the lock) and
+    ``ours(folder)`` says no earlier run of this kind wrote it: a run would overwrite or mix
+    with files it did not write. A missing or empty folder is fine."""
+    if not folder.is_dir():
+        return
+    entries = sorted(p.name for p in folder.iterdir() if p.name != LOCK_NAME)
+    if entries and not ours(folder):
+        shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
+        raise ForeignFolderError(f"{folder} holds files no {what} wrote ({shown}); choose an "
+                                 f"empty or new --out")
+
+
 class InputFileError(SumodriveError):
     """A file a user gave that no parser should take: too large, too deeply nested, with
     YAML aliases or XML entity declarations (the shapes of expansion bombs)."""

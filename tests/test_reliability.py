@@ -510,3 +510,21 @@ def test_bad_model_configs_are_one_line_before_anything_runs(tmp_path: Path) -> 
         _one_line_error(_cli("train", "--data", str(root), "--config", str(config), "--out",
                              str(tmp_path / "run"), "--epochs", "1"), words)
     assert not (tmp_path / "run").exists()
+
+
+def test_a_folder_no_run_of_the_kind_wrote_is_refused_and_kept(tmp_path: Path) -> None:
+    """Nothing already written is lost: evaluate, train and render refuse an --out that
+    holds a user's files, and leave them as they were."""
+    root = _dataset(tmp_path / "d")
+    routes = _routes(tmp_path / "r.xml", ["a"])
+    for name, command in (
+            ("index.html", ["evaluate", "--agent", "expert", "--routes", str(routes), *QUIET]),
+            ("config.yaml", ["train", "--data", str(root), "--epochs", "1",
+                             "--config", str(_tiny_config(tmp_path))]),
+            ("config.json", ["render", "--town", "Town05", "--seconds", "1"])):
+        folder = tmp_path / f"mine-{name}"
+        folder.mkdir()
+        (folder / name).write_text("my own notes")
+        _one_line_error(_cli(*command, "--out", str(folder)), "holds files no", name)
+        assert sorted(p.name for p in folder.iterdir() if p.name != ".sumodrive.lock") == [name]
+        assert (folder / name).read_text() == "my own notes"

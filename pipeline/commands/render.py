@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from networks.files import refuse_foreign_folder
 from pipeline.commands import finite_float, out_dir
 from sensors.config import TopDownConfig
 from sensors.errors import RenderError
@@ -45,6 +46,7 @@ def render(args: argparse.Namespace) -> int:
     if args.seconds <= 0:
         raise ValueError(f"--seconds must be positive, got {args.seconds}")
     out = Path(args.out)
+    refuse_foreign_folder(out, _is_render, "render")
     route = _route(args.town, args.seed, args.route_kind)
     rig = SensorRig(args.image_px, args.bev_px)
     topdown = TopDownConfig(pixels=args.image_px, pixels_per_m=4.0 * args.image_px / 256)
@@ -65,6 +67,23 @@ def render(args: argparse.Namespace) -> int:
     print(f"{len(observer.frames)} frames of route {route.spec.route_id} "
           f"({result.end_reason}) -> {out}; contact sheet {sheet}")
     return 0
+
+
+RENDER_ENTRIES = frozenset({"camera", "lidar", "topdown", "config.json", "contact_sheet.png"})
+
+
+def _is_render(folder: Path) -> bool:
+    """Whether an earlier render wrote ``folder``: only what a render writes is in it, and
+    its config.json, if there is one, is a render's."""
+    if not {p.name for p in folder.iterdir()} - {".sumodrive.lock"} <= RENDER_ENTRIES:
+        return False
+    try:
+        config = json.loads((folder / "config.json").read_text())
+    except FileNotFoundError:
+        return True  # a render that stopped before its last file
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(config, dict) and {"route_id", "topdown"} <= set(config)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -23,7 +23,7 @@ from typing import Any
 
 from model.errors import CheckpointError
 from networks.errors import NetworkError, RouteError, SumodriveError
-from networks.files import OutputLock, safe_file_stem
+from networks.files import OutputLock, refuse_foreign_folder, safe_file_stem
 from networks.routing.plan import RouteSpec
 from pipeline.errors import PipelineError
 from pipeline.evaluation.agents import (
@@ -256,7 +256,9 @@ def read_run_file(path: Path) -> dict[str, Any]:
 
 
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
-    """Record what this evaluation is; refuse to mix results of another one into OUT."""
+    """Record what this evaluation is; refuse to mix results of another one, or a folder
+    no evaluation wrote, into OUT."""
+    refuse_foreign_folder(out, lambda folder: (folder / RUN_FILE).is_file(), "evaluation")
     (out / "records").mkdir(parents=True, exist_ok=True)
     path = out / RUN_FILE
     if path.is_file():
