@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from model.errors import ModelError
 from networks.files import atomic_write_text
 
 COLUMNS = ("epoch", "train_loss", "val_loss", "val_ds", "val_rc", "val_is", "seconds")
@@ -25,10 +26,25 @@ def write_metrics_csv(path: Path, history: Sequence[dict[str, Any]]) -> None:
 
 
 def read_metrics_csv(path: Path) -> list[dict[str, float]]:
-    """Rows of metrics.csv as floats (NaN for empty cells)."""
+    """Rows of metrics.csv as floats (NaN for empty cells), an epoch in each, whole numbers;
+    ModelError naming the file and line otherwise."""
+    rows = []
     with open(path, newline="") as handle:
-        return [{k: float(v) if v not in ("", None) else math.nan for k, v in row.items()}
-                for row in csv.DictReader(handle)]
+        for number, row in enumerate(csv.DictReader(handle), start=2):
+            if None in row or "epoch" not in row:  # cells beyond the header, or no epoch
+                raise ModelError(f"{path}: line {number} does not fit the header (train "
+                                 f"writes {', '.join(COLUMNS)})")
+            try:
+                values = {k: float(v) if v not in ("", None) else math.nan
+                          for k, v in row.items()}
+            except ValueError as exc:
+                raise ModelError(f"{path}: line {number}: {exc}") from None
+            epoch = values["epoch"]
+            if not math.isfinite(epoch) or epoch != int(epoch) or epoch < 1:
+                raise ModelError(f"{path}: line {number}: epoch {row['epoch']!r} is not a "
+                                 "whole number >= 1")
+            rows.append(values)
+    return rows
 
 
 def _cell(value: Any) -> str:

@@ -28,7 +28,8 @@ def select_checkpoint(run: Path | str, by: str) -> Path:
         epoch = int(rows[-1]["epoch"])
     else:
         column, sign = ("val_ds", -1.0) if by == "val-ds" else ("val_loss", 1.0)
-        scored = [(sign * r[column], int(r["epoch"])) for r in rows if not math.isnan(r[column])]
+        scored = [(sign * r[column], int(r["epoch"])) for r in rows
+                  if not math.isnan(r.get(column, math.nan))]
         if not scored:
             how = "--validate-every N --val-routes F.xml" if by == "val-ds" else "--val-data DIR"
             raise ModelError(f"{run} recorded no {column}; train with {how}")

@@ -365,6 +365,12 @@ def _init_weights(trainer: Trainer, checkpoint: Path) -> None:
 def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:
     """Restore model, optimizer and history from RUN/last.pt; checks settings agree."""
     data = load_checkpoint(run / LAST_NAME)
+    for key, kind in (("train_config", dict), ("optimizer", dict), ("metrics", list)):
+        if not isinstance(data.get(key, kind()), kind):
+            raise CheckpointError(f"cannot resume {run}: {LAST_NAME}'s {key} is a "
+                                  f"{type(data[key]).__name__}, not a {kind.__name__}")
+    if not all(isinstance(row, dict) for row in data.get("metrics", [])):
+        raise CheckpointError(f"cannot resume {run}: {LAST_NAME}'s metrics are not rows")
     changed = changed_setting(data.get("train_config", {}),
                               {key: getattr(trainer.cfg, key) for key in RESUME_KEYS},
                               defaults=RESUME_DEFAULTS, paths=("data",))
@@ -374,7 +380,7 @@ def _resume(trainer: Trainer, run: Path) -> list[dict[str, Any]]:
     _load_preset_weights(trainer, data, run / LAST_NAME, f"cannot resume {run}")
     try:
         trainer.optimizer.load_state_dict(data["optimizer"])
-    except (KeyError, ValueError) as exc:
+    except (KeyError, ValueError, TypeError, AttributeError) as exc:
         raise CheckpointError(f"cannot resume {run}: bad optimizer state: {exc}") from None
     history = [dict(r) for r in data.get("metrics", [])]
     if len(history) != data["epoch"]:

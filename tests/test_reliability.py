@@ -528,3 +528,28 @@ def test_a_folder_no_run_of_the_kind_wrote_is_refused_and_kept(tmp_path: Path) -
         _one_line_error(_cli(*command, "--out", str(folder)), "holds files no", name)
         assert sorted(p.name for p in folder.iterdir() if p.name != ".sumodrive.lock") == [name]
         assert (folder / name).read_text() == "my own notes"
+
+
+def test_corrupt_run_files_are_one_line(tmp_path: Path) -> None:
+    """select's metrics.csv, study advise's frontier.csv and a scenario file nested too
+    deep: a line naming the file, never a traceback."""
+    run = tmp_path / "run"
+    run.mkdir()
+    header = "epoch,train_loss,val_loss,val_ds,val_rc,val_is,seconds\n"
+    for body, words in (("1,0.5,,,,,1,9\n", "does not fit the header"),
+                        ("inf,0.5,,,,,1\n", "not a whole number"), ("1,abc,,,,,1\n", "line 2")):
+        (run / "metrics.csv").write_text(header + body)
+        _one_line_error(_cli("select", str(run), "--by", "last"), "metrics.csv", words)
+    study = tmp_path / "study"
+    study.mkdir()
+    for text, words in (("a,b\n1,2\n", "lacks kind"),
+                        ("kind,routes,seeds,spearman,spearman_p05,spearman_p95,cpu_minutes,"
+                         "checkpoints\nshort,1,1,0.5,0.1,0.9,abc,6\n", "holds text")):
+        (study / "frontier.csv").write_text(text)
+        _one_line_error(_cli("study", "advise", str(study), "--budget-cpu-min", "10"),
+                        "frontier.csv", words)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100000 + "]" * 100000)
+    routes = _routes(tmp_path / "r.xml", ["a"])
+    _one_line_error(_cli("evaluate", "--agent", "expert", "--routes", str(routes), "--scenarios",
+                         str(deep), "--out", str(tmp_path / "eval")), "not JSON", "Recursion")

@@ -51,10 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _advise(args: argparse.Namespace) -> int:
-    import pandas as pd
 
     from pipeline.errors import PipelineError
-    from pipeline.study.frontier import FRONTIER_FILE, advise
+    from pipeline.study.frontier import FRONTIER_FILE, advise, read_frontier
 
     if args.dir is None or args.budget_cpu_min is None:
         raise PipelineError("study advise needs the study's folder and --budget-cpu-min X")
@@ -64,7 +63,7 @@ def _advise(args: argparse.Namespace) -> int:
     if not path.is_file():
         raise PipelineError(f"{args.dir} has no {FRONTIER_FILE}: run the study (to its report) "
                             "first")
-    table = pd.read_csv(path)
+    table = read_frontier(path)
     best = advise(table, args.budget_cpu_min)
     if best is None:
         cheapest = table.cpu_minutes.min()

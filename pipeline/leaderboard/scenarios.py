@@ -84,8 +84,9 @@ def load_scenarios(path: str) -> dict[str, tuple[Trigger, ...]]:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ScenarioFileError(f"scenario file {path} not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ScenarioFileError(f"scenario file {path}: not JSON ({exc})") from None
+    except (OSError, ValueError, RecursionError) as exc:  # bad text or JSON, nested too deep
+        raise ScenarioFileError(f"scenario file {path}: not JSON ({type(exc).__name__}: "
+                                f"{exc})") from None
     towns = data.get("available_scenarios") if isinstance(data, dict) else None
     if not isinstance(towns, list):
         raise ScenarioFileError(f"scenario file {path}: no 'available_scenarios' list")

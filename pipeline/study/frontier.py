@@ -13,10 +13,12 @@ best one a budget affords.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from pipeline.errors import PipelineError
 from pipeline.study import stats as st
 
 DRAWS = 200
@@ -90,8 +92,29 @@ def frontier(routes: pd.DataFrame, evals: pd.DataFrame, kinds: Mapping[str, str]
                             "spearman_p05": float(low), "spearman_p95": float(high),
                             "cpu_minutes": float(np.nanmean(minutes)),
                             "checkpoints": len(ds)})
-    return pd.DataFrame(out, columns=["kind", "routes", "seeds", "spearman", "spearman_p05",
-                                      "spearman_p95", "cpu_minutes", "checkpoints"])
+    return pd.DataFrame(out, columns=list(FRONTIER_COLUMNS))
+
+
+FRONTIER_COLUMNS = ("kind", "routes", "seeds", "spearman", "spearman_p05", "spearman_p95",
+                    "cpu_minutes", "checkpoints")
+
+
+def read_frontier(path: Path) -> pd.DataFrame:
+    """A study's frontier.csv, with its columns and numbers; PipelineError naming the file
+    otherwise."""
+    try:
+        table = pd.read_csv(path)
+    except (OSError, ValueError) as exc:  # pandas' parser errors are ValueErrors
+        raise PipelineError(f"{path} is unreadable: {exc}") from None
+    missing = [c for c in FRONTIER_COLUMNS if c not in table.columns]
+    if missing:
+        raise PipelineError(f"{path} is not a study's frontier: it lacks {', '.join(missing)}")
+    numbers = [c for c in FRONTIER_COLUMNS if c != "kind"]
+    if not all(pd.api.types.is_numeric_dtype(table[c]) for c in numbers):
+        raise PipelineError(f"{path} is corrupt: a column of {', '.join(numbers)} holds text")
+    if table[["routes", "seeds", "checkpoints"]].isna().any().any():
+        raise PipelineError(f"{path} is corrupt: routes, seeds and checkpoints need numbers")
+    return table
 
 
 def advise(table: pd.DataFrame, budget_cpu_min: float) -> pd.Series | None:
