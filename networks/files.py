@@ -92,7 +92,12 @@ def load_yaml(path: Path, max_bytes: int = MAX_CONFIG_BYTES) -> Any:
     if path.stat().st_size > max_bytes:
         raise InputFileError(f"{path}: {path.stat().st_size} bytes, more than a config may "
                              f"hold ({max_bytes})")
-    loader = _BoundedYamlLoader(path.read_text())
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputFileError(f"{path}: not a text file ({exc.reason} at byte {exc.start})"
+                             ) from None
+    loader = _BoundedYamlLoader(text)
     loader.name = str(path)
     try:
         return loader.get_single_data()

@@ -88,6 +88,15 @@ class RoadSpec:
         return f"{self.src}-{self.dst}"
 
 
+# ours: what the furniture's numbers may be (a building 1e9 m tall or a billion parked
+# cars per km would only exhaust the memory)
+FURNITURE_BOUNDS = {"building_height_m": (1.0, 500.0), "building_depth_m": (1.0, 500.0),
+                    "frontage_m": (1.0, 500.0), "setback_m": (0.0, 100.0),
+                    "building_gap_m": (0.0, 500.0), "parked_cars_per_km": (0.0, 200.0),
+                    "trees_per_km": (0.0, 500.0), "pole_spacing_m": (1.0, 10000.0)}
+MAX_COORDINATE_M = 20000.0  # ours: nodes within 20 km of the origin (CARLA's towns: < 1 km)
+
+
 @dataclass(frozen=True, slots=True)
 class Furniture:
     """How buildings and props are generated (ranges are [low, high] uniform draws)."""
@@ -100,6 +109,16 @@ class Furniture:
     parked_cars_per_km: float = 15.0
     trees_per_km: float = 25.0
     pole_spacing_m: float = 35.0
+
+    def __post_init__(self) -> None:
+        for name, (low, high) in FURNITURE_BOUNDS.items():
+            value = getattr(self, name)
+            for v in value if isinstance(value, tuple) else (value,):
+                if isinstance(v, bool) or not isinstance(v, int | float) or not low <= v <= high:
+                    raise SpecError(f"furniture {name}: {value!r} must be numbers in "
+                                    f"{low:g}..{high:g}")
+            if isinstance(value, tuple) and (len(value) != 2 or value[0] > value[1]):
+                raise SpecError(f"furniture {name}: {value!r} must be [low, high]")
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,6 +161,9 @@ class _Builder:
             raise SpecError(f"node {nid!r} defined twice")
         if jtype is not None and jtype not in JUNCTION_TYPES:
             raise SpecError(f"node {nid!r}: unknown junction type {jtype!r}")
+        if not (abs(x) <= MAX_COORDINATE_M and abs(y) <= MAX_COORDINATE_M):  # nan too
+            raise SpecError(f"node {nid!r} at ({x:g}, {y:g}): coordinates must lie within "
+                            f"{MAX_COORDINATE_M:g} m of the origin")
         self.nodes[nid] = NodeSpec(nid, x, y, jtype)
 
     def road(self, src: str, dst: str, style: RoadStyle, shape: list[tuple[float, float]],

@@ -553,3 +553,20 @@ def test_corrupt_run_files_are_one_line(tmp_path: Path) -> None:
     routes = _routes(tmp_path / "r.xml", ["a"])
     _one_line_error(_cli("evaluate", "--agent", "expert", "--routes", str(routes), "--scenarios",
                          str(deep), "--out", str(tmp_path / "eval")), "not JSON", "Recursion")
+
+
+def test_town_specs_with_absurd_numbers_are_one_line(tmp_path: Path) -> None:
+    """A spec whose node lies 1e9 m out (a 970 GiB raster), a NaN node, a billion parked
+    cars per km or a building height in words: refused before netconvert runs."""
+    good = "name: T\nnodes: {a: [0, 0], b: [200, 0]}\nroads: [{path: [a, b]}]\n"
+    spec = tmp_path / "town.yaml"
+    for text, words in (
+            (good + "furniture: {building_height_m: [tall, 9]}\n", "building_height_m"),
+            (good + "furniture: {parked_cars_per_km: 1000000000}\n", "parked_cars_per_km"),
+            (good.replace("[200, 0]", "[1000000000, 0]"), "within 20000 m"),
+            (good.replace("[200, 0]", "[.nan, 0]"), "within 20000 m")):
+        spec.write_text(text)
+        done = subprocess.run([sys.executable, "-m", "networks", "build", "--spec", str(spec),
+                               "--out", str(tmp_path / "built")], cwd=REPO, capture_output=True,
+                              text=True, timeout=120)
+        _one_line_error(done, words)
