@@ -25,3 +25,17 @@ def finite_float(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
     return value
+
+
+MAX_SEED = 2 ** 31 - 1  # SUMO's --seed is a C int
+
+
+def seed(text: str) -> int:
+    """A seed argument: a whole number 0..MAX_SEED (SUMO's seed is a 32-bit int)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"seed {value} outside 0..{MAX_SEED}")
+    return value

@@ -10,7 +10,7 @@ import json
 import os
 import sys
 
-from pipeline.commands import finite_float
+from pipeline.commands import finite_float, seed
 
 BENCHMARKS = {
     "sim": ("sumo_bridge.bench", "simulation steps/s through the bridge vs bare libsumo"),
@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="simulated seconds per measurement (default 30)")
     parser.add_argument("--vehicles", type=int, default=120,
                         help="background vehicles (default 120, the Leaderboard's Town05)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=seed, default=0,
                         help="simulation and route seed (default 0)")
     parser.add_argument("--agent", choices=["expert", "learned"], default="expert",
                         help="bench evaluate: the expert, or an untrained 'small' TransFuser "

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from pipeline.commands import finite_float, out_dir
+from pipeline.commands import finite_float, out_dir, seed
 from pipeline.rollout import RolloutConfig
 
 
@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", type=int, default=None,
                    help="stop once the dataset holds this many frames")
     p.add_argument("--out", type=out_dir, default=Path("runs/collect"), help="dataset directory")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="seed of the generated routes and of every route's simulation "
                    "(default 0; same seed, same dataset)")
     p.add_argument("--workers", type=int, default=1,

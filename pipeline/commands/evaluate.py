@@ -7,7 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
-from pipeline.commands import finite_float, out_dir
+from pipeline.commands import finite_float, out_dir, seed
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--town", default=None,
                         help="run every route on this town instead of the one the file names "
                         "(e.g. a CARLA map imported under another name)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0],
+    parser.add_argument("--seeds", type=seed, nargs="+", default=[0],
                         help="simulation seeds; each route runs once per seed (default 0)")
     parser.add_argument("--workers", type=int, default=1,
                         help="parallel simulations, one process each (default 1)")

@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from networks.files import refuse_foreign_folder
-from pipeline.commands import finite_float, out_dir
+from pipeline.commands import finite_float, out_dir, seed
 from sensors.config import TopDownConfig
 from sensors.errors import RenderError
 from sensors.render import RenderObserver
@@ -51,10 +51,10 @@ def render(args: argparse.Namespace) -> int:
     rig = SensorRig(args.image_px, args.bev_px)
     topdown = TopDownConfig(pixels=args.image_px, pixels_per_m=4.0 * args.image_px / 256)
     ticks = int(round(args.seconds / SIM_STEP_S))
+    config = RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
+                           scenario_rate_per_km=0.0, max_time_s=args.seconds)  # checks first
     with tqdm(total=ticks, desc=f"render {args.town}", unit="tick") as bar:
         observer = RenderObserver(out, rig, topdown, np.random.default_rng([args.seed, 3]), bar)
-        config = RolloutConfig(vehicles=args.vehicles, pedestrians=args.pedestrians,
-                               scenario_rate_per_km=0.0, max_time_s=args.seconds)
         result = run_route(route, ExpertAgent(), args.seed, config, [observer])
     sheet = observer.write_contact_sheet()
     resolved = {"args": {k: v for k, v in vars(args).items() if k != "handler"},
@@ -90,7 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="drive a route and write camera / LiDAR / top-down PNGs",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--town", default="Town03", help="town name (built-in or imported)")
-    p.add_argument("--seed", type=int, default=1, help="simulation and route seed")
+    p.add_argument("--seed", type=seed, default=1, help="simulation and route seed")
     p.add_argument("--seconds", type=finite_float, default=20.0, help="simulated seconds to drive")
     p.add_argument("--out", required=True, type=out_dir, help="output directory (created)")
     p.add_argument("--vehicles", type=int, default=None,

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from pipeline.commands import seed
 from pipeline.errors import PipelineError
 
 
@@ -22,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "run its replay.py.")
     p.add_argument("out", type=Path, help="the evaluation's --out folder")
     p.add_argument("--route", required=True, metavar="ID", help="the route's id")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=seed, default=None,
                    help="the simulation seed (default: the lowest one the route ran with)")
     p.add_argument("--headless", action="store_true",
                    help="replay in sumo without a window and report how far the replayed ego "

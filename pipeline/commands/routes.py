@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from networks.errors import RouteError
 from networks.routing.road_graph import CARLA_SNAP_M, OFFROAD_M
+from pipeline.commands import seed
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="tiny: one junction, < 100 m; short: >= 2 junctions, 300-500 m; "
                      "long: > 1000 m")
     gen.add_argument("--count", type=int, default=20, help="routes per town (default 20)")
-    gen.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    gen.add_argument("--seed", type=seed, default=0, help="sampling seed (default 0)")
     gen.add_argument("-o", "--output", type=Path, required=True, help="route file to write")
     gen.set_defaults(handler=_generate)
 

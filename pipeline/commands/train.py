@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from model.config import LEARNING_RATE, STANDING_KEEP, WEIGHT_DECAY
-from pipeline.commands import finite_float, out_dir
+from pipeline.commands import finite_float, out_dir, seed
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="default 1e-4 (paper)")
     parser.add_argument("--weight-decay", type=finite_float, default=WEIGHT_DECAY,
                         help="AdamW weight decay (default 0.01, paper)")
-    parser.add_argument("--seed", type=int, default=0, help="weights, shuffling and dropout")
+    parser.add_argument("--seed", type=seed, default=0, help="weights, shuffling and dropout")
     parser.add_argument("--standing-keep", type=finite_float, default=STANDING_KEEP, metavar="P",
                         help="share of the frames where the expert stands still (and stays "
                              f"for 2 s) that are trained on (default {STANDING_KEEP}; "
@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--validate-every", type=int, default=0, metavar="N",
                         help="closed-loop validation every N epochs (0 = off)")
     parser.add_argument("--val-routes", help="route XML for closed-loop validation")
-    parser.add_argument("--val-seeds", type=int, nargs="+", default=[0],
+    parser.add_argument("--val-seeds", type=seed, nargs="+", default=[0],
                         help="simulation seeds of closed-loop validation (default 0; one "
                         "seed's DS swings by several points, so use 3 to rank checkpoints "
                         "that are close)")
