@@ -132,8 +132,10 @@ def _parse_route(path: Path, elem: ET.Element, line: int) -> RouteRecord:
     if not route_id or not town:
         raise RouteError(f"{where}: <route> needs a non-empty 'id' and 'town'")
     where = f"{where}: route {route_id!r}"
+    if elem.find(".//route") is not None:
+        raise RouteError(f"{where}: holds another <route> (routes do not nest)")
     rows = []
-    for k, wp in enumerate(elem.iter("waypoint")):
+    for k, wp in enumerate(elem.findall("waypoint")):
         try:
             rows.append([float(wp.get(name, "0.0")) for name in WAYPOINT_FIELDS])
         except ValueError:
