@@ -39,6 +39,18 @@ class OutputInUseError(SumodriveError):
     """Another run holds the output folder."""
 
 
+def load_json_object(path: Path, error: type[Exception]) -> dict[str, Any]:
+    """A JSON file that must hold an object (a run's or a dataset's own file), or ``error``
+    naming the file: bad text or JSON, nesting too deep for the parser, another type."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (ValueError, RecursionError) as exc:
+        raise error(f"{path} is corrupt: {type(exc).__name__}: {exc}") from None
+    if not isinstance(data, dict):
+        raise error(f"{path} is corrupt: not a JSON object")
+    return data
+
+
 class ForeignFolderError(SumodriveError):
     """The output folder holds files that no run of this kind wrote."""
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import mmap
 import os
 import zipfile
@@ -34,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from networks.files import atomic_write_bytes
+from networks.files import atomic_write_bytes, load_json_object
 from networks.routing.plan import RoadOption
 from sensors.errors import DatasetError
 
@@ -297,12 +296,7 @@ def read_manifest(root: Path) -> dict[str, Any]:
     path = root / "manifest.json"
     if not path.is_file():
         raise DatasetError(f"{root} is not a dataset: no manifest.json")
-    try:
-        manifest = json.loads(path.read_text())
-    except (ValueError, RecursionError) as exc:  # bad JSON or text, or nested too deep
-        raise DatasetError(f"{path} is corrupt: {type(exc).__name__}: {exc}") from None
-    if not isinstance(manifest, dict):
-        raise DatasetError(f"{path} is corrupt: not a JSON object")
+    manifest = load_json_object(path, DatasetError)
     if manifest.get("format") != FORMAT:
         raise DatasetError(f"{path}: format {manifest.get('format')!r}, expected {FORMAT!r}")
     shards = manifest.get("shards")

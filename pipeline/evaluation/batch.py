@@ -23,7 +23,12 @@ from typing import Any
 
 from model.errors import CheckpointError
 from networks.errors import NetworkError, RouteError, SumodriveError
-from networks.files import OutputLock, refuse_foreign_folder, safe_file_stem
+from networks.files import (
+    OutputLock,
+    load_json_object,
+    refuse_foreign_folder,
+    safe_file_stem,
+)
 from networks.routing.plan import RouteSpec
 from pipeline.errors import PipelineError
 from pipeline.evaluation.agents import (
@@ -246,13 +251,7 @@ def settings_off_default(rollout: dict[str, Any]) -> dict[str, Any]:
 
 def read_run_file(path: Path) -> dict[str, Any]:
     """An evaluation's run.json: a JSON object, or PipelineError naming the file."""
-    try:
-        run = json.loads(path.read_text())
-    except (ValueError, RecursionError) as exc:  # bad JSON or text, or nested too deep
-        raise PipelineError(f"{path} is corrupt: {type(exc).__name__}: {exc}") from None
-    if not isinstance(run, dict):
-        raise PipelineError(f"{path} is corrupt: not a JSON object")
-    return run
+    return load_json_object(path, PipelineError)
 
 
 def _claim_out_dir(out: Path, run: dict[str, Any]) -> None:
