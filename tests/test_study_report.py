@@ -183,3 +183,15 @@ def test_study_advise_prints_the_best_design_within_the_budget(tmp_path) -> None
         done = advise(*args)
         assert done.returncode != 0 and message in done.stderr
         assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_the_frontier_plot_says_so_when_no_design_has_a_spearman(tmp_path) -> None:
+    """A partial report whose checkpoints all scored the same on the test: every Spearman
+    is undefined, and the plot says why instead of failing on a log axis with no data."""
+    from pipeline.study.frontier import FRONTIER_COLUMNS, plot_frontier
+
+    table = pd.DataFrame([["tiny", 1, 1, np.nan, np.nan, np.nan, 0.1, 5],
+                          ["tiny", 2, 1, np.nan, np.nan, np.nan, 0.2, 5]],
+                         columns=list(FRONTIER_COLUMNS))
+    plot_frontier(table, tmp_path / "frontier.png", "frontier")
+    assert (tmp_path / "frontier.png").stat().st_size > 1000

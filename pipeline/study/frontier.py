@@ -146,6 +146,18 @@ def plot_frontier(table: pd.DataFrame, path, title: str) -> None:
                 color=colours.get(kind), label=f"{kind}, {seeds} seed{'s' if seeds > 1 else ''}")
         ax.fill_between(group.cpu_minutes, group.spearman_p05, group.spearman_p95,
                         color=colours.get(kind), alpha=0.12)
+    drawn = table[table.spearman.notna() & (table.cpu_minutes > 0)]
+    if drawn.empty:  # every checkpoint scored the same on the test: no rank to correlate
+        ax.text(0.5, 0.5, "no design has a Spearman: the test gave every checkpoint\n"
+                "the same score", transform=ax.transAxes, ha="center", va="center")
+        ax.set_xlabel("CPU-minutes per checkpoint")
+        ax.set_ylabel("Spearman with the test DS")
+        ax.set_ylim(-1.0, 1.0)
+        ax.set_xticks([])
+        ax.set_title(title)
+        fig.tight_layout()
+        save_figure(fig, path, 120)
+        return
     ax.set_xscale("log")
     from matplotlib.ticker import FuncFormatter
 
