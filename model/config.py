@@ -90,7 +90,7 @@ class ModelConfig:
             if depth not in RESNET_DEPTHS:
                 raise ValueError(f"ResNet depth {depth} not in {sorted(RESNET_DEPTHS)}")
         for layers in (self.image_stage_layers, self.lidar_stage_layers):
-            if layers is not None and (len(layers) != 4 or min(layers) < 1):
+            if layers is not None and len(layers) != 4:
                 raise ValueError(f"stage layers {layers} must be 4 counts >= 1")
         if not 0.0 < self.width <= 4.0:
             raise ValueError(f"width {self.width} outside (0, 4]")
@@ -103,12 +103,10 @@ class ModelConfig:
                 f"anchors {self.anchors} must lie in 1..{smallest_map} (the last stage's map "
                 f"side at {min(self.sensors.camera_px, self.sensors.bev_px)} px input)"
             )
-        if self.n_layer < 1 or self.mlp_ratio < 1 or not 0.0 <= self.dropout < 1.0:
-            raise ValueError("n_layer and mlp_ratio must be >= 1 and dropout in [0, 1)")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout {self.dropout} outside [0, 1)")
         if not self.head_dims or min(self.head_dims) < 2:
             raise ValueError(f"head_dims {self.head_dims} must be non-empty, entries >= 2")
-        if self.lidar_channels < 1 or self.num_waypoints < 1:
-            raise ValueError("lidar_channels and num_waypoints must be >= 1")
 
     def _check_types(self) -> None:
         """Whole numbers where the network needs counts, within bounds no CPU or GPU could
@@ -119,9 +117,6 @@ class ModelConfig:
                   "n_head": (self.n_head, MAX_COUNT), "mlp_ratio": (self.mlp_ratio, 16),
                   "lidar_channels": (self.lidar_channels, 16),
                   "num_waypoints": (self.num_waypoints, NUM_WAYPOINTS)}
-        if self.num_waypoints != NUM_WAYPOINTS and isinstance(self.num_waypoints, int):
-            raise ValueError(f"model config num_waypoints must be {NUM_WAYPOINTS}, as many as "
-                             f"the datasets label, got {self.num_waypoints}")
         for key in ("image_stage_layers", "lidar_stage_layers"):
             for i, value in enumerate(getattr(self, key) or ()):
                 counts[f"{key}[{i}]"] = (value, MAX_COUNT)
@@ -142,6 +137,9 @@ class ModelConfig:
                 raise ValueError(f"model config {key} must be a number, got {value!r}")
         if not isinstance(self.name, str) or not isinstance(self.speed_input, bool):
             raise ValueError("model config name must be a string and speed_input true or false")
+        if self.num_waypoints != NUM_WAYPOINTS:
+            raise ValueError(f"model config num_waypoints must be {NUM_WAYPOINTS}, as many as "
+                             f"the datasets label, got {self.num_waypoints}")
 
     @property
     def stage_channels(self) -> tuple[int, int, int, int]:

@@ -38,6 +38,17 @@ def routes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+def _user_agent(folder: Path, name: str, reset: str, act: str, head: str = "") -> str:
+    """The --agent spec of a privileged agent class ``name`` saved in ``folder``: ``reset``
+    and ``act`` are the bodies of its methods (indented lines), ``head`` its module's
+    imports."""
+    path = folder / f"{name.lower()}.py"
+    path.write_text(f"{head}\n\nclass {name}:\n    privileged, needs_sensors = True, False\n\n"
+                    f"    def reset(self, route, rng):\n{reset}\n\n"
+                    f"    def act(self, observation):\n{act}\n")
+    return f"{path}:{name}"
+
+
 def _evaluate(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "pipeline", "evaluate", *args, *QUIET],
                           cwd=REPO, capture_output=True, text=True, timeout=600)
@@ -84,19 +95,13 @@ def test_bad_agent_specs_are_one_line(routes: Path, tmp_path: Path) -> None:
 @pytest.mark.sumo
 def test_an_exception_inside_an_agent_fails_its_route_not_the_batch(routes: Path,
                                                                     tmp_path: Path) -> None:
-    path = tmp_path / "crashing.py"
-    path.write_text(
-        "from sumo_bridge.snapshot import Control\n\n\n"
-        "class Crashes:\n"
-        "    privileged, needs_sensors = True, False\n\n"
-        "    def reset(self, route, rng):\n"
-        "        self.ticks = 0\n\n"
-        "    def act(self, observation):\n"
-        "        self.ticks += 1\n"
-        "        if self.ticks > 200:\n"
-        "            raise KeyError('lost my map')\n"
-        "        return Control(throttle=0.3)\n")
-    done = _evaluate("--agent", f"{path}:Crashes", "--routes", str(routes), "--workers", "2",
+    agent = _user_agent(tmp_path, "Crashes", "        self.ticks = 0",
+                        "        self.ticks += 1\n"
+                        "        if self.ticks > 200:\n"
+                        "            raise KeyError('lost my map')\n"
+                        "        return Control(throttle=0.3)",
+                        head="from sumo_bridge.snapshot import Control")
+    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "2",
                      "--out", str(tmp_path / "eval"))
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
@@ -115,15 +120,9 @@ def test_an_exception_inside_an_agent_fails_its_route_not_the_batch(routes: Path
 
 @pytest.mark.sumo
 def test_an_agent_that_cannot_be_set_up_drives_nothing(routes: Path, tmp_path: Path) -> None:
-    path = tmp_path / "unready.py"
-    path.write_text(
-        "class Unready:\n"
-        "    privileged, needs_sensors = True, False\n\n"
-        "    def reset(self, route, rng):\n"
-        "        raise OSError('no weights')\n\n"
-        "    def act(self, observation):\n"
-        "        raise AssertionError('never driven')\n")
-    done = _evaluate("--agent", f"{path}:Unready", "--routes", str(routes), "--workers", "1",
+    agent = _user_agent(tmp_path, "Unready", "        raise OSError('no weights')",
+                        "        raise AssertionError('never driven')")
+    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "1",
                      "--out", str(tmp_path / "eval"))
     assert done.returncode == 2  # no route drove: the summary says so in one line
     assert "all 2 evaluated routes failed" in done.stderr and "Traceback" not in done.stderr
@@ -260,11 +259,9 @@ def test_an_agent_that_stops_answering_fails_its_call(monkeypatch: pytest.Monkey
 
 @pytest.mark.sumo
 def test_an_agent_that_calls_sys_exit_fails_its_route(routes: Path, tmp_path: Path) -> None:
-    path = tmp_path / "exits.py"
-    path.write_text("import sys\n\n\nclass Exits:\n    privileged, needs_sensors = True, False\n\n"
-                    "    def reset(self, route, rng):\n        pass\n\n"
-                    "    def act(self, observation):\n        sys.exit(3)\n")
-    done = _evaluate("--agent", f"{path}:Exits", "--routes", str(routes), "--workers", "1",
+    agent = _user_agent(tmp_path, "Exits", "        pass", "        sys.exit(3)",
+                        head="import sys")
+    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "1",
                      "--out", str(tmp_path / "eval"))
     assert done.returncode == 0, done.stderr
     records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]

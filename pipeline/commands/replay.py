@@ -62,13 +62,13 @@ def _record(out: Path, route: str, seed: int | None) -> dict:
 
 
 def _task(out: Path, record: dict):
-    from pipeline.evaluation.batch import RUN_FILE, EvalTask
+    from pipeline.evaluation.batch import RUN_FILE, EvalTask, read_run_file
     from pipeline.rollout import RolloutConfig
     from pipeline.routes.leaderboard import load_specs
 
     path = out / RUN_FILE
+    run = read_run_file(path)
     try:
-        run = json.loads(path.read_text())
         specs = load_specs(Path(run["routes"]), run.get("town"))
         index, seed = int(record["index"]), int(record["seed"])
         if not 0 <= index < len(specs):
@@ -76,8 +76,6 @@ def _task(out: Path, record: dict):
         rollout = RolloutConfig(**run["rollout"])
         return EvalTask(str(run["agent"]), specs[index], index, seed, str(out), rollout,
                         False, True, run.get("agent_config"))
-    except (ValueError, RecursionError) as exc:
-        raise PipelineError(f"{path} is corrupt: {exc}") from None
     except (KeyError, TypeError, IndexError, AttributeError) as exc:
         raise PipelineError(f"{path} or run {record.get('key')}'s record does not say how "
                             f"the run was driven ({type(exc).__name__}: {exc})") from None

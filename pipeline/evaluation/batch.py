@@ -329,6 +329,11 @@ FAILURE_STATUS: tuple[tuple[type[BaseException], str], ...] = (
 )
 
 
+def failure_status(exc: BaseException) -> str:
+    """The record status of a failure FAILURE_STATUS lists."""
+    return next(status for cls, status in FAILURE_STATUS if isinstance(exc, cls))
+
+
 # failures a rerun on the same --out drives again: the worker or the simulation failed, not
 # the agent or the route (those would fail again the same way)
 RETRY_STATUSES = frozenset({"failed_worker_died", "failed_simulation"})
@@ -342,7 +347,7 @@ def run_task(task: EvalTask, agent: Any = None) -> str:
     try:
         record = drive_task(task, agent)
     except tuple(cls for cls, _ in FAILURE_STATUS) as exc:
-        status = next(s for cls, s in FAILURE_STATUS if isinstance(exc, cls))
+        status = failure_status(exc)
         log.error("route %s seed %d %s: %s", task.spec.route_id, task.seed, status, exc,
                   exc_info=status == "failed_crash")
         write_failure(task, status, f"{type(exc).__name__}: {exc}",
@@ -401,6 +406,7 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     render_route_png(geometry, route, outcome, out / "routes" / f"{task.key}.png",
                      title=f"{task.spec.town} route {task.spec.route_id} seed {task.seed}: "
                      f"{END_AGENT_CRASHED if crash else result.end_reason}")
+    status = "ok" if crash is None else failure_status(crash)
     if video is not None:
         video.close()
     if task.export_sumo:
@@ -408,12 +414,11 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
         export_scene(scene, files.net_path.resolve(),
                      files.poly_path.resolve() if files.poly_path else None, route, outcome)
     if crash is not None:
-        log.error("route %s seed %d failed_agent mid-drive: %s", task.spec.route_id, task.seed,
+        log.error("route %s seed %d %s mid-drive: %s", task.spec.route_id, task.seed, status,
                   crash)
     end_reason = END_AGENT_CRASHED if crash else outcome.end_reason or END_MAX_TIME
     return _base_record(task) | _blocked_by(agent, outcome) | {
-        "status": "failed_agent" if crash else "ok",
-        "error": f"{type(crash).__name__}: {crash}" if crash else None,
+        "status": status, "error": f"{type(crash).__name__}: {crash}" if crash else None,
         "length_m": route.length_m,
         "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),
         **({"detour": warning} if (warning := detour_warning(route)) else {}),

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -127,8 +127,7 @@ class InfractionEvent:
 class EgoTick:
     """The ego at one tick as every criterion sees it.
 
-    position, front (2,) [m] footprint centre and front-bumper centre; prev_front the front
-    one tick earlier (None on the first tick); step_m distance the centre moved since then;
+    position (2,) [m] footprint centre; step_m distance it moved since the tick before;
     elapsed_s since the route started; route_index the progress index into route.points;
     route_distance_m distance from the route near that index [m]; footprint (4, 2) [m] the
     ego's corners; touching (K,) indices into snapshot.actors of the actors whose boxes
@@ -138,8 +137,6 @@ class EgoTick:
     snapshot: Snapshot
     ego: EgoState
     position: FloatArray
-    front: FloatArray
-    prev_front: FloatArray | None
     step_m: float
     elapsed_s: float
     route_index: int
@@ -277,23 +274,25 @@ class Collisions(Criterion):
     def _touches_building(self, i: int, footprint: FloatArray) -> str:
         return f"building:{i}" if box_polygon_overlap(footprint, self._buildings[i]) else ""
 
-    def _near_a_spot(self, position: FloatArray, reach_m: float) -> list[bool]:
-        return [float(np.hypot(*(position - spot))) <= reach_m for spot in self._spots]
+    def _spot_distances(self, position: FloatArray) -> list[float]:
+        return [float(np.hypot(*(position - spot))) for spot in self._spots]
 
     def update(self, tick: EgoTick) -> tuple[InfractionEvent, ...]:
         now, position = tick.snapshot.time_s, tick.position
         events = []
+        # a counted contact leaves its spot here, under the ego: the tick's others are near it
+        near = any(d <= COLLISION_NEAR_M for d in self._spot_distances(position))
         for kind, other, of_map in self.contacts(tick):
-            if other == self._last_id or any(self._near_a_spot(position, COLLISION_NEAR_M)):
+            if other == self._last_id or near:
                 continue
             events.append(tick.event(kind, f"{kind.value} with {other}", other_id=other))
             self._spots.append(position.copy())
-            self._last_s = now
+            near, self._last_s = True, now
             if not of_map:
                 self._last_id = other
         # as CollisionTest.update, after the tick's contacts: forget far spots, the old id
-        self._spots = [spot for spot, near in zip(
-            self._spots, self._near_a_spot(position, COLLISION_FORGET_M), strict=True) if near]
+        self._spots = [spot for spot, d in zip(self._spots, self._spot_distances(position),
+                                               strict=True) if d <= COLLISION_FORGET_M]
         if self._last_id is not None and now - self._last_s > COLLISION_REPEAT_S:
             self._last_id = None
         return tuple(events)
@@ -336,7 +335,7 @@ class RedLight(Criterion):
                 float(np.hypot(half[0], half[1])), 1e-9)
             lines.append((mid - half, mid + half))
         dirs = np.array([lane_end_direction(lanes[k]) for k in by_lane])
-        self._lines = StopLines(np.array(lines).reshape(-1, 2, 2), dirs.reshape(-1, 2), 0.0)
+        self._lines = StopLines(np.array(lines).reshape(-1, 2, 2), dirs.reshape(-1, 2))
         self._route_lanes = frozenset(route.lane_ids)
         self._last_light: tuple[str, str] | None = None
 
@@ -503,24 +502,26 @@ class OutsideLanes(Criterion):
                             distance_m=self.outside_m, share=self.share),)
 
 
-_LANE_INDEX_CACHE: dict[str, LaneIndex] = {}
-_LANE_CHAIN_CACHE: dict[str, LaneChain] = {}
+_PER_NET: dict[tuple[str, str], Any] = {}  # (what, net) -> built once per process
+
+
+def _per_net(what: str, geometry: MapGeometry, build: Callable[[], Any]) -> Any:
+    key = (what, f"{geometry.name}|{geometry.net_path}|{len(geometry.lanes)}")
+    if key not in _PER_NET:
+        _PER_NET[key] = build()
+    return _PER_NET[key]
 
 
 def lane_index(geometry: MapGeometry) -> LaneIndex:
     """The town's driving-lane index, built once per process per net."""
-    key = f"{geometry.name}|{geometry.net_path}|{len(geometry.lanes)}"
-    if key not in _LANE_INDEX_CACHE:
-        _LANE_INDEX_CACHE[key] = LaneIndex(geometry.lanes, reach_m=OUTSIDE_LANE_MARGIN_M + 1.0)
-    return _LANE_INDEX_CACHE[key]
+    return cast(LaneIndex, _per_net("lanes", geometry, lambda: LaneIndex(
+        geometry.lanes, reach_m=OUTSIDE_LANE_MARGIN_M + 1.0)))
 
 
 def lane_chain(geometry: MapGeometry) -> LaneChain:
     """Which of the town's lanes lead into which, built once per process per net."""
-    key = f"{geometry.name}|{geometry.net_path}|{len(geometry.lanes)}"
-    if key not in _LANE_CHAIN_CACHE:
-        _LANE_CHAIN_CACHE[key] = LaneChain(geometry.lanes, LANE_JOIN_M)
-    return _LANE_CHAIN_CACHE[key]
+    return cast(LaneChain, _per_net("chain", geometry,
+                                    lambda: LaneChain(geometry.lanes, LANE_JOIN_M)))
 
 
 class RouteDeviation(Criterion):

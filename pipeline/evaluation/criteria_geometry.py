@@ -188,11 +188,11 @@ class StopLines:
 
     ends (S, 2, 2) [m] line endpoints; direction (S, 2) unit vector of travel across it."""
 
-    def __init__(self, ends: FloatArray, direction: FloatArray, margin_m: float) -> None:
+    def __init__(self, ends: FloatArray, direction: FloatArray) -> None:
         self._mid = ends.mean(axis=1) if len(ends) else np.zeros((0, 2))
         along = (ends[:, 1] - ends[:, 0]) if len(ends) else np.zeros((0, 2))
-        self._half_len = 0.5 * np.hypot(along[:, 0], along[:, 1]) + margin_m
-        self._along = along / np.maximum(2.0 * (self._half_len - margin_m), _EPS)[:, None]
+        self._half_len = 0.5 * np.hypot(along[:, 0], along[:, 1])
+        self._along = along / np.maximum(2.0 * self._half_len, _EPS)[:, None]
         self._dir = direction
         self._near = np.arange(len(self._mid))
         self._near_at: FloatArray | None = None

@@ -48,6 +48,12 @@ KIND_NAMES = frozenset(kind.value for kind in InfractionKind)
 DRIVE_KEYS = ("length_m", "progress_pct", "events")  # and every record of a drive
 
 
+def has_drive(record: Mapping[str, Any]) -> bool:
+    """Whether a record holds a drive: every "ok" run, and a run whose agent crashed
+    mid-drive (status failed_agent, scored as far as it got)."""
+    return all(key in record for key in DRIVE_KEYS)
+
+
 def record_problem(record: Any) -> str | None:
     """Why a parsed record cannot be scored, or None when it can."""
     if not isinstance(record, dict):
@@ -58,7 +64,7 @@ def record_problem(record: Any) -> str | None:
         return f"lacks {', '.join(missing)}"
     if not isinstance(record["seed"], int) or isinstance(record["seed"], bool):
         return f"has seed {record['seed']!r}"
-    if "events" not in record:
+    if not has_drive(record):
         return None
     for key in ("length_m", "progress_pct"):
         value = record.get(key)
@@ -107,7 +113,7 @@ def record_tally(record: Mapping[str, Any]) -> RouteTally:
     length."""
     route_id, seed = str(record["route_id"]), int(record["seed"])
     failure = None if record.get("status") == "ok" else str(record.get("status") or "failed")
-    if failure is not None and any(key not in record for key in DRIVE_KEYS):
+    if failure is not None and not has_drive(record):
         return RouteTally(route_id=route_id, seed=seed,
                           length_m=float(record.get("length_m") or 0.0), progress_pct=0.0,
                           failure=failure)
@@ -128,7 +134,7 @@ def route_row(record: Mapping[str, Any]) -> dict[str, Any]:
                                       "keypoint_offroad_m", "blocked_by", "detour")}
     score = score_route(record_tally(record))
     row |= {name: getattr(score, name) for name in SCORE_NAMES}
-    if "events" in record:  # a drive, whole or ended by the agent's crash
+    if has_drive(record):  # whole, or ended by the agent's crash
         counts = event_counts(record)
         row |= {kind.value: counts.get(kind, 0) for kind in InfractionKind}
     return row
@@ -141,7 +147,7 @@ def build_summary(run: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) 
     PipelineError if no route drove."""
     ok = [r for r in records if r.get("status") == "ok"]
     failed = [r for r in records if r.get("status") != "ok"]
-    if not any("events" in r for r in records):
+    if not any(has_drive(r) for r in records):
         first = failed[0] if failed else {}
         raise PipelineError(f"all {len(records)} evaluated routes failed; first: route "
                             f"{first.get('route_id')}: {first.get('error')}")

@@ -137,17 +137,12 @@ class RouteMonitor:
         self._progress = RouteProgress(route)
         self._start_s = first.time_s
         self._prev_pos: FloatArray | None = None
-        self._prev_front: FloatArray | None = None
         self._events, self._path, self._outside_flags = [], [], []
         self._scenes: list[dict[str, Any]] = []
         self._last_tick = None
         self.end_reason = ""
         if first.ego is not None:
-            self._remember(first.ego.position, _front(first.ego))
-
-    def _remember(self, position: FloatArray, front: FloatArray) -> None:
-        self._prev_pos = np.asarray(position, np.float64).copy()
-        self._prev_front = front
+            self._prev_pos = np.asarray(first.ego.position, np.float64).copy()
 
     def actor_region(self, tick: int, ego: EgoState) -> ActorRegion:
         """The actors the next :meth:`on_tick` looks at: those that may touch the ego, and
@@ -159,12 +154,11 @@ class RouteMonitor:
         if ego is None:
             return None
         pos = np.asarray(ego.position, np.float64)
-        front = _front(ego)
         step = 0.0 if self._prev_pos is None else float(np.hypot(*(pos - self._prev_pos)))
         distance = self._progress.update(pos)
         footprint = ego_footprint(ego)
         touching = touching_actors(snapshot, footprint) if self._contacts else _NO_CONTACTS
-        tick = EgoTick(snapshot, ego, pos, front, self._prev_front, step,
+        tick = EgoTick(snapshot, ego, pos, step,
                        snapshot.time_s - self._start_s, self._progress.index, distance,
                        footprint, touching)
         before = len(self._events)
@@ -173,7 +167,7 @@ class RouteMonitor:
         for index in range(before, len(self._events)):
             if len(self._scenes) < MAX_SCENES and self._events[index].kind in SCENE_KINDS:
                 self._scenes.append(scene_of(snapshot, ego, index))
-        self._remember(pos, front)
+        self._prev_pos = pos.copy()
         self._last_tick = tick
         self._path.append((float(pos[0]), float(pos[1])))
         self._outside_flags.append(bool(self._outside) and self._outside[0].outside_now)
@@ -251,10 +245,3 @@ def scene_of(snapshot: Snapshot, ego: EgoState, event: int) -> dict[str, Any]:
             "ego": [round(float(v), 2) for v in (*ego.position, ego.yaw_rad, ego.length_m,
                                                  ego.width_m)],
             "actors": rows}
-
-
-def _front(ego: EgoState) -> FloatArray:
-    """Front-bumper centre (2,) [m] of the ego."""
-    half = 0.5 * ego.length_m
-    return np.array([ego.position[0] + half * math.cos(ego.yaw_rad),
-                     ego.position[1] + half * math.sin(ego.yaw_rad)])
