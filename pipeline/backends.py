@@ -29,6 +29,7 @@ cluster every node needs sumodrive installed (same version) and the towns availa
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import functools
 import logging
 import multiprocessing
@@ -157,34 +158,125 @@ PR_SET_PDEATHSIG = 1  # linux/prctl.h
 PR_SET_CHILD_SUBREAPER = 36  # linux/prctl.h
 
 
-def prctl(option: int, value: int) -> None:
-    """Linux's prctl(2) with one argument; nothing where the C library has no prctl."""
+@functools.cache
+def _libc() -> Any:
+    """The C library, or None where it cannot be loaded (found once: find_library runs a
+    subprocess)."""
     import ctypes
     import ctypes.util
 
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        libc.prctl(option, value, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    except OSError:
+        return None
+
+
+def prctl(option: int, value: Any) -> int:
+    """Linux's prctl(2) with one argument (a number or a ctypes pointer); -1 where the C
+    library has no prctl."""
+    try:
+        return int(_libc().prctl(option, value, 0, 0, 0))
+    except AttributeError:
+        return -1
+
+
+def _process_table() -> dict[int, tuple[int, str]]:
+    """Every process's parent id and state letter (Z: ended, not yet waited for), from
+    /proc (Linux; empty elsewhere)."""
+    table: dict[int, tuple[int, str]] = {}
+    if not os.path.isdir("/proc"):
+        return table
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/stat", "rb") as stat:
+                    fields = stat.read().rsplit(b")", 1)[1].split()
+            except OSError:  # ended meanwhile
+                continue
+            table[int(name)] = (int(fields[1]), fields[0].decode())
+    return table
 
 
 def child_processes(parent: int) -> dict[int, str]:
     """Children of process ``parent``, live and ended (not yet waited for), with their
     state letter (Z: ended), from /proc (Linux; empty elsewhere)."""
+    return {pid: state for pid, (ppid, state) in _process_table().items() if ppid == parent}
+
+
+def descendant_processes(root: int) -> dict[int, str]:
+    """Every process below ``root`` (children, theirs, ...), with its state letter."""
+    table = _process_table()
+    below: dict[int, list[int]] = {}
+    for pid, (ppid, _) in table.items():
+        below.setdefault(ppid, []).append(pid)
     found: dict[int, str] = {}
-    proc = Path("/proc")
-    if not proc.is_dir():
-        return found
-    for entry in proc.iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:  # ended meanwhile
-                continue
-            if int(fields[1]) == parent:
-                found[int(entry.name)] = fields[0]
+    todo = list(below.get(root, ()))
+    while todo:
+        pid = todo.pop()
+        if pid not in found:
+            found[pid] = table[pid][1]
+            todo.extend(below.get(pid, ()))
     return found
+
+
+PR_GET_CHILD_SUBREAPER = 37  # linux/prctl.h
+LEFT_PROCESS_GRACE_S = 2.0  # a process a route left behind has this long to end on SIGTERM
+
+
+@contextmanager
+def ending_what_it_starts() -> Iterator[None]:
+    """Processes started below this one while the block runs end with it: those still
+    alive get SIGTERM, and SIGKILL LEFT_PROCESS_GRACE_S later (a user's agent's helper
+    process, a server it launched). Left running, they kept the evaluation's output pipe
+    open (``evaluate ... | tail`` never returned) and took CPU from the next routes. While
+    the block runs this process adopts its orphaned descendants (PR_SET_CHILD_SUBREAPER),
+    so a double-forked daemon is found too. Linux only (elsewhere nothing is ended)."""
+    me = os.getpid()
+    before = set(descendant_processes(me))
+    was_reaper = _is_subreaper()
+    prctl(PR_SET_CHILD_SUBREAPER, 1)
+    try:
+        yield
+    finally:
+        try:
+            _end_processes(me, before)
+        finally:
+            prctl(PR_SET_CHILD_SUBREAPER, int(was_reaper))
+
+
+def _is_subreaper() -> bool:
+    import ctypes
+
+    flag = ctypes.c_int(0)
+    return prctl(PR_GET_CHILD_SUBREAPER, ctypes.byref(flag)) == 0 and bool(flag.value)
+
+
+def _end_processes(me: int, before: set[int]) -> None:
+    """End (and wait for) the descendants of ``me`` that are not in ``before``."""
+    sig, deadline = signal.SIGTERM, time.monotonic() + LEFT_PROCESS_GRACE_S
+    signalled: set[int] = set()
+    while True:
+        left = {p: s for p, s in descendant_processes(me).items() if p not in before}
+        live = [p for p, s in left.items() if s != "Z"]
+        if live and not signalled:
+            log.warning("%d process(es) started by the route's work outlived it: ending them "
+                        "(pids %s)", len(live), ", ".join(map(str, sorted(live))))
+        for pid in left:
+            if left[pid] == "Z":
+                with contextlib.suppress(ChildProcessError):  # ours to wait for, or not
+                    os.waitpid(pid, os.WNOHANG)
+            elif pid not in signalled or sig == signal.SIGKILL:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.kill(pid, sig)
+                signalled.add(pid)
+        if not left:
+            return
+        if time.monotonic() > deadline:
+            if sig == signal.SIGKILL:
+                log.warning("process(es) %s would not end", ", ".join(map(str, sorted(left))))
+                return
+            sig, deadline = signal.SIGKILL, time.monotonic() + LEFT_PROCESS_GRACE_S
+        time.sleep(0.02)
 
 
 def _init_pool_worker(parent: int) -> None:

@@ -8,6 +8,7 @@ the new snapshot. Observers (the recorder, the route monitor) decide when the ro
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -76,6 +77,7 @@ class RolloutResult:
     extra: dict[str, float] = field(default_factory=dict)
     scenarios: tuple[dict[str, Any], ...] = ()  # a scenario file's triggers on the route
     crash: BaseException | None = None  # what the agent raised mid-drive (run_route's stop_on)
+    end_crash: BaseException | None = None  # what its destroy raised once the route was over
 
 
 class SensorSource(Protocol):
@@ -132,7 +134,8 @@ class Rollout:
         try:
             self.open()
         except BaseException:
-            self.close()  # the agent hears the route is over; the session ends
+            with contextlib.suppress(Exception):  # the setup's failure is the one to report
+                self.close()  # the agent hears the route is over; the session ends
             raise
         return self
 
@@ -238,14 +241,18 @@ class Rollout:
                              wall_s=time.perf_counter() - self._started,
                              extra=dict(self._traffic), scenarios=tuple(self.scenarios))
 
+    def end_agent(self) -> None:
+        """Tell the agent the route is over (its optional ``destroy``), once."""
+        if self.agent is not None and self._agent_reset:
+            self._agent_reset = False
+            destroy = getattr(self.agent, "destroy", None)
+            if destroy is not None:
+                destroy()
+
     def close(self) -> None:
-        """Tell the agent the route is over (its optional ``destroy``) and end the session."""
+        """Tell the agent the route is over (if not told yet) and end the session."""
         try:
-            if self.agent is not None and self._agent_reset:
-                self._agent_reset = False
-                destroy = getattr(self.agent, "destroy", None)  # optional: the route is over
-                if destroy is not None:
-                    destroy()
+            self.end_agent()
         finally:
             if self._session is not None:
                 session, self._session = self._session, None
@@ -272,18 +279,22 @@ def run_route(
     """Drive ``agent`` along ``route`` in a new session seeded with ``seed`` (``fcd_path``:
     also write SUMO's trace of every actor there). An exception of a ``stop_on`` type that
     the agent raises while driving ends the drive there: the result carries it as
-    ``crash``, and the observers have seen every tick before it."""
+    ``crash``, and the observers have seen every tick before it; one that the agent's
+    ``destroy`` raises is the result's ``end_crash`` (the drive is whole)."""
     rollout = Rollout(route, seed, config, observers, agent=agent,
                       sensor_source_factory=sensor_source_factory, fcd_path=fcd_path)
-    crash = None
+    crash = end_crash = None
     with rollout:
         try:
             while not rollout.done:
                 rollout.step(agent.act(rollout.observation))
         except stop_on as exc:
             crash = exc
-    result = rollout.result()
-    return result if crash is None else replace(result, crash=crash)
+        try:
+            rollout.end_agent()
+        except stop_on as exc:
+            end_crash = exc
+    return replace(rollout.result(), crash=crash, end_crash=end_crash)
 
 
 def snapshot_interest(readers: Sequence[object]) -> Interest | None:

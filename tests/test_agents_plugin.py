@@ -38,14 +38,16 @@ def routes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def _user_agent(folder: Path, name: str, reset: str, act: str, head: str = "") -> str:
+def _user_agent(folder: Path, name: str, reset: str, act: str, head: str = "",
+                destroy: str | None = None) -> str:
     """The --agent spec of a privileged agent class ``name`` saved in ``folder``: ``reset``
-    and ``act`` are the bodies of its methods (indented lines), ``head`` its module's
-    imports."""
+    and ``act`` (and ``destroy``, if given) are the bodies of its methods (indented lines),
+    ``head`` its module's imports."""
     path = folder / f"{name.lower()}.py"
+    end = "" if destroy is None else f"\n    def destroy(self):\n{destroy}\n"
     path.write_text(f"{head}\n\nclass {name}:\n    privileged, needs_sensors = True, False\n\n"
                     f"    def reset(self, route, rng):\n{reset}\n\n"
-                    f"    def act(self, observation):\n{act}\n")
+                    f"    def act(self, observation):\n{act}\n{end}")
     return f"{path}:{name}"
 
 
@@ -266,3 +268,45 @@ def test_an_agent_that_calls_sys_exit_fails_its_route(routes: Path, tmp_path: Pa
     assert done.returncode == 0, done.stderr
     records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
     assert len(records) == 2 and all("raised SystemExit: 3" in r["error"] for r in records)
+
+
+@pytest.mark.sumo
+def test_an_agent_whose_destroy_fails_keeps_its_drive(routes: Path, tmp_path: Path) -> None:
+    """As the Leaderboard registers a route's statistics before it destroys the agent: the
+    drive is scored whole, the run is failed_agent and its error names destroy."""
+    agent = _user_agent(tmp_path, "BadEnd", "        pass",
+                        "        return Control(throttle=0.3)",
+                        head="from sumo_bridge.snapshot import Control",
+                        destroy="        raise RuntimeError('cannot close my log')")
+    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "1",
+                     "--out", str(tmp_path / "eval"))
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "2 whose agent failed once its drive was over" in done.stdout
+    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
+    assert [r["status"] for r in records] == ["failed_agent", "failed_agent"]
+    assert all(r["error"] == "AgentError: BadEnd.destroy raised RuntimeError: cannot close "
+               "my log" for r in records)
+    assert all(r["end_reason"] != "agent_crashed" and r["progress_pct"] > 0.0 for r in records)
+    summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert summary["route_completion"] == pytest.approx(
+        sum(r["progress_pct"] for r in records) / 2)
+
+
+@pytest.mark.sumo
+def test_processes_an_agent_starts_end_with_its_route(routes: Path, tmp_path: Path) -> None:
+    """A helper process and a double-forked daemon the agent launches (both holding the
+    evaluation's output pipe) are gone when evaluate returns; before, `evaluate | tail`
+    waited for them."""
+    pids = tmp_path / "pids.txt"
+    reset = (f"        subprocess.Popen(['sleep', '300'])\n"
+             f"        subprocess.Popen(['bash', '-c', '(setsid sleep 301 & echo $! >> {pids}) "
+             f"; exit 0']).wait()")
+    agent = _user_agent(tmp_path, "Spawns", reset, "        return Control(throttle=0.3)",
+                        head="import subprocess\nfrom sumo_bridge.snapshot import Control")
+    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "2",
+                     "--out", str(tmp_path / "eval"))  # times out if the pipe stays open
+    assert done.returncode == 0, done.stderr
+    assert "outlived it: ending them" in done.stderr
+    daemons = [int(line) for line in pids.read_text().split()]
+    assert len(daemons) == 2 and not [p for p in daemons if Path(f"/proc/{p}").exists()]

@@ -295,3 +295,40 @@ def test_route_processes_start_with_their_town_loaded_and_the_lidar_compiled() -
     # heads' read-only ones
     assert have == {"scene_cached": True, "loops_compiled": 2, "camera_loops_compiled": 2,
                     "threads": 1}
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc (Linux)")
+def test_processes_started_in_a_block_end_with_it(monkeypatch: pytest.MonkeyPatch,
+                                                  tmp_path: Path) -> None:
+    """ending_what_it_starts: a child, a setsid daemon whose parent exited and a child
+    that ignores SIGTERM (killed after the grace) all end with the block; a process
+    started before it lives on."""
+    import subprocess
+
+    from pipeline import backends
+
+    monkeypatch.setattr(backends, "LEFT_PROCESS_GRACE_S", 0.3)
+    earlier = subprocess.Popen(["sleep", "60"])
+    daemon_pid = tmp_path / "daemon.pid"
+    started = time.monotonic()
+    with backends.ending_what_it_starts():
+        child = subprocess.Popen(["sleep", "60"])
+        stubborn = subprocess.Popen(["bash", "-c", "trap '' TERM; sleep 60 & wait"])
+        subprocess.run(["bash", "-c", f"(setsid sleep 61 & echo $! > {daemon_pid})"],
+                       check=True)
+        daemon = int(daemon_pid.read_text())
+        assert _alive(daemon)
+    assert time.monotonic() - started < 5.0
+    # ended and waited for (the block reaps what it ends, so Popen sees no status)
+    assert not [p for p in (child.pid, stubborn.pid, daemon) if Path(f"/proc/{p}").exists()]
+    assert earlier.poll() is None
+    earlier.kill()
+    earlier.wait()

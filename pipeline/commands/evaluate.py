@@ -133,11 +133,15 @@ def _run(args: argparse.Namespace) -> int:
     failed = summary["routes_failed"]
     failures = summary["failed_runs"]["count"]
     crashed = sum(row.get("end_reason") == END_AGENT_CRASHED for row in summary["routes"])
-    counted = (f" ({failures} failed, each counted as DS 0"
-               + (f"; {crashed} whose agent crashed mid-drive, as far as it got" if crashed else "")
+    after = sum(row["status"] != "ok" and row.get("end_reason") != END_AGENT_CRASHED
+                for row in summary["routes"])  # the agent failed in its destroy
+    parts = [f"{failures - crashed - after} that did not drive, each counted as DS 0",
+             f"{crashed} whose agent crashed mid-drive, as far as it got",
+             f"{after} whose agent failed once its drive was over, scored on the whole drive"]
+    counted = (f" ({failures} failed: " + "; ".join(p for p in parts if not p.startswith("0 "))
                + ")") if failures else ""
-    print(f"{summary['routes_ok']} of {summary['routes_total']} route runs drove to an "
-          f"end{counted}, {summary['km_driven']:.2f} km driven per seed; summary: "
+    print(f"{summary['routes_ok']} of {summary['routes_total']} route runs ended without a "
+          f"failure{counted}, {summary['km_driven']:.2f} km driven per seed; summary: "
           f"{args.out / 'summary.json'}")
     for row in failed:
         print(f"  failed {row['key']}: {row['status']}: {row['error']}")

@@ -72,7 +72,10 @@ def check_spec(spec: Any, config: str | None = None) -> None:
 
         check(spec)  # without importing it: the Leaderboard builds agents per route
         return
-    make_agent(spec, config)
+    from pipeline.backends import ending_what_it_starts
+
+    with ending_what_it_starts():  # what its constructor launched goes with this agent
+        make_agent(spec, config)
 
 
 def make_agent(spec: Any, config: str | None = None) -> Any:
@@ -171,6 +174,11 @@ class GuardedAgent:
             raise AgentError(f"{type(self._agent).__name__}.act returned a "
                              f"{type(control).__name__}, not a sumo_bridge.snapshot.Control")
         return control
+
+    def destroy(self) -> None:
+        """The route is over: the agent's own ``destroy``, if it has one, guarded too."""
+        if callable(getattr(self._agent, "destroy", None)):
+            self._call("destroy")
 
     def _call(self, method: str, *args: Any) -> Any:
         name = f"{type(self._agent).__name__}.{method}"

@@ -343,9 +343,12 @@ def run_task(task: EvalTask, agent: Any = None) -> str:
     """Drive one (route, seed) pair and write its record; returns its status. Runs in a
     worker process. Errors listed in FAILURE_STATUS are recorded, not raised. ``agent``:
     the agent to drive with (None: the one the task's spec names)."""
+    from pipeline.backends import ending_what_it_starts
+
     started = time.perf_counter()
     try:
-        record = drive_task(task, agent)
+        with ending_what_it_starts():  # nothing the route's agent launched outlives it
+            record = drive_task(task, agent)
     except tuple(cls for cls, _ in FAILURE_STATUS) as exc:
         status = failure_status(exc)
         log.error("route %s seed %d %s: %s", task.spec.route_id, task.seed, status, exc,
@@ -406,19 +409,22 @@ def drive_task(task: EvalTask, agent: Any = None) -> dict[str, Any]:
     render_route_png(geometry, route, outcome, out / "routes" / f"{task.key}.png",
                      title=f"{task.spec.town} route {task.spec.route_id} seed {task.seed}: "
                      f"{END_AGENT_CRASHED if crash else result.end_reason}")
-    status = "ok" if crash is None else failure_status(crash)
+    # an agent whose destroy fails has its drive scored whole, the failure named
+    failure = crash or result.end_crash
+    status = "ok" if failure is None else failure_status(failure)
     if video is not None:
         video.close()
     if task.export_sumo:
         files = town_files(task.spec.town)
         export_scene(scene, files.net_path.resolve(),
                      files.poly_path.resolve() if files.poly_path else None, route, outcome)
-    if crash is not None:
-        log.error("route %s seed %d %s mid-drive: %s", task.spec.route_id, task.seed, status,
-                  crash)
+    if failure is not None:
+        log.error("route %s seed %d %s %s: %s", task.spec.route_id, task.seed, status,
+                  "mid-drive" if crash else "after the drive", failure)
     end_reason = END_AGENT_CRASHED if crash else outcome.end_reason or END_MAX_TIME
     return _base_record(task) | _blocked_by(agent, outcome) | {
-        "status": status, "error": f"{type(crash).__name__}: {crash}" if crash else None,
+        "status": status,
+        "error": f"{type(failure).__name__}: {failure}" if failure is not None else None,
         "length_m": route.length_m,
         "keypoint_offroad_m": round(_keypoint_offset_m(task.spec), 2),
         **({"detour": warning} if (warning := detour_warning(route)) else {}),

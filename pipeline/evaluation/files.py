@@ -50,7 +50,8 @@ DRIVE_KEYS = ("length_m", "progress_pct", "events")  # and every record of a dri
 
 def has_drive(record: Mapping[str, Any]) -> bool:
     """Whether a record holds a drive: every "ok" run, and a run whose agent crashed
-    mid-drive (status failed_agent, scored as far as it got)."""
+    mid-drive or in its ``destroy`` after the drive (status failed_agent, scored on what it
+    drove)."""
     return all(key in record for key in DRIVE_KEYS)
 
 
@@ -108,7 +109,8 @@ def event_counts(record: Mapping[str, Any]) -> dict[InfractionKind, int]:
 def record_tally(record: Mapping[str, Any]) -> RouteTally:
     """What scoring needs of a record: its drive, or for a failed run (status other than
     "ok") the failure, which scores RC 0 and DS 0 unless the run drove before it failed
-    (an agent that raised mid-drive: its record has the drive, scored as far as it got).
+    (an agent that raised mid-drive or in its destroy: its record has the drive, scored on
+    what it drove).
     Records written before ``outside_m`` existed give it as ``outside_share`` of the route
     length."""
     route_id, seed = str(record["route_id"]), int(record["seed"])
@@ -169,7 +171,7 @@ def build_summary(run: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) 
         by_status[str(r["status"])] = by_status.get(str(r["status"]), 0) + 1
     summary["failed_runs"] = {"count": len(failed), "by_status": dict(sorted(by_status.items())),
                               "scored_as": "DS 0, RC 0, IS 100; an agent that crashed "
-                                            "mid-drive: as far as it got"}
+                                            "mid-drive or after it: on what it drove"}
     summary["per_km_definition"] = PER_KM_DEFINITION
     summary["mean"], summary["std"] = mean, std
     summary["per_seed"] = {str(k): v for k, v in stats["per_seed"].items()}

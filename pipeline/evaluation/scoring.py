@@ -183,5 +183,5 @@ def format_table(summary: Mapping[str, Any], label: str = "agent") -> str:
     return (f"{'set'.ljust(lw)} | {head}\n{'-' * (lw + 3 + len(head))}\n"
             f"{label.ljust(lw)} | {row}\n(rates: events per km driven, pooled; "
             f"{len(summary['seeds'])} seed(s); mean +- std over seeds; failed: runs that did "
-            f"not drive, each counted as DS 0, RC 0, and runs whose agent crashed mid-drive, "
-            f"scored as far as they got)")
+            f"not drive, each counted as DS 0, RC 0, and runs whose agent crashed mid-drive "
+            f"or after it, scored on what they drove)")
