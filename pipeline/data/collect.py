@@ -109,8 +109,12 @@ def check_collector(spec: str, config: str | None) -> None:
     if is_checkpoint(spec) or spec.startswith("baseline:") or spec.startswith("leaderboard:"):
         raise DatasetError(f"collect needs a privileged agent (the expert or a class of your "
                            f"own with privileged = True); {spec} is not one")
+    from pipeline.backends import ending_what_it_starts
+
     check_spec(spec, config)
-    if not getattr(make_agent(spec, config), "privileged", False):
+    with ending_what_it_starts():  # what its constructor launched goes with this agent
+        privileged = getattr(make_agent(spec, config), "privileged", False)
+    if not privileged:
         raise DatasetError(f"collect needs a privileged agent: {spec} has privileged = False "
                            "(it would see only sensors, and labels come from the world)")
 
@@ -510,7 +514,15 @@ def _run_jobs(todo: Sequence[Job], config: CollectConfig, out: Path):
 
 
 def collect_route(job: Job, config: CollectConfig, out: Path) -> shards.ShardInfo:
-    """Plan, drive and record one route; write its shard. Runs in a worker process."""
+    """Plan, drive and record one route; write its shard. Runs in a worker process; what
+    the route's agent launched ends with the route."""
+    from pipeline.backends import ending_what_it_starts
+
+    with ending_what_it_starts():
+        return _collect_route(job, config, out)
+
+
+def _collect_route(job: Job, config: CollectConfig, out: Path) -> shards.ShardInfo:
     from networks.routing.planner import plan_route
     from pipeline.evaluation.criteria import TERMINAL_CRITERIA
     from pipeline.evaluation.monitor import RouteMonitor
