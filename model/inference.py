@@ -1,12 +1,20 @@
-"""TransFuser's forward pass for driving: a fixed graph that always runs on FORWARD_ROWS rows.
+"""TransFuser's forward pass for driving: fixed-shape graphs whose rows never mix.
 
 Driving runs the network on one sample (one route) or on a batch of samples from routes
 driven side by side (pipeline.evaluation.lockstep). On a CPU the result of a convolution
-depends, in its last bits, on the batch size it ran at (the kernels are picked by shape),
-and in closed loop those bits grow into another drive. At one fixed shape it does not:
-a row's result is the same whatever the other rows hold and wherever it sits (checked by
-tests/test_inference.py). So every forward here runs on exactly FORWARD_ROWS rows, padded
-with zeros, and a route drives the same alone or in any batch.
+can depend, in its last bits, on the batch size it ran at (torch picks its kernels by
+shape), and in closed loop those bits grow into another drive. At one fixed shape it does
+not: a row's result is the same whatever the other rows hold and wherever it sits
+(checked by tests/test_inference.py). So a forward runs on exactly FORWARD_ROWS rows,
+padded with zeros, and a route drives the same alone or in any batch.
+
+ONNX Runtime's CPU kernels give each row the same bits at every batch size (on this
+project's CPU: 1, 2, 3, 4, 5, 8 and 16 rows, both presets). Where they do, a batch runs as
+FORWARD_ROWS-row forwards and the rows left over as 1-row forwards, so that a route alone
+pays for one row, not four (small preset: 3.7 ms against 13.8 for the padded forward, one
+thread). Whether they do is checked at the first forward, on its own samples, before any
+waypoint leaves: the padded forward and the 1-row forward of each sample must agree to the
+bit, else every forward stays padded (the TorchScript fallback always is).
 
 The graph is built at the first forward, from the model in eval mode, and run by ONNX
 Runtime (``onnxruntime``): exported with torch's TorchScript-based ONNX exporter (about
@@ -45,7 +53,7 @@ from model.transfuser import TransFuser
 
 log = logging.getLogger(__name__)
 
-FORWARD_ROWS = 4  # rows of every driving forward pass (a batch is split or padded to it)
+FORWARD_ROWS = 4  # rows of a driving forward pass (a batch is split to it; see above)
 INPUT_NAMES = ("image", "lidar", "target_point", "speed")
 
 Arrays = tuple[npt.NDArray[np.float32], ...]
@@ -54,29 +62,50 @@ Graph = Callable[[Arrays], npt.NDArray[np.float32]]  # packed inputs -> (rows, 4
 
 class WaypointNet:
     """Waypoints (num_waypoints, 2) [m] ego frame for any number of :class:`NetInput`,
-    FORWARD_ROWS rows per forward pass. The graph is built at the first call;
-    ``runtime`` then names what runs it ("onnxruntime" or "torchscript")."""
+    in forwards of FORWARD_ROWS rows (and of 1 row where the runtime's rows never mix).
+    The graphs are built at the first call; ``runtime`` then names what runs them
+    ("onnxruntime" or "torchscript") and ``single_rows`` whether 1-row forwards are used."""
 
     def __init__(self, model: TransFuser) -> None:
         self.config: ModelConfig = model.config
         self._model = model
-        self._graph: Graph | None = None
+        self._graph: Graph | None = None  # FORWARD_ROWS rows
+        self._single: Graph | None = None  # 1 row, where its rows match the padded graph's
         self.runtime: str | None = None
+        self.single_rows: bool | None = None
 
     def predict(self, samples: Sequence[NetInput]) -> list[npt.NDArray[np.float64]]:
         for sample in samples:
             check_input(sample, self.config)
-        out: list[npt.NDArray[np.float64]] = []
+        out: list[npt.NDArray[np.float32]] = []
         for start in range(0, len(samples), FORWARD_ROWS):
             chunk = samples[start:start + FORWARD_ROWS]
-            rows = self._forward(_pack(chunk, self.config))
-            out.extend(rows[i].astype(np.float64) for i in range(len(chunk)))
-        return out
+            if self._graph is None:
+                out.extend(self._first_forward(chunk))
+            elif len(chunk) < FORWARD_ROWS and self._single is not None:
+                out.extend(self._single(_pack([s], self.config, 1))[0] for s in chunk)
+            else:
+                rows = self._graph(_pack(chunk, self.config, FORWARD_ROWS))
+                out.extend(rows[i] for i in range(len(chunk)))
+        return [row.astype(np.float64) for row in out]
 
-    def _forward(self, inputs: Arrays) -> npt.NDArray[np.float32]:
-        if self._graph is None:
-            self._graph, self.runtime = build_graph(self._model, inputs)
-        return self._graph(inputs)
+    def _first_forward(self, chunk: Sequence[NetInput]) -> list[npt.NDArray[np.float32]]:
+        """Build the padded graph and run ``chunk`` on it; where it runs in ONNX Runtime,
+        also build the 1-row graph and keep it if it gives every sample of ``chunk`` the
+        same bits."""
+        inputs = _pack(chunk, self.config, FORWARD_ROWS)
+        self._graph, self.runtime = build_graph(self._model, inputs)
+        rows = self._graph(inputs)
+        self.single_rows = False
+        if self.runtime == "onnxruntime":
+            single = _onnx_graph(self._model, _pack(chunk[:1], self.config, 1))
+            if all(np.array_equal(single(_pack([s], self.config, 1))[0], rows[i])
+                   for i, s in enumerate(chunk)):
+                self._single, self.single_rows = single, True
+            else:
+                log.info("1-row forwards differ from padded ones here: every forward is "
+                         "padded to %d rows", FORWARD_ROWS)
+        return [rows[i] for i in range(len(chunk))]
 
 
 def build_graph(model: TransFuser, example: Arrays) -> tuple[Graph, str]:
@@ -167,13 +196,14 @@ def _tensors(inputs: Arrays) -> tuple[torch.Tensor, ...]:
             lidar.contiguous(memory_format=channels_last), target, speed)
 
 
-def _pack(chunk: Sequence[NetInput], config: ModelConfig) -> Arrays:
-    """Up to FORWARD_ROWS samples as the forward's four arrays, zero rows after them."""
+def _pack(chunk: Sequence[NetInput], config: ModelConfig, rows: int) -> Arrays:
+    """Up to ``rows`` samples as a forward's four arrays of ``rows`` rows, zero rows after
+    them."""
     res = config.sensors
-    image = np.zeros((FORWARD_ROWS, 3, res.camera_px, res.camera_px), np.float32)
-    lidar = np.zeros((FORWARD_ROWS, config.lidar_channels, res.bev_px, res.bev_px), np.float32)
-    target = np.zeros((FORWARD_ROWS, 2), np.float32)
-    speed = np.zeros(FORWARD_ROWS, np.float32)
+    image = np.zeros((rows, 3, res.camera_px, res.camera_px), np.float32)
+    lidar = np.zeros((rows, config.lidar_channels, res.bev_px, res.bev_px), np.float32)
+    target = np.zeros((rows, 2), np.float32)
+    speed = np.zeros(rows, np.float32)
     for i, sample in enumerate(chunk):
         camera_to_input(sample.camera, out=image[i])
         lidar[i] = sample.lidar_bev

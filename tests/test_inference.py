@@ -52,6 +52,30 @@ def test_a_sample_gets_the_same_waypoints_in_any_batch(net: WaypointNet) -> None
             batch = others[:size - 1]
             batch.insert(position, probe)
             assert np.array_equal(net.predict(batch)[position], alone), (size, position)
+    # ONNX Runtime's rows match at every batch size here, so a lone route pays for one row
+    assert net.single_rows == (net.runtime == "onnxruntime")
+
+
+def test_rows_that_differ_alone_keep_every_forward_padded(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where a 1-row forward gives other bits than the padded one (another CPU's kernels),
+    the first forward finds it and every forward stays padded: a route still drives the
+    same alone or in a batch."""
+    real = model.inference._onnx_graph
+
+    def off_by_a_bit(net: object, example: tuple[np.ndarray, ...]) -> object:
+        graph = real(net, example)  # type: ignore[arg-type]
+        if len(example[0]) == FORWARD_ROWS:
+            return graph
+        return lambda inputs: np.nextafter(graph(inputs), np.float32(np.inf))
+
+    monkeypatch.setattr(model.inference, "_onnx_graph", off_by_a_bit)
+    torch.manual_seed(0)
+    net = WaypointNet(build_model(ModelConfig.from_dict(TINY)))
+    probe, others = _samples(1, 0)[0], _samples(3, 1)
+    alone = net.predict([probe])[0]
+    assert net.runtime == "onnxruntime" and net.single_rows is False
+    assert np.array_equal(net.predict([*others, probe])[-1], alone)
 
 
 def test_the_graph_computes_what_the_model_does(net: WaypointNet) -> None:

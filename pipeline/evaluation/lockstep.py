@@ -11,9 +11,9 @@ that ends leaves the batch and its process takes the next route of the list. Rou
 processes outlive their group: the next group the same worker runs (a study's next
 checkpoint) drives with them, warm.
 
-A route's waypoints do not depend on which routes share its forward pass (the forward
-always runs on FORWARD_ROWS rows, see model/inference.py), so every record is the one a
-route gets alone, whatever the batch size or the number of groups.
+A route's waypoints do not depend on which routes share its forward pass (a row gets the
+same bits in any forward, see model/inference.py), so every record is the one a route
+gets alone, whatever the batch size or the number of groups.
 """
 
 from __future__ import annotations
