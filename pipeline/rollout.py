@@ -233,8 +233,9 @@ class Rollout:
 
     def result(self) -> RolloutResult:
         """The route's outcome; ``extra`` counts what the traffic did for it: background
-        vehicles moved out of a jam and those that took their turn in a mutual wait with
-        the ego (sumo_bridge/session.py)."""
+        vehicles moved out of a jam, those that took their turn in a mutual wait with
+        the ego and the times the ego was put back in its lane's order
+        (sumo_bridge/session.py)."""
         return RolloutResult(route_id=self.route.spec.route_id, seed=self.seed,
                              ticks=self.snapshot.tick, sim_time_s=self.snapshot.time_s,
                              end_reason=self.end_reason or "route_timeout",
@@ -257,7 +258,8 @@ class Rollout:
             if self._session is not None:
                 session, self._session = self._session, None
                 self._traffic = {"jams_cleared": float(session.jams_cleared),
-                                 "turns_given": float(len(session.turns_given))}
+                                 "turns_given": float(len(session.turns_given)),
+                                 "lane_order_repairs": float(session.lane_order_repairs)}
                 session.__exit__(None, None, None)
 
 

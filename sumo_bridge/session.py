@@ -19,6 +19,7 @@ works).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from sumo_bridge.dynamics import VehicleParams, VehicleState, step
 from sumo_bridge.ego_lane import EgoLanes
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.extract import ActorReader, SignalReader
+from sumo_bridge.scenario_actors import PREFIX as SCENARIO_PREFIX
 from sumo_bridge.scenario_actors import ScenarioDirector
 from sumo_bridge.scenarios import ALL_KINDS, ScenarioKind, ScenarioSite, plan_scenarios
 from sumo_bridge.shadow import SHADOW_ID, Shadow, line_segments, project_point
@@ -58,6 +60,8 @@ _OPEN: list[Session] = []
 _ROUTE_ID = raw_libsumo("vehicle", "getRouteID")
 _ROUTE_INDEX = raw_libsumo("vehicle", "getRouteIndex")
 _POSITION_3D = raw_libsumo("vehicle", "getPosition3D")
+_LANE_POSITION = raw_libsumo("vehicle", "getLanePosition")
+_LANE_VEHICLES = raw_libsumo("lane", "getLastStepVehicleIDs")
 EGO_WINDOW_EDGES = 8  # ours: the ego's SUMO route holds at most this many edges ahead...
 EGO_WINDOW_M = 300.0  # ...and, past the first EGO_WINDOW_MIN, ends after this length [m]
 EGO_WINDOW_MIN = 3  # ours: the edge the ego is on, the next one and the one after
@@ -203,6 +207,8 @@ class Session:
         self._control = Control()
         self._tick = 0
         self.jams_cleared = 0  # background vehicles moved out of a jam (JAM_WAIT_S)
+        self.lane_order_repairs = 0  # times the ego was put back in order on its lane
+        self._spare_lanes: dict[str, str] = {}  # per lane: another of its edge (_spare_lane)
         # per background vehicle: (odometer [m], time [s]) when it last got JAM_CREEP_M on
         self._jam_marks: dict[str, tuple[float, float]] = {}
         self.turns_given: list[str] = []  # vehicles that took their turn in a mutual wait
@@ -519,10 +525,53 @@ class Session:
             if self._ego is not None and EGO_ID in self._reader.arrived_vehicles:
                 self._readd_ego()
             self._snapshot = None
-            return self.snapshot(interest)
+            snapshot = self.snapshot(interest)
+            if self._ego is not None:
+                self._keep_lane_order()  # on the lane the snapshot found the ego on
+            return snapshot
         except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
             # ours to raise: libsumo's own errors do not pickle out of a worker process
             raise SimulationError(f"SUMO failed at tick {self._tick}: {exc}") from None
+
+    def _keep_lane_order(self) -> None:
+        """Put the ego back in its place in SUMO's order of its lane when a car drove
+        through it. SUMO keeps each lane's vehicles in order of their fronts and sorts a
+        vehicle in only when it enters the lane; with collisions left to the criteria, a
+        car that passes through the ego stays behind it in that order, with the ego as its
+        leader at a negative gap: it halts just ahead of the ego for good, and the drivers
+        behind the ego follow that car, not the ego, and drive into it (CARLA's Town06,
+        short routes 2 and 15: three collisions after the first, and the ego blocked).
+        When a neighbour of the ego in the lane's order that SUMO drives (not a scripted
+        scenario actor such as the parked obstacle the ego passes) has its front on the other
+        side of the ego's, the ego is moved onto another lane of its edge and straight back
+        (``moveTo``; entering a lane sorts a vehicle in, moving along the same one does
+        not). An edge with no other lane for the ego keeps its order."""
+        lane = self._ego_lane
+        if not lane:
+            return
+        order = _LANE_VEHICLES(lane)  # from the back of the lane to its front
+        if len(order) < 2 or EGO_ID not in order:
+            return
+        i = order.index(EGO_ID)
+        front = _LANE_POSITION(EGO_ID)
+        behind = order[i - 1] if i > 0 else ""
+        ahead = order[i + 1] if i + 1 < len(order) else ""
+        if not ((_sumo_driven(behind) and _LANE_POSITION(behind) > front)
+                or (_sumo_driven(ahead) and _LANE_POSITION(ahead) < front)):
+            return  # in order, or out of order with what SUMO does not drive
+        spare = self._spare_lanes.get(lane)
+        if spare is None:
+            spare = self._spare_lanes[lane] = _spare_lane(lane)
+        if not spare:
+            return
+        try:
+            libsumo.vehicle.moveTo(EGO_ID, spare, min(front, libsumo.lane.getLength(spare)))
+        except libsumo.TraCIException:  # SUMO will not put the ego there: not this way
+            self._spare_lanes[lane] = ""
+            return
+        with contextlib.suppress(libsumo.TraCIException):  # else the next push places it
+            libsumo.vehicle.moveTo(EGO_ID, lane, front)
+        self.lane_order_repairs += 1
 
     def _readd_ego(self) -> None:
         """SUMO lets the ego arrive at its route's end; keep it in the network."""
@@ -560,6 +609,25 @@ class Session:
                         steer_angle_rad=self._ego.steer_angle_rad, length_m=p.length_m,
                         width_m=p.width_m, height_m=p.height_m,
                         lane_id=lane_id, control=self._control, z_m=self._ego_z)
+
+
+def _sumo_driven(vehicle_id: str) -> bool:
+    """Whether SUMO's car following drives ``vehicle_id`` (not the ego, its shadow or a
+    scripted scenario actor)."""
+    return bool(vehicle_id) and vehicle_id not in (EGO_ID, SHADOW_ID) \
+        and not vehicle_id.startswith(SCENARIO_PREFIX)
+
+
+def _spare_lane(lane_id: str) -> str:
+    """Another lane of ``lane_id``'s edge that the ego may drive on ("" if none)."""
+    edge, _, index = lane_id.rpartition("_")
+    lanes = libsumo.edge.getLaneNumber(edge)
+    for k in sorted(range(lanes), key=lambda k: abs(k - int(index))):
+        other = f"{edge}_{k}"
+        if k != int(index) and "passenger" not in libsumo.lane.getDisallowed(other) and (
+                not (allowed := libsumo.lane.getAllowed(other)) or "passenger" in allowed):
+            return other
+    return ""
 
 
 def _waits_for_ego(vehicle_id: str, ego_lane: str, ego_xy: Sequence[float]) -> bool:

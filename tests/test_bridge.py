@@ -149,6 +149,39 @@ def test_vehicle_in_the_next_lane_passes_an_ego_inside_its_own_lane(two_lane_net
     assert snaps[-1].actors.position[0, 1] > 140.0  # drove past the standing ego
 
 
+def _orders_as_a_car_drives_through_the_ego(net: Path) -> tuple[list[bool], int]:
+    """SUMO's order of the ego's lane against the vehicles' positions, every tick while a
+    car (told to ignore the ego, as a car the ego cut in front of never saw it) drives
+    through the standing ego; and the times the session put the ego back in order."""
+    import libsumo
+
+    from sumo_bridge.session import IGNORE_EGO_KEYS
+
+    with Session(grid(net, vehicles=0, pedestrians=0)) as sim:
+        sim.add_ego("A0A1_1", 60.0, ("A0A1", "A1A2"))
+        sim.spawn_vehicle("through", ("A0A1", "A1A2"), 1, 5.0, speed_mps=10.0)
+        run_ticks(sim, 1, Control(brake=1.0))
+        for key in IGNORE_EGO_KEYS:
+            libsumo.vehicle.setParameter("through", key, "ego")
+        in_order = []
+        for _ in range(100):
+            sim.step(Control(brake=1.0))
+            order = libsumo.lane.getLastStepVehicleIDs("A0A1_1")  # back to front
+            fronts = [libsumo.vehicle.getLanePosition(v) for v in order]
+            in_order.append(fronts == sorted(fronts))
+        return in_order, sim.lane_order_repairs
+
+
+def test_the_ego_keeps_its_place_in_sumos_lane_order(two_lane_net: Path) -> None:
+    """SUMO sorts a vehicle into its lane's order only as it enters the lane. A car that
+    drove through the ego stayed behind it in that order, its leader the ego at a negative
+    gap: it halted just ahead of the ego for good, and the drivers behind followed it, not
+    the ego, into the ego (CARLA's Town06, short routes 2 and 15: two more collisions and
+    the ego blocked). The session puts the ego back in order the tick it is passed."""
+    in_order, repairs = _orders_as_a_car_drives_through_the_ego(two_lane_net)
+    assert all(in_order) and repairs == 1
+
+
 def test_shadow_lanes_are_the_lanes_beside_on_the_same_edge() -> None:
     geometry = registry.load_geometry("Town05")
     table = lane_table(geometry, WIDEST_VEHICLE_M)
