@@ -71,3 +71,12 @@ def netgenerate_grid(out: Path, lanes: int, walkers: bool = True) -> Path:
          str(lanes), "--tls.guess", *walk, "--seed", "1", "-o", str(out)],
         check=True, capture_output=True)
     return out
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists and has not ended (a zombie has), from /proc."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"

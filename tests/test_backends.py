@@ -13,6 +13,7 @@ import pytest
 
 from pipeline.backends import BackendError, Shipped, run_ordered, ship_outputs, write_shipped
 from pipeline.cli import main
+from tests.conftest import process_alive
 
 
 def square_slowly(x: int) -> tuple[int, int]:
@@ -297,14 +298,6 @@ def test_route_processes_start_with_their_town_loaded_and_the_lidar_compiled() -
                     "threads": 1}
 
 
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc (Linux)")
 def test_processes_started_in_a_block_end_with_it(monkeypatch: pytest.MonkeyPatch,
                                                   tmp_path: Path) -> None:
@@ -325,7 +318,7 @@ def test_processes_started_in_a_block_end_with_it(monkeypatch: pytest.MonkeyPatc
         subprocess.run(["bash", "-c", f"(setsid sleep 61 & echo $! > {daemon_pid})"],
                        check=True)
         daemon = int(daemon_pid.read_text())
-        assert _alive(daemon)
+        assert process_alive(daemon)
     assert time.monotonic() - started < 5.0
     # ended and waited for (the block reaps what it ends, so Popen sees no status)
     assert not [p for p in (child.pid, stubborn.pid, daemon) if Path(f"/proc/{p}").exists()]

@@ -164,41 +164,63 @@ def test_a_green_without_priority_yields_to_a_car_creeping_inside_the_junction()
     assert _on_green(geometry, outside, must_yield=True).brake == 0.0
 
 
-def test_the_expert_waits_before_a_lane_change_for_a_car_coming_up_in_the_target_lane():
-    """A lane change from a_0 to a_1 (y = 0 to 3.5 m) between x = 44 and 56, the ego at
-    4 m/s, its front 2.75 m before it: a car in a_1 10 m behind the ego at 12 m/s, which
-    would be there before the ego is across, holds the expert before the change; the same
-    car 90 m behind does not."""
-    lanes = (Lane("a_0", "a", 0, np.array([[0.0, 0.0], [100.0, 0.0]]), 3.5, 13.89, 100.0,
-                  False),
-             Lane("a_1", "a", 1, np.array([[0.0, 3.5], [100.0, 3.5]]), 3.5, 13.89, 100.0,
-                  False))
-    geometry = MapGeometry("Two", "", np.array([0, -10, 100, 10], float), np.zeros(2), lanes,
+def _change_left(lanes: int) -> tuple[MapGeometry, DenseRoute]:
+    """Lanes a_0 .. a_{lanes-1}, 3.5 m apart (y = 3.5 k), and a route that changes from a_0
+    to the last between x = 44 and 44 + 12 m per lane crossed."""
+    geometry = MapGeometry("Lanes", "", np.array([0, -10, 100, 20], float), np.zeros(2),
+                           tuple(Lane(f"a_{k}", "a", k, np.array([[0.0, 3.5 * k],
+                                                                   [100.0, 3.5 * k]]),
+                                      3.5, 13.89, 100.0, False) for k in range(lanes)),
                            (), (), (), (), (), (), (), ())
     x = np.arange(0.0, 101.0)
-    t = np.clip((x - 44.0) / 12.0, 0.0, 1.0)
-    y = 3.5 * t * t * (3.0 - 2.0 * t)
+    t = np.clip((x - 44.0) / (12.0 * (lanes - 1)), 0.0, 1.0)
+    y = 3.5 * (lanes - 1) * t * t * (3.0 - 2.0 * t)
     cmds = np.where((t > 0) & (t < 1), int(RoadOption.CHANGELANELEFT),
                     int(RoadOption.LANEFOLLOW)).astype(np.int64)
-    spec = RouteSpec("change", "Two", np.array([[0.0, 0.0], [100.0, 3.5]]), np.zeros(2))
-    route = DenseRoute(spec, np.stack([x, y], 1), np.zeros(len(x)),
-                       tuple("a_0" if v < 50 else "a_1" for v in x), cmds, x.copy(), ("a",))
+    spec = RouteSpec("change", "Lanes", np.array([[0.0, 0.0], [100.0, y[-1]]]), np.zeros(2))
+    lane_ids = tuple(f"a_{min(int((v + 1.75) // 3.5), lanes - 1)}" for v in y)
+    return geometry, DenseRoute(spec, np.stack([x, y], 1), np.zeros(len(x)), lane_ids, cmds,
+                                x.copy(), ("a",))
 
-    def last_control(behind_m: float) -> Control:
-        expert, control = ExpertAgent(), Control()
-        expert.reset(route, np.random.default_rng(0))
-        xs = [float(v) for v in np.arange(10.0, 40.01, 0.2)]  # 4 m/s, 20 Hz
-        for tick, ego_x in enumerate(xs):
-            car_x = xs[-1] - behind_m - 12.0 * (len(xs) - 1 - tick) * 0.05  # at 12 m/s
-            car = dataclasses.replace(_actors([(ActorKind.VEHICLE, car_x, 3.5, 0.0, 12.0)]),
-                                      lane_ids=("a_1",))
-            ego = dataclasses.replace(_ego(ego_x, 4.0), lane_id="a_0")
-            snap = Snapshot(tick, tick * 0.05, ego, car, np.zeros(0, np.int64))
-            control = expert.act(AgentInput(tick, tick * 0.05, None, snap, geometry, route))
-        return control
 
-    assert last_control(10.0).brake > 0.0
-    assert last_control(90.0).brake == 0.0 and last_control(90.0).throttle > 0.0
+def _control_before_the_change(lanes: int, car_lane: int, behind_m: float) -> Control:
+    """The expert's control with its front 2.75 m before the change of _change_left,
+    having driven at 4 m/s, while a car in a_{car_lane} at 12 m/s ends up ``behind_m``
+    behind the ego."""
+    geometry, route = _change_left(lanes)
+    expert, control = ExpertAgent(), Control()
+    expert.reset(route, np.random.default_rng(0))
+    xs = [float(v) for v in np.arange(10.0, 40.01, 0.2)]  # 4 m/s, 20 Hz
+    for tick, ego_x in enumerate(xs):
+        car_x = xs[-1] - behind_m - 12.0 * (len(xs) - 1 - tick) * 0.05  # at 12 m/s
+        car = dataclasses.replace(
+            _actors([(ActorKind.VEHICLE, car_x, 3.5 * car_lane, 0.0, 12.0)]),
+            lane_ids=(f"a_{car_lane}",))
+        ego = dataclasses.replace(_ego(ego_x, 4.0), lane_id="a_0")
+        snap = Snapshot(tick, tick * 0.05, ego, car, np.zeros(0, np.int64))
+        control = expert.act(AgentInput(tick, tick * 0.05, None, snap, geometry, route))
+    return control
+
+
+def test_the_expert_waits_before_a_lane_change_for_a_car_coming_up_in_the_target_lane():
+    """A lane change from a_0 to a_1 between x = 44 and 56, the ego at 4 m/s, its front
+    2.75 m before it: a car in a_1 10 m behind the ego at 12 m/s, which would be there
+    before the ego is across, holds the expert before the change; the same car 90 m behind
+    does not."""
+    assert _control_before_the_change(2, 1, 10.0).brake > 0.0
+    far = _control_before_the_change(2, 1, 90.0)
+    assert far.brake == 0.0 and far.throttle > 0.0
+
+
+def test_a_change_across_two_lanes_waits_for_a_car_in_the_lane_between():
+    """From a_0 to a_2 across a_1 (x = 44 to 68): a car 10 m behind the ego in a_1, the
+    lane crossed on the way, holds the expert before the change as one in a_2 does (only
+    the target lane counted: CARLA's Town06, short routes 15-17, a four-lane change);
+    150 m behind (12.5 s away, the crossing takes 8), neither does."""
+    for lane in (1, 2):
+        assert _control_before_the_change(3, lane, 10.0).brake > 0.0
+        far = _control_before_the_change(3, lane, 150.0)
+        assert far.brake == 0.0 and far.throttle > 0.0
 
 
 def test_red_light_far_away_does_not_brake() -> None:

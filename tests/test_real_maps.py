@@ -146,7 +146,7 @@ def _flat(snap: Snapshot) -> Snapshot:
 
 
 TARGET_FILES = [("01", "long"), ("02", "long"), ("03", "long"), ("04", "long"),
-                ("06", "long"), ("07", "short"), ("10", "short")]
+                ("06", "long"), ("06", "short"), ("07", "short"), ("10", "short")]
 
 
 @pytest.mark.slow  # 3-30 min each on 2 cores

@@ -31,7 +31,7 @@ from networks.files import (
     safe_file_stem,
 )
 from pipeline.backends import child_processes
-from tests.conftest import REPO, netgenerate_grid, tiny_checkpoint
+from tests.conftest import REPO, netgenerate_grid, process_alive, tiny_checkpoint
 
 CLI = [sys.executable, "-m", "pipeline"]
 QUIET = ["--vehicles", "10", "--pedestrians", "5", "--scenario-rate", "0"]
@@ -102,14 +102,6 @@ def test_a_traversal_route_id_writes_only_inside_out(tmp_path: Path) -> None:
 
 # 2. workers die with their parent ------------------------------------------------------
 
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 @pytest.mark.sumo
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_pool_workers_die_with_a_killed_parent(tmp_path: Path, sig: int) -> None:
@@ -141,9 +133,9 @@ def _survivors(proc: subprocess.Popen, sig: int, pids: list[int]) -> list[int]:
     os.kill(proc.pid, sig)
     proc.wait(timeout=30)
     deadline = time.monotonic() + 10
-    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+    while any(process_alive(p) for p in pids) and time.monotonic() < deadline:
         time.sleep(0.2)
-    left = [p for p in pids if _alive(p)]
+    left = [p for p in pids if process_alive(p)]
     for p in left:
         os.kill(p, signal.SIGKILL)
     return left

@@ -175,13 +175,15 @@ NO_HAZARD = Hazard(math.inf, "", "", math.inf)
 @dataclass(frozen=True, slots=True)
 class LaneChange:
     """A lane change of the route: where it starts and ends [m], the lane it goes into,
-    the route point where it starts (2,) [m] and the direction of travel there (2,)."""
+    the route point where it starts (2,) [m], the direction of travel there (2,) and
+    every lane it enters on the way (the lanes between and the target lane)."""
 
     s_start: float
     s_end: float
     target_lane: str
     start_xy: FloatArray
     direction: FloatArray
+    lanes: frozenset[str]
 
 
 class _NearDiscs:
@@ -216,8 +218,10 @@ def _lane_changes(route: DenseRoute) -> list[LaneChange]:
         norm = float(np.hypot(*ahead))
         if norm < 1e-9:
             continue
+        entered = frozenset(route.lane_ids[i0:after + 1]) - {route.lane_ids[i0]}
         out.append(LaneChange(float(route.s_m[i0]), float(route.s_m[i1]),
-                              route.lane_ids[after], route.points[i0].copy(), ahead / norm))
+                              route.lane_ids[after], route.points[i0].copy(), ahead / norm,
+                              entered | {route.lane_ids[after]}))
     return out
 
 
@@ -410,8 +414,9 @@ class Hazards:
         return Hazard(best, kind, actors.ids[who], at)
 
     def _lane_change(self, snap: Snapshot, front: float, decel: float) -> Hazard:
-        """Wait before a lane change while a car in the target lane is beside its start
-        or would reach it before the ego is across (plus LANE_CHANGE_MARGIN_S): the expert
+        """Wait before a lane change while a car in a lane it enters (the target lane, and
+        those between for a change across several) is beside its start or would reach it
+        before the ego is across (plus LANE_CHANGE_MARGIN_S): the expert
         looks behind, which CARLA's does not (CARLA Town06 long route 40: the ego changed
         lanes in front of a car at 11 m/s and was hit). A wait longer than
         LANE_CHANGE_WAIT_S for a gap ends it."""
@@ -423,7 +428,8 @@ class Hazards:
             if self._change_waited[i] > LANE_CHANGE_WAIT_S:
                 return NO_HAZARD
             level = np.flatnonzero(actors.of_kind(ActorKind.VEHICLE) & actors.on_level(ego.z_m))
-            cars = [k for k in level if actors.lane_ids[k] == change.target_lane]
+            # a change across several lanes crosses each: cars in any of them count
+            cars = [k for k in level if actors.lane_ids[k] in change.lanes]
             across_s = (change.s_end - front + ego.length_m) / max(ego.speed_mps,
                                                                   LANE_CHANGE_MIN_MPS)
             for k in cars:
