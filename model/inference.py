@@ -72,7 +72,11 @@ class WaypointNet:
         self._graph: Graph | None = None  # FORWARD_ROWS rows
         self._single: Graph | None = None  # 1 row, where its rows match the padded graph's
         self.runtime: str | None = None
-        self.single_rows: bool | None = None
+
+    @property
+    def single_rows(self) -> bool | None:
+        """Whether rows left over run one by one (None before the first forward)."""
+        return None if self._graph is None else self._single is not None
 
     def predict(self, samples: Sequence[NetInput]) -> list[npt.NDArray[np.float64]]:
         for sample in samples:
@@ -96,12 +100,11 @@ class WaypointNet:
         inputs = _pack(chunk, self.config, FORWARD_ROWS)
         self._graph, self.runtime = build_graph(self._model, inputs)
         rows = self._graph(inputs)
-        self.single_rows = False
         if self.runtime == "onnxruntime":
             single = _onnx_graph(self._model, _pack(chunk[:1], self.config, 1))
             if all(np.array_equal(single(_pack([s], self.config, 1))[0], rows[i])
                    for i, s in enumerate(chunk)):
-                self._single, self.single_rows = single, True
+                self._single = single
             else:
                 log.info("1-row forwards differ from padded ones here: every forward is "
                          "padded to %d rows", FORWARD_ROWS)

@@ -620,12 +620,14 @@ def _sumo_driven(vehicle_id: str) -> bool:
 
 def _spare_lane(lane_id: str) -> str:
     """Another lane of ``lane_id``'s edge that the ego may drive on ("" if none)."""
-    edge, _, index = lane_id.rpartition("_")
-    lanes = libsumo.edge.getLaneNumber(edge)
-    for k in sorted(range(lanes), key=lambda k: abs(k - int(index))):
-        other = f"{edge}_{k}"
-        if k != int(index) and "passenger" not in libsumo.lane.getDisallowed(other) and (
-                not (allowed := libsumo.lane.getAllowed(other)) or "passenger" in allowed):
+    edge, _, text = lane_id.rpartition("_")
+    index = int(text)
+    others = sorted(set(range(libsumo.edge.getLaneNumber(edge))) - {index},
+                    key=lambda k: abs(k - index))  # the nearest first
+    for other in (f"{edge}_{k}" for k in others):
+        allowed = libsumo.lane.getAllowed(other)  # empty: every class
+        if "passenger" not in libsumo.lane.getDisallowed(other) and (
+                not allowed or "passenger" in allowed):
             return other
     return ""
 

@@ -56,6 +56,16 @@ def _evaluate(*args: str) -> subprocess.CompletedProcess:
                           cwd=REPO, capture_output=True, text=True, timeout=600)
 
 
+def _evaluate_agent(agent: str, routes: Path, tmp_path: Path, workers: int
+                    ) -> tuple[subprocess.CompletedProcess, list[dict]]:
+    """``evaluate --agent AGENT`` on ``routes`` into tmp_path/eval: the finished process
+    and the records it wrote."""
+    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", str(workers),
+                     "--out", str(tmp_path / "eval"))
+    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
+    return done, records
+
+
 @pytest.mark.sumo
 def test_the_readme_agent_drives_its_routes_from_the_cli(routes: Path, tmp_path: Path) -> None:
     agent = _readme_agent(tmp_path)
@@ -103,12 +113,10 @@ def test_an_exception_inside_an_agent_fails_its_route_not_the_batch(routes: Path
                         "            raise KeyError('lost my map')\n"
                         "        return Control(throttle=0.3)",
                         head="from sumo_bridge.snapshot import Control")
-    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "2",
-                     "--out", str(tmp_path / "eval"))
+    done, records = _evaluate_agent(agent, routes, tmp_path, 2)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
     assert "2 whose agent crashed mid-drive" in done.stdout
-    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
     assert [r["status"] for r in records] == ["failed_agent", "failed_agent"]
     assert all("KeyError" in r["error"] and "lost my map" in r["error"] for r in records)
     # as the Leaderboard scores an "Agent crashed" route: with the progress made by then
@@ -124,11 +132,9 @@ def test_an_exception_inside_an_agent_fails_its_route_not_the_batch(routes: Path
 def test_an_agent_that_cannot_be_set_up_drives_nothing(routes: Path, tmp_path: Path) -> None:
     agent = _user_agent(tmp_path, "Unready", "        raise OSError('no weights')",
                         "        raise AssertionError('never driven')")
-    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "1",
-                     "--out", str(tmp_path / "eval"))
+    done, records = _evaluate_agent(agent, routes, tmp_path, 1)
     assert done.returncode == 2  # no route drove: the summary says so in one line
     assert "all 2 evaluated routes failed" in done.stderr and "Traceback" not in done.stderr
-    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
     assert [r["status"] for r in records] == ["failed_agent", "failed_agent"]
     assert all("no weights" in r["error"] and "progress_pct" not in r for r in records)
 
@@ -263,10 +269,8 @@ def test_an_agent_that_stops_answering_fails_its_call(monkeypatch: pytest.Monkey
 def test_an_agent_that_calls_sys_exit_fails_its_route(routes: Path, tmp_path: Path) -> None:
     agent = _user_agent(tmp_path, "Exits", "        pass", "        sys.exit(3)",
                         head="import sys")
-    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "1",
-                     "--out", str(tmp_path / "eval"))
+    done, records = _evaluate_agent(agent, routes, tmp_path, 1)
     assert done.returncode == 0, done.stderr
-    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
     assert len(records) == 2 and all("raised SystemExit: 3" in r["error"] for r in records)
 
 
@@ -278,12 +282,10 @@ def test_an_agent_whose_destroy_fails_keeps_its_drive(routes: Path, tmp_path: Pa
                         "        return Control(throttle=0.3)",
                         head="from sumo_bridge.snapshot import Control",
                         destroy="        raise RuntimeError('cannot close my log')")
-    done = _evaluate("--agent", agent, "--routes", str(routes), "--workers", "1",
-                     "--out", str(tmp_path / "eval"))
+    done, records = _evaluate_agent(agent, routes, tmp_path, 1)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
     assert "2 whose agent failed once its drive was over" in done.stdout
-    records = [json.loads(p.read_text()) for p in (tmp_path / "eval" / "records").glob("*.json")]
     assert [r["status"] for r in records] == ["failed_agent", "failed_agent"]
     assert all(r["error"] == "AgentError: BadEnd.destroy raised RuntimeError: cannot close "
                "my log" for r in records)

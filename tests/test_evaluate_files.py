@@ -102,3 +102,21 @@ def test_sumo_scene_export_is_relocatable_xml_with_route_path_and_events(tmp_pat
     route = ET.parse(tmp_path / "scene" / "replay.rou.xml").getroot()
     assert route.find("route").get("edges") == "E0"
     assert (tmp_path / "scene" / "replay.py").is_file()
+
+
+def test_the_closing_line_counts_failed_runs_by_how_they_are_scored() -> None:
+    """A run that did not drive has no end_reason; one whose agent crashed mid-drive ends
+    agent_crashed; one whose agent failed in destroy keeps the end its drive had. Before,
+    a run that did not drive was counted as one that failed after its drive."""
+    from pipeline.commands.evaluate import failure_breakdown
+
+    rows = [{"status": "ok", "end_reason": "completed"},
+            {"status": "failed_planning", "end_reason": None},
+            {"status": "failed_agent", "end_reason": "agent_crashed"},
+            {"status": "failed_agent", "end_reason": "completed"},
+            {"status": "failed_agent", "end_reason": None}]
+    assert failure_breakdown(rows) == (
+        " (4 failed: 2 that did not drive, each counted as DS 0; 1 whose agent crashed "
+        "mid-drive, as far as it got; 1 whose agent failed once its drive was over, scored "
+        "on the whole drive)")
+    assert failure_breakdown(rows[:1]) == ""

@@ -105,10 +105,35 @@ def _scenario_fields(args: argparse.Namespace) -> tuple[str, str | None]:
     return str(path), named
 
 
+FAILURE_KINDS = (  # how a failed run is scored, by what its record holds
+    ("none", "that did not drive, each counted as DS 0"),
+    ("crashed", "whose agent crashed mid-drive, as far as it got"),
+    ("after", "whose agent failed once its drive was over, scored on the whole drive"))
+
+
+def failure_breakdown(rows: list[dict]) -> str:
+    """" (N failed: ...)" for the summary's per-route rows, the failed runs counted by how
+    they are scored ("" when none failed): no drive (no end_reason), a crash mid-drive, or
+    a failure after a whole drive (the agent's destroy)."""
+    from pipeline.evaluation.batch import END_AGENT_CRASHED
+
+    counts = dict.fromkeys((kind for kind, _ in FAILURE_KINDS), 0)
+    for row in rows:
+        if row["status"] != "ok":
+            end = row.get("end_reason")
+            counts["none" if end is None else "crashed" if end == END_AGENT_CRASHED
+                   else "after"] += 1
+    if not any(counts.values()):
+        return ""
+    return (f" ({sum(counts.values())} failed: "
+            + "; ".join(f"{counts[kind]} {text}" for kind, text in FAILURE_KINDS if counts[kind])
+            + ")")
+
+
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from pipeline.evaluation.batch import END_AGENT_CRASHED, evaluate_routes, rescore
+    from pipeline.evaluation.batch import evaluate_routes, rescore
     from pipeline.rollout import RolloutConfig
 
     if args.rescore:
@@ -131,18 +156,9 @@ def _run(args: argparse.Namespace) -> int:
             **({} if args.batch is None else {"batch": args.batch}))
     print(summary["table"])
     failed = summary["routes_failed"]
-    failures = summary["failed_runs"]["count"]
-    crashed = sum(row.get("end_reason") == END_AGENT_CRASHED for row in summary["routes"])
-    after = sum(row["status"] != "ok" and row.get("end_reason") != END_AGENT_CRASHED
-                for row in summary["routes"])  # the agent failed in its destroy
-    parts = [f"{failures - crashed - after} that did not drive, each counted as DS 0",
-             f"{crashed} whose agent crashed mid-drive, as far as it got",
-             f"{after} whose agent failed once its drive was over, scored on the whole drive"]
-    counted = (f" ({failures} failed: " + "; ".join(p for p in parts if not p.startswith("0 "))
-               + ")") if failures else ""
     print(f"{summary['routes_ok']} of {summary['routes_total']} route runs ended without a "
-          f"failure{counted}, {summary['km_driven']:.2f} km driven per seed; summary: "
-          f"{args.out / 'summary.json'}")
+          f"failure{failure_breakdown(summary['routes'])}, {summary['km_driven']:.2f} km "
+          f"driven per seed; summary: {args.out / 'summary.json'}")
     for row in failed:
         print(f"  failed {row['key']}: {row['status']}: {row['error']}")
     for row in summary["routes"]:

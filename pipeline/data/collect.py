@@ -104,17 +104,12 @@ class CollectConfig:
 def check_collector(spec: str, config: str | None) -> None:
     """PipelineError unless ``spec`` builds a privileged agent: labels come from the world,
     so a dataset is recorded by an agent that sees it (the expert, or your own)."""
-    from pipeline.evaluation.agents import check_spec, is_checkpoint, make_agent
+    from pipeline.evaluation.agents import check_spec, is_checkpoint
 
     if is_checkpoint(spec) or spec.startswith("baseline:") or spec.startswith("leaderboard:"):
         raise DatasetError(f"collect needs a privileged agent (the expert or a class of your "
                            f"own with privileged = True); {spec} is not one")
-    from pipeline.backends import ending_what_it_starts
-
-    check_spec(spec, config)
-    with ending_what_it_starts():  # what its constructor launched goes with this agent
-        privileged = getattr(make_agent(spec, config), "privileged", False)
-    if not privileged:
+    if not getattr(check_spec(spec, config), "privileged", False):
         raise DatasetError(f"collect needs a privileged agent: {spec} has privileged = False "
                            "(it would see only sensors, and labels come from the world)")
 

@@ -57,10 +57,12 @@ def is_checkpoint(spec: Any) -> bool:
             and not is_plugin(spec))
 
 
-def check_spec(spec: Any, config: str | None = None) -> None:
-    """Fail before a batch on an agent no route could run: builds it once here."""
+def check_spec(spec: Any, config: str | None = None) -> Any:
+    """Fail before a batch on an agent no route could run: builds it once here and returns
+    that trial agent (None for the expert, an agent object and a Leaderboard agent, which
+    are not built here). What its constructor launched has ended by then."""
     if not isinstance(spec, str) or spec == EXPERT:
-        return
+        return None
     if not spec.startswith(BASELINE_PREFIX) and not is_plugin(spec) and not Path(spec).is_file():
         raise CheckpointError(f"agent must be 'expert', '{BASELINE_PREFIX}NAME', a checkpoint "
                               f"file, MODULE:CLASS / FILE.py:CLASS or "
@@ -71,11 +73,11 @@ def check_spec(spec: Any, config: str | None = None) -> None:
         from pipeline.leaderboard.adapter import check
 
         check(spec)  # without importing it: the Leaderboard builds agents per route
-        return
+        return None
     from pipeline.backends import ending_what_it_starts
 
     with ending_what_it_starts():  # what its constructor launched goes with this agent
-        make_agent(spec, config)
+        return make_agent(spec, config)
 
 
 def make_agent(spec: Any, config: str | None = None) -> Any:
