@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -41,13 +40,17 @@ def test_builtin_town_meets_its_counts(name: str) -> None:
     assert s.strongly_connected == 1.0  # every car edge reaches every other
 
 
-def test_geometry_reload_from_disk_is_fast() -> None:
-    registry.load_geometry("Town05")
+def test_geometry_reloads_from_its_store_without_building(monkeypatch) -> None:
+    built = registry.load_geometry("Town05")
     registry._GEOMETRY.clear()
-    t0 = time.perf_counter()
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("the geometry was built again instead of read from its store")
+
+    monkeypatch.setattr(registry, "build_geometry", no_build)
     geometry = registry.load_geometry("Town05")
-    assert time.perf_counter() - t0 < 0.5
     assert geometry.name == "Town05" and len(geometry.signal_links) > 50
+    assert [lane.id for lane in geometry.lanes] == [lane.id for lane in built.lanes]
     assert registry.load_geometry("Town05") is geometry  # in-memory cache
 
 
