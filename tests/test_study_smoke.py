@@ -36,7 +36,7 @@ def test_report_has_every_table_and_figure(study: Path) -> None:
         assert len(pd.read_csv(study / f"{name}.csv")) >= 1
     assert "stopped after 10 simulated seconds" in text  # the smoke scale's cap is stated
     departs = text.split("How this study departs from the paper:")[1].split("## ")[0]
-    assert "3 epochs validated every 1 (the paper: 50 every 5)" in departs
+    assert "2 epochs validated every 1 (the paper: 50 every 5)" in departs
     assert "1 tiny Town05 route(s) x 3 simulation seeds (the paper: 10 long x 3)" in departs
 
 

@@ -5,7 +5,7 @@ train_towns: [Town01, Town02]
 val_towns: [Town01, Town02]  # two: the offline validation collect drives a routes file of several towns
 test_town: Town05
 model: small
-epochs: 3
+epochs: 2
 validate_every: 1
 batch_size: 16
 train_sets: {D100K: 20, D160K: 33, D220K: 45}  # frames, in Tab. 1's proportions
