@@ -28,7 +28,11 @@ FloatArray = npt.NDArray[np.float64]
 
 # Defaults approximate CARLA's Lincoln MKZ 2017 (the TransFuser ego) and a mid-size car.
 WHEELBASE_M = 2.87  # MKZ 2017 wheelbase
-MAX_STEER_DEG = 35.0  # typical passenger-car front-wheel lock (CARLA's MKZ: 70 deg at max)
+# CARLA's MKZ turns its front wheels 70 deg at steer 1 (a real car's lock is about 35), and
+# TransFuser's turn PID, which the expert and the learned agent drive with, is tuned to it:
+# at 35 deg the same steer turned half as hard, and the ego left tight turns 20 deg behind
+# the lane, into the oncoming lane (Town07)
+MAX_STEER_DEG = 70.0
 MAX_ACCEL_MPS2 = 3.5  # ~0-100 km/h in 8 s
 MAX_BRAKE_MPS2 = 8.0  # dry asphalt full braking, ~0.8 g
 ROLLING_MPS2 = 0.12  # c_rr 0.012 * g

@@ -80,23 +80,23 @@ def test_full_brake_with_losses_stops_within_the_bound(v0: float) -> None:
 
 
 def test_full_lock_drives_the_rear_axle_on_radius_l_over_tan_delta() -> None:
-    # L = 2.87 m, delta = 35 deg: rear-axle radius 2.87 / tan(35 deg) = 4.0988 m; the
-    # centre, L/2 ahead of it, runs on sqrt(4.0988^2 + 1.435^2) = 4.3427 m.
+    # L = 2.87 m, delta = 70 deg (CARLA's MKZ): rear-axle radius 2.87 / tan(70 deg) =
+    # 1.0446 m; the centre, L/2 ahead of it, runs on sqrt(1.0446^2 + 1.435^2) = 1.7749 m.
     start = VehicleState(position=np.zeros(2), yaw_rad=0.0, speed_mps=5.0)
     states = drive(start, Control(steer=1.0), FRICTIONLESS, 120)[1:]
     centre = np.array([s.position for s in states])
     yaw = np.array([s.yaw_rad for s in states])
     rear = centre - 1.435 * np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
-    pivot = np.array([0.0, 0.0]) + np.array([-1.435, 4.0988])  # left of the start's rear axle
-    np.testing.assert_allclose(np.linalg.norm(rear - pivot, axis=1), 4.0988, atol=1e-3)
-    np.testing.assert_allclose(np.linalg.norm(centre - pivot, axis=1), 4.3427, atol=1e-3)
+    pivot = np.array([0.0, 0.0]) + np.array([-1.435, 1.0446])  # left of the start's rear axle
+    np.testing.assert_allclose(np.linalg.norm(rear - pivot, axis=1), 1.0446, atol=1e-3)
+    np.testing.assert_allclose(np.linalg.norm(centre - pivot, axis=1), 1.7749, atol=1e-3)
     assert all(s.speed_mps == pytest.approx(5.0) for s in states)
 
 
 def test_right_steer_turns_clockwise_and_half_steer_halves_the_angle() -> None:
     start = VehicleState(position=np.zeros(2), yaw_rad=0.0, speed_mps=5.0)
     s = step(start, Control(steer=-0.5), FRICTIONLESS, DT)
-    assert s.steer_angle_rad == pytest.approx(-math.radians(17.5))
+    assert s.steer_angle_rad == pytest.approx(-math.radians(35.0))
     assert s.yaw_rad < 0.0 and s.position[1] < 0.0
 
 
