@@ -93,14 +93,15 @@ def test_sumo_holds_the_ego_on_the_internal_lane_of_its_own_lane(towns):
 
 
 def test_cars_on_a_bridge_above_are_no_hazard_and_no_collision(towns):
-    """Town04 long route 9 drives under the highway (39, 10 m up) at 73 s: cars up there
+    """Town04 long route 9, seed 3, drives under the highway (39, 10 m up) at 55 s while
+    cars pass above (with seed 0 none is up there as it passes): cars up there
     overlap the ego's footprint on the map but on another level; the expert drives on
     and the route has no collision (it had dozens: the ego braked for each car above and
     SUMO's drivers behind it ran into it)."""
     route = _carla_route("routes_town04_long.xml", towns["04"], "9")
     expert, monitor = ExpertAgent(), RouteMonitor()
     under = 0
-    with Rollout(route, seed=0, agent=expert, observers=[monitor]) as rollout:
+    with Rollout(route, seed=3, agent=expert, observers=[monitor]) as rollout:
         while not rollout.done and rollout.snapshot.time_s < 80.0:
             rollout.step(expert.act(rollout.observation))
             snap = rollout.snapshot
@@ -117,10 +118,12 @@ def test_cars_on_a_bridge_above_are_no_hazard_and_no_collision(towns):
 def test_a_mutual_wait_with_a_sumo_driver_ends_with_the_driver_going_first(monkeypatch):
     """CARLA's Town01 with guessed sidewalks, short route 4: turning left at junction 110
     the ego merges beside a car from the other approach. Mapped by distance alone (no
-    heading preference: SUMO's own matching), the ego sits on the merging lane that puts
-    it 0.1 m ahead of the car in SUMO's merge, so the car waits for the ego while the ego
-    waits for the car's body across its path. Both stood until agent_blocked; with turn
-    taking the car goes first after 20 s and the route drives to its end."""
+    heading preference: SUMO's own matching), the ego sat on the merging lane that put it
+    0.1 m ahead of the car in SUMO's merge, so the car waited for the ego while the ego
+    waited for the car's body across its path; both stood until agent_blocked. Since the
+    ego steers as CARLA's car (70 deg) it reaches the merge at other times and seed 0 no
+    longer meets the car there; with seed 4 a car waits for the ego 20 s and is given the
+    turn, and the route drives to its end."""
     import sumo_bridge.ego_lane
 
     monkeypatch.setattr(sumo_bridge.ego_lane, "HEADING_WEIGHT_M", 0.0)
@@ -128,7 +131,7 @@ def test_a_mutual_wait_with_a_sumo_driver_ends_with_the_driver_going_first(monke
     registry.import_town(name, sumo_net=CARLA_MAPS / "Town01.net.xml", guess_sidewalks=True)
     route = _carla_route("routes_town01_short.xml", name, "4")
     expert, monitor = ExpertAgent(), RouteMonitor()
-    with Rollout(route, seed=0, agent=expert, observers=[monitor]) as rollout:
+    with Rollout(route, seed=4, agent=expert, observers=[monitor]) as rollout:
         while not rollout.done:
             rollout.step(expert.act(rollout.observation))
     assert rollout.end_reason == "completed", monitor.outcome().events
