@@ -119,15 +119,15 @@ def test_vehicle_in_the_lane_the_ego_reaches_into_stops_behind_it(two_lane_net: 
     # drivers there must still see it (CARLA's traffic manager brakes for it).
     with Session(grid(two_lane_net, vehicles=0, pedestrians=0)) as sim:
         sim.add_ego("A0A1_1", 40.0, ("A0A1", "A1A2"))
-        drifted = drive(sim, [(40, Control(throttle=0.3)), (36, Control(throttle=0.1, steer=0.5)),
-                              (36, Control(throttle=0.1, steer=-0.5)), (40, Control(brake=1.0))])
+        drifted = drive(sim, [(40, Control(throttle=0.3)), (36, Control(throttle=0.1, steer=0.25)),
+                              (36, Control(throttle=0.1, steer=-0.25)), (40, Control(brake=1.0))])
         ego = drifted[-1].ego
         assert ego is not None and ego.lane_id == "A0A1_1"
         assert 3.3 < ego.position[0] < 3.7  # 1.1-1.5 m left of its lane's centre, x = 4.8
         sim.spawn_vehicle("follower", ("A0A1", "A1A2"), 2, 5.0, speed_mps=10.0)
         held = run_ticks(sim, 300, Control(brake=1.0))
-        back = drive(sim, [(40, Control(throttle=0.3)), (30, Control(throttle=0.1, steer=-0.5)),
-                           (30, Control(throttle=0.1, steer=0.5)), (200, Control(brake=1.0))])
+        back = drive(sim, [(40, Control(throttle=0.3)), (30, Control(throttle=0.1, steer=-0.25)),
+                           (30, Control(throttle=0.1, steer=0.25)), (200, Control(brake=1.0))])
     assert all(s.actors.ids == ("follower",) for s in held)  # the shadow is no actor
     i = 0
     rear = ego.position[1] - EGO_HALF_M
