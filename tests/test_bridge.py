@@ -10,6 +10,7 @@ import pytest
 
 from networks import registry
 from networks.errors import UnknownTownError
+from sumo_bridge.dynamics import VehicleParams
 from sumo_bridge.errors import EgoPlacementError, SessionOpenError, SimulationError
 from sumo_bridge.session import NO_CONTROL, Session, SessionConfig
 from sumo_bridge.shadow import cached_partner_table, lane_table
@@ -114,20 +115,24 @@ def drive(sim: Session, plan: list[tuple[int, Control]]) -> list[Snapshot]:
     return [snap for ticks, control in plan for snap in run_ticks(sim, ticks, control)]
 
 
+DRIFT_WHEEL_RAD = math.radians(17.5)  # front-wheel angle of the drift into the next lane
+
+
 def test_vehicle_in_the_lane_the_ego_reaches_into_stops_behind_it(two_lane_net: Path) -> None:
     # SUMO holds the ego on one lane; half of it over the line into the next lane, the
     # drivers there must still see it (CARLA's traffic manager brakes for it).
+    drift = DRIFT_WHEEL_RAD / VehicleParams().max_steer_rad  # the steer that turns it so
     with Session(grid(two_lane_net, vehicles=0, pedestrians=0)) as sim:
         sim.add_ego("A0A1_1", 40.0, ("A0A1", "A1A2"))
-        drifted = drive(sim, [(40, Control(throttle=0.3)), (36, Control(throttle=0.1, steer=0.25)),
-                              (36, Control(throttle=0.1, steer=-0.25)), (40, Control(brake=1.0))])
+        drifted = drive(sim, [(40, Control(throttle=0.3)), (36, Control(throttle=0.1, steer=drift)),
+                              (36, Control(throttle=0.1, steer=-drift)), (40, Control(brake=1.0))])
         ego = drifted[-1].ego
         assert ego is not None and ego.lane_id == "A0A1_1"
         assert 3.3 < ego.position[0] < 3.7  # 1.1-1.5 m left of its lane's centre, x = 4.8
         sim.spawn_vehicle("follower", ("A0A1", "A1A2"), 2, 5.0, speed_mps=10.0)
         held = run_ticks(sim, 300, Control(brake=1.0))
-        back = drive(sim, [(40, Control(throttle=0.3)), (30, Control(throttle=0.1, steer=-0.25)),
-                           (30, Control(throttle=0.1, steer=0.25)), (200, Control(brake=1.0))])
+        back = drive(sim, [(40, Control(throttle=0.3)), (30, Control(throttle=0.1, steer=-drift)),
+                           (30, Control(throttle=0.1, steer=drift)), (200, Control(brake=1.0))])
     assert all(s.actors.ids == ("follower",) for s in held)  # the shadow is no actor
     i = 0
     rear = ego.position[1] - EGO_HALF_M

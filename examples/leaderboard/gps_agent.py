@@ -15,7 +15,7 @@ from leaderboard.autoagents import autonomous_agent
 
 EARTH_RADIUS_M = 6378137.0
 WHEELBASE_M = 2.87
-MAX_WHEEL_RAD = math.radians(35.0)  # the wheel angle at steer 1
+MAX_WHEEL_RAD = math.radians(70.0)  # the wheel angle at steer 1: CARLA's MKZ, and sumodrive's ego
 
 
 def get_entry_point():
