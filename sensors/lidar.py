@@ -48,6 +48,7 @@ from sumo_bridge.snapshot import Snapshot
 FloatArray = npt.NDArray[np.float64]
 
 PRUNE_SLACK_M = 0.01  # ours: objects this close beyond the reach are tested too (rounding)
+_NONE = np.zeros(0)  # no dropout numbers (cast every ray) / no range noise
 _RAISED_LUT = np.zeros(256, dtype=bool)
 _RAISED_LUT[[GroundClass.SIDEWALK, GroundClass.KERB]] = True  # raised by KERB_HEIGHT_M
 
@@ -169,8 +170,10 @@ def _rays(snapshot: Snapshot, config: LidarConfig, phase: int,
                  (dx, dy, dz), first * n, math.inf if reach_m is None else float(reach_m))
 
 
-def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
-    """Range image (C, E) [m] of ground hits (inf for rays at or above the horizon)."""
+def _ground(rays: _Rays, geometry: MapGeometry, general: FloatArray = _NONE,
+            dropoff: float = 0.0) -> FloatArray:
+    """Range image (C, E) [m] of ground hits (inf for rays at or above the horizon, and for
+    the rays whose dropout number ``general`` (C * E,) is below ``dropoff``)."""
     ground = static_scene(geometry).ground
     ch = rays.channels
     image = np.full((len(rays.az_world), len(ch.elev)), np.inf)
@@ -181,7 +184,7 @@ def _ground(rays: _Rays, geometry: MapGeometry) -> FloatArray:
     v0 = np.float32((ground.origin[1] - rays.origin[1]) * ppm)
     lidar_kernels.ground_hits(image, rays.cos_az, rays.sin_az, ch.d0, ch.tan_down, ch.cos,
                               float(rays.origin[2]), KERB_HEIGHT_M, u0, v0, float(ppm),
-                              ground.classes, _RAISED_LUT)
+                              ground.classes, _RAISED_LUT, general, dropoff)
     return image
 
 
@@ -208,8 +211,13 @@ def _boxes(rays: _Rays, boxes: Boxes, image: FloatArray, blocked: FloatArray,
                            rays.far_m, centre_m, boxes.centre, boxes.yaw, boxes.size, boxes.z0)
 
 
-def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> FloatArray:
-    image = _ground(rays, geometry)
+def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry,
+                 general: FloatArray = _NONE, dropoff: float = 0.0) -> FloatArray:
+    """The range image (C, E) [m]; with ``general`` (the rays' dropout numbers), the rays
+    below ``dropoff`` are not cast on the ground (their points are dropped: the image may
+    then hold anything for them) and nothing beyond the reach is cleared (the caller
+    drops it)."""
+    image = _ground(rays, geometry, general, dropoff)
     blocked = _walls(rays, geometry, image)
     scene = static_scene(geometry)
     reach = rays.far_m + 10.0  # actors and props: centres this near (heads: all)
@@ -218,7 +226,7 @@ def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry) -> Floa
                             (head_boxes(scene.heads), math.inf)):
         if len(boxes):
             _boxes(rays, boxes, image, blocked, centre_m)
-    if rays.reach_m < rays.config.range_m:  # nothing beyond the reach, whatever it hit
+    if rays.reach_m < rays.config.range_m and not len(general):  # nothing beyond the reach
         image[image * rays.channels.cos[None, :] > rays.reach_m] = np.inf
     return image
 
@@ -265,22 +273,13 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
         noise = rng.normal(0.0, config.noise_std_m, total)[cast]
     else:
         general, intensity_draw = _draws(rng, total, cast), _draws(rng, total, cast)
-    image = _range_image(rays, snapshot, geometry).reshape(-1)
-    idx = np.flatnonzero((general >= config.dropoff_general) & (image <= config.range_m))
-    t = image[idx]
-    intensity = np.exp(-config.atmosphere_attenuation * t)
-    limit = config.dropoff_intensity_limit
-    p_drop = np.maximum(config.dropoff_zero_intensity * (1.0 - intensity / limit), 0.0)
-    stay = intensity_draw.take(idx) >= p_drop
-    idx, t, intensity = idx[stay], t[stay], intensity[stay]
-    if noise is not None:
-        t = t + noise.take(idx)
-    t32 = t.astype(np.float32)
-    pts = np.empty((len(t), 4), dtype=np.float32)
-    for k, (d, m) in enumerate(zip(rays.directions, config.mount_m, strict=True)):
-        pts[:, k] = d.take(idx) * t32 + np.float32(m)
-    pts[:, 3] = intensity
-    return pts
+    image = _range_image(rays, snapshot, geometry, general, config.dropoff_general)
+    return lidar_kernels.sweep_points(
+        image, general, intensity_draw, _NONE if noise is None else noise, *rays.directions,
+        np.array(config.mount_m, np.float32), rays.channels.cos,
+        rays.reach_m if rays.reach_m < config.range_m else math.inf, config.range_m,
+        config.dropoff_general, config.atmosphere_attenuation, config.dropoff_zero_intensity,
+        config.dropoff_intensity_limit)
 
 
 def combine_sweeps(sweeps: list[LidarSweep]) -> npt.NDArray[np.float32]:

@@ -56,11 +56,14 @@ def _channel_bounds(e_lo: float, e_hi: float, top: float, delta: float,
 
 @_jit
 def ground_hits(image, cos_az, sin_az, d0, tan_down, cos_e, z, kerb_m, u0, v0, ppm, classes,
-                raised_lut) -> None:
+                raised_lut, general, dropoff) -> None:
     """Ground hits of channels d0.. (those pointing down) into ``image``: the plane z = 0,
     or KERB_HEIGHT_M where the class raster (cell (v, u), ``ppm`` px/m, the sensor at
-    float32 pixel (u0, v0)) is raised. Rays above the horizon are left as they are."""
+    float32 pixel (u0, v0)) is raised. Rays above the horizon are left as they are, and so
+    are the rays whose dropout number ``general`` (C * E,) lies below ``dropoff`` (their
+    points are dropped whatever they hit; an empty ``general``: none)."""
     n_col, n_ch = image.shape
+    skip = len(general) > 0
     h, w = classes.shape
     rp = np.empty(n_ch, np.float32)
     flat = np.empty(n_ch)
@@ -73,11 +76,48 @@ def ground_hits(image, cos_az, sin_az, d0, tan_down, cos_e, z, kerb_m, u0, v0, p
     for i in range(n_col):
         ca, sa = np.float32(cos_az[i]), np.float32(sin_az[i])
         for j in range(d0, n_ch):
+            if skip and general[i * n_ch + j] < dropoff:
+                continue
             # the raster cell: round(world_to_pixel) = trunc(offset), offsets > 0; the
             # raster's margin is terrain, so clipping to it is exact
             u = min(max(np.int32(u0 + ca * rp[j]), 0), w - 1)
             v = min(max(np.int32(v0 - sa * rp[j]), 0), h - 1)
             image[i, j] = raised[j] if raised_lut[classes[v, u]] else flat[j]
+
+
+@_jit
+def sweep_points(image, general, intensity_draw, noise, dx, dy, dz, mount, cos_e, reach_m,
+                 range_m, dropoff_general, attenuation, zero_intensity, limit):
+    """Points (N, 4) float32 of a range image (C, E) [m]: the rays whose dropout number
+    ``general`` is at least ``dropoff_general``, that hit within ``range_m`` and no
+    farther than ``reach_m`` horizontally (channel cosines ``cos_e``), and that survive
+    CARLA's intensity-based dropout (intensity exp(-attenuation * range), dropped below
+    ``limit`` with probability zero_intensity * (1 - intensity / limit), against
+    ``intensity_draw``); the range plus ``noise`` (C * E,) when it is not empty, along the
+    ray's float32 direction (dx, dy, dz) from ``mount`` (3,) float32; intensity last. In
+    ray order (column, then channel), as the numpy selection it replaced."""
+    n_col, n_ch = image.shape
+    out = np.empty((n_col * n_ch, 4), np.float32)
+    noisy = len(noise) > 0
+    n = 0
+    for i in range(n_col):
+        for j in range(n_ch):
+            k = i * n_ch + j
+            t = image[i, j]
+            if general[k] < dropoff_general or not t <= range_m or t * cos_e[j] > reach_m:
+                continue
+            intensity = math.exp(-attenuation * t)
+            if not intensity_draw[k] >= max(zero_intensity * (1.0 - intensity / limit), 0.0):
+                continue
+            if noisy:
+                t = t + noise[k]
+            t32 = np.float32(t)
+            out[n, 0] = dx[k] * t32 + mount[0]
+            out[n, 1] = dy[k] * t32 + mount[1]
+            out[n, 2] = dz[k] * t32 + mount[2]
+            out[n, 3] = np.float32(intensity)
+            n += 1
+    return out[:n].copy()
 
 
 @_jit
@@ -243,7 +283,9 @@ def warm_up() -> None:
     f64, f32, xy = np.ones(1), np.ones(1, np.float32), np.ones((1, 2))
     image = np.full((1, 1), np.inf)
     ground_hits(image, f64, f64, 0, f64, f64, 2.5, 0.15, np.float32(0.0), np.float32(0.0), 1.0,
-                np.zeros((1, 1), np.uint8), np.zeros(256, np.bool_))
+                np.zeros((1, 1), np.uint8), np.zeros(256, np.bool_), f64, 0.45)
+    sweep_points(image, f64, f64, f64[:0], f32, f32, f32, f32.repeat(3), f64, np.inf, 85.0,
+                 0.45, 0.004, 0.4, 0.8)
     blocked = wall_hits(image, f64, f64, 0, 1, 2, 0.0, 1.0, 0.0, 1.0, f64, 0.0, 0.0, 2.5, 1.0,
                         0.1, xy, xy, f64, xy, xy, f64)
     boxes = xy, f64, np.ones((1, 3)), f64

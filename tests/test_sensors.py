@@ -475,6 +475,33 @@ def test_a_reach_keeps_exactly_the_whole_sweeps_points_within_it(seed) -> None:
     assert rng_full.random() == rng_part.random()
 
 
+@pytest.mark.parametrize("noise_m", [0.0, 0.05])
+def test_a_sweep_keeps_carlas_dropout_of_every_rays_nearest_hit(noise_m) -> None:
+    # The sweep casts no ground ray that its dropout number drops and selects its points
+    # in one compiled pass: they must be CARLA's selection from the range image of every
+    # ray, point for point, with the intensity-based dropout and the noise along the ray.
+    from sensors.lidar import _fan, range_image
+
+    snap, town = _busy_town_snapshot(1, tick=1)
+    cfg = LidarConfig(noise_std_m=noise_m)
+    points = lidar_sweep(snap, town, cfg, np.random.default_rng(4), phase=1)
+    rng = np.random.default_rng(4)
+    total = len(_fan(cfg, 1).directions[0])
+    general, keep_draw = rng.random(total), rng.random(total)
+    noise = rng.normal(0.0, noise_m, total) if noise_m else np.zeros(total)
+    t = range_image(snap, town, cfg, 1).reshape(-1)
+    intensity = np.exp(-cfg.atmosphere_attenuation * t)
+    p_drop = np.maximum(cfg.dropoff_zero_intensity
+                        * (1.0 - intensity / cfg.dropoff_intensity_limit), 0.0)
+    kept = (general >= cfg.dropoff_general) & (t <= cfg.range_m) & (keep_draw >= p_drop)
+    assert 0.3 < kept.mean() < 0.6  # about CARLA's 45 % general dropout, and no sky
+    ranges = (t + noise)[kept].astype(np.float32)
+    expected = np.stack([d[kept] * ranges + np.float32(m) for d, m in
+                         zip(_fan(cfg, 1).directions, cfg.mount_m, strict=True)]
+                        + [intensity[kept].astype(np.float32)], axis=1)
+    np.testing.assert_array_equal(points, expected)
+
+
 def test_the_rigs_reaches_give_the_whole_revolutions_bev_in_a_busy_town() -> None:
     # The collector's pair of half sweeps: the ego moved 4 m and turned 20 deg between
     # them, so the previous half is seen from a sensor 4 m behind.
