@@ -481,10 +481,12 @@ def cluster(backend: str, address: str | None = None, workers: int = 1) -> Itera
     """Keep one Ray connection (or local cluster of ``workers`` CPUs) open for several
     ``run_ordered`` calls, e.g. a study's collect + evaluate steps, instead of starting one
     per call (~10 s each). For the local backend, one process pool of ``workers`` stays
-    open instead, so workers keep their warm caches from call to call."""
+    open instead, so workers keep their warm caches from call to call (one worker too: the
+    calls that isolate their jobs, as evaluations do, use it; its processes start only when
+    a job needs one)."""
     global _shared_pool, _shared_workers
     if backend != "ray":
-        if _shared_pool is not None or workers < 2:
+        if _shared_pool is not None or workers < 1:
             yield
             return
         _shared_pool = cf.ProcessPoolExecutor(workers, mp_context=_SPAWN,

@@ -120,6 +120,7 @@ def _student(folder: Path, seed: int) -> Path:
 
     torch.manual_seed(seed)
     model = build_model(load_preset("small"))
+    folder.mkdir(parents=True, exist_ok=True)
     path = folder / "untrained_small.pt"
     save_checkpoint(path, {"model_config": model.config.to_dict(),
                            "model": model.state_dict(), "epoch": 0})
@@ -189,7 +190,7 @@ def _drive_group(tasks: tuple) -> dict[str, float]:
 
 def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
     from pipeline.backends import run_ordered
-    from pipeline.evaluation.batch import EvalTask, evaluate_routes
+    from pipeline.evaluation.batch import EvalTask
     from pipeline.routes.generate import generate_routes
     from pipeline.routes.leaderboard import write_routes
 
@@ -219,18 +220,55 @@ def _learned(args: argparse.Namespace, expert_rtf: float) -> dict[str, float]:
               f"core), {wall:.1f} s wall")
         routes = root / "validate.xml"
         write_routes(routes, generate_routes("Town05", "short", VALIDATE_ROUTES, args.seed))
-        before = set(child_processes(os.getpid()))
-        wall0, own0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
-        evaluate_routes(checkpoint, routes, out=root / "validate", workers=VALIDATE_WORKERS,
-                        rollout_config=RolloutConfig(max_time_s=VALIDATE_ROUTE_S),
-                        progress=False)
-        validate_wall = time.perf_counter() - wall0
-        validate_cpu = time.process_time() - own0 + _tree_cpu_s(before) - kids0
+        (cold_wall, cold_cpu), (warm_wall, warm_cpu) = _validate_twice(
+            routes, (checkpoint, str(_student(root / "next", args.seed + 1))), root)
     print(f"  validating one checkpoint: {VALIDATE_ROUTES} short Town05 routes, "
           f"{VALIDATE_WORKERS} workers, each cut at {VALIDATE_ROUTE_S:.0f} s simulated: "
-          f"{validate_wall:.1f} s wall (target <= {VALIDATE_TARGET_S:.0f} s), "
-          f"{validate_cpu / 60:.1f} CPU-minutes")
+          f"{cold_wall:.1f} s wall (target <= {VALIDATE_TARGET_S:.0f} s), "
+          f"{cold_cpu / 60:.1f} CPU-minutes; the next checkpoint, its workers warm (as "
+          f"every later validation of a training run): {warm_wall:.1f} s wall, "
+          f"{warm_cpu / 60:.1f} CPU-minutes")
     return {"learned_rtf_per_core": rtf, "learned_rtf_per_core_all_in": stats["sim_s"] / all_cpu,
             "learned_network_share": stats["network_cpu_s"] / driving_cpu,
-            "validate_22_short_wall_s": validate_wall,
-            "validate_22_short_cpu_min": validate_cpu / 60}
+            "validate_22_short_wall_s": cold_wall,
+            "validate_22_short_cpu_min": cold_cpu / 60,
+            "validate_22_short_warm_wall_s": warm_wall,
+            "validate_22_short_warm_cpu_min": warm_cpu / 60}
+
+
+def _validate_twice(routes: Path, checkpoints: tuple[str, str], root: Path
+                    ) -> list[tuple[float, float]]:
+    """(wall, CPU) seconds of validating each checkpoint on ``routes`` in turn, with one
+    pool of workers kept open for both, as ``train --validate-every`` keeps it: the first
+    starts the workers (imports, fork servers, towns), the second finds them warm."""
+    from pipeline.backends import cluster
+    from pipeline.evaluation.batch import evaluate_routes
+
+    figures = []
+    with cluster("local", None, VALIDATE_WORKERS):
+        for k, checkpoint in enumerate(checkpoints):
+            wall0, cpu0 = time.perf_counter(), _family_cpu_s()
+            evaluate_routes(checkpoint, routes, out=root / f"validate{k}",
+                            workers=VALIDATE_WORKERS,
+                            rollout_config=RolloutConfig(max_time_s=VALIDATE_ROUTE_S),
+                            progress=False)
+            figures.append((time.perf_counter() - wall0, _family_cpu_s() - cpu0))
+    return figures
+
+
+def _family_cpu_s() -> float:
+    """CPU seconds of this process and all its descendants so far, live or ended: its own,
+    its waited-for children's (RUSAGE_CHILDREN: also the orphans it adopted), and each
+    live descendant's own and waited-for children's, from /proc (Linux). A pool that
+    stays open between two readings is counted by the difference."""
+    from pipeline.backends import descendant_processes
+
+    total = time.process_time() + _children_cpu_s()
+    tick = os.sysconf("SC_CLK_TCK")
+    for pid in descendant_processes(os.getpid()):
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_bytes().rsplit(b")", 1)[1].split()
+        except OSError:  # ended meanwhile: waited for by its parent, whose figure has it
+            continue
+        total += sum(int(f) for f in fields[11:15]) / tick  # utime stime cutime cstime
+    return total

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 
 from model.config import LEARNING_RATE, STANDING_KEEP, WEIGHT_DECAY
 from pipeline.commands import finite_float, out_dir, seed
@@ -72,6 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _handle(args: argparse.Namespace) -> int:
     from model.distributed import env_rank
     from model.train import TrainConfig, train
+    from pipeline.backends import cluster
     from pipeline.evaluation.validation import closed_loop_validator
 
     cfg = TrainConfig(
@@ -86,7 +88,10 @@ def _handle(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     validate = closed_loop_validator(cfg) if cfg.validate_every else None
-    history = train(cfg, validate)
+    # one pool of validation workers for the whole run: every validation after the first
+    # finds them warm (imports, fork server, towns, idle route processes)
+    with cluster("local", None, cfg.val_workers) if validate else contextlib.nullcontext():
+        history = train(cfg, validate)
     if env_rank() != 0:
         return 0  # under torchrun rank 0 alone reports, as it alone writes the run
     last = history[-1]
