@@ -187,14 +187,19 @@ def _process_table() -> dict[int, tuple[int, str]]:
     if not os.path.isdir("/proc"):
         return table
     for name in os.listdir("/proc"):
-        if name.isdigit():
-            try:
-                with open(f"/proc/{name}/stat", "rb") as stat:
-                    fields = stat.read().rsplit(b")", 1)[1].split()
-            except OSError:  # ended meanwhile
-                continue
+        if name.isdigit() and (fields := proc_stat_fields(int(name))) is not None:
             table[int(name)] = (int(fields[1]), fields[0].decode())
     return table
+
+
+def proc_stat_fields(pid: int) -> list[bytes] | None:
+    """The fields of /proc/PID/stat after the command name (state, ppid, ...: field 3 of
+    proc(5) first); None once the process is gone (Linux)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as stat:
+            return stat.read().rsplit(b")", 1)[1].split()
+    except OSError:
+        return None
 
 
 def child_processes(parent: int) -> dict[int, str]:

@@ -118,13 +118,15 @@ class _Channels:
 @dataclass(frozen=True, slots=True)
 class _Fan:
     """Per (config, phase) constants: ego-frame azimuths (C,), the channels, unit ray
-    directions (C * E, 3) in the ego frame (row-major over column, channel)."""
+    directions (C * E, 3) in the ego frame (row-major over column, channel), the sensor's
+    mount (3,) float32 [m] in the ego frame."""
 
     az: FloatArray
     channels: _Channels
     k0: int
     k1: int
     directions: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
+    mount: npt.NDArray[np.float32]
 
 
 @functools.lru_cache(maxsize=16)
@@ -142,7 +144,8 @@ def _fan(config: LidarConfig, phase: int) -> _Fan:
     dx = (np.cos(az)[:, None] * cos_e[None, :]).astype(np.float32).reshape(-1)
     dy = (np.sin(az)[:, None] * cos_e[None, :]).astype(np.float32).reshape(-1)
     dz = np.broadcast_to(np.sin(elev)[None, :], (len(az), len(elev))).astype(np.float32)
-    return _Fan(az, channels, k0, k1, (dx, dy, dz.reshape(-1)))
+    return _Fan(az, channels, k0, k1, (dx, dy, dz.reshape(-1)),
+                np.array(config.mount_m, np.float32))
 
 
 def _rays(snapshot: Snapshot, config: LidarConfig, phase: int,
@@ -215,8 +218,8 @@ def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry,
                  general: FloatArray = _NONE, dropoff: float = 0.0) -> FloatArray:
     """The range image (C, E) [m]; with ``general`` (the rays' dropout numbers), the rays
     below ``dropoff`` are not cast on the ground (their points are dropped: the image may
-    then hold anything for them) and nothing beyond the reach is cleared (the caller
-    drops it)."""
+    then hold anything for them). Hits beyond the rays' reach stay in it: the sweep's
+    selection (:func:`lidar_kernels.sweep_points`) leaves them out."""
     image = _ground(rays, geometry, general, dropoff)
     blocked = _walls(rays, geometry, image)
     scene = static_scene(geometry)
@@ -226,8 +229,6 @@ def _range_image(rays: _Rays, snapshot: Snapshot, geometry: MapGeometry,
                             (head_boxes(scene.heads), math.inf)):
         if len(boxes):
             _boxes(rays, boxes, image, blocked, centre_m)
-    if rays.reach_m < rays.config.range_m and not len(general):  # nothing beyond the reach
-        image[image * rays.channels.cos[None, :] > rays.reach_m] = np.inf
     return image
 
 
@@ -265,7 +266,8 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     ``reach_m``, the points farther than that [m] from the sensor horizontally are left
     out and those within it are exactly the whole sweep's (the BEV's consumers use it)."""
     rays = _rays(snapshot, config, phase, window_rad, reach_m)
-    total = len(_fan(config, phase % config.ticks_per_revolution).directions[0])
+    fan = _fan(config, phase % config.ticks_per_revolution)
+    total = len(fan.directions[0])
     cast = slice(rays.skip, rays.skip + len(rays.directions[0]))
     noise = None
     if config.noise_std_m > 0.0:
@@ -276,8 +278,7 @@ def lidar_sweep(snapshot: Snapshot, geometry: MapGeometry, config: LidarConfig,
     image = _range_image(rays, snapshot, geometry, general, config.dropoff_general)
     return lidar_kernels.sweep_points(
         image, general, intensity_draw, _NONE if noise is None else noise, *rays.directions,
-        np.array(config.mount_m, np.float32), rays.channels.cos,
-        rays.reach_m if rays.reach_m < config.range_m else math.inf, config.range_m,
+        fan.mount, rays.channels.cos, rays.reach_m, config.range_m,
         config.dropoff_general, config.atmosphere_attenuation, config.dropoff_zero_intensity,
         config.dropoff_intensity_limit)
 

@@ -261,14 +261,12 @@ def _family_cpu_s() -> float:
     its waited-for children's (RUSAGE_CHILDREN: also the orphans it adopted), and each
     live descendant's own and waited-for children's, from /proc (Linux). A pool that
     stays open between two readings is counted by the difference."""
-    from pipeline.backends import descendant_processes
+    from pipeline.backends import descendant_processes, proc_stat_fields
 
     total = time.process_time() + _children_cpu_s()
     tick = os.sysconf("SC_CLK_TCK")
     for pid in descendant_processes(os.getpid()):
-        try:
-            fields = Path(f"/proc/{pid}/stat").read_bytes().rsplit(b")", 1)[1].split()
-        except OSError:  # ended meanwhile: waited for by its parent, whose figure has it
-            continue
-        total += sum(int(f) for f in fields[11:15]) / tick  # utime stime cutime cstime
+        fields = proc_stat_fields(pid)  # None: ended meanwhile, in its parent's figure
+        if fields is not None:
+            total += sum(int(f) for f in fields[11:15]) / tick  # utime stime cutime cstime
     return total
